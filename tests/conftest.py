@@ -5,7 +5,7 @@ import pytest
 import warp as wp
 from scipy.spatial.transform import Rotation
 
-wp.config.quiet = True
+wp.config.log_level = wp.LOG_WARNING
 
 
 def pose_matrix(transform) -> np.ndarray:

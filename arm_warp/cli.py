@@ -1,0 +1,51 @@
+"""Command-line plumbing shared by ``scripts/``: one clear line and a non-zero exit for every bad argument."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """An ``argparse.ArgumentParser`` whose errors are one line on stderr (no usage dump) and exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        print(f"{self.prog}: {message} (see --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def positive_int(text: str) -> int:
+    """An ``int`` of at least 1, for counts such as ``--num-envs``."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def warp_device(text: str) -> str:
+    """A Warp device name that exists on this machine (``cpu``, ``cuda:0``, …)."""
+    import warp as wp
+
+    quiet_warp()
+    names = [d.alias for d in wp.get_devices()]
+    if text == "cuda" and any(n.startswith("cuda") for n in names):
+        return "cuda:0"
+    if text not in names:
+        raise argparse.ArgumentTypeError(f"device {text!r} is not available here; choose one of {', '.join(names)}")
+    return text
+
+
+def quiet_warp() -> None:
+    """Keep Warp's start-up banner out of a script's output (call before Warp initialises)."""
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+
+
+def fail(prog: str, message: str, code: int = 1) -> None:
+    """Print ``prog: message`` on stderr and exit with ``code``."""
+    print(f"{prog}: {message}", file=sys.stderr)
+    raise SystemExit(code)
