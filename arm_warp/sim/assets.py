@@ -12,28 +12,28 @@ import newton
 import warp as wp
 from pxr import Sdf, Usd
 
+from .robot_spec import CONTACT_GAP, GRIPPER_JOINTS, GRIPPER_SPEED, ROBOTIQ_GRIP_FORCE_RANGE, SITES
+from .robot_spec import UR5E_ARM_JOINTS as ARM_JOINTS
+
+__all__ = [
+    "ARM_JOINTS",
+    "ASSET_DIR",
+    "CONTACT_GAP",
+    "GRIPPER_JOINTS",
+    "GRIPPER_SPEED",
+    "ROBOT_STAGE",
+    "SITES",
+    "AssetError",
+    "add_robot",
+    "asset_path",
+    "build_robot_worlds",
+    "open_stage",
+]
+
 ASSET_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "assets", "usd")
 """Folder of the committed USD stages."""
 ROBOT_STAGE = "ur5e_2f85.usda"
 """The UR5e + Robotiq 2F-85 stage, relative to :data:`ASSET_DIR`."""
-
-ARM_JOINTS = (
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-)
-"""Names of the six UR5e joints, base to wrist."""
-GRIPPER_JOINTS = ("left_finger_joint", "right_finger_joint")
-"""The two finger joints of the 2F-85, each 0 (open) to 42.5 mm (closed), driven by the same command."""
-GRIPPER_SPEED = 0.15
-"""Speed at which a gripper command moves the finger targets [m/s]: the 2F-85's top speed (20–150 mm/s)."""
-CONTACT_GAP = 0.01
-"""Contact gap of the shapes this module adds [m], the same as the robot stage's colliders (see robot_usd)."""
-SITES = ("tool0", "ft_sensor", "tcp", "wrist_camera", "ee_lidar")
-"""Reference frames the robot stage carries as sites."""
 
 
 class AssetError(RuntimeError):
@@ -84,8 +84,9 @@ def add_robot(
         Newton's import result (``path_body_map``, ``path_joint_map``, … keyed by USD prim path).
     """
     stage = open_stage(asset_path(ROBOT_STAGE))
-    if grip_force is not None and not 20.0 <= grip_force <= 235.0:
-        raise ValueError(f"grip_force must lie in the 2F-85's range of 20 to 235 N, got {grip_force}")
+    low, high = ROBOTIQ_GRIP_FORCE_RANGE
+    if grip_force is not None and not low <= grip_force <= high:
+        raise ValueError(f"grip_force must lie in the 2F-85's range of {low:g} to {high:g} N, got {grip_force}")
     joint_start = builder.joint_count
     result = builder.add_usd(
         stage,

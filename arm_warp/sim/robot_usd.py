@@ -10,7 +10,7 @@ What is written (``assets/usd/ur5e_2f85.usda``, with the render meshes in ``ur5e
 
 * ``/ur5e`` — articulation root (self-collisions off), fixed to the world at the origin.
 * Arm links ``base_link`` … ``wrist_3_link`` as rigid bodies with UR's published UR5e masses, centres of mass and
-  inertia tensors (``UR5E_*``); the airo URDF supplies only frames, meshes and collision geometry.
+  inertia tensors (``robot_spec.UR5E_*``); the airo URDF supplies only frames, meshes and collision geometry.
 * Six revolute joints with the UR5e's ranges (±360°), velocity limits (180 °/s) and torque limits (150 N·m base,
   shoulder, elbow; 28 N·m wrists) as force drives with zero gains (``JointTargetMode.EFFORT``: the policy's torques
   go through ``Control.joint_f``).
@@ -42,71 +42,18 @@ import trimesh
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics, UsdShade, Vt
 from scipy.spatial.transform import Rotation
 
-# UR5e published dynamics (Universal Robots, "DH parameters for calculations of kinematics and dynamics", as
-# expressed in the ROS URDF link frames by Universal_Robots_ROS2_Description/config/ur5e/physical_parameters.yaml).
-# Per link: mass [kg], centre of mass [m] in the link frame, the roll-pitch-yaw [rad] of the frame in which the
-# inertia tensor is given, and the tensor (ixx, ixy, ixz, iyy, iyz, izz) [kg·m²] about the centre of mass.
-UR5E_LINK_DYNAMICS = {
-    # The base is not part of UR's published set; 4.0 kg is the ROS description's value (the base is fixed).
-    "base_link": (4.0, (0.0, 0.0, 0.025), (0.0, 0.0, 0.0), (0.0044333, 0.0, 0.0, 0.0044333, 0.0, 0.0072)),
-    "shoulder_link": (
-        3.761,
-        (0.0, -0.00193, -0.02561),
-        (math.pi / 2, 0.0, 0.0),
-        (0.00700210, 0.00000073, -0.00001053, 0.00648091, 0.00049994, 0.00657286),
-    ),
-    "upper_arm_link": (
-        8.058,
-        (-0.2125, 0.0, 0.11336),
-        (0.0, 0.0, 0.0),
-        (0.01505885, -0.00005400, 0.00000563, 0.33388086, -0.00000181, 0.33247207),
-    ),
-    "forearm_link": (
-        2.846,
-        (-0.2422, 0.0, 0.0265),
-        (0.0, 0.0, 0.0),
-        (0.00399632, -0.00001365, 0.00137272, 0.07879254, -0.00000660, 0.07848510),
-    ),
-    "wrist_1_link": (
-        1.37,
-        (0.0, -0.01634, -0.0018),
-        (math.pi / 2, 0.0, 0.0),
-        (0.00165491, -0.00000282, -0.00000438, 0.00135962, 0.00010157, 0.00126279),
-    ),
-    "wrist_2_link": (
-        1.3,
-        (0.0, 0.01634, -0.0018),
-        (-math.pi / 2, 0.0, 0.0),
-        (0.00135617, -0.00000274, 0.00000444, 0.00127827, -0.00005048, 0.00096614),
-    ),
-    "wrist_3_link": (
-        0.365,
-        (0.0, 0.0, -0.001159),
-        (0.0, 0.0, 0.0),
-        (0.00018694, 0.00000006, -0.00000017, 0.00018908, -0.00000092, 0.00025756),
-    ),
-}
-UR5E_ARM_JOINTS = (
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
+from .robot_spec import (
+    CONTACT_GAP,
+    ROBOTIQ_GRIP_FORCE,
+    ROBOTIQ_MASS,
+    ROBOTIQ_STROKE,
+    UR5E_ARM_JOINTS,
+    UR5E_JOINT_RANGE_DEG,
+    UR5E_JOINT_SPEED_DEG,
+    UR5E_JOINT_TORQUE_LIMIT,
+    UR5E_LINK_DYNAMICS,
 )
-UR5E_JOINT_RANGE_DEG = 360.0
-"""UR5e working range of every joint [deg], symmetric about zero (UR5e data sheet)."""
-UR5E_JOINT_TORQUE_LIMIT = (150.0, 150.0, 150.0, 28.0, 28.0, 28.0)
-"""Maximum joint torques [N·m], base to wrist 3 (UR5e data sheet: size 3 and size 1 joints)."""
-UR5E_JOINT_SPEED_DEG = 180.0
-"""Maximum joint speed of every joint [deg/s] (UR5e data sheet)."""
 
-ROBOTIQ_STROKE = 0.085
-"""Distance between the pads when fully open [m] (2F-85 data sheet)."""
-ROBOTIQ_GRIP_FORCE = 235.0
-"""Default grip force each jaw presses with once stalled [N]; the 2F-85 is adjustable from 20 to 235 N."""
-ROBOTIQ_MASS = 0.925
-"""Mass of the whole gripper [kg] (2F-85 data sheet), coupling included."""
 ROBOTIQ_DRIVE_STIFFNESS = 20000.0
 """Position gain of each finger's servo [N/m]. The grip force saturates at 11.75 mm of position error, so an object
 30 mm or wider (every object of the library) is held with exactly the grip force when the target is "closed"."""
@@ -120,10 +67,6 @@ explicit position gain at 500 Hz; the 2F-85 does not publish it."""
 
 COUPLING_THICKNESS = 0.0139
 """Height of the Robotiq ISO flange coupling between the tool flange and the gripper base [m] (its mesh)."""
-CONTACT_GAP = 0.01
-"""Distance at which the colliders start generating contacts [m]. Newton's default (0.1 m) makes an arm resting
-near a table fill MuJoCo's per-world contact buffer with pairs that are far apart; 10 mm covers 5 steps of 1 m/s
-motion at 500 Hz."""
 PAD_FRICTION = 0.7
 """Friction coefficient of the silicone fingertip pads (as MuJoCo Menagerie's 2F-85)."""
 PAD_CONTACT = ((0.004, 1.0), (0.95, 0.99, 0.001, 0.5, 2.0), 4, 1)
