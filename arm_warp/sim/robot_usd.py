@@ -32,18 +32,16 @@ What is written (``assets/usd/ur5e_2f85.usda``, with the render meshes in ``ur5e
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import trimesh
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics, UsdShade, Vt
+from pxr import Sdf, Usd, UsdGeom, UsdPhysics
 from scipy.spatial.transform import Rotation
 
 from .robot_spec import (
-    CONTACT_GAP,
     ROBOTIQ_GRIP_FORCE,
     ROBOTIQ_MASS,
     ROBOTIQ_STROKE,
@@ -53,6 +51,7 @@ from .robot_spec import (
     UR5E_JOINT_TORQUE_LIMIT,
     UR5E_LINK_DYNAMICS,
 )
+from .usd_write import GREY, Body, Geom, define_material, new_stage, set_stage_units, tf, write_body, write_joint
 
 ROBOTIQ_DRIVE_STIFFNESS = 20000.0
 """Position gain of each finger's servo [N/m]. The grip force saturates at 11.75 mm of position error, so an object
@@ -69,7 +68,8 @@ COUPLING_THICKNESS = 0.0139
 """Height of the Robotiq ISO flange coupling between the tool flange and the gripper base [m] (its mesh)."""
 PAD_FRICTION = 0.7
 """Friction coefficient of the silicone fingertip pads (as MuJoCo Menagerie's 2F-85)."""
-PAD_CONTACT = ((0.004, 1.0), (0.95, 0.99, 0.001, 0.5, 2.0), 4, 1)
+PAD_MATERIAL = "/ur5e/materials/pad"
+PAD_MJC = {"solref": (0.004, 1.0), "solimp": (0.95, 0.99, 0.001, 0.5, 2.0), "condim": 4, "priority": 1}
 """MuJoCo contact parameters of the pads: solref (time constant [s], damping ratio), solimp, condim (4: with
 torsional friction) and priority (the pad's parameters win against the object's). A time constant of two 2 ms
 physics steps makes the pads hard: with MuJoCo's defaults (0.02 s) a light finger pressing 235 N sinks ~2 cm into
@@ -78,45 +78,6 @@ CAMERA_MOUNT = ((0.0, -0.058, 0.035), 12.0)
 """Wrist camera position in the gripper base frame [m] and its tilt towards the fingers [deg]."""
 LIDAR_MOUNT = (0.0, 0.046, 0.06)
 """End-effector lidar position in the gripper base frame [m]; it looks along the approach axis."""
-
-UR_GREY = (0.75, 0.76, 0.78)
-SITE_RADIUS = 0.005
-"""Radius of the sphere that marks a site in a viewer [m]; sites never collide."""
-
-
-@dataclasses.dataclass
-class _Geom:
-    """A mesh or primitive attached to a body, with its pose in the body frame."""
-
-    name: str
-    pose: np.ndarray
-    mesh: trimesh.Trimesh | None = None
-    box: tuple[float, float, float] | None = None
-    sphere: float | None = None
-    color: tuple[float, float, float] = UR_GREY
-    pad: bool = False
-    """A fingertip pad: gets the pad contact parameters (``PAD_CONTACT``) and the pad material."""
-
-
-@dataclasses.dataclass
-class _Body:
-    name: str
-    pose: np.ndarray
-    """World pose at the zero joint configuration (4×4)."""
-    mass: float
-    com: np.ndarray
-    inertia: np.ndarray
-    """3×3 inertia tensor about the centre of mass, in the body frame [kg·m²]."""
-    visuals: list[_Geom] = dataclasses.field(default_factory=list)
-    collisions: list[_Geom] = dataclasses.field(default_factory=list)
-    sites: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
-
-
-def _tf(xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()
-    out[:3, 3] = xyz
-    return out
 
 
 def _parse_urdf(path: str) -> ET.Element:
@@ -133,7 +94,7 @@ def _origin(elem: ET.Element | None) -> np.ndarray:
         return np.eye(4)
     xyz = [float(v) for v in elem.get("xyz", "0 0 0").split()]
     rpy = [float(v) for v in elem.get("rpy", "0 0 0").split()]
-    return _tf(xyz, rpy)
+    return tf(xyz, rpy)
 
 
 def _link_poses(root: ET.Element, joint_values: dict[str, float] | None = None) -> dict[str, np.ndarray]:
@@ -156,7 +117,7 @@ def _link_poses(root: ET.Element, joint_values: dict[str, float] | None = None) 
                 if mimic is not None:
                     q = joint_values.get(mimic.get("joint"), 0.0) * float(mimic.get("multiplier", "1"))
                 axis = np.array([float(v) for v in joint.find("axis").get("xyz").split()])
-                result = result @ _tf(rpy=Rotation.from_rotvec(axis * q).as_euler("xyz"))
+                result = result @ tf(rpy=Rotation.from_rotvec(axis * q).as_euler("xyz"))
         poses[link] = result
         return result
 
@@ -210,7 +171,7 @@ def _airo_root() -> str:
     return os.path.dirname(airo_models.__file__)
 
 
-def _arm_bodies(airo: str) -> tuple[list[_Body], list[dict]]:
+def _arm_bodies(airo: str) -> tuple[list[Body], list[dict]]:
     """The UR5e links as bodies with UR's dynamics, and its six revolute joints."""
     urdf_dir = os.path.join(airo, "arms", "ur5e")
     root = _parse_urdf(os.path.join(urdf_dir, "ur5e.urdf"))
@@ -234,27 +195,27 @@ def _arm_bodies(airo: str) -> tuple[list[_Body], list[dict]]:
             inertia = src_in_body[:3, :3] @ _inertia_matrix(rpy, tensor) @ src_in_body[:3, :3].T
         else:
             inertia = _inertia_matrix(rpy, tensor)
-        body = _Body(name, body_pose, mass, np.asarray(com, dtype=float), inertia)
+        body = Body(name, body_pose, mass, np.asarray(com, dtype=float), inertia)
         link = links[src]
         for gname, origin, geometry, _ in _urdf_geoms(link, "visual", urdf_dir):
             mesh_elem = geometry.find("mesh")
             for k, (mesh, color) in enumerate(_load_mesh(os.path.join(urdf_dir, mesh_elem.get("filename")))):
-                body.visuals.append(_Geom(f"{gname}_{k}", src_in_body @ origin, mesh=mesh, color=color or UR_GREY))
+                body.visuals.append(Geom(f"{gname}_{k}", src_in_body @ origin, mesh=mesh, color=color or GREY))
         collisions = _urdf_geoms(link, "collision", urdf_dir)
         if name in convex_parts:
             origin = collisions[0][1]
             for k, part in enumerate(convex_parts[name]):
                 (mesh, _), *_ = _load_mesh(os.path.join(urdf_dir, part))
-                body.collisions.append(_Geom(f"collision_{k}", src_in_body @ origin, mesh=_hull(mesh)))
+                body.collisions.append(Geom(f"collision_{k}", src_in_body @ origin, mesh=_hull(mesh)))
         else:
             for gname, origin, geometry, _ in collisions:
                 if geometry.find("sphere") is not None:
                     radius = float(geometry.find("sphere").get("radius"))
-                    body.collisions.append(_Geom(gname, src_in_body @ origin, sphere=radius))
+                    body.collisions.append(Geom(gname, src_in_body @ origin, sphere=radius))
                 else:
                     filename = geometry.find("mesh").get("filename")
                     (mesh, _), *_ = _load_mesh(os.path.join(urdf_dir, filename))
-                    body.collisions.append(_Geom(gname, src_in_body @ origin, mesh=_hull(mesh)))
+                    body.collisions.append(Geom(gname, src_in_body @ origin, mesh=_hull(mesh)))
         bodies.append(body)
     bodies_by_name = {b.name: b for b in bodies}
     bodies_by_name["wrist_3_link"].sites["tool0"] = np.linalg.inv(poses["wrist_3_link"]) @ poses["tool0"]
@@ -286,14 +247,14 @@ def _arm_bodies(airo: str) -> tuple[list[_Body], list[dict]]:
     return bodies, joints
 
 
-def _gripper_bodies(airo: str, flange_pose: np.ndarray) -> tuple[list[_Body], list[dict]]:
+def _gripper_bodies(airo: str, flange_pose: np.ndarray) -> tuple[list[Body], list[dict]]:
     """The simplified 2F-85 (see the module docstring): a base and two prismatic fingers."""
     gdir = os.path.join(airo, "grippers", "robotiq_2f_85")
     root = _parse_urdf(os.path.join(gdir, "urdf", "robotiq_2f_85.urdf"))
     links = {link.get("name"): link for link in root.findall("link")}
     open_poses = _link_poses(root)  # finger_joint = 0 is fully open
     urdf_dir = os.path.join(gdir, "urdf")
-    base_pose = flange_pose @ _tf((0.0, 0.0, COUPLING_THICKNESS))
+    base_pose = flange_pose @ tf((0.0, 0.0, COUPLING_THICKNESS))
 
     def link_meshes(link_name: str, kind: str) -> list[tuple[str, np.ndarray, trimesh.Trimesh | None, tuple, tuple]]:
         out = []
@@ -301,7 +262,7 @@ def _gripper_bodies(airo: str, flange_pose: np.ndarray) -> tuple[list[_Body], li
             pose = open_poses[link_name] @ origin
             elem = geometry.find("mesh")
             color_elem = links[link_name].find(f"{kind}/material/color")
-            color = UR_GREY
+            color = GREY
             if color_elem is not None:
                 color = tuple(float(c) for c in color_elem.get("rgba").split()[:3])
             if elem is not None:
@@ -333,35 +294,45 @@ def _gripper_bodies(airo: str, flange_pose: np.ndarray) -> tuple[list[_Body], li
     base_collision = _load_mesh(os.path.join(gdir, "meshes", "collision", "robotiq_arg2f_85_base_link.obj"))[0][0]
     base_hull = _hull(base_collision)
     base_inertia = base_hull.moment_inertia * (base_mass / base_hull.mass)
-    base = _Body("robotiq_base", base_pose, base_mass, np.asarray(base_hull.center_mass), base_inertia)
+    base = Body("robotiq_base", base_pose, base_mass, np.asarray(base_hull.center_mass), base_inertia)
     for k, (mesh, _) in enumerate(coupling):
-        pose = _tf((0.0, 0.0, -COUPLING_THICKNESS / 2))
-        base.visuals.append(_Geom(f"coupling_{k}", pose, mesh=mesh, color=(0.15, 0.15, 0.15)))
+        pose = tf((0.0, 0.0, -COUPLING_THICKNESS / 2))
+        base.visuals.append(Geom(f"coupling_{k}", pose, mesh=mesh, color=(0.15, 0.15, 0.15)))
     for gname, pose, mesh, box, color in link_meshes("base_link_inertia", "visual"):
-        base.visuals.append(_Geom(gname, pose, mesh=mesh, box=box, color=color))
+        base.visuals.append(Geom(gname, pose, mesh=mesh, box=box, color=color))
     for side in ("left", "right"):
         for part in ("outer_knuckle", "inner_knuckle"):
             for gname, pose, mesh, box, color in link_meshes(f"{side}_{part}", "visual"):
-                base.visuals.append(_Geom(gname, pose, mesh=mesh, box=box, color=color))
-    base.collisions.append(_Geom("collision_0", np.eye(4), mesh=base_hull))
+                base.visuals.append(Geom(gname, pose, mesh=mesh, box=box, color=color))
+    base.collisions.append(Geom("collision_0", np.eye(4), mesh=base_hull))
     base.sites["ft_sensor"] = np.linalg.inv(base_pose) @ flange_pose
-    base.sites["tcp"] = _tf((0.0, 0.0, pad_z))
+    base.sites["tcp"] = tf((0.0, 0.0, pad_z))
     cam_pos, cam_tilt = CAMERA_MOUNT
-    base.sites["wrist_camera"] = _tf(cam_pos, (math.pi - math.radians(cam_tilt), 0.0, 0.0))
-    base.sites["ee_lidar"] = _tf(LIDAR_MOUNT, (math.pi, 0.0, 0.0))
+    base.sites["wrist_camera"] = tf(cam_pos, (math.pi - math.radians(cam_tilt), 0.0, 0.0))
+    base.sites["ee_lidar"] = tf(LIDAR_MOUNT, (math.pi, 0.0, 0.0))
 
     bodies = [base]
     joints = []
     for side, sign in (("left", 1.0), ("right", -1.0)):
         # Both finger frames coincide with the base frame when open, shifted inward by `inward`.
-        shift = _tf((sign * inward, 0.0, 0.0))
+        shift = tf((sign * inward, 0.0, 0.0))
         visuals, collisions = [], []
         for part in finger_links:
             for gname, pose, mesh, box, color in link_meshes(f"{side}_{part}", "visual"):
-                visuals.append(_Geom(gname, pose, mesh=mesh, box=box, color=color))
+                visuals.append(Geom(gname, pose, mesh=mesh, box=box, color=color))
             for gname, pose, mesh, box, _ in link_meshes(f"{side}_{part}", "collision"):
                 hull = _hull(mesh) if mesh is not None else None
-                collisions.append(_Geom(gname, pose, mesh=hull, box=box, pad=part == "inner_finger_pad"))
+                pad = part == "inner_finger_pad"
+                collisions.append(
+                    Geom(
+                        gname,
+                        pose,
+                        mesh=hull,
+                        box=box,
+                        material=PAD_MATERIAL if pad else None,
+                        mjc=PAD_MJC if pad else {},
+                    )
+                )
         parts = []
         for geom in collisions:
             m = geom.mesh.copy() if geom.mesh is not None else trimesh.creation.box(extents=geom.box)
@@ -369,11 +340,11 @@ def _gripper_bodies(airo: str, flange_pose: np.ndarray) -> tuple[list[_Body], li
             parts.append(m)
         hull = trimesh.util.concatenate(parts).convex_hull
         inertia = hull.moment_inertia * (finger_mass / hull.mass)
-        finger = _Body(f"{side}_finger", base_pose @ shift, finger_mass, np.asarray(hull.center_mass), inertia)
+        finger = Body(f"{side}_finger", base_pose @ shift, finger_mass, np.asarray(hull.center_mass), inertia)
         finger.visuals, finger.collisions = visuals, collisions
         bodies.append(finger)
         # The joint's +X is the closing direction: +x of the base frame for the left finger, -x for the right.
-        axis_frame = _tf(rpy=(0.0, 0.0, 0.0 if sign > 0 else math.pi))
+        axis_frame = tf(rpy=(0.0, 0.0, 0.0 if sign > 0 else math.pi))
         joint = {
             "name": f"{side}_finger_joint",
             "type": "prismatic",
@@ -405,144 +376,10 @@ def _gripper_bodies(airo: str, flange_pose: np.ndarray) -> tuple[list[_Body], li
     # A D435-sized housing marks the wrist camera (visual only).
     d435 = os.path.join(airo, "cameras", "realsense", "d435", "d435.obj")
     if os.path.isfile(d435):
-        cam = base.sites["wrist_camera"] @ _tf(rpy=(math.pi / 2, 0.0, 0.0))
+        cam = base.sites["wrist_camera"] @ tf(rpy=(math.pi / 2, 0.0, 0.0))
         for k, (mesh, _) in enumerate(_load_mesh(d435)):
-            base.visuals.append(_Geom(f"camera_housing_{k}", cam, mesh=mesh, color=(0.2, 0.2, 0.22)))
+            base.visuals.append(Geom(f"camera_housing_{k}", cam, mesh=mesh, color=(0.2, 0.2, 0.22)))
     return bodies, joints
-
-
-# --- USD writing ---------------------------------------------------------------------------------------------------
-
-
-def _quat(rot: np.ndarray) -> Gf.Quatf:
-    x, y, z, w = np.round(Rotation.from_matrix(rot).as_quat(canonical=True), 9) + 0.0
-    return Gf.Quatf(float(w), float(x), float(y), float(z))
-
-
-def _set_pose(prim: Usd.Prim, pose: np.ndarray) -> None:
-    xf = UsdGeom.Xformable(prim)
-    xf.ClearXformOpOrder()
-    xf.AddTranslateOp().Set(Gf.Vec3d(*(np.round(pose[:3, 3], 9) + 0.0).tolist()))
-    xf.AddOrientOp().Set(_quat(pose[:3, :3]))
-
-
-def _write_mesh(stage: Usd.Stage, path: str, mesh: trimesh.Trimesh) -> UsdGeom.Mesh:
-    usd_mesh = UsdGeom.Mesh.Define(stage, path)
-    usd_mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.asarray(mesh.vertices, dtype=np.float32)))
-    usd_mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(mesh.faces), 3, dtype=np.int32)))
-    usd_mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.asarray(mesh.faces, dtype=np.int32).ravel()))
-    usd_mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-    return usd_mesh
-
-
-def _write_geom(stage: Usd.Stage, path: str, geom: _Geom) -> Usd.Prim:
-    if geom.mesh is not None:
-        gprim = _write_mesh(stage, path, geom.mesh)
-    elif geom.box is not None:
-        gprim = UsdGeom.Cube.Define(stage, path)
-        gprim.CreateSizeAttr(1.0)
-    else:
-        gprim = UsdGeom.Sphere.Define(stage, path)
-        gprim.CreateRadiusAttr(geom.sphere)
-    prim = gprim.GetPrim()
-    _set_pose(prim, geom.pose)
-    if geom.box is not None:
-        UsdGeom.Xformable(prim).AddScaleOp().Set(Gf.Vec3f(*geom.box))
-    gprim.CreateDisplayColorAttr([Gf.Vec3f(*geom.color)])
-    return prim
-
-
-def _apply_pad_contact(stage: Usd.Stage, prim: Usd.Prim) -> None:
-    material_path = "/ur5e/materials/pad"
-    if not stage.GetPrimAtPath(material_path):
-        material = UsdShade.Material.Define(stage, material_path)
-        physics = UsdPhysics.MaterialAPI.Apply(material.GetPrim())
-        physics.CreateStaticFrictionAttr(PAD_FRICTION)
-        physics.CreateDynamicFrictionAttr(PAD_FRICTION)
-        physics.CreateRestitutionAttr(0.0)
-    UsdShade.MaterialBindingAPI.Apply(prim).Bind(
-        UsdShade.Material(stage.GetPrimAtPath(material_path)), materialPurpose="physics"
-    )
-    solref, solimp, condim, priority = PAD_CONTACT
-    prim.CreateAttribute("mjc:solref", Sdf.ValueTypeNames.Float2).Set(Gf.Vec2f(*solref))
-    prim.CreateAttribute("mjc:solimp", Sdf.ValueTypeNames.FloatArray).Set(list(solimp))
-    prim.CreateAttribute("mjc:condim", Sdf.ValueTypeNames.Int).Set(condim)
-    prim.CreateAttribute("mjc:priority", Sdf.ValueTypeNames.Int).Set(priority)
-
-
-def _write_joint(stage: Usd.Stage, root: str, spec: dict) -> None:
-    path = f"{root}/joints/{spec['name']}"
-    kind = spec["type"]
-    joint = {
-        "revolute": UsdPhysics.RevoluteJoint,
-        "prismatic": UsdPhysics.PrismaticJoint,
-        "fixed": UsdPhysics.FixedJoint,
-    }[kind].Define(stage, path)
-    if spec.get("body0"):
-        joint.CreateBody0Rel().SetTargets([Sdf.Path(f"{root}/{spec['body0']}")])
-    joint.CreateBody1Rel().SetTargets([Sdf.Path(f"{root}/{spec['body1']}")])
-    for i, key in ((0, "local0"), (1, "local1")):
-        pose = spec[key]
-        getattr(joint, f"CreateLocalPos{i}Attr")(Gf.Vec3f(*(np.round(pose[:3, 3], 9) + 0.0).tolist()))
-        getattr(joint, f"CreateLocalRot{i}Attr")(_quat(pose[:3, :3]))
-    if kind == "fixed":
-        return
-    joint.CreateAxisAttr(spec["axis"])
-    joint.CreateLowerLimitAttr(float(spec["limits"][0]))
-    joint.CreateUpperLimitAttr(float(spec["limits"][1]))
-    prim = joint.GetPrim()
-    if "max_force" in spec:
-        drive = UsdPhysics.DriveAPI.Apply(prim, "angular" if kind == "revolute" else "linear")
-        drive.CreateTypeAttr("force")
-        drive.CreateStiffnessAttr(float(spec.get("stiffness", 0.0)))
-        drive.CreateDampingAttr(float(spec["damping"]))
-        drive.CreateTargetVelocityAttr(0.0)
-        drive.CreateMaxForceAttr(float(spec["max_force"]))
-    if "velocity_limit" in spec:
-        prim.ApplyAPI("NewtonJointAPI")
-        prim.CreateAttribute("newton:velocityLimit", Sdf.ValueTypeNames.Float).Set(float(spec["velocity_limit"]))
-    if "armature" in spec:
-        prim.ApplyAPI("NewtonJointAPI")
-        prim.CreateAttribute("newton:armature", Sdf.ValueTypeNames.Float).Set(float(spec["armature"]))
-
-
-def _write_body(stage: Usd.Stage, mesh_stage: Usd.Stage, root: str, body: _Body) -> None:
-    path = f"{root}/{body.name}"
-    prim = UsdGeom.Xform.Define(stage, path).GetPrim()
-    _set_pose(prim, body.pose)
-    UsdPhysics.RigidBodyAPI.Apply(prim)
-    mass = UsdPhysics.MassAPI.Apply(prim)
-    mass.CreateMassAttr(float(body.mass))
-    mass.CreateCenterOfMassAttr(Gf.Vec3f(*body.com.tolist()))
-    principal, axes = np.linalg.eigh(body.inertia)
-    if np.linalg.det(axes) < 0:
-        axes[:, 2] *= -1.0
-    mass.CreateDiagonalInertiaAttr(Gf.Vec3f(*principal.tolist()))
-    mass.CreatePrincipalAxesAttr(_quat(axes))
-    for geom in body.collisions:
-        cprim = _write_geom(stage, f"{path}/collisions/{geom.name}", geom)
-        UsdGeom.Imageable(cprim).CreatePurposeAttr(UsdGeom.Tokens.guide)
-        UsdPhysics.CollisionAPI.Apply(cprim)
-        cprim.ApplyAPI("NewtonCollisionAPI")
-        cprim.CreateAttribute("newton:contactGap", Sdf.ValueTypeNames.Float).Set(CONTACT_GAP)
-        # No mass from the colliders: MassAPI above is authoritative.
-        UsdPhysics.MassAPI.Apply(cprim).CreateDensityAttr(0.0)
-        if geom.mesh is not None:
-            UsdPhysics.MeshCollisionAPI.Apply(cprim).CreateApproximationAttr(UsdPhysics.Tokens.convexHull)
-        if geom.pad:
-            _apply_pad_contact(stage, cprim)
-    for geom in body.visuals:
-        # Render meshes live in the binary sublayer, which keeps the physics layer small and readable.
-        for ancestor in Sdf.Path(f"{path}/visuals").GetPrefixes():
-            mesh_stage.OverridePrim(ancestor)
-        _write_geom(mesh_stage, f"{path}/visuals/{geom.name}", geom)
-    for name, pose in body.sites.items():
-        # Newton loads a site from a geometric prim; the sphere's size is only what a viewer draws.
-        site = UsdGeom.Sphere.Define(stage, f"{path}/{name}")
-        site.CreateRadiusAttr(SITE_RADIUS)
-        site.CreatePurposeAttr(UsdGeom.Tokens.guide)
-        _set_pose(site.GetPrim(), pose)
-        site.GetPrim().ApplyAPI("NewtonSiteAPI")
 
 
 def write_robot_usd(out_dir: str, *, name: str = "ur5e_2f85") -> str:
@@ -559,37 +396,32 @@ def write_robot_usd(out_dir: str, *, name: str = "ur5e_2f85") -> str:
     stage_path = os.path.join(out_dir, f"{name}.usda")
     mesh_name = f"{name}_meshes.usdc"
     mesh_path = os.path.join(out_dir, mesh_name)
-    for p in (stage_path, mesh_path):
-        if os.path.exists(p):
-            os.remove(p)
+    if os.path.exists(mesh_path):
+        os.remove(mesh_path)
     mesh_stage = Usd.Stage.CreateNew(mesh_path)
-    stage = Usd.Stage.CreateNew(stage_path)
-    stage.GetRootLayer().subLayerPaths.append(f"./{mesh_name}")
-    stage.SetEditTarget(stage.GetRootLayer())
-    for s in (stage, mesh_stage):
-        UsdGeom.SetStageUpAxis(s, UsdGeom.Tokens.z)
-        UsdGeom.SetStageMetersPerUnit(s, 1.0)
-        UsdPhysics.SetStageKilogramsPerUnit(s, 1.0)
+    set_stage_units(mesh_stage)
     root = "/ur5e"
-    root_prim = UsdGeom.Xform.Define(stage, root).GetPrim()
-    stage.SetDefaultPrim(root_prim)
+    stage, root_prim = new_stage(
+        stage_path,
+        root,
+        "UR5e with a Robotiq 2F-85 (simplified to two prismatic fingers). Written by scripts/build_assets.py "
+        "from airo-models; do not edit by hand.",
+    )
+    stage.GetRootLayer().subLayerPaths.append(f"./{mesh_name}")
     UsdPhysics.ArticulationRootAPI.Apply(root_prim)
     root_prim.ApplyAPI("NewtonArticulationRootAPI")
     root_prim.CreateAttribute("newton:selfCollisionEnabled", Sdf.ValueTypeNames.Bool).Set(False)
-    root_prim.SetDocumentation(
-        "UR5e with a Robotiq 2F-85 (simplified to two coupled prismatic fingers). Written by scripts/build_assets.py "
-        "from airo-models; do not edit by hand."
-    )
     UsdGeom.Scope.Define(stage, f"{root}/joints")
+    define_material(stage, PAD_MATERIAL, PAD_FRICTION)
     for body in arm + gripper:
-        _write_body(stage, mesh_stage, root, body)
-    _write_joint(
+        write_body(stage, f"{root}/{body.name}", body, mesh_stage=mesh_stage)
+    write_joint(
         stage,
         root,
         {"name": "world_fixed_joint", "type": "fixed", "body1": "base_link", "local0": np.eye(4), "local1": np.eye(4)},
     )
     for spec in arm_joints + gripper_joints:
-        _write_joint(stage, root, spec)
+        write_joint(stage, root, spec)
     mesh_stage.GetRootLayer().Save()
     stage.GetRootLayer().Save()
     return stage_path
