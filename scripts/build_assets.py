@@ -20,17 +20,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=os.path.join(ROOT, "assets", "usd"), help="output folder")
     args = parser.parse_args(argv)
     try:
+        from arm_warp.sim.props_usd import write_props_usd
         from arm_warp.sim.robot_usd import write_robot_usd
     except ImportError as exc:
         print(f"build_assets: {exc}; install the project first (pip install -e .)", file=sys.stderr)
         return 2
     start = time.perf_counter()
     try:
-        path = write_robot_usd(args.out)
+        paths = [write_robot_usd(args.out), *write_props_usd(args.out)]
     except (FileNotFoundError, OSError) as exc:
         print(f"build_assets: {exc}", file=sys.stderr)
         return 1
-    print(f"wrote {os.path.relpath(path)} in {time.perf_counter() - start:.1f} s")
+    names = ", ".join(os.path.basename(p) for p in paths)
+    print(f"wrote {names} into {os.path.relpath(args.out)} in {time.perf_counter() - start:.1f} s")
     return 0
 
 

@@ -167,7 +167,7 @@ def test_gripper_squeezes_box_with_configured_force(device, grip_force):
     obs = solver.observables({solver.ObservableKind.CONTACT_F}, contacts=contacts)
     state, control = model.state(), model.control()
     newton.eval_fk(model, model.joint_q, model.joint_qd, state)
-    state = _drive_gripper(model, solver, state, control, 0.0425, 300, contacts, pipeline, obs)
+    state = _drive_gripper(model, solver, state, control, 0.0425, 450, contacts, pipeline, obs)
 
     count = int(contacts.rigid_contact_count.numpy()[0])
     shape0, shape1 = contacts.rigid_contact_shape0.numpy()[:count], contacts.rigid_contact_shape1.numpy()[:count]

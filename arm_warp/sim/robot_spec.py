@@ -62,6 +62,10 @@ UR5E_JOINT_RANGE_DEG = 360.0
 """UR5e working range of every joint [deg], symmetric about zero (UR5e data sheet)."""
 UR5E_JOINT_TORQUE_LIMIT = (150.0, 150.0, 150.0, 28.0, 28.0, 28.0)
 """Maximum joint torques [N·m], base to wrist 3 (UR5e data sheet: size 3 and size 1 joints)."""
+UR5E_JOINT_ARMATURE = (0.5, 0.5, 0.5, 0.1, 0.1, 0.1)
+"""Reflected rotor inertia of each joint's drive [kg·m²] — an estimate, UR does not publish it: harmonic drives of
+ratio ~100 behind frameless motors of ~5·10⁻⁵ (size 3) and ~10⁻⁵ kg·m² (size 1). Without it a 28 N·m wrist torque
+accelerates the 0.365 kg wrist 3 at ~10⁵ rad/s², which no UR5e does."""
 UR5E_JOINT_SPEED_DEG = 180.0
 """Maximum joint speed of every joint [deg/s] (UR5e data sheet)."""
 

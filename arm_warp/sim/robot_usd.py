@@ -46,6 +46,7 @@ from .robot_spec import (
     ROBOTIQ_MASS,
     ROBOTIQ_STROKE,
     UR5E_ARM_JOINTS,
+    UR5E_JOINT_ARMATURE,
     UR5E_JOINT_RANGE_DEG,
     UR5E_JOINT_SPEED_DEG,
     UR5E_JOINT_TORQUE_LIMIT,
@@ -222,7 +223,7 @@ def _arm_bodies(airo: str) -> tuple[list[Body], list[dict]]:
 
     by_name = {j.get("name"): j for j in root.findall("joint")}
     joints = []
-    for jname, torque in zip(UR5E_ARM_JOINTS, UR5E_JOINT_TORQUE_LIMIT, strict=True):
+    for jname, torque, armature in zip(UR5E_ARM_JOINTS, UR5E_JOINT_TORQUE_LIMIT, UR5E_JOINT_ARMATURE, strict=True):
         joint = by_name[jname]
         parent = joint.find("parent").get("link")
         parent_body = "base_link" if parent == "base_link_inertia" else parent
@@ -242,6 +243,7 @@ def _arm_bodies(airo: str) -> tuple[list[Body], list[dict]]:
                 "max_force": torque,
                 "damping": 0.0,
                 "velocity_limit": UR5E_JOINT_SPEED_DEG,
+                "armature": armature,
             }
         )
     return bodies, joints

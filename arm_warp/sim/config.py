@@ -1,0 +1,85 @@
+"""Configuration of the batched environment: frozen dataclasses, units in the field docstrings."""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class RewardConfig:
+    """The reward of eq. 3 of the method, plus switchable dense shaping.
+
+    ``R = R_task + w_perception * (0.5 c_vision + 0.3 c_force + 0.2 c_lidar) - w_energy * ||tau / tau_max||^2``
+    (+ shaping when ``dense``). The energy term uses torques normalised by the UR5e limits, so that it is
+    dimensionless and of the same order as the other terms; with raw N·m the 150 N·m joints would dominate.
+    """
+
+    grasp_success: float = 1.0
+    """Paid once when the object is first lifted 0.2 m (grasp task, and the first stage of place) [-]."""
+    place_success: float = 0.5
+    """Paid when the object rests inside the container (place task) [-]."""
+    assembly_success: float = 1.0
+    """Paid when the peg is inserted into its slot (assembly task); the method states no value, so as grasp [-]."""
+    w_perception: float = 0.1
+    """ω1 of eq. 3 [-]."""
+    perception_weights: tuple[float, float, float] = (0.5, 0.3, 0.2)
+    """Weights of c_vision, c_force, c_lidar in R_perception (eq. 3) [-]."""
+    w_energy: float = 0.01
+    """ω2 of eq. 3 [-]."""
+    dense: bool = True
+    """Add the staged shaping terms below (the same for every variant of an experiment)."""
+    w_reach: float = 0.1
+    """Per step, times 1 - tanh(10 d), d the TCP–object distance [m]."""
+    w_grasped: float = 0.1
+    """Per step while the object is held between the closed fingers."""
+    w_lift: float = 0.5
+    """Per step, times the lift height divided by 0.2 m, clipped to [0, 1], while held."""
+    w_goal: float = 0.5
+    """Per step while held (place, assembly), times 1 - tanh(10 d), d the object–goal distance [m]."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class EnvConfig:
+    """The batched environment ``ArmEnv``."""
+
+    task: str = "grasp"
+    """``grasp``, ``place`` or ``assembly``."""
+    physics_dt: float = 0.002
+    """Physics step [s] (500 Hz)."""
+    control_dt: float = 0.02
+    """Policy step [s] (50 Hz); a whole, even number of physics steps."""
+    episode_length_s: float = 8.0
+    """Time limit of an episode [s]; reaching it is a time-out, not a termination."""
+    gravity_compensation: bool = True
+    """Compensate gravity on the robot's bodies (MuJoCo ``gravcomp``), as the UR controller does under torque
+    control; the policy's torques then act on top of it."""
+    gripper_action: bool = False
+    """Add a tenth action, the gripper command (> 0 closes). Off: the gripper reflex decides (see ``tasks``)."""
+    reflex_radius: float = 0.02
+    """The reflex closes the gripper once the object's centre is this close to the TCP [m]."""
+    lift_height: float = 0.2
+    """Lift that counts as a grasp [m]."""
+    seed: int = 0
+    """Seed of every random draw (per world and episode, in Warp kernels)."""
+    reward: RewardConfig = dataclasses.field(default_factory=RewardConfig)
+    max_joint_speed: float = 50.0
+    """Watchdog: a joint speed above this [rad/s or m/s] counts as a blown-up world and resets it."""
+
+    @property
+    def substeps(self) -> int:
+        return round(self.control_dt / self.physics_dt)
+
+    @property
+    def max_episode_steps(self) -> int:
+        return round(self.episode_length_s / self.control_dt)
+
+    def validate(self) -> None:
+        from .scene import TASKS
+
+        if self.task not in TASKS:
+            raise ValueError(f"unknown task {self.task!r}; choose one of {', '.join(TASKS)}")
+        n = self.control_dt / self.physics_dt
+        if abs(n - round(n)) > 1e-6 or round(n) % 2:
+            raise ValueError(f"control_dt / physics_dt must be a whole, even number, got {n:g}")
+        if self.episode_length_s <= 0:
+            raise ValueError("episode_length_s must be positive")

@@ -1,0 +1,175 @@
+"""Per-world disturbances of the method's Table 3 and the physical randomisation, drawn on reset by a Warp kernel.
+
+Every draw comes from Warp's counter-based RNG seeded with ``(seed, world, episode)``, so a world's draws depend
+only on the seed, the world index and how many episodes that world has started: the same seed gives the same
+trajectories, whatever the other worlds do.
+
+Table 3 (distributions as stated there; a normal is clipped to the stated range):
+
+==========================  ===================================  ==========================================
+parameter                   range                                draw
+==========================  ===================================  ==========================================
+light intensity             0–10,000 lux                         uniform
+light direction             azimuth 0–360°, elevation 0–90°      uniform
+occlusion ratio             0–70 % of the target's image area    uniform
+occluder speed              0–0.3 m/s                            normal (μ 0.1, σ 0.05), clipped
+background texture          metal, glass, wood, fabric, checker  uniform over the five classes
+visual noise σ              0.01–0.05                            uniform
+force drift                 0–0.5 N                              normal (μ 0.2, σ 0.1), clipped; the drift
+                                                                 direction is uniform on the sphere
+==========================  ===================================  ==========================================
+
+Physical: the object (a uniform choice among the task's variants), its material (metal, plastic, wood: sets the
+density, hence the mass, and the friction, each jittered by ±10 %), its position on the bench and yaw, and the
+pose of the container or slotted base.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+TEXTURES = ("metal", "glass", "wood", "fabric", "checker")
+"""Background texture classes, in the order of their integer ids."""
+MATERIAL_NAMES = ("metal", "plastic", "wood")
+MATERIAL_DENSITY = (2700.0, 1050.0, 650.0)
+"""Density of each material [kg/m³] (see ``props_usd.MATERIALS``)."""
+MATERIAL_FRICTION = (0.4, 0.5, 0.6)
+"""Friction of each material against the bench [-]."""
+
+LUX_RANGE = (0.0, 10000.0)
+OCCLUSION_RANGE = (0.0, 0.7)
+OCCLUDER_SPEED = (0.1, 0.05, 0.0, 0.3)
+"""Mean, standard deviation, lower and upper clip [m/s]."""
+NOISE_RANGE = (0.01, 0.05)
+DRIFT = (0.2, 0.1, 0.0, 0.5)
+"""Mean, standard deviation, lower and upper clip [N]."""
+OBJECT_X = (0.40, 0.60)
+"""Object spawn range along x, in front of the robot [m]."""
+OBJECT_Y = (-0.20, 0.20)
+PROP_X = (0.40, 0.55)
+"""Container / slotted base spawn range along x [m]; y is on the side opposite the object."""
+PROP_Y = (0.18, 0.30)
+
+
+@wp.struct
+class Disturbances:
+    """Per-world draws, each array shape ``(world_count,)`` unless stated."""
+
+    lux: wp.array[float]
+    """Ambient light intensity [lux]."""
+    light_azimuth: wp.array[float]
+    """[rad]"""
+    light_elevation: wp.array[float]
+    """[rad]"""
+    occlusion_ratio: wp.array[float]
+    """Target share of the object's image area to hide [-]."""
+    occluder_speed: wp.array[float]
+    """[m/s]"""
+    texture: wp.array[wp.int32]
+    """Background texture class, an index into ``TEXTURES``."""
+    visual_noise: wp.array[float]
+    """Standard deviation of the image noise [-, on intensities in 0–1]."""
+    force_drift: wp.array[wp.vec3]
+    """Force drift of the F/T sensor [N], in the sensor frame."""
+    variant: wp.array[wp.int32]
+    """The object (or peg) of the episode, a variant id."""
+    material: wp.array[wp.int32]
+    """Index into ``MATERIAL_NAMES``."""
+    mass_scale: wp.array[float]
+    """Object mass divided by its authored mass [-]."""
+    friction: wp.array[float]
+    """Object friction [-]."""
+    object_pose: wp.array[wp.vec3]
+    """Object x, y [m] on the bench and yaw [rad]."""
+    prop_pose: wp.array[wp.vec3]
+    """Container / base x, y [m] and yaw [rad]."""
+
+
+def allocate(world_count: int, device) -> Disturbances:
+    d = Disturbances()
+    for name, dtype in (
+        ("lux", float),
+        ("light_azimuth", float),
+        ("light_elevation", float),
+        ("occlusion_ratio", float),
+        ("occluder_speed", float),
+        ("texture", wp.int32),
+        ("visual_noise", float),
+        ("force_drift", wp.vec3),
+        ("variant", wp.int32),
+        ("material", wp.int32),
+        ("mass_scale", float),
+        ("friction", float),
+        ("object_pose", wp.vec3),
+        ("prop_pose", wp.vec3),
+    ):
+        setattr(d, name, wp.zeros(world_count, dtype=dtype, device=device))
+    return d
+
+
+@wp.func
+def _clipped_normal(state: wp.uint32, mean: float, std: float, lo: float, hi: float) -> float:
+    return wp.clamp(mean + std * wp.randn(state), lo, hi)
+
+
+@wp.kernel
+def sample_disturbances_kernel(
+    # Model:
+    seed: int,
+    variant_count: int,
+    variant_authored_material: wp.array[wp.int32],
+    material_density: wp.array[float],
+    material_friction: wp.array[float],
+    # Data in:
+    reset_mask: wp.array[wp.int32],
+    episode: wp.array[wp.int32],
+    # Data out:
+    d: Disturbances,
+):
+    world = wp.tid()
+    if reset_mask[world] == 0:
+        return
+    state = wp.rand_init(seed, world * 7919 + episode[world] * 104729)
+    d.lux[world] = wp.randf(state, wp.static(LUX_RANGE[0]), wp.static(LUX_RANGE[1]))
+    d.light_azimuth[world] = wp.randf(state, 0.0, 2.0 * wp.pi)
+    d.light_elevation[world] = wp.randf(state, 0.0, 0.5 * wp.pi)
+    d.occlusion_ratio[world] = wp.randf(state, wp.static(OCCLUSION_RANGE[0]), wp.static(OCCLUSION_RANGE[1]))
+    d.occluder_speed[world] = _clipped_normal(
+        state,
+        wp.static(OCCLUDER_SPEED[0]),
+        wp.static(OCCLUDER_SPEED[1]),
+        wp.static(OCCLUDER_SPEED[2]),
+        wp.static(OCCLUDER_SPEED[3]),
+    )
+    d.texture[world] = wp.min(wp.int32(wp.randf(state) * float(wp.static(len(TEXTURES)))), wp.static(len(TEXTURES) - 1))
+    d.visual_noise[world] = wp.randf(state, wp.static(NOISE_RANGE[0]), wp.static(NOISE_RANGE[1]))
+    direction = wp.normalize(wp.vec3(wp.randn(state), wp.randn(state), wp.randn(state)) + wp.vec3(1.0e-9))
+    d.force_drift[world] = (
+        _clipped_normal(state, wp.static(DRIFT[0]), wp.static(DRIFT[1]), wp.static(DRIFT[2]), wp.static(DRIFT[3]))
+        * direction
+    )
+    variant = wp.min(wp.int32(wp.randf(state) * float(variant_count)), variant_count - 1)
+    d.variant[world] = variant
+    material = wp.min(wp.int32(wp.randf(state) * 3.0), 2)
+    d.material[world] = material
+    authored = variant_authored_material[variant]
+    d.mass_scale[world] = material_density[material] / material_density[authored] * wp.randf(state, 0.9, 1.1)
+    d.friction[world] = material_friction[material] * wp.randf(state, 0.9, 1.1)
+    d.object_pose[world] = wp.vec3(
+        wp.randf(state, wp.static(OBJECT_X[0]), wp.static(OBJECT_X[1])),
+        wp.randf(state, wp.static(OBJECT_Y[0]), wp.static(OBJECT_Y[1])),
+        wp.randf(state, -wp.pi, wp.pi),
+    )
+    # The prop goes to the side of the bench that the object is not on.
+    side = wp.where(d.object_pose[world][1] > 0.0, -1.0, 1.0)
+    d.prop_pose[world] = wp.vec3(
+        wp.randf(state, wp.static(PROP_X[0]), wp.static(PROP_X[1])),
+        side * wp.randf(state, wp.static(PROP_Y[0]), wp.static(PROP_Y[1])),
+        wp.randf(state, -0.5, 0.5),
+    )
+
+
+def to_numpy(d: Disturbances) -> dict[str, np.ndarray]:
+    """Host copies of every field, for tests and logs (not for the step loop)."""
+    return {name: getattr(d, name).numpy() for name in Disturbances.vars}

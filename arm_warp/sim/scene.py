@@ -1,0 +1,240 @@
+"""One template world per task, replicated to N worlds, with the per-world index maps the kernels need.
+
+A world holds: the workbench (static), the UR5e + 2F-85 (fixed base at the world origin), one *target* body whose
+geometry is a Newton body variant (the 25-object library for grasp and place, the two pegs for assembly, selected
+per world on every reset), the task's kinematic prop (the container for place, the slotted base for assembly) and
+``OCCLUDER_COUNT`` kinematic occluder panels, which the camera sees and nothing collides with. A floor catches
+what falls off the bench.
+
+All worlds share one origin (separate worlds never interact), so a pose means the same in every world; the USD
+export spreads them out for viewing. Body variants need Newton's collision pipeline (``use_mujoco_contacts=False``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import newton
+import numpy as np
+import warp as wp
+from newton import BodyFlags
+from pxr import Usd
+
+from . import assets
+
+TASKS = ("grasp", "place", "assembly")
+"""Task names, in the order of their integer ids."""
+OCCLUDER_COUNT = 2
+"""Occluder panels per world."""
+FLOOR_HEIGHT = -0.75
+"""Height of the floor below the bench top [m]."""
+PARKED = (0.0, 2.0, -0.7)
+"""Where unused kinematic props wait, out of reach and out of view [m]."""
+
+
+@dataclasses.dataclass
+class Scene:
+    """A finalised Newton model of N worlds and where each thing sits in it.
+
+    Index arrays hold model-wide indices, shape ``(world_count,)`` unless stated; all are on the model's device.
+    """
+
+    task: str
+    model: newton.Model
+    world_count: int
+    variant_names: list[str]
+    """Names of the target's variants (objects or pegs), in variant-id order."""
+    variant_kind: np.ndarray
+    """Per variant: 0 cube or square peg, 1 cylinder or round peg, 2 polyhedron (host array)."""
+    bodies_per_world: int
+    arm_q_start: wp.array
+    """Start of the arm's six joint coordinates in ``joint_q``, per world."""
+    arm_qd_start: wp.array
+    """Start of the arm's six joint speeds in ``joint_qd`` (and ``joint_f``), per world."""
+    finger_q: wp.array
+    """``joint_q`` index of the left and right finger, shape ``(world_count, 2)``."""
+    finger_qd: wp.array
+    """``joint_qd`` index (also of ``joint_target_q``) of the left and right finger, shape ``(world_count, 2)``."""
+    target_body: wp.array
+    target_q_start: wp.array
+    """Start of the target's free joint (7 coordinates) in ``joint_q``."""
+    target_qd_start: wp.array
+    prop_body: wp.array
+    """The container or slotted base; -1 for grasp."""
+    prop_q_start: wp.array
+    prop_qd_start: wp.array
+    occluder_body: wp.array
+    """Shape ``(world_count, OCCLUDER_COUNT)``."""
+    occluder_q_start: wp.array
+    occluder_qd_start: wp.array
+    gripper_body: wp.array
+    """The gripper base (``robotiq_base``), whose parent-joint wrench the F/T sensor reads."""
+    site_shape: dict[str, wp.array]
+    """Shape index per world of each robot site (``tcp``, ``wrist_camera``, …) and prop site."""
+    target_shapes: wp.array
+    """Collider shape rows of the target body, shape ``(world_count, rows)``; empty rows are -1."""
+    pad_shapes: wp.array
+    """Left and right pad collider per world, shape ``(world_count, 2)``."""
+    arm_torque_limit: wp.array
+    """Torque limits of the six arm joints [N·m], shape ``(6,)``."""
+    world_articulations: np.ndarray
+    """Articulation indices per world (host array, shape ``(world_count, articulations)``)."""
+
+
+def _load(name: str, root: str | None = None) -> newton.ModelBuilder:
+    builder = _builder()
+    builder.add_usd(assets.open_stage(assets.asset_path(name)), root_path=root or "/", load_visual_shapes=True)
+    return builder
+
+
+def _builder() -> newton.ModelBuilder:
+    builder = newton.ModelBuilder()
+    newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
+    builder.rigid_gap = assets.CONTACT_GAP
+    return builder
+
+
+def _children(stage_name: str, root: str) -> list[str]:
+    stage = assets.open_stage(assets.asset_path(stage_name))
+    prim = stage.GetPrimAtPath(root)
+    return [c.GetName() for c in prim.GetChildren() if c.GetName() != "materials" and c.IsA(Usd.Typed)]
+
+
+def _variant_kind(name: str) -> int:
+    if name.startswith(("cube", "peg_square")):
+        return 0
+    if name.startswith(("cylinder", "peg_round")):
+        return 1
+    return 2
+
+
+def _add_kinematic(template: newton.ModelBuilder, stage: str) -> int:
+    """Add a single-body prop stage as a kinematic free body; returns its body index."""
+    template.add_usd(assets.open_stage(assets.asset_path(stage)), load_visual_shapes=True)
+    body = template.body_count - 1
+    template.body_flags[body] = int(BodyFlags.KINEMATIC)
+    return body
+
+
+def build_template(task: str, *, load_visual_shapes: bool = False) -> tuple[newton.ModelBuilder, dict]:
+    """The template world of ``task`` and the local indices of its parts."""
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
+    template = _builder()
+    template.add_usd(assets.open_stage(assets.asset_path("workbench.usda")), load_visual_shapes=True)
+    bench_shapes = list(range(template.shape_count))
+    robot_shape_start = template.shape_count
+    assets.add_robot(template, load_visual_shapes=load_visual_shapes)
+    # The base is bolted onto the bench: its colliders overlap the top by design.
+    base = template.body_label.index("/ur5e/base_link")
+    for shape in range(robot_shape_start, template.shape_count):
+        if template.shape_body[shape] == base:
+            for bench in bench_shapes:
+                template.add_shape_collision_filter_pair(bench, shape)
+
+    stage, root = ("pegs.usda", "/pegs") if task == "assembly" else ("objects.usda", "/objects")
+    names = _children(stage, root)
+    variants = [_load(stage, f"{root}/{name}") for name in names]
+    target = template.add_body(xform=wp.transform(wp.vec3(*PARKED), wp.quat_identity()), label="target")
+    template.add_body_variants(target, variants)
+    local = {"target": target, "variant_names": names, "prop": -1}
+    if task == "place":
+        local["prop"] = _add_kinematic(template, "container.usda")
+    elif task == "assembly":
+        local["prop"] = _add_kinematic(template, "slotted_base.usda")
+    local["occluders"] = [_add_kinematic(template, "occluder.usda") for _ in range(OCCLUDER_COUNT)]
+    return template, local
+
+
+def build_scene(task: str, world_count: int, *, device: str | None = None) -> Scene:
+    """Build ``world_count`` worlds of ``task`` on ``device``."""
+    if world_count < 1:
+        raise ValueError(f"world_count must be at least 1, got {world_count}")
+    template, local = build_template(task)
+    per_world = template.body_count
+    builder = _builder()
+    builder.replicate(template, world_count)
+    builder.add_ground_plane(height=FLOOR_HEIGHT, cfg=newton.ModelBuilder.ShapeConfig(gap=assets.CONTACT_GAP))
+    model = builder.finalize(device=device)
+
+    labels = list(model.joint_label)
+    joint_world = model.joint_world.numpy()
+    q_start = model.joint_q_start.numpy()
+    qd_start = model.joint_qd_start.numpy()
+    joint_child = model.joint_child.numpy()
+    body_world = model.body_world.numpy()
+
+    def per_world_joint(label: str) -> np.ndarray:
+        idx = np.array([i for i, name in enumerate(labels) if name == label])
+        assert len(idx) == world_count and (joint_world[idx] == np.arange(world_count)).all(), label
+        return idx
+
+    def joint_of_body(body_local: int) -> np.ndarray:
+        bodies = body_local + per_world * np.arange(world_count)
+        assert (body_world[bodies] == np.arange(world_count)).all()
+        lookup = {int(c): j for j, c in enumerate(joint_child)}
+        return np.array([lookup[int(b)] for b in bodies])
+
+    def arr(x, dtype=wp.int32):
+        return wp.array(np.ascontiguousarray(x, dtype=np.int32), dtype=dtype, device=model.device)
+
+    arm0 = per_world_joint("/ur5e/joints/shoulder_pan_joint")
+    finger_joints = [per_world_joint(f"/ur5e/joints/{n}") for n in assets.GRIPPER_JOINTS]
+    target_joint = joint_of_body(local["target"])
+    worlds = np.arange(world_count)
+    prop_joint = joint_of_body(local["prop"]) if local["prop"] >= 0 else None
+    occ_joints = np.stack([joint_of_body(b) for b in local["occluders"]], axis=1)
+
+    shape_labels = list(model.shape_label)
+    shape_world = model.shape_world.numpy()
+    shape_body = model.shape_body.numpy()
+
+    def per_world_shape(label: str) -> np.ndarray:
+        idx = np.array([i for i, name in enumerate(shape_labels) if name == label])
+        assert len(idx) == world_count and (shape_world[idx] == worlds).all(), label
+        return idx
+
+    sites = {name: arr(per_world_shape(f"/ur5e/{'wrist_3_link' if name == 'tool0' else 'robotiq_base'}/{name}"))
+             for name in assets.SITES}  # fmt: skip
+    target_bodies = local["target"] + per_world * worlds
+    flags = model.shape_flags.numpy()
+    not_site = (flags & int(newton.ShapeFlags.SITE)) == 0
+    target_rows = [np.flatnonzero((shape_body == b) & not_site) for b in target_bodies]
+    rows = max(len(r) for r in target_rows)
+    target_shapes = np.full((world_count, rows), -1, dtype=np.int32)
+    for w, r in enumerate(target_rows):
+        target_shapes[w, : len(r)] = r
+    pads = np.stack(
+        [per_world_shape(f"/ur5e/{s}_finger/collisions/{s}_inner_finger_pad_collision_0") for s in ("left", "right")],
+        axis=1,
+    )
+    torque = model.joint_effort_limit.numpy()[qd_start[arm0[0]] : qd_start[arm0[0]] + 6]
+    art_world = model.articulation_world.numpy()
+    world_arts = np.stack([np.flatnonzero(art_world == w) for w in worlds])
+    return Scene(
+        task=task,
+        model=model,
+        world_count=world_count,
+        variant_names=local["variant_names"],
+        variant_kind=np.array([_variant_kind(n) for n in local["variant_names"]], dtype=np.int32),
+        bodies_per_world=per_world,
+        arm_q_start=arr(q_start[arm0]),
+        arm_qd_start=arr(qd_start[arm0]),
+        finger_q=arr(np.stack([q_start[j] for j in finger_joints], axis=1)),
+        finger_qd=arr(np.stack([qd_start[j] for j in finger_joints], axis=1)),
+        target_body=arr(target_bodies),
+        target_q_start=arr(q_start[target_joint]),
+        target_qd_start=arr(qd_start[target_joint]),
+        prop_body=arr(local["prop"] + per_world * worlds if prop_joint is not None else np.full(world_count, -1)),
+        prop_q_start=arr(q_start[prop_joint] if prop_joint is not None else np.full(world_count, -1)),
+        prop_qd_start=arr(qd_start[prop_joint] if prop_joint is not None else np.full(world_count, -1)),
+        occluder_body=arr(np.stack([b + per_world * worlds for b in local["occluders"]], axis=1)),
+        occluder_q_start=arr(q_start[occ_joints]),
+        occluder_qd_start=arr(qd_start[occ_joints]),
+        gripper_body=arr(template.body_label.index("/ur5e/robotiq_base") + per_world * worlds),
+        site_shape=sites,
+        target_shapes=arr(target_shapes),
+        pad_shapes=arr(pads),
+        arm_torque_limit=wp.array(torque, dtype=float, device=model.device),
+        world_articulations=world_arts,
+    )
