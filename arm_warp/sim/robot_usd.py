@@ -61,6 +61,9 @@ ROBOTIQ_DRIVE_DAMPING = 1000.0
 """Velocity gain of each finger's servo [N·s/m]: a 50 ms time constant with the position gain. The servo tracks a
 target that the caller moves at the gripper's speed (``assets.GRIPPER_SPEED``), as the 2F-85's controller does; a
 step target would slam the finger."""
+ROBOTIQ_JOINT_DAMPING = 100.0
+"""Viscous damping of each finger joint [N·s/m] (the screw and linkage friction). Unlike the servo's own damping it
+acts while the servo is saturated, i.e. while the jaws press on an object, where it stops the pads chattering."""
 ROBOTIQ_ARMATURE = 0.05
 """Reflected inertia of each finger's drive train [kg] (motor and screw). It keeps the 33 g finger stable under the
 explicit position gain at 500 Hz; the 2F-85 does not publish it."""
@@ -362,6 +365,7 @@ def _gripper_bodies(airo: str, flange_pose: np.ndarray) -> tuple[list[Body], lis
             stiffness=ROBOTIQ_DRIVE_STIFFNESS,
             damping=ROBOTIQ_DRIVE_DAMPING,
             armature=ROBOTIQ_ARMATURE,
+            passive_damping=ROBOTIQ_JOINT_DAMPING,
         )
         joints.append(joint)
 

@@ -213,7 +213,8 @@ def write_body(stage: Usd.Stage, path: str, body: Body, *, mesh_stage: Usd.Stage
 def write_joint(stage: Usd.Stage, root: str, spec: dict) -> Usd.Prim:
     """A joint from a spec: ``name``, ``type`` (revolute, prismatic, fixed), ``body0`` (omit for the world),
     ``body1``, ``local0``/``local1`` poses, and for moving joints ``axis``, ``limits`` and optionally a drive
-    (``max_force``, ``stiffness``, ``damping``), ``velocity_limit`` and ``armature``."""
+    (``max_force``, ``stiffness``, ``damping``), ``velocity_limit``, ``armature`` and ``passive_damping`` (viscous
+    joint damping, which acts even when the drive saturates)."""
     path = f"{root}/joints/{spec['name']}"
     kind = spec["type"]
     joint = {
@@ -241,8 +242,10 @@ def write_joint(stage: Usd.Stage, root: str, spec: dict) -> Usd.Prim:
         drive.CreateDampingAttr(float(spec.get("damping", 0.0)))
         drive.CreateTargetVelocityAttr(0.0)
         drive.CreateMaxForceAttr(float(spec["max_force"]))
-    if "velocity_limit" in spec or "armature" in spec:
+    if "velocity_limit" in spec or "armature" in spec or "passive_damping" in spec:
         prim.ApplyAPI("NewtonJointAPI")
+    if "passive_damping" in spec:
+        prim.CreateAttribute("newton:damping", Sdf.ValueTypeNames.Float).Set(float(spec["passive_damping"]))
     if "velocity_limit" in spec:
         prim.CreateAttribute("newton:velocityLimit", Sdf.ValueTypeNames.Float).Set(float(spec["velocity_limit"]))
     if "armature" in spec:
