@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
 
 
@@ -49,3 +51,14 @@ def fail(prog: str, message: str, code: int = 1) -> None:
     """Print ``prog: message`` on stderr and exit with ``code``."""
     print(f"{prog}: {message}", file=sys.stderr)
     raise SystemExit(code)
+
+
+def git_commit() -> str:
+    """The commit of the checkout this package runs from, with ``+dirty`` if it has uncommitted changes."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
+        status = subprocess.run(["git", "status", "--porcelain"], cwd=root, capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head.stdout.strip() + ("+dirty" if status.stdout.strip() else "")

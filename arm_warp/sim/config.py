@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 
+TASKS = ("grasp", "place", "assembly")
+"""Task names, in the order of their integer ids."""
+
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class RewardConfig:
@@ -62,8 +65,9 @@ class EnvConfig:
     seed: int = 0
     """Seed of every random draw (per world and episode, in Warp kernels)."""
     reward: RewardConfig = dataclasses.field(default_factory=RewardConfig)
-    max_joint_speed: float = 50.0
-    """Watchdog: a joint speed above this [rad/s or m/s] counts as a blown-up world and resets it."""
+    max_joint_speed: float = 500.0
+    """Watchdog: a joint speed above this [rad/s or m/s] counts as a blown-up world and resets it. Far above what
+    the arm reaches (3.1 rad/s) but not above a small object struck by it, which may spin at tens of rad/s."""
 
     @property
     def substeps(self) -> int:
@@ -74,8 +78,6 @@ class EnvConfig:
         return round(self.episode_length_s / self.control_dt)
 
     def validate(self) -> None:
-        from .scene import TASKS
-
         if self.task not in TASKS:
             raise ValueError(f"unknown task {self.task!r}; choose one of {', '.join(TASKS)}")
         n = self.control_dt / self.physics_dt

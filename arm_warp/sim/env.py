@@ -389,7 +389,7 @@ def randomize_physics_kernel(
 
 
 @wp.kernel
-def end_reset_kernel(
+def reset_masks_kernel(
     # Model:
     articulation_world: wp.array[wp.int32],
     # Data in:
@@ -399,6 +399,12 @@ def end_reset_kernel(
 ):
     a = wp.tid()
     articulation_mask[a] = done[articulation_world[a]] == 1
+
+
+@wp.kernel
+def world_mask_kernel(done: wp.array[wp.int32], world_mask: wp.array[wp.bool]):
+    world = wp.tid()
+    world_mask[world] = done[world] == 1
 
 
 @wp.kernel
@@ -495,6 +501,8 @@ class ArmEnv:
         self._variant_select = zeros(n, wp.int32)
         self._variant_body = zeros(n, wp.int32)
         self._articulation_mask = zeros(model.articulation_count, wp.bool)
+        self._world_mask = zeros(n + 1, wp.bool)
+        """Worlds to reset, in the layout of Newton's reset masks (a last entry for global entities, kept False)."""
         self._articulation_world = wp.array(model.articulation_world.numpy(), dtype=wp.int32, device=dev)
         self._variant_material = wp.array(self._authored_materials(), dtype=wp.int32, device=dev)
         self._material_density = wp.array(randomization.MATERIAL_DENSITY, dtype=float, device=dev)
@@ -574,7 +582,8 @@ class ArmEnv:
                     wp.vec4(r.grasp_success, r.place_success, r.assembly_success, 0.0),
                     wp.vec4(r.w_reach, r.w_grasped, r.w_lift, r.w_goal), wp.vec3(*r.perception_weights),
                     r.w_perception, r.w_energy, int(r.dense), model.shape_body, model.shape_transform,
-                    sc.site_shape["tcp"], sc.target_body, sc.prop_body, sc.finger_qd, self._finger_limit,
+                    model.body_com, sc.site_shape["tcp"], sc.target_body, sc.prop_body, sc.finger_qd,
+                    self._finger_limit,
                     self.state_0.body_q, self.state_0.body_qd, self.state_0.joint_q, self.actions,
                     self.confidence, d.variant, self.spawn_height, self.episode_step, self.gripper_closed,
                     self.milestone],
@@ -681,13 +690,19 @@ class ArmEnv:
             device=self.device,
         )  # fmt: skip
         wp.launch(
-            end_reset_kernel,
+            reset_masks_kernel,
             dim=model.articulation_count,
             inputs=[self._articulation_world, self.done],
             outputs=[self._articulation_mask],
             device=self.device,
         )
+        wp.launch(
+            world_mask_kernel, dim=self.world_count, inputs=[self.done], outputs=[self._world_mask], device=self.device
+        )
         newton.eval_fk(model, self.state_0.joint_q, self.state_0.joint_qd, self.state_0, mask=self._articulation_mask)
+        # MuJoCo's own per-world buffers (warm start, applied forces) would carry a blown-up world's NaNs into its
+        # next episode; clear them without touching the state just written.
+        self.solver.reset(self.state_0, world_mask=self._world_mask, flags=0)
 
     # --- construction helpers ------------------------------------------------------------------------------------
 

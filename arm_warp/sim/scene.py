@@ -21,9 +21,8 @@ from newton import BodyFlags
 from pxr import Usd
 
 from . import assets
+from .config import TASKS
 
-TASKS = ("grasp", "place", "assembly")
-"""Task names, in the order of their integer ids."""
 OCCLUDER_COUNT = 2
 """Occluder panels per world."""
 FLOOR_HEIGHT = -0.75

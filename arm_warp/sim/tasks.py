@@ -23,10 +23,11 @@ from __future__ import annotations
 
 import warp as wp
 
+from .config import TASKS
 from .props_usd import BASE_SIZE, CONTAINER_INNER, CONTAINER_WALL, PEGS, SLOT_OFFSETS
 
 REWARD_TERMS = ("task", "perception", "energy", "reach", "grasped", "lift", "goal")
-TASK_IDS = {"grasp": 0, "place": 1, "assembly": 2}
+TASK_IDS = {name: i for i, name in enumerate(TASKS)}
 assert list(PEGS) == ["square", "round"], "the slot of variant 0 is the square one"
 HOME_Q = (-0.27, -1.577, 1.381, -1.375, -1.571, -0.27)
 """Arm configuration at reset [rad]: the TCP 0.42 m above the bench centre (0.5, 0), the gripper pointing down and
@@ -152,6 +153,7 @@ def evaluate_task_kernel(
     dense: int,
     shape_body: wp.array[int],
     shape_transform: wp.array[wp.transform],
+    body_com: wp.array[wp.vec3],
     tcp_shape: wp.array[wp.int32],
     target_body: wp.array[wp.int32],
     prop_body: wp.array[wp.int32],
@@ -179,7 +181,8 @@ def evaluate_task_kernel(
     world = wp.tid()
     tcp = site_transform(body_q, shape_body, shape_transform, tcp_shape[world])
     target = body_q[target_body[world]]
-    target_pos = wp.transform_get_translation(target)
+    # Distances are to the object's centre of mass; its frame is its bottom centre.
+    target_pos = wp.transform_point(target, body_com[target_body[world]])
     tcp_pos = wp.transform_get_translation(tcp)
     d_tcp = wp.length(target_pos - tcp_pos)
     q_left = joint_q[finger_q[world, 0]]
@@ -213,7 +216,8 @@ def evaluate_task_kernel(
                 r_task = r_task + rewards[1]
                 done = 1
         else:
-            # The peg's body frame is its bottom centre.
+            local = wp.transform_point(wp.transform_inverse(prop), wp.transform_get_translation(target))
+            # In the base's frame, the peg's bottom centre (its body frame) against the slot.
             slot_x = wp.where(variant[world] == 0, SLOT_SQUARE_X, SLOT_ROUND_X)
             lateral = wp.length(wp.vec2(local[0] - slot_x, local[1]))
             if lateral < SLOT_TOLERANCE and local[2] < SLOT_TOP - 0.01:

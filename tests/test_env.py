@@ -1,0 +1,230 @@
+"""ArmEnv on the CPU device: every task steps, a scripted grasp succeeds, resets are exact, draws follow Table 3."""
+
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from arm_warp.sim import randomization, tasks
+from arm_warp.sim.config import EnvConfig
+from arm_warp.sim.env import PROPRIO_DIM, ArmEnv
+
+
+def _random_actions(rng, env) -> wp.array:
+    a = rng.uniform(-0.3, 0.3, size=(env.world_count, env.action_dim)).astype(np.float32)
+    a[:, 6:9] = 1.0 / 3.0
+    return wp.array(a, dtype=float, device=env.device)
+
+
+@pytest.mark.parametrize("task", ["grasp", "place", "assembly"])
+def test_task_steps_200_control_steps_under_random_actions(task, device):
+    env = ArmEnv(EnvConfig(task=task, seed=3), 8, device=device)
+    rng = np.random.default_rng(0)
+    episodes = env.episode.numpy().copy()
+    for _ in range(200):
+        env.step(_random_actions(rng, env))
+        assert np.isfinite(env.proprio.numpy()).all()
+    assert env.proprio.shape == (8, PROPRIO_DIM)
+    assert np.isfinite(env.reward.numpy()).all() and np.isfinite(env.privileged.numpy()).all()
+    assert env.watchdog_resets.numpy()[0] == 0
+    # 200 steps of 20 ms are 4 s, half the 8 s limit: no world has timed out, none was reset behind our back.
+    np.testing.assert_array_equal(env.episode.numpy(), episodes)
+    assert (env.episode_step.numpy() == 200).all()
+    # The occluders were seen in front of the object at some point in some world.
+    assert env.occlusion_sum.numpy().max() > 0.0
+
+
+# --- a scripted grasp, with UR's DH model as the controller's kinematics ----------------------------------------------
+
+TCP_OFFSET = 0.0139 + 0.1303  # coupling + TCP site above the gripper base [m] (robot_usd)
+
+
+def _tool_pose(q: np.ndarray) -> np.ndarray:
+    d = [0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996]
+    a = [0.0, -0.425, -0.3922, 0.0, 0.0, 0.0]
+    alpha = [math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0]
+    out = np.diag([-1.0, -1.0, 1.0, 1.0])  # the bench frame is UR's base frame turned by pi about z
+    for i in range(6):
+        ct, st, ca, sa = math.cos(q[i]), math.sin(q[i]), math.cos(alpha[i]), math.sin(alpha[i])
+        out = out @ np.array(
+            [[ct, -st * ca, st * sa, a[i] * ct], [st, ct * ca, -ct * sa, a[i] * st], [0, sa, ca, d[i]], [0, 0, 0, 1]]
+        )
+    return out
+
+
+def _ik(position: np.ndarray, yaw: float, q0: np.ndarray) -> np.ndarray:
+    """Joint angles putting the TCP at ``position``, the gripper pointing down and closing along ``yaw``."""
+    closing = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+
+    def residual(q):
+        t = _tool_pose(q)
+        tcp = t[:3, 3] + TCP_OFFSET * t[:3, 2]
+        return np.concatenate([tcp - position, 0.3 * (t[:3, 2] - [0, 0, -1]), 0.3 * (t[:3, 0] - closing)])
+
+    return least_squares(residual, q0).x
+
+
+def test_scripted_grasp_lifts_the_object_and_success_fires_then(device):
+    env = ArmEnv(EnvConfig(task="grasp", seed=21), 1, device=device)
+    scene = env.scene
+    variant = int(env.disturbances.variant.numpy()[0])
+    assert scene.variant_kind[variant] == 0, "seed 21 gives world 0 a cube: the controller's known case"
+    body = int(scene.target_body.numpy()[0])
+    start = env.privileged.numpy()[0].copy()
+    com_height = float(env.model.body_com.numpy()[body][2])  # the cube's frame is its bottom centre
+    yaw = Rotation.from_quat(start[3:7]).as_euler("xyz")[2]
+    yaw = (yaw + math.pi / 4) % (math.pi / 2) - math.pi / 4  # close across two faces
+    grasp_z = max(com_height, 0.022)  # keep the pads off the bench
+    grasp = np.array([start[0], start[1], grasp_z])
+    # Above the object, down to it, still while the reflex closes the gripper, then up by 0.3 m.
+    up = np.array([0.0, 0.0, 1.0])
+    waypoints = [(grasp + 0.15 * up, 50), (grasp, 40), (grasp, 25), (grasp + 0.3 * up, 80)]
+    kp = np.array([400.0, 400.0, 400.0, 60.0, 60.0, 60.0])
+    kd = np.array([60.0, 60.0, 60.0, 6.0, 6.0, 6.0])
+    limits = scene.arm_torque_limit.numpy()
+    q_goal = env.proprio.numpy()[0, :6].astype(float)
+    spawn_z = float(env.spawn_height.numpy()[0])
+    fired_at, heights = None, []
+    step = 0
+    for target, count in waypoints:
+        begin = _tool_pose(q_goal)
+        begin = begin[:3, 3] + TCP_OFFSET * begin[:3, 2]
+        for k in range(count):
+            waypoint = begin + (target - begin) * min(1.0, (k + 1) / (0.8 * count))
+            q_goal = _ik(waypoint, yaw, q_goal)
+            obs = env.proprio.numpy()[0]
+            tau = kp * (q_goal - obs[:6]) - kd * obs[6:12]
+            action = np.zeros((1, 9), dtype=np.float32)
+            action[0, :6] = np.clip(tau / limits, -1.0, 1.0)
+            action[0, 6:] = 1.0 / 3.0
+            before = env.privileged.numpy()[0, 2] - spawn_z
+            env.step(wp.array(action, dtype=float, device=env.device))
+            step += 1
+            if env.success.numpy()[0]:
+                fired_at = step
+                lift = env.final_privileged.numpy()[0, 2] - spawn_z
+                break
+            heights.append(env.privileged.numpy()[0, 2] - spawn_z)
+        if fired_at is not None:
+            break
+    assert fired_at is not None, f"no success; highest lift {max(heights):.3f} m"
+    # It fired on the first step that ended with the object 0.2 m up, and not before.
+    assert lift >= 0.2 and before < 0.2
+    assert max(heights) < 0.2
+    assert env.terminated.numpy()[0] == 1 and env.time_out.numpy()[0] == 0
+    assert env.reward_terms.numpy()[0, tasks.REWARD_TERMS.index("task")] == pytest.approx(1.0)
+    # The world was reset: the object is back on the bench and a new episode has begun.
+    assert env.episode.numpy()[0] == 2 and env.episode_step.numpy()[0] == 0
+    assert env.privileged.numpy()[0, 2] < 0.01
+
+
+def test_reset_restores_exactly_the_sampled_state(device):
+    env = ArmEnv(EnvConfig(task="place", seed=5), 3, device=device)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        env.step(_random_actions(rng, env))
+    mask = wp.array([0, 1, 0], dtype=wp.int32, device=env.device)
+    before = env.state_0.joint_q.numpy().copy()
+    env.reset(mask)
+    d = randomization.to_numpy(env.disturbances)
+    q = env.state_0.joint_q.numpy()
+    qd = env.state_0.joint_qd.numpy()
+    sc = env.scene
+    # World 1: the object and the container sit exactly at the drawn poses, at rest.
+    t0 = int(sc.target_q_start.numpy()[1])
+    x, y, yaw = d["object_pose"][1]
+    np.testing.assert_array_equal(q[t0 : t0 + 2], [x, y])
+    np.testing.assert_allclose(Rotation.from_quat(q[t0 + 3 : t0 + 7]).as_euler("xyz")[2], yaw, atol=1e-6)
+    p0 = int(sc.prop_q_start.numpy()[1])
+    np.testing.assert_array_equal(q[p0 : p0 + 2], d["prop_pose"][1][:2])
+    a0 = int(sc.arm_q_start.numpy()[1])
+    assert np.abs(q[a0 : a0 + 6] - np.array(tasks.HOME_Q)).max() <= 0.05 + 1e-6
+    qd0, qd1 = env._world_qd_start.numpy()[1:3]
+    occluders = sc.occluder_qd_start.numpy()[1]
+    moving = np.zeros(qd1 - qd0, dtype=bool)
+    for o in occluders:
+        moving[o - qd0 : o - qd0 + 3] = True  # the occluders move from the start
+    assert (qd[qd0:qd1][~moving] == 0.0).all()
+    assert env.episode_step.numpy()[1] == 0
+    # Worlds 0 and 2 were not touched.
+    for w in (0, 2):
+        lo, hi = env._world_q_start.numpy()[w : w + 2]
+        np.testing.assert_array_equal(q[lo:hi], before[lo:hi])
+    # The object's mass follows the drawn material.
+    body = int(sc.target_body.numpy()[1])
+    assert env.model.body_mass.numpy()[body] > 0
+
+
+def test_disturbance_draws_follow_table_3(device):
+    n = 20000
+    d = randomization.allocate(n, device)
+    ones = wp.ones(n, dtype=wp.int32, device=device)
+    episodes = wp.zeros(n, dtype=wp.int32, device=device)
+    authored = wp.zeros(25, dtype=wp.int32, device=device)
+    wp.launch(
+        randomization.sample_disturbances_kernel,
+        dim=n,
+        inputs=[42, 25, authored, wp.array(randomization.MATERIAL_DENSITY, dtype=float, device=device),
+                wp.array(randomization.MATERIAL_FRICTION, dtype=float, device=device), ones, episodes],
+        outputs=[d],
+        device=device,
+    )  # fmt: skip
+    h = randomization.to_numpy(d)
+    assert 0.0 <= h["lux"].min() and h["lux"].max() <= 10000.0 and abs(h["lux"].mean() - 5000.0) < 100.0
+    assert abs(h["light_azimuth"].mean() - math.pi) < 0.05 and h["light_elevation"].max() <= math.pi / 2
+    assert 0.0 <= h["occlusion_ratio"].min() and h["occlusion_ratio"].max() <= 0.7
+    assert abs(h["occlusion_ratio"].mean() - 0.35) < 0.01
+    speed = h["occluder_speed"]
+    assert speed.min() >= 0.0 and speed.max() <= 0.3
+    assert abs(speed.mean() - 0.1) < 0.003 and abs(speed.std() - 0.05) < 0.003
+    counts = np.bincount(h["texture"], minlength=5)
+    assert len(counts) == 5 and (np.abs(counts / n - 0.2) < 0.015).all()
+    assert 0.01 <= h["visual_noise"].min() and h["visual_noise"].max() <= 0.05
+    assert abs(h["visual_noise"].mean() - 0.03) < 0.001
+    drift = np.linalg.norm(h["force_drift"], axis=1)
+    assert drift.min() >= 0.0 and drift.max() <= 0.5 + 1e-6
+    # A normal(0.2, 0.1) clipped at 0 and 0.5: its mean, worked out from the clipped tails, is 0.2013.
+    assert abs(drift.mean() - 0.2013) < 0.004
+    assert np.abs(h["force_drift"].mean(axis=0)).max() < 0.01  # directions uniform on the sphere
+    assert set(np.unique(h["variant"])) == set(range(25))
+    lo, hi = randomization.OBJECT_X
+    assert lo <= h["object_pose"][:, 0].min() and h["object_pose"][:, 0].max() <= hi
+    # Another episode of the same world draws anew; the same (seed, world, episode) draws the same.
+    again = randomization.allocate(n, device)
+    wp.launch(randomization.sample_disturbances_kernel, dim=n,
+              inputs=[42, 25, authored, wp.array(randomization.MATERIAL_DENSITY, dtype=float, device=device),
+                      wp.array(randomization.MATERIAL_FRICTION, dtype=float, device=device), ones, episodes],
+              outputs=[again], device=device)  # fmt: skip
+    np.testing.assert_array_equal(again.lux.numpy(), h["lux"])
+
+
+def _rollout(seed: int, device) -> np.ndarray:
+    env = ArmEnv(EnvConfig(task="grasp", seed=seed), 2, device=device)
+    rng = np.random.default_rng(7)
+    trace = []
+    for _ in range(15):
+        env.step(_random_actions(rng, env))
+        trace.append(env.proprio.numpy().copy())
+    return np.stack(trace)
+
+
+def test_same_seed_gives_identical_trajectories(device):
+    np.testing.assert_array_equal(_rollout(21, device), _rollout(21, device))
+
+
+def test_watchdog_resets_a_world_made_non_finite(device):
+    env = ArmEnv(EnvConfig(task="grasp", seed=2), 2, device=device)
+    qd = env.state_0.joint_qd.numpy()
+    qd[int(env.scene.arm_qd_start.numpy()[1])] = np.nan
+    env.state_0.joint_qd.assign(qd)
+    rng = np.random.default_rng(3)
+    env.step(_random_actions(rng, env))
+    assert env.watchdog_resets.numpy()[0] == 1
+    assert env.unstable.numpy().tolist() == [0, 1]
+    np.testing.assert_array_equal(env.episode.numpy(), [1, 2])
+    assert np.isfinite(env.state_0.joint_q.numpy()).all() and np.isfinite(env.state_0.joint_qd.numpy()).all()
+    env.step(_random_actions(rng, env))
+    assert env.watchdog_resets.numpy()[0] == 1 and np.isfinite(env.proprio.numpy()).all()
