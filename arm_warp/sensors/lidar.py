@@ -1,0 +1,205 @@
+"""End-effector lidar: a fan of range beams cast with Newton's ray tracer, with range noise and validity flags.
+
+The lidar of Table 2 of the method: at the end effector, range 0.05–2 m, angular resolution 1°, 20 Hz. The scan
+pattern is a grid of beams in the sensor frame (which looks along its −Z, as a camera): ``horizontal_fov_deg``
+and ``vertical_fov_deg`` at ``resolution_deg`` apart. The default is a single fan of 61 beams from −30° to +30°
+across the gripper's opening direction (the site's X axis), in front of the fingers — a 2-D scanner's line, the
+form the method's "point cloud density" of a lidar scan makes sense for.
+
+Beams go through Newton's ``SensorCamera`` (the same BVH as the camera), so they see every visible shape at its
+current pose: moving occluders and objects included, once the caller has refitted the BVH. A return is the ray
+distance plus Gaussian noise σ = a + b r; returns outside 0.05–2 m, and beams that hit nothing, are invalid:
+their range reads 0 and ``valid`` 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+from newton.sensors import SensorCamera
+
+from .frames import POSE_DIM, SensorRate, mount_transforms_kernel, preserve_unmasked_kernel, target_pose_kernel
+
+wp.set_module_options({"enable_backward": False})
+
+RANGE = (0.05, 2.0)
+"""Measurement range [m] (Table 2)."""
+RESOLUTION_DEG = 1.0
+"""Angular resolution [deg] (Table 2)."""
+RATE_HZ = 20
+"""Scan rate [Hz] (Table 2)."""
+HORIZONTAL_FOV_DEG = 60.0
+"""Default fan width [deg]."""
+RANGE_NOISE = (0.003, 0.005)
+"""Range noise σ = a + b r [m, -] (a short-range time-of-flight scanner)."""
+
+_MISS = wp.constant(wp.uint32(0xFFFFFFFF))
+
+
+@wp.kernel
+def read_ranges_kernel(
+    # Model:
+    range_limits: wp.vec2,
+    noise: wp.vec2,
+    seed: int,
+    # Data in:
+    ray_depth: wp.array3d[float],
+    shape_index: wp.array3d[wp.uint32],
+    scan_count: wp.array[wp.int32],
+    world_mask: wp.array[wp.int32],
+    # Data out:
+    ranges: wp.array2d[float],
+    valid: wp.array2d[float],
+):
+    world, row, col = wp.tid()
+    if world_mask.shape[0] > 0 and world_mask[world] == 0:
+        return
+    cols = ray_depth.shape[2]
+    beam = row * cols + col
+    state = wp.rand_init(seed, (scan_count[0] * ranges.shape[0] + world) * ranges.shape[1] + beam)
+    r = ray_depth[world, row, col]
+    r = r + (noise[0] + noise[1] * r) * wp.randn(state)
+    ok = shape_index[world, row, col] != _MISS and r >= range_limits[0] and r <= range_limits[1]
+    ranges[world, beam] = wp.where(ok, r, 0.0)
+    valid[world, beam] = wp.where(ok, 1.0, 0.0)
+
+
+@wp.kernel
+def advance_scan_kernel(scan_count: wp.array[wp.int32]):
+    scan_count[0] = scan_count[0] + 1
+
+
+def fan_directions(horizontal_fov_deg: float, vertical_fov_deg: float, resolution_deg: float) -> np.ndarray:
+    """Unit beam directions in the sensor frame (looking −Z, +X across), shape ``(rows, cols, 3)``."""
+    if resolution_deg <= 0.0 or horizontal_fov_deg < 0.0 or vertical_fov_deg < 0.0:
+        raise ValueError("lidar fields of view must be non-negative and the resolution positive")
+    cols = int(round(horizontal_fov_deg / resolution_deg)) + 1
+    rows = int(round(vertical_fov_deg / resolution_deg)) + 1
+    az = np.radians((np.arange(cols) - (cols - 1) / 2) * resolution_deg)
+    el = np.radians((np.arange(rows) - (rows - 1) / 2) * resolution_deg)
+    el, az = np.meshgrid(el, az, indexing="ij")
+    return np.stack([np.sin(az) * np.cos(el), np.sin(el), -np.cos(az) * np.cos(el)], axis=-1)
+
+
+class EndEffectorLidar:
+    """The end-effector lidar of every world, batched (see the module docstring).
+
+    Args:
+        model: The Newton model of ``world_count`` worlds.
+        mount_site: The lidar's site per world, ``(world_count,)``; beams fan around the site's −Z.
+        physics_dt: Physics step [s]; the rate runs on this clock.
+        horizontal_fov_deg: Fan width across the site's X axis [deg].
+        vertical_fov_deg: Fan height across the site's Y axis [deg] (0: one line).
+        resolution_deg: Angle between neighbouring beams [deg].
+        rate_hz: Scan rate [Hz].
+        range_limits: Valid range [m].
+        noise: Range noise σ = a + b r [m, -].
+        seed: Seed of the noise.
+        target_body: The task's target body per world, for ``target_pose``; ``None`` leaves it zero.
+        tracer: A ``SensorCamera`` of ``model`` to share (with the camera); one is made if ``None``.
+    """
+
+    def __init__(
+        self,
+        model,
+        mount_site: wp.array,
+        *,
+        physics_dt: float,
+        horizontal_fov_deg: float = HORIZONTAL_FOV_DEG,
+        vertical_fov_deg: float = 0.0,
+        resolution_deg: float = RESOLUTION_DEG,
+        rate_hz: float = RATE_HZ,
+        range_limits: tuple[float, float] = RANGE,
+        noise: tuple[float, float] = RANGE_NOISE,
+        seed: int = 0,
+        target_body: wp.array | None = None,
+        tracer: SensorCamera | None = None,
+    ):
+        self.world_count = model.world_count
+        if mount_site.shape != (self.world_count,):
+            raise ValueError("mount_site must have one site per world")
+        if not 0.0 <= range_limits[0] < range_limits[1]:
+            raise ValueError(f"range limits must satisfy 0 <= min < max, got {range_limits}")
+        if max(horizontal_fov_deg, vertical_fov_deg) >= 180.0:
+            raise ValueError("a lidar fan must be narrower than 180 degrees")
+        self.model = model
+        self.device = model.device
+        self.rate = SensorRate(rate_hz, physics_dt)
+        self.mount_site = mount_site
+        self.target_body = target_body
+        self.seed = seed
+        self.range_limits = wp.vec2(*range_limits)
+        self.noise = wp.vec2(*noise)
+        self.tracer = tracer if tracer is not None else SensorCamera(model, load_textures=False)
+        directions = fan_directions(horizontal_fov_deg, vertical_fov_deg, resolution_deg)
+        rows, cols = directions.shape[:2]
+        rays = np.zeros((rows, cols, 1, 2, 3), dtype=np.float32)
+        rays[:, :, 0, 1] = directions
+        n, dev = self.world_count, self.device
+        self.rays = wp.array(rays, dtype=wp.vec3f, device=dev)
+        self.beam_directions = wp.array(directions.reshape(-1, 3), dtype=wp.vec3, device=dev)
+        """Unit direction of each beam in the sensor frame, shape ``(beam_count,)``."""
+        self._ray_depth = self.tracer.allocate_image_depth(n, cols, rows)
+        self._shape_index = self.tracer.allocate_image_shape_index(n, cols, rows)
+        self.scan = wp.zeros((n, 2, rows * cols), dtype=float, device=dev)
+        """The last scan: ``ranges`` and ``valid`` side by side, shape ``(world_count, 2, beam_count)``."""
+        self.ranges = self.scan[:, 0]
+        """Range of each beam [m], 0 where invalid, shape ``(world_count, beam_count)`` (a view into ``scan``)."""
+        self.valid = self.scan[:, 1]
+        """1 where the beam returned within range, else 0, shape ``(world_count, beam_count)`` (a view)."""
+        self.mount_transform = wp.zeros(n, dtype=wp.transformf, device=dev)
+        self.target_pose = wp.zeros((n, POSE_DIM), dtype=float, device=dev)
+        """True pose of the target in the lidar frame at the last scan [m, quaternion x, y, z, w]."""
+        self.scan_count = wp.zeros(1, dtype=wp.int32, device=dev)
+        """Scans so far (on the device, so noise differs between replays of a CUDA graph)."""
+        self._no_mask = wp.zeros(0, dtype=wp.int32, device=dev)
+        self._world_indices = wp.zeros(n, dtype=wp.int32, device=dev)
+
+    @property
+    def beam_count(self) -> int:
+        return self.ranges.shape[1]
+
+    @property
+    def beams_per_row(self) -> int:
+        return self._ray_depth.shape[2]
+
+    def update(self, state, *, world_mask: wp.array | None = None) -> None:
+        """Scan in every world (or in the worlds where ``world_mask`` is 1; the others keep their scan).
+
+        Args:
+            state: The state to scan (its BVH refitted by the caller).
+            world_mask: int32 ``(world_count,)``; ``None``: all worlds.
+        """
+        model, dev = self.model, self.device
+        wp.launch(mount_transforms_kernel, dim=self.world_count,
+                  inputs=[model.shape_body, model.shape_transform, self.mount_site, state.body_q],
+                  outputs=[self.mount_transform], device=dev)  # fmt: skip
+        world_indices = None
+        if world_mask is not None:
+            wp.launch(preserve_unmasked_kernel, dim=self.world_count, inputs=[world_mask],
+                      outputs=[self._world_indices], device=dev)  # fmt: skip
+            world_indices = self._world_indices
+        self.tracer.update(state, self.mount_transform, self.rays, depth_image=self._ray_depth,
+                           shape_index_image=self._shape_index, world_indices=world_indices)  # fmt: skip
+        rows, cols = self._ray_depth.shape[1:]
+        mask = world_mask if world_mask is not None else self._no_mask
+        wp.launch(
+            read_ranges_kernel,
+            dim=(self.world_count, rows, cols),
+            inputs=[
+                self.range_limits,
+                self.noise,
+                self.seed,
+                self._ray_depth,
+                self._shape_index,
+                self.scan_count,
+                mask,
+            ],
+            outputs=[self.ranges, self.valid],
+            device=dev,
+        )
+        if self.target_body is not None:
+            wp.launch(target_pose_kernel, dim=self.world_count,
+                      inputs=[self.target_body, state.body_q, self.mount_transform, mask],
+                      outputs=[self.target_pose], device=dev)  # fmt: skip
+        wp.launch(advance_scan_kernel, dim=1, outputs=[self.scan_count], device=dev)

@@ -1,0 +1,219 @@
+"""The sensor kernels against known answers, on a small synthetic scene of 4 worlds (CPU device).
+
+Each world holds a floor slab, a wall and an occluder plate (free bodies whose poses the tests write), a camera
+site 0.5 m above the floor looking down, and a lidar site 10 m up looking along +x.
+"""
+
+import math
+
+import newton
+import numpy as np
+import pytest
+import warp as wp
+
+from arm_warp.sensors import camera, lidar, quality
+from arm_warp.sensors.frames import SensorRate
+
+WORLDS = 4
+FLOOR_TOP = 0.0
+CAMERA_HEIGHT = 0.5
+LIDAR_HEIGHT = 10.0
+PARK = (50.0, 50.0, 50.0)
+
+
+class Scene:
+    def __init__(self, device):
+        template = newton.ModelBuilder()
+        template.add_site(-1, xform=wp.transform((0.0, 0.0, CAMERA_HEIGHT), wp.quat_identity()), label="camera")
+        look_x = wp.quat_from_axis_angle(wp.vec3(0.0, 1.0, 0.0), -0.5 * math.pi)  # its -Z turned onto +x
+        template.add_site(-1, xform=wp.transform((0.0, 0.0, LIDAR_HEIGHT), look_x), label="lidar")
+        self.bodies = {}
+        for name, half in (("floor", (2.0, 2.0, 0.01)), ("wall", (0.1, 3.0, 3.0)), ("plate", (0.05, 0.3, 0.005))):
+            body = template.add_body(label=name)
+            template.add_shape_box(body, hx=half[0], hy=half[1], hz=half[2])
+            self.bodies[name] = body
+        builder = newton.ModelBuilder()
+        builder.replicate(template, WORLDS)
+        self.per_world = template.body_count
+        self.model = builder.finalize(device=device)
+        self.state = self.model.state()
+        labels = list(self.model.shape_label)
+        self.sites = {name: wp.array([i for i, lb in enumerate(labels) if lb == name], dtype=wp.int32, device=device)
+                      for name in ("camera", "lidar")}  # fmt: skip
+        surface = np.zeros(self.model.shape_count, dtype=np.int32)
+        floor_bodies = {self.bodies["floor"] + self.per_world * w for w in range(WORLDS)}
+        floor_shapes = [i for i, b in enumerate(self.model.shape_body.numpy()) if b in floor_bodies]
+        surface[floor_shapes] = camera.SURFACE_BACKGROUND
+        self.surface = wp.array(surface, dtype=wp.int32, device=device)
+        self.device = device
+        self.place(floor=[(0.0, 0.0, FLOOR_TOP - 0.01)] * WORLDS)
+
+    def place(self, **poses):
+        """Body positions per world, e.g. ``floor=[(x, y, z)] * 4``; bodies not named are parked far away."""
+        q = self.state.body_q.numpy()
+        for name, body in self.bodies.items():
+            for w in range(WORLDS):
+                p = poses.get(name, [PARK] * WORLDS)[w]
+                q[body + self.per_world * w] = (*p, 0.0, 0.0, 0.0, 1.0)
+        self.state.body_q.assign(q)
+        self.model.bvh_refit_shapes(self.state)
+
+    def conditions(self, lux=5000.0, texture=camera.TEXTURE_WOOD, noise=0.01, azimuth=0.0, elevation=0.5 * math.pi):
+        def arr(x, dtype=float):
+            return wp.array(np.broadcast_to(np.asarray(x), (WORLDS,)).copy(), dtype=dtype, device=self.device)
+
+        return arr(lux), arr(azimuth), arr(elevation), arr(texture, wp.int32), arr(noise)
+
+
+@pytest.fixture(scope="module")
+def scene(device):
+    return Scene(device)
+
+
+def _camera(scene, **kw):
+    return camera.WristCamera(scene.model, scene.sites["camera"], physics_dt=0.002, shape_surface=scene.surface, **kw)
+
+
+def test_depth_of_a_plane_at_half_a_metre_reads_half_a_metre_over_the_whole_image(scene):
+    scene.place(floor=[(0.0, 0.0, FLOOR_TOP - 0.01)] * WORLDS)
+    cam = _camera(scene)
+    cam.update(scene.state, *scene.conditions())
+    depth = cam.depth.numpy()
+    sigma = camera.DEPTH_NOISE[0] + camera.DEPTH_NOISE[1] * CAMERA_HEIGHT**2
+    assert depth.shape == (WORLDS, 60, 80)
+    assert np.abs(depth - CAMERA_HEIGHT).max() <= 6.0 * sigma + camera.DEPTH_UNIT
+    assert abs(depth.mean() - CAMERA_HEIGHT) < 2e-4
+    assert depth.std() > 0.5 * sigma  # the noise is there
+    # Quantised to whole millimetres.
+    np.testing.assert_allclose(depth * 1000.0, np.round(depth * 1000.0), atol=1e-3)
+    # A second frame draws new noise; glass drops out most depth pixels.
+    before = depth.copy()
+    cam.update(scene.state, *scene.conditions(texture=camera.TEXTURE_GLASS))
+    assert not np.array_equal(cam.depth.numpy(), before)
+    dropped = (cam.depth.numpy() == 0.0).mean()
+    assert abs(dropped - camera.GLASS_DROPOUT) < 0.03
+
+
+def test_full_frame_has_the_table_2_resolution_and_the_same_intrinsics(scene):
+    scene.place(floor=[(0.0, 0.0, FLOOR_TOP - 0.01)] * WORLDS)
+    cam = _camera(scene)
+    rgb, depth = cam.render_full(scene.state, *scene.conditions(noise=0.0))
+    assert rgb.shape == (WORLDS, 480, 640, 3) and depth.shape == (WORLDS, 480, 640)
+    # A plate 0.1 m wide at 0.25 m below the camera spans 0.1 / (2·0.25·tan(28.5°)) of the image width.
+    scene.place(floor=[(0.0, 0.0, -0.01)] * WORLDS, plate=[(0.0, 0.0, CAMERA_HEIGHT - 0.25 - 0.005)] * WORLDS)
+    rgb, depth = cam.render_full(scene.state, *scene.conditions(noise=0.0))
+    row = depth[0, 240]
+    covered = np.mean(np.abs(row - 0.25) < 0.01)
+    assert abs(covered - 0.1 / (0.5 * math.tan(math.radians(28.5)))) < 0.01
+
+
+def test_brighter_light_raises_mean_intensity_and_strong_light_saturates(scene):
+    scene.place(floor=[(0.0, 0.0, FLOOR_TOP - 0.01)] * WORLDS)
+    cam = _camera(scene)
+    cam.update(scene.state, *scene.conditions(lux=[0.0, 500.0, 2500.0, 10000.0], texture=camera.TEXTURE_CHECKER))
+    rgb = cam.rgb.numpy()
+    means = rgb.mean(axis=(1, 2, 3))
+    assert np.all(np.diff(means) > 0.02), means
+    assert means[0] < 0.02  # 0 lux: only noise, clipped at black
+    assert (rgb[3] >= 1.0).mean() > 0.3  # the checker's white squares saturate at 10,000 lux
+    assert (rgb[1] >= 1.0).mean() < 0.01
+
+
+def test_clarity_falls_under_heavier_occlusion_and_noise(scene):
+    # Worlds 0-2: no plate, a plate over part of the view, a plate over all of it; world 3: no plate, more noise.
+    plates = [PARK, (0.0, 0.0, 0.3), (0.0, 0.0, 0.45), PARK]
+    scene.place(floor=[(0.0, 0.0, FLOOR_TOP - 0.01)] * WORLDS, plate=plates)
+    cam = _camera(scene)
+    cam.update(scene.state, *scene.conditions(texture=camera.TEXTURE_CHECKER, noise=[0.01, 0.01, 0.01, 0.05],
+                                              lux=1500.0))  # fmt: skip
+    confidence = wp.zeros((WORLDS, 3), dtype=float, device=scene.device)
+    q = quality.SignalQuality(WORLDS, confidence, device=scene.device)
+    q.update_vision(cam.rgb)
+    clarity = q.stats.numpy()[:, quality.VISION, 3]
+    assert clarity[0] > clarity[1] > clarity[2], clarity
+    assert clarity[3] < clarity[0], clarity
+    # Mean and variance are those of the image's luminance; the entropy of a two-tone checker is about 1 bit.
+    rgb = cam.rgb.numpy()
+    lum = 0.299 * rgb[:, 0] + 0.587 * rgb[:, 1] + 0.114 * rgb[:, 2]
+    np.testing.assert_allclose(q.stats.numpy()[:, quality.VISION, 0], lum.mean(axis=(1, 2)), rtol=1e-4)
+    np.testing.assert_allclose(q.stats.numpy()[:, quality.VISION, 1], lum.var(axis=(1, 2)), rtol=1e-3, atol=1e-6)
+
+
+def test_clarity_of_hand_made_images():
+    """Smooth structure scores near 1, white noise on a flat image near 0 (the fine band dominates)."""
+    h, w = 60, 80
+    x = np.mgrid[0:h, 0:w][1]
+    stripes = 0.5 + 0.4 * np.sin(2 * np.pi * x / 16.0)
+    noise = 0.5 + 0.05 * np.random.default_rng(0).standard_normal((h, w))
+    images = np.stack([stripes, noise, np.full((h, w), 0.5), stripes])[:, None].astype(np.float32)
+    confidence = wp.zeros((4, 3), dtype=float, device="cpu")
+    q = quality.SignalQuality(4, confidence, device="cpu")
+    q.update_vision(wp.array(images, dtype=float, device="cpu"))
+    stats = q.stats.numpy()[:, quality.VISION]
+    assert stats[0, 3] > 0.9 and stats[1, 3] < 0.2 and stats[2, 3] < 1e-3
+    np.testing.assert_allclose(stats[1, 1], images[1].var(), rtol=1e-3)
+    np.testing.assert_allclose(stats[0], stats[3])  # batched worlds do not interfere
+    assert stats[2, 2] == 0.0  # a constant image has zero entropy
+
+
+def test_lidar_reads_a_box_at_1_2_m_and_flags_one_beyond_2_m(scene):
+    # The wall's near face at 1.2 m in world 0, at 2.5 m in world 1; nothing in front of worlds 2 and 3.
+    walls = [(1.3, 0.0, LIDAR_HEIGHT), (2.6, 0.0, LIDAR_HEIGHT), PARK, PARK]
+    scene.place(floor=[(0.0, 0.0, FLOOR_TOP - 0.01)] * WORLDS, wall=walls)
+    sensor = lidar.EndEffectorLidar(scene.model, scene.sites["lidar"], physics_dt=0.002)
+    assert sensor.beam_count == 61
+    sensor.update(scene.state)
+    ranges, valid = sensor.ranges.numpy(), sensor.valid.numpy()
+    centre = sensor.beam_count // 2
+    sigma = lidar.RANGE_NOISE[0] + lidar.RANGE_NOISE[1] * 1.2
+    assert abs(ranges[0, centre] - 1.2) < 5 * sigma and valid[0, centre] == 1.0
+    # Off-centre beams hit the flat face at 1.2 / cos(angle).
+    angles = np.radians(np.arange(61) - 30.0)
+    np.testing.assert_array_less(np.abs(ranges[0] - 1.2 / np.cos(angles)), 5 * (sigma + 0.005 * 0.2))
+    assert valid[1].sum() == 0 and (ranges[1] == 0.0).all()
+    assert valid[2:].sum() == 0
+    confidence = wp.zeros((WORLDS, 3), dtype=float, device=scene.device)
+    q = quality.SignalQuality(WORLDS, confidence, device=scene.device)
+    q.update_lidar(sensor.ranges, sensor.valid, sensor.beam_directions, sensor.beams_per_row)
+    np.testing.assert_allclose(confidence.numpy()[:, 2], [1.0, 0.0, 0.0, 0.0])
+    stats = q.stats.numpy()[:, quality.LIDAR]
+    np.testing.assert_allclose(stats[0, 0], ranges[0].mean(), rtol=1e-5)
+    assert 0.5 < stats[0, 3] <= 1.0  # points spread evenly along a flat wall
+
+
+def test_lidar_sees_a_body_moved_in_front_of_it(scene):
+    sensor = lidar.EndEffectorLidar(scene.model, scene.sites["lidar"], physics_dt=0.002, horizontal_fov_deg=0.0)
+    scene.place(floor=[(0.0, 0.0, -0.01)] * WORLDS)
+    sensor.update(scene.state)
+    assert sensor.valid.numpy().sum() == 0
+    scene.place(floor=[(0.0, 0.0, -0.01)] * WORLDS, wall=[(0.6, 0.0, LIDAR_HEIGHT)] * WORLDS)
+    sensor.update(scene.state)
+    np.testing.assert_allclose(sensor.ranges.numpy()[:, 0], 0.5, atol=0.02)
+
+
+def test_force_statistics_of_hand_made_windows():
+    taps = 16
+    t = np.arange(taps)
+    windows = np.zeros((4, taps, 6), dtype=np.float32)
+    windows[0, :, 2] = -9.0  # steady
+    windows[1, :, 2] = -9.0 + 2.0 * np.sin(2 * np.pi * 6 * t / taps)  # chatter at 6/16 of the sample rate
+    windows[2, :, 2] = -9.0 + 2.0 * np.sin(2 * np.pi * 1 * t / taps)  # a slow swing
+    windows[3, :, 0] = np.where(t % 2 == 0, 1.0, -1.0)  # alternating at the Nyquist rate
+    confidence = wp.zeros((4, 3), dtype=float, device="cpu")
+    q = quality.SignalQuality(4, confidence, device="cpu")
+    q.update_force(wp.array(windows, dtype=float, device="cpu"))
+    stats = q.stats.numpy()[:, quality.FORCE]
+    np.testing.assert_allclose(stats[:, 0], [9.0, 9.0, 9.0, 0.0], atol=1e-5)
+    np.testing.assert_allclose(stats[:, 1], [0.0, 2.0, 2.0, 1.0], atol=1e-5)  # variance of A sin is A²/2
+    np.testing.assert_allclose(stats[:, 3], [1.0, 0.0, 1.0, 0.0], atol=1e-5)
+    np.testing.assert_allclose(confidence.numpy()[:, 1], 1.0 / (1.0 + stats[:, 1] / quality.FORCE_VARIANCE_REF))
+
+
+def test_sensor_rates_update_on_the_right_physics_steps():
+    steps = np.arange(1, 501)  # one second at 500 Hz
+    for rate, first in ((30, [17, 34, 50, 67]), (100, [5, 10, 15, 20]), (20, [25, 50, 75, 100])):
+        due = [k for k in steps if SensorRate(rate, 0.002).due(int(k))]
+        assert len(due) == rate
+        assert due[:4] == first
+    with pytest.raises(ValueError):
+        SensorRate(33.3, 0.002)
