@@ -42,6 +42,32 @@ class RewardConfig:
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
+class SensorConfig:
+    """The wrist camera, wrist F/T sensor and end-effector lidar (Table 2 of the method; ``arm_warp.sensors``)."""
+
+    enabled: bool = True
+    """Run the sensors. Off, the step is physics, rewards and resets only (the benchmark's ceiling)."""
+    camera_width: int = 80
+    """Learning-view width [px]; ray-traced at this resolution with the 57°×43° intrinsics of the 640×480 frame."""
+    camera_height: int = 60
+    """Learning-view height [px]."""
+    camera_rgb: bool = True
+    """Shade the colour image (the ``rgb`` group) as well as the depth."""
+    camera_rate_hz: int = 30
+    """[Hz]"""
+    ft_rate_hz: int = 100
+    """[Hz]"""
+    ft_window: int = 16
+    """F/T readings kept for the learner (the ``wrench`` group)."""
+    lidar_rate_hz: int = 20
+    """[Hz]"""
+    lidar_horizontal_fov_deg: float = 60.0
+    """Width of the lidar fan across the gripper's opening direction [deg] (1° between beams)."""
+    lidar_vertical_fov_deg: float = 0.0
+    """Height of the lidar fan [deg] (0: one scan line)."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class EnvConfig:
     """The batched environment ``ArmEnv``."""
 
@@ -65,6 +91,7 @@ class EnvConfig:
     seed: int = 0
     """Seed of every random draw (per world and episode, in Warp kernels)."""
     reward: RewardConfig = dataclasses.field(default_factory=RewardConfig)
+    sensors: SensorConfig = dataclasses.field(default_factory=SensorConfig)
     max_joint_speed: float = 500.0
     """Watchdog: a joint speed above this [rad/s or m/s] counts as a blown-up world and resets it. Far above what
     the arm reaches (3.1 rad/s) but not above a small object struck by it, which may spin at tens of rad/s."""
@@ -85,3 +112,6 @@ class EnvConfig:
             raise ValueError(f"control_dt / physics_dt must be a whole, even number, got {n:g}")
         if self.episode_length_s <= 0:
             raise ValueError("episode_length_s must be positive")
+        s = self.sensors
+        if min(s.camera_width, s.camera_height, s.ft_window) < 1:
+            raise ValueError("camera view and F/T window must be at least 1")

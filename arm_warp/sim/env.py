@@ -28,7 +28,11 @@ import warp as wp
 
 # The ray-shape intersections of Newton's own ray caster (not re-exported publicly in Newton 1.8).
 from newton._src.geometry.raycast import map_ray_to_local, ray_intersect_mesh, ray_intersect_shape
+from newton.sensors import SensorCamera
 
+from ..sensors import camera as camera_sensor
+from ..sensors import force_torque, lidar, quality
+from ..sensors.frames import site_transform
 from . import randomization, scene, tasks
 from .config import EnvConfig
 from .robot_spec import GRIPPER_SPEED, ROBOTIQ_STROKE
@@ -202,7 +206,7 @@ def _ray_hit(
     """Distance along a unit ray to a shape (primitive or mesh), or -1 for a miss."""
     if shape < 0:
         return -1.0
-    pose = tasks.site_transform(body_q, shape_body, shape_transform, shape)
+    pose = site_transform(body_q, shape_body, shape_transform, shape)
     kind = shape_type[shape]
     if kind == newton.GeoType.MESH or kind == newton.GeoType.CONVEX_MESH:
         local_o, local_d = map_ray_to_local(pose, origin, direction)
@@ -235,7 +239,7 @@ def measure_occlusion_kernel(
     world, ix, iy = wp.tid()
     width = float(wp.static(OCCLUSION_RAYS[0]))
     height = float(wp.static(OCCLUSION_RAYS[1]))
-    camera = tasks.site_transform(body_q, shape_body, shape_transform, camera_shape[world])
+    camera = site_transform(body_q, shape_body, shape_transform, camera_shape[world])
     x = (2.0 * (float(ix) + 0.5) / width - 1.0) * tan_half_fov[0]
     y = (1.0 - 2.0 * (float(iy) + 0.5) / height) * tan_half_fov[1]
     direction = wp.normalize(wp.transform_vector(camera, wp.vec3(x, y, -1.0)))  # cameras look along -Z
@@ -342,6 +346,14 @@ def finish_step_kernel(
 
 
 @wp.kernel
+def keep_final_kernel(done: wp.array[wp.int32], current: wp.array2d[float], final: wp.array2d[float]):
+    """Copy a finished world's observation row (one group, flattened) before its reset overwrites it."""
+    world, i = wp.tid()
+    if done[world] == 1:
+        final[world, i] = current[world, i]
+
+
+@wp.kernel
 def begin_reset_kernel(
     # Data in:
     done: wp.array[wp.int32],
@@ -365,14 +377,17 @@ def randomize_physics_kernel(
     done: wp.array[wp.int32],
     mass_scale: wp.array[float],
     friction: wp.array[float],
+    material: wp.array[wp.int32],
     # Data out:
     body_mass: wp.array[float],
     body_inv_mass: wp.array[float],
     body_inertia: wp.array[wp.mat33],
     body_inv_inertia: wp.array[wp.mat33],
     shape_material_mu: wp.array[float],
+    shape_surface: wp.array[wp.int32],
 ):
-    """Scale the freshly selected variant's mass and inertia by the episode's material, and set its friction."""
+    """Scale the freshly selected variant's mass and inertia by the episode's material, set its friction, and make
+    it glossy for the camera when it is metal."""
     world = wp.tid()
     if done[world] == 0:
         return
@@ -386,6 +401,9 @@ def randomize_physics_kernel(
         shape = target_shapes[world, r]
         if shape >= 0:
             shape_material_mu[shape] = friction[world]
+            shape_surface[shape] = wp.where(
+                material[world] == 0, camera_sensor.SURFACE_METAL, camera_sensor.SURFACE_DIFFUSE
+            )
 
 
 @wp.kernel
@@ -517,7 +535,12 @@ class ArmEnv:
         self._occluder_shapes = wp.array(self._occluder_shape_table(), dtype=wp.int32, device=dev)
         self._tan_half_fov = wp.vec2(float(np.tan(CAMERA_FOV[0] / 2)), float(np.tan(CAMERA_FOV[1] / 2)))
         self._finger_limit = float(ROBOTIQ_STROKE / 2)
-        self._graph = None
+        self._graphs: dict[tuple, object] = {}
+        """CUDA graphs of ``step``, one per pattern of sensor updates over its substeps (a few distinct ones)."""
+        self._graphs_ready = False
+        self._physics_step = 0
+        """Physics steps since construction: the sensors' clock (host arithmetic, no device read)."""
+        self._build_sensors()
 
         self.reset()
 
@@ -536,20 +559,30 @@ class ArmEnv:
         """Advance every world by one control step (see the module docstring); results are in the arrays."""
         if actions is not None:
             wp.copy(self.actions, actions)
-        if self.device.is_cuda:
-            if self._graph is None:
-                self._step_launches()  # the first run loads every module outside the capture
-                with wp.ScopedCapture(device=self.device) as capture:
-                    self._step_launches()
-                self._graph = capture.graph
-            else:
-                wp.capture_launch(self._graph)
+        pattern = self._sensor_pattern()
+        self._physics_step += self.config.substeps
+        if not self.device.is_cuda or not self._graphs_ready:
+            self._step_launches(pattern)  # on CUDA, the first step loads every module outside a capture
+            self._graphs_ready = self.device.is_cuda
+        elif pattern in self._graphs:
+            wp.capture_launch(self._graphs[pattern])
         else:
-            self._step_launches()
+            with wp.ScopedCapture(device=self.device) as capture:
+                self._step_launches(pattern)
+            self._graphs[pattern] = capture.graph
+            wp.capture_launch(capture.graph)
+
+    def observations(self) -> dict[str, wp.array]:
+        """The observation groups (names as in DESIGN.md), each ``(world_count, …)``; the same arrays every step."""
+        return dict(self._groups)
+
+    def final_observations(self) -> dict[str, wp.array]:
+        """The groups as they were at the end of each finished world's episode (valid where ``done`` is 1)."""
+        return dict(self._final_groups)
 
     # --- the step ------------------------------------------------------------------------------------------------
 
-    def _step_launches(self) -> None:
+    def _step_launches(self, pattern: tuple) -> None:
         cfg, sc, model, d = self.config, self.scene, self.model, self.disturbances
         wp.launch(
             apply_actions_kernel,
@@ -567,11 +600,14 @@ class ArmEnv:
             outputs=[self.state_0.joint_q, self.state_0.joint_qd],
             device=self.device,
         )  # fmt: skip
-        for _ in range(cfg.substeps):
+        for ft_due, camera_due, lidar_due in pattern:
             self.pipeline.collide(self.state_0, self.contacts)
             self.solver.step(self.state_0, self.state_1, self.control, self.contacts, cfg.physics_dt,
                              observables=self.observables)  # fmt: skip
             self.state_0, self.state_1 = self.state_1, self.state_0
+            self._sense(ft_due, camera_due, lidar_due)
+        if self.sensors_enabled:
+            self.quality.update_force(self.force_torque.window)
         self._observe()
         r = cfg.reward
         wp.launch(
@@ -607,6 +643,9 @@ class ArmEnv:
                      self.episode_length],
             device=self.device,
         )  # fmt: skip
+        for current, final in self._final_rows:
+            wp.launch(keep_final_kernel, dim=current.shape, inputs=[self.done, current], outputs=[final],
+                      device=self.device)  # fmt: skip
         self._reset_done()
         self._observe()
 
@@ -666,9 +705,9 @@ class ArmEnv:
         wp.launch(
             randomize_physics_kernel,
             dim=self.world_count,
-            inputs=[sc.target_body, sc.target_shapes, self.done, d.mass_scale, d.friction],
+            inputs=[sc.target_body, sc.target_shapes, self.done, d.mass_scale, d.friction, d.material],
             outputs=[model.body_mass, model.body_inv_mass, model.body_inertia, model.body_inv_inertia,
-                     model.shape_material_mu],
+                     model.shape_material_mu, self.shape_surface],
             device=self.device,
         )  # fmt: skip
         self.solver.notify_model_changed(flags)
@@ -703,8 +742,84 @@ class ArmEnv:
         # MuJoCo's own per-world buffers (warm start, applied forces) would carry a blown-up world's NaNs into its
         # next episode; clear them without touching the state just written.
         self.solver.reset(self.state_0, world_mask=self._world_mask, flags=0)
+        if self.sensors_enabled:
+            # A new episode starts with fresh camera and lidar readings and an empty F/T window, not with the last
+            # readings of the one before (those went to ``final_observations``).
+            self.force_torque.clear(self.done)
+            self._sense(False, True, True, world_mask=self.done)
+            self.quality.update_force(self.force_torque.window)
+
+    def _sensor_pattern(self) -> tuple:
+        """Which sensors update after each substep of the next control step: ((F/T, camera, lidar), …)."""
+        if not self.sensors_enabled:
+            return ((False, False, False),) * self.config.substeps
+        rates = (self.force_torque.rate, self.camera.rate, self.lidar.rate)
+        steps = range(self._physics_step + 1, self._physics_step + self.config.substeps + 1)
+        return tuple(tuple(r.due(k) for r in rates) for k in steps)
+
+    def _sense(self, ft_due: bool, camera_due: bool, lidar_due: bool, *, world_mask: wp.array | None = None) -> None:
+        """Run the sensors that are due on the current state (all worlds, or those where ``world_mask`` is 1)."""
+        d = self.disturbances
+        if ft_due:
+            self.force_torque.update(self.state_0, self.observables.body_parent_f, d.force_drift)
+        if camera_due or lidar_due:
+            self.model.bvh_refit_shapes(self.state_0)
+        if camera_due:
+            self.camera.update(self.state_0, d.lux, d.light_azimuth, d.light_elevation, d.texture, d.visual_noise,
+                               world_mask=world_mask)  # fmt: skip
+            self.quality.update_vision(self._groups["rgb"] if self.camera.rgb_enabled else self._groups["depth"])
+        if lidar_due:
+            self.lidar.update(self.state_0, world_mask=world_mask)
+            self.quality.update_lidar(self.lidar.ranges, self.lidar.valid, self.lidar.beam_directions,
+                                      self.lidar.beams_per_row)  # fmt: skip
 
     # --- construction helpers ------------------------------------------------------------------------------------
+
+    def _build_sensors(self) -> None:
+        """The wrist camera, F/T sensor and lidar on the robot's sites, and the observation groups."""
+        cfg, sc, model, n, dev = self.config.sensors, self.scene, self.model, self.world_count, self.device
+        self.sensors_enabled = cfg.enabled
+        surface = np.full(model.shape_count, camera_sensor.SURFACE_DIFFUSE, dtype=np.int32)
+        surface[[i for i, label in enumerate(model.shape_label) if label in scene.BACKGROUND_SHAPES]] = (
+            camera_sensor.SURFACE_BACKGROUND
+        )
+        self.shape_surface = wp.array(surface, dtype=wp.int32, device=dev)
+        """Surface class of every shape for the camera's shading (``arm_warp.sensors.camera.SURFACE_*``)."""
+        self._groups = {"proprio": self.proprio, "gains": self.gains, "privileged": self.privileged}
+        self._final_groups = {"proprio": self.final_proprio, "privileged": self.final_privileged}
+        self._final_rows = []
+        if not cfg.enabled:
+            return
+        physics_dt, seed = self.config.physics_dt, self.config.seed
+        tracer = SensorCamera(model, load_textures=False)
+        self.camera = camera_sensor.WristCamera(
+            model, sc.site_shape["wrist_camera"], physics_dt=physics_dt, shape_surface=self.shape_surface,
+            width=cfg.camera_width, height=cfg.camera_height, rgb=cfg.camera_rgb, rate_hz=cfg.camera_rate_hz,
+            seed=seed + 11, target_body=sc.target_body, tracer=tracer,
+        )  # fmt: skip
+        self.force_torque = force_torque.WristForceTorque(
+            model, sc.gripper_body, sc.site_shape["ft_sensor"], physics_dt=physics_dt, rate_hz=cfg.ft_rate_hz,
+            window=cfg.ft_window, seed=seed + 12, target_body=sc.target_body,
+        )  # fmt: skip
+        self.lidar = lidar.EndEffectorLidar(
+            model, sc.site_shape["ee_lidar"], physics_dt=physics_dt, horizontal_fov_deg=cfg.lidar_horizontal_fov_deg,
+            vertical_fov_deg=cfg.lidar_vertical_fov_deg, rate_hz=cfg.lidar_rate_hz, seed=seed + 13,
+            target_body=sc.target_body, tracer=tracer,
+        )  # fmt: skip
+        self.quality = quality.SignalQuality(n, self.confidence, device=dev)
+        h, w = cfg.camera_height, cfg.camera_width
+        self._groups["depth"] = self.camera.depth.reshape((n, 1, h, w))
+        if cfg.camera_rgb:
+            self._groups["rgb"] = self.camera.rgb
+        self._groups["wrench"] = self.force_torque.window
+        self._groups["lidar"] = self.lidar.scan
+        self._groups["quality"] = self.quality.stats
+        for name in ("depth", "rgb", "wrench", "lidar", "quality"):
+            if name in self._groups:
+                current = self._groups[name]
+                final = wp.zeros_like(current)
+                self._final_groups[name] = final
+                self._final_rows.append((current.reshape((n, -1)), final.reshape((n, -1))))
 
     def _authored_materials(self) -> np.ndarray:
         """Per variant, the index of the material it is authored in (its density is the one the mass scales)."""

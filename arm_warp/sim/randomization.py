@@ -29,8 +29,10 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-TEXTURES = ("metal", "glass", "wood", "fabric", "checker")
-"""Background texture classes, in the order of their integer ids."""
+from ..sensors.camera import TEXTURES  # the background texture classes, in the order of their ids
+
+__all__ = ["TEXTURES", "Disturbances", "allocate", "sample_disturbances_kernel", "to_numpy"]
+
 MATERIAL_NAMES = ("metal", "plastic", "wood")
 MATERIAL_DENSITY = (2700.0, 1050.0, 650.0)
 """Density of each material [kg/m³] (see ``props_usd.MATERIALS``)."""

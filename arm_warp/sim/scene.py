@@ -27,6 +27,8 @@ OCCLUDER_COUNT = 2
 """Occluder panels per world."""
 FLOOR_HEIGHT = -0.75
 """Height of the floor below the bench top [m]."""
+BACKGROUND_SHAPES = ("/workbench/top", "ground_plane")
+"""Shapes that carry the world's background texture in the camera image."""
 PARKED = (0.0, 2.0, -0.7)
 """Where unused kinematic props wait, out of reach and out of view [m]."""
 
@@ -145,6 +147,22 @@ def build_template(task: str, *, load_visual_shapes: bool = False) -> tuple[newt
     return template, local
 
 
+def _make_colliders_visible(builder: newton.ModelBuilder, target_bodies: np.ndarray) -> None:
+    """What the ray-traced sensors see: every collider (the robot is loaded without its render meshes, and the
+    bench top is a collider only) and the visual-only occluders, but no site. The target keeps its variant's own
+    visual shape, which the variant rows manage."""
+    visible, collide, site = (int(f) for f in (newton.ShapeFlags.VISIBLE, newton.ShapeFlags.COLLIDE_SHAPES,
+                                                newton.ShapeFlags.SITE))  # fmt: skip
+    targets = {int(b) for b in target_bodies}
+    for shape, flags in enumerate(builder.shape_flags):
+        if builder.shape_body[shape] in targets:
+            continue
+        if flags & site:
+            builder.shape_flags[shape] = flags & ~visible
+        elif flags & collide:
+            builder.shape_flags[shape] = flags | visible
+
+
 def build_scene(task: str, world_count: int, *, device: str | None = None) -> Scene:
     """Build ``world_count`` worlds of ``task`` on ``device``."""
     if world_count < 1:
@@ -154,6 +172,7 @@ def build_scene(task: str, world_count: int, *, device: str | None = None) -> Sc
     builder = _builder()
     builder.replicate(template, world_count)
     builder.add_ground_plane(height=FLOOR_HEIGHT, cfg=newton.ModelBuilder.ShapeConfig(gap=assets.CONTACT_GAP))
+    _make_colliders_visible(builder, local["target"] + per_world * np.arange(world_count))
     model = builder.finalize(device=device)
 
     labels = list(model.joint_label)

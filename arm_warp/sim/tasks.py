@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import warp as wp
 
+from ..sensors.frames import site_transform
 from .config import TASKS
 from .props_usd import BASE_SIZE, CONTAINER_INNER, CONTAINER_WALL, PEGS, SLOT_OFFSETS
 
@@ -52,17 +53,6 @@ SLOT_TOLERANCE = wp.constant(0.004)
 @wp.func
 def _yaw_quat(yaw: float) -> wp.quat:
     return wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), yaw)
-
-
-@wp.func
-def site_transform(
-    body_q: wp.array[wp.transform], shape_body: wp.array[int], shape_transform: wp.array[wp.transform], shape: int
-) -> wp.transform:
-    """World pose of a site (or any shape)."""
-    body = shape_body[shape]
-    if body < 0:
-        return shape_transform[shape]
-    return wp.transform_multiply(body_q[body], shape_transform[shape])
 
 
 @wp.func

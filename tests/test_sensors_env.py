@@ -1,0 +1,173 @@
+"""The sensors inside ArmEnv (CPU device, 4 worlds with different draws): F/T of a static load, drift,
+quantisation, update rates, groups and fresh readings after a reset."""
+
+import newton
+import numpy as np
+import pytest
+import warp as wp
+from conftest import pose_matrix
+
+from arm_warp.sensors import force_torque
+from arm_warp.sensors.frames import SensorRate
+from arm_warp.sim.config import EnvConfig
+from arm_warp.sim.env import ArmEnv
+
+WORLDS = 4
+GRAVITY = 9.81
+
+
+@pytest.fixture(scope="module")
+def env(device):
+    return ArmEnv(EnvConfig(task="grasp", seed=5), WORLDS, device=device)
+
+
+def _zero(env):
+    return wp.zeros((env.world_count, env.action_dim), dtype=float, device=env.device)
+
+
+def _gripper_bodies(env) -> np.ndarray:
+    labels = list(env.model.body_label)
+    world = env.model.body_world.numpy()
+    names = ("/ur5e/robotiq_base", "/ur5e/left_finger", "/ur5e/right_finger")
+    return np.array([[i for i, lb in enumerate(labels) if lb == name and world[i] == w] for name in names
+                     for w in range(WORLDS)]).reshape(len(names), WORLDS).T  # fmt: skip
+
+
+def _expected_static_wrench(env, extra_mass=None):
+    """The load of the still gripper (and an extra mass on its base) in each sensor frame: m·g along gravity, and
+    the moment of that weight about the sensor origin."""
+    bodies = _gripper_bodies(env)
+    mass = env.model.body_mass.numpy()
+    com = env.model.body_com.numpy()
+    body_q = env.state_0.body_q.numpy()
+    sensor = env.force_torque.mount_transform.numpy()
+    out = np.zeros((WORLDS, 6))
+    for w in range(WORLDS):
+        frame = pose_matrix(sensor[w])
+        force = np.zeros(3)
+        torque = np.zeros(3)
+        for b in bodies[w]:
+            weight = np.array([0.0, 0.0, -mass[b] * GRAVITY])
+            c = pose_matrix(body_q[b]) @ np.append(com[b], 1.0)
+            force += weight
+            torque += np.cross(c[:3] - frame[:3, 3], weight)
+        out[w, :3] = frame[:3, :3].T @ force
+        out[w, 3:] = frame[:3, :3].T @ torque
+    return out
+
+
+def _settle(env, steps=25):
+    for _ in range(steps):
+        env.step(_zero(env))
+
+
+def test_still_gripper_reads_its_weight_and_a_held_mass_along_gravity(env):
+    """The arm is still under gravity compensation with zero torques; drift is switched off for the check."""
+    env.reset()
+    env.disturbances.force_drift.zero_()
+    _settle(env)
+    assert np.abs(env.proprio.numpy()[:, 6:12]).max() < 0.01  # joints at rest
+    window = env.force_torque.window.numpy().copy()
+    expected = _expected_static_wrench(env)
+    # Mean of the 16-reading window: the noise averages to σ/4, quantisation adds at most half a step.
+    force_bound = force_torque.FORCE_RESOLUTION / 2 + 4 * force_torque.FORCE_NOISE / 4 + 0.02
+    torque_bound = force_torque.TORQUE_RESOLUTION / 2 + 4 * force_torque.TORQUE_NOISE / 4 + 0.002
+    np.testing.assert_array_less(np.abs(window.mean(axis=1)[:, :3] - expected[:, :3]), force_bound)
+    np.testing.assert_array_less(np.abs(window.mean(axis=1)[:, 3:] - expected[:, 3:]), torque_bound)
+    np.testing.assert_allclose(np.linalg.norm(window.mean(axis=1)[:, :3], axis=1), 0.925 * GRAVITY, atol=force_bound)
+
+    # Hang 0.5 kg more on the gripper: the reading grows by 0.5 kg · g along gravity.
+    bodies = _gripper_bodies(env)[:, 0]
+    mass = env.model.body_mass.numpy()
+    mass[bodies] += 0.5
+    env.model.body_mass.assign(mass)
+    inv = env.model.body_inv_mass.numpy()
+    inv[bodies] = 1.0 / mass[bodies]
+    env.model.body_inv_mass.assign(inv)
+    env.solver.notify_model_changed(newton.ModelFlags.BODY_INERTIAL_PROPERTIES)
+    try:
+        env.disturbances.force_drift.zero_()
+        _settle(env, 10)
+        loaded = env.force_torque.window.numpy().mean(axis=1)
+        sensor = env.force_torque.mount_transform.numpy()
+        for w in range(WORLDS):
+            down = pose_matrix(sensor[w])[:3, :3].T @ np.array([0.0, 0.0, -1.0])
+            gain = loaded[w, :3] - window.mean(axis=1)[w, :3]
+            np.testing.assert_allclose(gain, 0.5 * GRAVITY * down, atol=2 * force_bound)
+    finally:
+        mass[bodies] -= 0.5
+        env.model.body_mass.assign(mass)
+        inv[bodies] = 1.0 / mass[bodies]
+        env.model.body_inv_mass.assign(inv)
+        env.solver.notify_model_changed(newton.ModelFlags.BODY_INERTIAL_PROPERTIES)
+
+
+def test_drift_shows_in_the_mean_reading_and_readings_are_quantised(env):
+    env.reset()
+    drifts = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, -0.3, 0.0], [0.2, 0.2, 0.2]], dtype=np.float32)
+    env.disturbances.force_drift.assign(drifts)
+    _settle(env)
+    mean = env.force_torque.window.numpy().mean(axis=1)
+    expected = _expected_static_wrench(env)
+    np.testing.assert_allclose(mean[:, :3] - expected[:, :3], drifts, atol=0.1)
+    # A drawn drift follows Table 3 (0-0.5 N) and differs between worlds.
+    env.reset()
+    drawn = np.linalg.norm(env.disturbances.force_drift.numpy(), axis=1)
+    assert (drawn <= 0.5 + 1e-6).all() and len(np.unique(drawn)) == WORLDS
+    _settle(env, 8)
+    w = env.force_torque.window.numpy()
+    np.testing.assert_allclose(w[..., :3] / 0.1, np.round(w[..., :3] / 0.1), atol=1e-3)
+    np.testing.assert_allclose(w[..., 3:] / 0.005, np.round(w[..., 3:] / 0.005), atol=1e-3)
+    assert len(np.unique(np.round(w[..., :3] / 0.1))) > 3  # noise moves readings across steps
+
+
+def test_readings_change_on_their_rate_and_are_held_in_between(env):
+    """Over 10 control steps of 10 substeps each, starting at physics step p0: the camera (30 Hz) and lidar
+    (20 Hz) images change exactly in the control steps holding one of their update steps; the F/T window
+    advances by its two 100 Hz readings every control step."""
+    p0 = env._physics_step
+    substeps = env.config.substeps
+    depth_before = env.camera.depth.numpy().copy()
+    lidar_before = env.lidar.ranges.numpy().copy()
+    window_before = env.force_torque.window.numpy().copy()
+    camera_changed, lidar_changed = [], []
+    for _ in range(10):
+        env.step(_zero(env))
+        assert env.done.numpy().sum() == 0
+        depth, ranges, window = env.camera.depth.numpy(), env.lidar.ranges.numpy(), env.force_torque.window.numpy()
+        camera_changed.append(not np.array_equal(depth, depth_before))
+        lidar_changed.append(not np.array_equal(ranges, lidar_before))
+        np.testing.assert_array_equal(window[:, :-2], window_before[:, 2:])
+        depth_before, lidar_before, window_before = depth.copy(), ranges.copy(), window.copy()
+    steps = [range(p0 + k * substeps + 1, p0 + (k + 1) * substeps + 1) for k in range(10)]
+    assert camera_changed == [any(SensorRate(30, 0.002).due(s) for s in r) for r in steps]
+    assert lidar_changed == [any(SensorRate(20, 0.002).due(s) for s in r) for r in steps]
+    assert 0 < sum(camera_changed) < 10 and 0 < sum(lidar_changed) < sum(camera_changed)
+
+
+def test_groups_and_final_observation_and_fresh_readings_after_reset(env):
+    groups = env.observations()
+    assert {k: v.shape for k, v in groups.items()} == {
+        "proprio": (WORLDS, 25), "gains": (WORLDS, 3), "privileged": (WORLDS, 7), "depth": (WORLDS, 1, 60, 80),
+        "rgb": (WORLDS, 3, 60, 80), "wrench": (WORLDS, 16, 6), "lidar": (WORLDS, 2, 61), "quality": (WORLDS, 3, 4),
+    }  # fmt: skip
+    assert groups["depth"].ptr == env.camera.depth.ptr  # views, not copies
+    _settle(env, 3)
+    for name in ("depth", "rgb", "wrench", "lidar", "quality"):
+        assert np.isfinite(groups[name].numpy()).all(), name
+    conf = env.confidence.numpy()
+    assert ((conf[:, 1:] > 0.0) & (conf[:, 1:] <= 1.0)).all()
+    # True target pose in the camera frame agrees with the world-frame pose and the camera's mount.
+    cam = pose_matrix(env.camera.mount_transform.numpy()[0])
+    target = pose_matrix(env.state_0.body_q.numpy()[env.scene.target_body.numpy()[0]])
+    np.testing.assert_allclose(env.camera.target_pose.numpy()[0, :3], (np.linalg.inv(cam) @ target)[:3, 3], atol=1e-4)
+
+    # Time world 1 out: its final observation keeps the last readings, its new episode starts with new ones.
+    env.episode_step.assign(np.where(np.arange(WORLDS) == 1, env.max_episode_steps - 1, 5).astype(np.int32))
+    env.step(_zero(env))
+    assert env.done.numpy().tolist() == [0, 1, 0, 0]
+    final = env.final_observations()
+    assert np.abs(final["wrench"].numpy()[1]).sum() > 0.0
+    np.testing.assert_array_equal(groups["wrench"].numpy()[1], 0.0)  # the new episode's window starts empty
+    assert not np.array_equal(groups["depth"].numpy()[1], final["depth"].numpy()[1])  # re-rendered on reset
+    assert not np.array_equal(groups["lidar"].numpy()[1], final["lidar"].numpy()[1])  # rescanned on reset
