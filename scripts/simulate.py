@@ -4,10 +4,11 @@ The main job until the learner exists (``scripts/train.py`` then takes over): it
 2F-85 on the bench with the task's objects, every Table 3 disturbance drawn per world — steps it with smooth
 random torques (an Ornstein-Uhlenbeck process; the gripper reflex closes on anything that comes between the
 pads), and prints control steps per second, episodes, successes, the realised occlusion and the mean of every
-reward term. ``--json FILE`` also writes these figures with the command, git commit and device.
+reward term. The wrist camera, F/T sensor and lidar run at their rates unless ``--no-sensors``. ``--json FILE``
+also writes these figures with the command, git commit and device.
 
     python scripts/simulate.py [--task grasp|place|assembly] [--num-envs N] [--steps K] [--seed S]
-                               [--device cpu|cuda:0] [--json FILE]
+                               [--no-sensors] [--device cpu|cuda:0] [--json FILE]
 """
 
 import json
@@ -26,6 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--num-envs", type=positive_int, default=16, help="worlds (default 16)")
     parser.add_argument("--steps", type=positive_int, default=100, help="control steps at 50 Hz (default 100)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-sensors", action="store_true", help="physics, rewards and resets only")
     parser.add_argument("--device", type=warp_device, default=None, help="Warp device (default: Warp's default)")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
     quiet_warp()
@@ -37,12 +39,13 @@ def main(argv: list[str] | None = None) -> int:
     import warp as wp
 
     from arm_warp.sim import assets, tasks
-    from arm_warp.sim.config import EnvConfig
+    from arm_warp.sim.config import EnvConfig, SensorConfig
     from arm_warp.sim.env import ArmEnv
 
     start = time.perf_counter()
     try:
-        env = ArmEnv(EnvConfig(task=args.task, seed=args.seed), args.num_envs, device=args.device)
+        config = EnvConfig(task=args.task, seed=args.seed, sensors=SensorConfig(enabled=not args.no_sensors))
+        env = ArmEnv(config, args.num_envs, device=args.device)
     except assets.AssetError as exc:
         fail(parser.prog, str(exc))
     build_s = time.perf_counter() - start
@@ -77,6 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         "device": str(env.device),
         "task": args.task,
         "num_envs": args.num_envs,
+        "sensors": not args.no_sensors,
         "timed_control_steps": steps,
         "build_s": round(build_s, 2),
         "control_steps_per_s": round(steps / elapsed, 2) if steps else None,
@@ -90,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
         },
     }
     print(
-        f"{args.task}: {args.num_envs} worlds on {env.device}, {steps} timed control steps: "
+        f"{args.task}: {args.num_envs} worlds on {env.device} ({'with' if figures['sensors'] else 'without'} "
+        f"sensors), {steps} timed control steps: "
         f"{figures['control_steps_per_s']} control steps/s ({figures['env_steps_per_s']} world-steps/s); "
         f"{episodes} episodes finished, {successes} successes, {figures['watchdog_resets']} watchdog resets"
     )
