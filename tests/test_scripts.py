@@ -1,5 +1,7 @@
-"""The command lines: a USD export a person can open, and one clear line for every bad argument."""
+"""The command lines: a USD export a person can open, camera frames, the benchmark in CPU mode, and one clear line
+for every bad argument."""
 
+import json
 import os
 import subprocess
 import sys
@@ -32,6 +34,33 @@ def test_export_usd_writes_named_animated_arms(tmp_path):
     assert stage.GetPrimAtPath("/World/world_0/ur5e/robotiq_base/wrist_camera").IsA(UsdGeom.Camera)
 
 
+def test_camera_frames_writes_a_png_of_four_worlds_and_a_caption(tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "frames.png"
+    result = _run("scripts/camera_frames.py", "--num-envs", "4", "--steps", "2", "--spread", "--learning-view",
+                  "--out", str(out))  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    image = Image.open(out)
+    assert image.size == (2 * 80, 4 * 60)  # colour and depth side by side, a row per world
+    caption = (tmp_path / "frames.md").read_text()
+    assert caption.count("\n| ") == 5 and "metal" in caption and "glass" in caption
+
+
+def test_bench_cpu_mode_times_every_stage(tmp_path):
+    out = tmp_path / "bench.json"
+    result = _run("scripts/bench.py", "--num-envs", "2", "--steps", "2", "--repeats", "1", "--full-frame-max", "2",
+                  "--device", "cpu", "--json", str(out), "--markdown", str(tmp_path / "bench.md"))  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    report = json.loads(out.read_text())
+    (r,) = report["results"]
+    assert r["num_envs"] == 2 and r["a_physics_ms"] > 0 and r["b_step_ms"] > 0 and r["b_full_frame_step_ms"] > 0
+    assert set(r["ms_per_update"]) == {"camera", "lidar", "force_torque", "statistics"}
+    assert all(v > 0 for v in r["ms_per_update"].values())
+    assert report["device"] == "cpu" and report["git_commit"]
+    assert "| 2 |" in (tmp_path / "bench.md").read_text()
+
+
 @pytest.mark.parametrize(
     ("script", "args", "needle"),
     [
@@ -41,6 +70,10 @@ def test_export_usd_writes_named_animated_arms(tmp_path):
         ("scripts/simulate.py", ["--num-envs", "0"], "must be at least 1"),
         ("scripts/simulate.py", ["--device", "cuda:7"], "not available here"),
         ("scripts/simulate.py", ["--task", "juggle"], "invalid choice: 'juggle'"),
+        ("scripts/camera_frames.py", ["--out", "frames.jpg"], "must name a .png file"),
+        ("scripts/camera_frames.py", ["--steps", "-1", "--out", "x.png"], "must be 0 or more"),
+        ("scripts/bench.py", ["--num-envs", "0"], "must be at least 1"),
+        ("scripts/bench.py", ["--json", "/no/such/folder/b.json"], "does not exist"),
     ],
 )
 def test_bad_argument_gives_one_line_and_nonzero_exit(script, args, needle):
