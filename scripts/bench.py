@@ -11,7 +11,9 @@ compiles every kernel and captures every CUDA graph, the median over ``--repeats
   ``--full-frame-max`` worlds: its G-buffer alone takes ~45 bytes a pixel).
 * **stages** — one update of each sensor (BVH refit included for the ray-traced ones) and of the statistics, and
   their cost per control step (per update × updates per control step, 0.6 camera, 2 F/T and 0.4 lidar at 50 Hz);
-  "rest" is the env step minus physics and sensors: rewards, resets, observations, the per-step reset refresh.
+  the statistics of each modality after its sensor's update; the *reset refresh*, which every step launches to
+  re-render and rescan the worlds it resets (all views disabled when none is); "rest" is the env step minus all
+  of these: actions, occluders, observations, rewards, resets (negative within the timing noise).
 
 Reports env steps/s (worlds × control steps per second), ms per control step by stage, the ratios (b)/(a) and
 (b′)/(a) of step times, and the device's memory in use. ``--json`` and ``--markdown`` write the figures with the
@@ -87,6 +89,8 @@ def _bench_env(env, timer: Timer, steps: int) -> float:
 
 def _stages(env) -> dict:
     """The launches of each stage, on the env's current state, as functions for ``Timer``."""
+    import warp as wp
+
     cfg, d, st = env.config, env.disturbances, env.state_0
 
     def physics():
@@ -107,14 +111,24 @@ def _stages(env) -> dict:
     def force_torque():
         env.force_torque.update(st, env.observables.body_parent_f, d.force_drift)
 
-    def statistics():
-        q = env.quality
-        q.update_vision(env.camera.rgb)
-        q.update_force(env.force_torque.window)
-        q.update_lidar(env.lidar.ranges, env.lidar.valid, env.lidar.beam_directions, env.lidar.beams_per_row)
+    q = env.quality
+    nobody = wp.zeros(env.world_count, dtype=wp.int32, device=env.device)
 
-    return {"physics": physics, "camera": camera, "lidar": lidar, "force_torque": force_torque,
-            "statistics": statistics}  # fmt: skip
+    def reset_refresh():
+        env._sense(False, True, True, world_mask=nobody)  # what every step pays to refresh the worlds it resets
+
+    return {
+        "physics": physics,
+        "camera": camera,
+        "lidar": lidar,
+        "force_torque": force_torque,
+        "vision_statistics": lambda: q.update_vision(env.camera.rgb),
+        "force_statistics": lambda: q.update_force(env.force_torque.window),
+        "lidar_statistics": lambda: q.update_lidar(
+            env.lidar.ranges, env.lidar.valid, env.lidar.beam_directions, env.lidar.beams_per_row
+        ),
+        "reset_refresh": reset_refresh,
+    }
 
 
 def bench_world_count(task: str, n: int, device, steps: int, repeats: int, full_frame: bool) -> dict:
@@ -128,9 +142,12 @@ def bench_world_count(task: str, n: int, device, steps: int, repeats: int, full_
     cfg = env.config
     stage_fns = _stages(env)
     control_hz = 1.0 / cfg.control_dt
-    per_step = {"camera": cfg.sensors.camera_rate_hz / control_hz, "lidar": cfg.sensors.lidar_rate_hz / control_hz,
-                "force_torque": cfg.sensors.ft_rate_hz / control_hz, "statistics": 1.0}  # fmt: skip
-    per_update = {name: timer(stage_fns[name], inner=5) for name in ("camera", "lidar", "force_torque", "statistics")}
+    camera_per_step = cfg.sensors.camera_rate_hz / control_hz
+    lidar_per_step = cfg.sensors.lidar_rate_hz / control_hz
+    per_step = {"camera": camera_per_step, "lidar": lidar_per_step, "force_torque": cfg.sensors.ft_rate_hz / control_hz,
+                "vision_statistics": camera_per_step, "force_statistics": 1.0, "lidar_statistics": lidar_per_step,
+                "reset_refresh": 1.0}  # fmt: skip
+    per_update = {name: timer(stage_fns[name], inner=5) for name in per_step}
     physics_ms = timer(stage_fns["physics"], inner=3)
     step_ms = _bench_env(env, timer, steps)
     memory = _memory_gb(env.device)
@@ -169,25 +186,21 @@ def markdown(report: dict) -> str:
         f"{report['repeats']} timings; ms per control step (50 Hz, 10 physics substeps).",
         "",
         "| worlds | (a) physics ms | (b) step ms | (b) env steps/s | (a)/(b) | (b′) full-frame step ms | (a)/(b′) "
-        "| camera | lidar | F/T | statistics | rest | memory GB |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| memory GB |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        s = r["ms_per_control_step"]
         lines.append(
             f"| {r['num_envs']} | {r['a_physics_ms']:.2f} | {r['b_step_ms']:.2f} | {r['b_env_steps_per_s']:.0f} | "
             f"{r['b_over_a']:.2f} | {r.get('b_full_frame_step_ms', '—')} | {r.get('b_full_frame_over_a', '—')} | "
-            f"{s['camera']:.2f} | {s['lidar']:.2f} | {s['force_torque']:.2f} | {s['statistics']:.2f} | "
-            f"{s['rest']:.2f} | {r['memory_gb'] if r['memory_gb'] is not None else '—'} |"
+            f"{r['memory_gb'] if r['memory_gb'] is not None else '—'} |"
         )
-    lines += ["", "ms per single update:", "", "| worlds | camera | lidar | F/T | statistics |"]
-    lines += ["|---|---|---|---|---|"]
-    for r in rows:
-        u = r["ms_per_update"]
-        lines.append(
-            f"| {r['num_envs']} | {u['camera']:.2f} | {u['lidar']:.2f} | {u['force_torque']:.2f} | "
-            f"{u['statistics']:.2f} |"
-        )
+    stages = list(rows[0]["ms_per_control_step"])
+    for title, key in (("ms per control step, by stage", "ms_per_control_step"), ("ms per update", "ms_per_update")):
+        lines += ["", f"{title}:", "", "| worlds | " + " | ".join(stages) + " |", "|---" * (len(stages) + 1) + "|"]
+        for r in rows:
+            cells = [f"{r[key][s]:.2f}" if s in r[key] else "—" for s in stages]
+            lines.append(f"| {r['num_envs']} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 

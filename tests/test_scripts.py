@@ -55,7 +55,7 @@ def test_bench_cpu_mode_times_every_stage(tmp_path):
     report = json.loads(out.read_text())
     (r,) = report["results"]
     assert r["num_envs"] == 2 and r["a_physics_ms"] > 0 and r["b_step_ms"] > 0 and r["b_full_frame_step_ms"] > 0
-    assert set(r["ms_per_update"]) == {"camera", "lidar", "force_torque", "statistics"}
+    assert {"camera", "lidar", "force_torque", "vision_statistics", "reset_refresh"} <= set(r["ms_per_update"])
     assert all(v > 0 for v in r["ms_per_update"].values())
     assert report["device"] == "cpu" and report["git_commit"]
     assert "| 2 |" in (tmp_path / "bench.md").read_text()

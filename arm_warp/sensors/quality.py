@@ -70,12 +70,15 @@ def vision_sums_kernel(
     structure_kernel: wp.array2d[float],
     # Data in:
     image: wp.array4d[float],
+    world_mask: wp.array[wp.int32],
     # Data out:
     sums: wp.array2d[float],
     histogram: wp.array2d[float],
 ):
     """Per world: Σ I, Σ I², Σ (∇²BI)², Σ (∇²I − ∇²BI)², and the histogram; one block of threads per world."""
     world, lane = wp.tid()
+    if world_mask.shape[0] > 0 and world_mask[world] == 0:
+        return
     height = image.shape[2]
     width = image.shape[3]
     s = float(0.0)
@@ -122,9 +125,12 @@ def vision_stats_kernel(
     pixel_count: int,
     sums: wp.array2d[float],
     histogram: wp.array2d[float],
+    world_mask: wp.array[wp.int32],
     stats: wp.array3d[float],
 ):
     world = wp.tid()
+    if world_mask.shape[0] > 0 and world_mask[world] == 0:
+        return
     n = float(pixel_count)
     mean = sums[world, 0] / n
     entropy = float(0.0)
@@ -189,10 +195,13 @@ def lidar_stats_kernel(
     beam_directions: wp.array[wp.vec3],
     ranges: wp.array2d[float],
     valid: wp.array2d[float],
+    world_mask: wp.array[wp.int32],
     stats: wp.array3d[float],
     confidence: wp.array2d[float],
 ):
     world = wp.tid()
+    if world_mask.shape[0] > 0 and world_mask[world] == 0:
+        return
     beams = ranges.shape[1]
     count = float(0.0)
     s = float(0.0)
@@ -252,13 +261,16 @@ class SignalQuality:
         self._structure = wp.array(_structure_laplacian(), dtype=float, device=device)
         self._sums = wp.zeros((world_count, 4), dtype=float, device=device)
         self._histogram = wp.zeros((world_count, HISTOGRAM_BINS), dtype=float, device=device)
+        self._no_mask = wp.zeros(0, dtype=wp.int32, device=device)
 
-    def update_vision(self, image: wp.array) -> None:
-        """From a learning-view image ``(world_count, C, H, W)`` in [0, 1] (C = 3 colour, or 1)."""
-        wp.launch_tiled(vision_sums_kernel, dim=[self.world_count], inputs=[self._structure, image],
+    def update_vision(self, image: wp.array, *, world_mask: wp.array | None = None) -> None:
+        """From a learning-view image ``(world_count, C, H, W)`` in [0, 1] (C = 3 colour, or 1), in every world or
+        in those where ``world_mask`` (int32) is 1."""
+        mask = world_mask if world_mask is not None else self._no_mask
+        wp.launch_tiled(vision_sums_kernel, dim=[self.world_count], inputs=[self._structure, image, mask],
                         outputs=[self._sums, self._histogram], block_dim=BLOCK_DIM, device=self.device)  # fmt: skip
         wp.launch(vision_stats_kernel, dim=self.world_count,
-                  inputs=[image.shape[2] * image.shape[3], self._sums, self._histogram, self.stats],
+                  inputs=[image.shape[2] * image.shape[3], self._sums, self._histogram, mask, self.stats],
                   device=self.device)  # fmt: skip
 
     def update_force(self, window: wp.array) -> None:
@@ -266,8 +278,10 @@ class SignalQuality:
         wp.launch(force_stats_kernel, dim=self.world_count, inputs=[self.force_variance_ref, window],
                   outputs=[self.stats, self.confidence], device=self.device)  # fmt: skip
 
-    def update_lidar(self, ranges: wp.array, valid: wp.array, beam_directions: wp.array, beams_per_row: int) -> None:
+    def update_lidar(self, ranges: wp.array, valid: wp.array, beam_directions: wp.array, beams_per_row: int, *,
+                     world_mask: wp.array | None = None) -> None:  # fmt: skip
         """From a scan: ranges and validity ``(world_count, beams)`` and the beam directions ``(beams,)``."""
+        mask = world_mask if world_mask is not None else self._no_mask
         wp.launch(lidar_stats_kernel, dim=self.world_count,
-                  inputs=[beams_per_row, beam_directions, ranges, valid],
+                  inputs=[beams_per_row, beam_directions, ranges, valid, mask],
                   outputs=[self.stats, self.confidence], device=self.device)  # fmt: skip

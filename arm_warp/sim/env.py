@@ -767,11 +767,12 @@ class ArmEnv:
         if camera_due:
             self.camera.update(self.state_0, d.lux, d.light_azimuth, d.light_elevation, d.texture, d.visual_noise,
                                world_mask=world_mask)  # fmt: skip
-            self.quality.update_vision(self._groups["rgb"] if self.camera.rgb_enabled else self._groups["depth"])
+            image = self._groups["rgb"] if self.camera.rgb_enabled else self._groups["depth"]
+            self.quality.update_vision(image, world_mask=world_mask)
         if lidar_due:
             self.lidar.update(self.state_0, world_mask=world_mask)
             self.quality.update_lidar(self.lidar.ranges, self.lidar.valid, self.lidar.beam_directions,
-                                      self.lidar.beams_per_row)  # fmt: skip
+                                      self.lidar.beams_per_row, world_mask=world_mask)  # fmt: skip
 
     # --- construction helpers ------------------------------------------------------------------------------------
 
