@@ -150,10 +150,11 @@ def test_groups_and_final_observation_and_fresh_readings_after_reset(env):
     assert {k: v.shape for k, v in groups.items()} == {
         "proprio": (WORLDS, 25), "gains": (WORLDS, 3), "privileged": (WORLDS, 7), "depth": (WORLDS, 1, 60, 80),
         "rgb": (WORLDS, 3, 60, 80), "wrench": (WORLDS, 16, 6), "lidar": (WORLDS, 2, 61), "quality": (WORLDS, 3, 4),
+        "confidence": (WORLDS, 3), "object_id": (WORLDS,), "target_camera": (WORLDS, 7),
     }  # fmt: skip
     assert groups["depth"].ptr == env.camera.depth.ptr  # views, not copies
     _settle(env, 3)
-    for name in ("depth", "rgb", "wrench", "lidar", "quality"):
+    for name in ("depth", "rgb", "wrench", "lidar", "quality", "target_camera"):
         assert np.isfinite(groups[name].numpy()).all(), name
     conf = env.confidence.numpy()
     assert ((conf[:, 1:] > 0.0) & (conf[:, 1:] <= 1.0)).all()

@@ -14,6 +14,13 @@ Observation arrays (``(world_count, …)``, float32, overwritten every step):
   (quaternion x, y, z, w), TCP twist (linear (3) [m/s], angular (3) [rad/s]) — eq. 1 without the confidences.
 * ``privileged`` (7): the target object's true pose (position, quaternion x, y, z, w) in the world frame.
 * ``gains`` (3): the α of the last action.
+* ``confidence`` (3): c_vision, c_force, c_lidar of eq. 3 — c_force and c_lidar written by the signal statistics,
+  c_vision by the learner (into this same array) before the step.
+* ``object_id``: the variant (object or peg) of each world's episode, int32 (for the contrastive positives).
+
+With the sensors (``observations()`` gives every group by name): ``depth``, ``rgb``, ``wrench``, ``lidar``,
+``quality`` (see ``arm_warp.sensors``) and ``target_camera`` (7), the target's true pose in the camera frame at the
+last frame, for the pose losses.
 
 Watchdog: a world whose joint state is non-finite or faster than ``max_joint_speed``, or whose MuJoCo contact or
 constraint buffers overflowed (Newton can drop contacts when a gripper closes, newton-physics/newton #3702), is
@@ -786,8 +793,11 @@ class ArmEnv:
         )
         self.shape_surface = wp.array(surface, dtype=wp.int32, device=dev)
         """Surface class of every shape for the camera's shading (``arm_warp.sensors.camera.SURFACE_*``)."""
-        self._groups = {"proprio": self.proprio, "gains": self.gains, "privileged": self.privileged}
-        self._final_groups = {"proprio": self.final_proprio, "privileged": self.final_privileged}
+        self._groups = {"proprio": self.proprio, "gains": self.gains, "privileged": self.privileged,
+                        "confidence": self.confidence, "object_id": self.disturbances.variant}  # fmt: skip
+        # The gains and the object are not touched by a reset before the next step: their final value is the current.
+        self._final_groups = {"proprio": self.final_proprio, "privileged": self.final_privileged, "gains": self.gains,
+                              "object_id": self.disturbances.variant}  # fmt: skip
         self._final_rows = []
         if not cfg.enabled:
             return
@@ -815,7 +825,8 @@ class ArmEnv:
         self._groups["wrench"] = self.force_torque.window
         self._groups["lidar"] = self.lidar.scan
         self._groups["quality"] = self.quality.stats
-        for name in ("depth", "rgb", "wrench", "lidar", "quality"):
+        self._groups["target_camera"] = self.camera.target_pose
+        for name in ("depth", "rgb", "wrench", "lidar", "quality", "target_camera", "confidence"):
             if name in self._groups:
                 current = self._groups[name]
                 final = wp.zeros_like(current)
