@@ -1,0 +1,85 @@
+"""Actor and critic of DPG-DDPG (eqs. 1–2), their target networks and the soft update (Lillicrap et al. 2015).
+
+The state of eq. 1 is ``s_t = [θ, θ̇, p_ee, v_ee, c_vision, c_force, c_lidar, f̂]``: the ``proprio`` group (joint
+angles and speeds, TCP pose and twist), the three confidences and the fused perception feature. The actor maps it
+to the action of eq. 2, ``a = [τ (6), α (3)]`` (plus a gripper command when the env has one): τ through tanh, in
+[-1, 1] — the env scales it to the UR5e's torque limits — and α through a softmax, so the gains are positive and
+sum to 1. With ``fixed_gains`` (the ``no_dpg`` variant) α is exactly 1/3 each. The critic is Q(s, a), an MLP on
+the state and the action.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+TORQUES = 6
+GAINS = 3
+
+
+def mlp(inputs: int, hidden_dims, outputs: int) -> nn.Sequential:
+    layers, width = [], inputs
+    for h in hidden_dims:
+        layers += [nn.Linear(width, h), nn.LayerNorm(h), nn.ELU()]
+        width = h
+    layers.append(nn.Linear(width, outputs))
+    return nn.Sequential(*layers)
+
+
+def squash(raw: torch.Tensor, *, fixed_gains: bool, gripper: bool) -> torch.Tensor:
+    """Pre-activation actor outputs (B, 9 or 10) to the action of eq. 2: tanh torques, softmax gains, tanh gripper."""
+    torques = torch.tanh(raw[:, :TORQUES])
+    if fixed_gains:
+        gains = torch.full_like(raw[:, TORQUES : TORQUES + GAINS], 1.0 / GAINS)
+    else:
+        gains = torch.softmax(raw[:, TORQUES : TORQUES + GAINS], dim=-1)
+    parts = [torques, gains]
+    if gripper:
+        parts.append(torch.tanh(raw[:, TORQUES + GAINS :]))
+    return torch.cat(parts, dim=-1)
+
+
+class Actor(nn.Module):
+    """π(s) → [τ, α] (eq. 2).
+
+    Args:
+        state_dim: Width of s.
+        action_dim: 9 (torques, gains) or 10 (and the gripper command).
+        hidden_dims: Hidden layers.
+        fixed_gains: Hold α at 1/3 (``no_dpg``).
+    """
+
+    def __init__(self, state_dim: int, action_dim: int, *, hidden_dims=(256, 256), fixed_gains: bool = False):
+        super().__init__()
+        if action_dim not in (TORQUES + GAINS, TORQUES + GAINS + 1):
+            raise ValueError(f"action_dim must be 9 or 10, got {action_dim}")
+        self.net = mlp(state_dim, hidden_dims, action_dim)
+        self.fixed_gains = fixed_gains
+        self.gripper = action_dim == TORQUES + GAINS + 1
+
+    def raw(self, state: torch.Tensor) -> torch.Tensor:
+        """Outputs before tanh and softmax (exploration noise is added here)."""
+        return self.net(state)
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        return squash(self.raw(state), fixed_gains=self.fixed_gains, gripper=self.gripper)
+
+
+class Critic(nn.Module):
+    """Q(s, a)."""
+
+    def __init__(self, state_dim: int, action_dim: int, *, hidden_dims=(256, 256)):
+        super().__init__()
+        self.net = mlp(state_dim + action_dim, hidden_dims, 1)
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([state, action], dim=-1)).squeeze(-1)
+
+
+@torch.no_grad()
+def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """Polyak averaging θ' ← τ θ + (1 − τ) θ' of parameters; buffers are copied."""
+    for t, s in zip(target.parameters(), source.parameters(), strict=True):
+        t.lerp_(s, tau)
+    for t, s in zip(target.buffers(), source.buffers(), strict=True):
+        t.copy_(s)

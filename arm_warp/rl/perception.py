@@ -1,0 +1,180 @@
+"""Perception of the method (§2.2–2.4): encoders, c_vision (eq. 4), g_SNR and attention (eqs. 6–7), the fusion
+(eq. 9) modulated by the policy's gains, the cross-modal InfoNCE loss (eq. 8) and the pose heads.
+
+* **Encoders** — f_v: a small CNN on the learning view (depth, optionally with RGB as three more channels) whose
+  last feature map is a set of tokens; f_f: an MLP on the F/T window; f_l: an MLP on the lidar scan (ranges and
+  validity). Each gives a feature of ``feature_dim``.
+* **c_vision (eq. 4)** — ``σ(W_vᵀ · mean_k [Softmax(F Fᵀ / √d) F]_k)``: the self-attention of the CNN's tokens
+  F (k over tokens), pooled and projected by a learned vector W_v. Occlusion and blur change the token
+  structure, hence the attention and c_vision. It is trained to predict how accurate the vision-only pose head is
+  (target ``exp(-e_v / POSE_SCALE)``, e_v that head's position error) — the method leaves its training signal open;
+  this makes c_vision a calibrated confidence.
+* **g_SNR (eq. 6) and β (eq. 7)** — per modality an MLP over its four statistics ``[μ, σ², H, q]`` (the
+  ``quality`` group, with σ² log-compressed) gives SNR_i; ``β = softmax(SNR / τ)``, τ = 0.1.
+* **Gains (§2.1)** — the policy's gains α of the previous step (the ``gains`` group) modulate the attention
+  multiplicatively: ``w_i = β_i α_i / Σ_j β_j α_j``. With α fixed to 1/3 (``no_dpg``) w = β; with attention off
+  (``no_attn``) the features are concatenated and projected instead (simple splicing), and α scales each modality's
+  block, so the gains still act.
+* **Fusion (eq. 9)** — ``f̂ = Σ_i w_i f_i``.
+* **InfoNCE (eq. 8)** — projections z_v, z_f (unit norm) of f_v and f_f; logits ``z_v z_fᵀ / κ``, κ = 0.07; the
+  positives of sample i are the samples holding the same object (``object_id``), so with distinct objects it is
+  the standard InfoNCE over the diagonal.
+* **Pose heads** — the target's position in the camera frame from f̂ (the learner's estimate, scored in mm) and one
+  from each modality's own feature; R_modality,i of eq. 5 is that head's accuracy, ``exp(-e_i / POSE_SCALE)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+MODALITIES = ("vision", "force", "lidar")
+TEMPERATURE = 0.1
+"""τ of eq. 7."""
+KAPPA = 0.07
+"""κ of eq. 8."""
+POSE_SCALE = 0.05
+"""Position error at which a pose head's accuracy reward exp(-e / scale) is 1/e [m]."""
+
+
+def attention_weights(snr: torch.Tensor, gains: torch.Tensor | None = None, tau: float = TEMPERATURE) -> torch.Tensor:
+    """β of eq. 7 (``softmax(snr / τ)`` over the last axis), modulated by the gains α: ``β α / Σ β α``."""
+    beta = torch.softmax(snr / tau, dim=-1)
+    if gains is None:
+        return beta
+    w = beta * gains.clamp(min=0.0)
+    return w / w.sum(dim=-1, keepdim=True).clamp(min=1e-8)
+
+
+def info_nce(z_a: torch.Tensor, z_b: torch.Tensor, labels: torch.Tensor | None = None, kappa: float = KAPPA):
+    """Cross-modal InfoNCE of eq. 8 between unit-norm projections ``z_a`` and ``z_b`` (B, D).
+
+    The positives of row i are the columns j with ``labels[j] == labels[i]`` (all of them share the numerator); with
+    ``labels`` None only j = i. Returns the mean over rows of ``-log(Σ_pos exp(l_ij) / Σ_j exp(l_ij))``,
+    ``l = z_a z_bᵀ / κ``.
+    """
+    logits = z_a @ z_b.T / kappa
+    if labels is None:
+        positive = torch.eye(len(z_a), dtype=torch.bool, device=z_a.device)
+    else:
+        positive = labels.reshape(-1, 1) == labels.reshape(1, -1)
+    log_all = torch.logsumexp(logits, dim=1)
+    log_pos = torch.logsumexp(logits.masked_fill(~positive, float("-inf")), dim=1)
+    return (log_all - log_pos).mean()
+
+
+def _mlp(inputs: int, hidden: int, outputs: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(inputs, hidden), nn.ELU(), nn.Linear(hidden, hidden), nn.ELU(),
+                         nn.Linear(hidden, outputs))  # fmt: skip
+
+
+class VisionEncoder(nn.Module):
+    """f_v: a CNN on the learning view; returns the pooled feature and the tokens of its last feature map."""
+
+    def __init__(self, channels: int, height: int, width: int, feature_dim: int):
+        super().__init__()
+        self.conv = nn.Sequential(
+            nn.Conv2d(channels, 32, 5, stride=2, padding=2), nn.ELU(),
+            nn.Conv2d(32, 64, 3, stride=2, padding=1), nn.ELU(),
+            nn.Conv2d(64, feature_dim, 3, stride=2, padding=1), nn.ELU(),
+        )  # fmt: skip
+        self.out = nn.Linear(feature_dim, feature_dim)
+
+    def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        tokens = self.conv(image).flatten(2).transpose(1, 2)  # (B, tokens, d)
+        return self.out(tokens.mean(dim=1)), tokens
+
+
+class Perception(nn.Module):
+    """Encoders, confidence, attention fusion, projections and pose heads (see the module docstring).
+
+    Args:
+        image_shape: (channels, height, width) of the vision input (depth, plus RGB if used).
+        wrench_shape: (window, 6) of the F/T input.
+        lidar_shape: (2, beams) of the lidar input.
+        feature_dim: Width of every modality's feature and of f̂.
+        projection_dim: Width of the InfoNCE projections.
+        attention: Fuse with SNR attention (eqs. 6, 7, 9); off: concatenate (``no_attn``).
+        tau: Temperature of eq. 7.
+    """
+
+    def __init__(self, image_shape, wrench_shape, lidar_shape, *, feature_dim: int = 64, projection_dim: int = 32,
+                 attention: bool = True, tau: float = TEMPERATURE):  # fmt: skip
+        super().__init__()
+        self.attention = attention
+        self.tau = tau
+        self.feature_dim = feature_dim
+        self.f_v = VisionEncoder(*image_shape, feature_dim)
+        self.f_f = _mlp(math.prod(wrench_shape), 128, feature_dim)
+        self.f_l = _mlp(math.prod(lidar_shape), 128, feature_dim)
+        self.w_v = nn.Linear(feature_dim, 1)
+        """W_v of eq. 4."""
+        self.g_snr = nn.ModuleList([_mlp(4, 32, 1) for _ in MODALITIES])
+        """g_SNR of eq. 6, one per modality."""
+        self.splice = nn.Linear(3 * feature_dim, feature_dim)
+        """The concatenation's projection (``no_attn``)."""
+        self.project_v = nn.Linear(feature_dim, projection_dim)
+        self.project_f = nn.Linear(feature_dim, projection_dim)
+        self.pose_fused = _mlp(feature_dim, 128, 3)
+        self.pose_modality = nn.ModuleList([_mlp(feature_dim, 64, 3) for _ in MODALITIES])
+
+    def forward(self, image: torch.Tensor, wrench: torch.Tensor, lidar: torch.Tensor, quality: torch.Tensor,
+                gains: torch.Tensor) -> dict[str, torch.Tensor]:  # fmt: skip
+        """Features, c_vision, SNRs, weights, f̂ and pose estimates of a batch.
+
+        Args:
+            image: (B, C, H, W). wrench: (B, T, 6). lidar: (B, 2, beams).
+            quality: (B, 3, 4) statistics ``[μ, σ², H, q]`` per modality. gains: (B, 3) the previous α.
+        """
+        f_v, tokens = self.f_v(image)
+        f_f = self.f_f(wrench.flatten(1))
+        f_l = self.f_l(lidar.flatten(1))
+        d = tokens.shape[-1]
+        attention = torch.softmax(tokens @ tokens.transpose(1, 2) / math.sqrt(d), dim=-1)
+        c_vision = torch.sigmoid(self.w_v((attention @ tokens).mean(dim=1))).squeeze(-1)
+        stats = torch.cat([quality[..., :1], torch.log1p(quality[..., 1:2].clamp(min=0.0)), quality[..., 2:]], -1)
+        snr = torch.cat([g(stats[:, i]) for i, g in enumerate(self.g_snr)], dim=-1)
+        features = torch.stack([f_v, f_f, f_l], dim=1)  # (B, 3, d)
+        if self.attention:
+            weights = attention_weights(snr, gains, self.tau)
+            fused = (weights.unsqueeze(-1) * features).sum(dim=1)
+        else:
+            weights = gains
+            fused = self.splice((gains.unsqueeze(-1) * features).flatten(1))
+        return {
+            "features": features,
+            "c_vision": c_vision,
+            "snr": snr,
+            "weights": weights,
+            "fused": fused,
+            "z_vision": F.normalize(self.project_v(f_v), dim=-1),
+            "z_force": F.normalize(self.project_f(f_f), dim=-1),
+            **self.heads(fused, features),
+        }
+
+    def heads(self, fused: torch.Tensor, features: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Target position estimates from f̂ (B, 3) and from each modality's feature (B, 3, 3)."""
+        return {
+            "pose": self.pose_fused(fused),
+            "pose_modality": torch.stack([h(features[:, i]) for i, h in enumerate(self.pose_modality)], dim=1),
+        }
+
+    def losses(self, out: dict, target_position: torch.Tensor, object_id: torch.Tensor | None = None) -> dict:
+        """The perception losses of a batch: pose (fused and per modality, MSE on position [m²]), InfoNCE (eq. 8),
+        and c_vision's calibration against the vision head's accuracy."""
+        error_v = (out["pose_modality"][:, 0] - target_position).norm(dim=-1).detach()
+        return {
+            "pose": F.mse_loss(out["pose"], target_position),
+            "pose_modality": F.mse_loss(out["pose_modality"], target_position.unsqueeze(1).expand(-1, 3, -1)),
+            "contrastive": info_nce(out["z_vision"], out["z_force"], object_id),
+            "confidence": F.binary_cross_entropy(out["c_vision"], torch.exp(-error_v / POSE_SCALE)),
+        }
+
+    @staticmethod
+    def modality_rewards(out: dict, target_position: torch.Tensor) -> torch.Tensor:
+        """R_modality of eq. 5 per modality: ``exp(-e_i / POSE_SCALE)``, e_i the modality head's error, (B, 3)."""
+        error = (out["pose_modality"] - target_position.unsqueeze(1)).norm(dim=-1)
+        return torch.exp(-error / POSE_SCALE)

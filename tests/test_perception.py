@@ -1,0 +1,93 @@
+"""Perception and curiosity against hand-computed answers: eq. 7 weights, the gain modulation, InfoNCE (eq. 8) in
+closed form, eq. 11 bounds and the λ_t schedule of eq. 13."""
+
+import math
+
+import pytest
+import torch
+
+from arm_warp.rl import curiosity, perception
+
+
+def test_eq7_weights_at_tau_0_1():
+    snr = torch.tensor([[1.0, 0.9, 0.5]])
+    e = [math.exp(10.0), math.exp(9.0), math.exp(5.0)]
+    expected = torch.tensor([[v / sum(e) for v in e]])  # 0.72748, 0.26762, 0.00490
+    torch.testing.assert_close(perception.attention_weights(snr), expected)
+    torch.testing.assert_close(perception.attention_weights(snr, torch.full((1, 3), 1 / 3)), expected)
+    # Gains modulate multiplicatively and the weights still sum to 1.
+    gains = torch.tensor([[0.2, 0.5, 0.3]])
+    w = perception.attention_weights(snr, gains)
+    raw = [b * a for b, a in zip(expected[0].tolist(), gains[0].tolist(), strict=True)]
+    torch.testing.assert_close(w, torch.tensor([[v / sum(raw) for v in raw]]))
+    # A degraded modality (low SNR) gets almost no weight, as §2.3 describes.
+    assert perception.attention_weights(torch.tensor([[0.0, 1.0, 1.0]]))[0, 0] < 1e-4
+
+
+def test_info_nce_equals_its_closed_form_on_2x2():
+    kappa = perception.KAPPA
+    eye = torch.eye(2, dtype=torch.float64)
+    # Aligned pairs: each row's positive has logit 1/κ, the negative 0.
+    assert perception.info_nce(eye, eye).item() == pytest.approx(math.log(1.0 + math.exp(-1.0 / kappa)), rel=1e-5)
+    # Crossed pairs: the positive has logit 0, the negative 1/κ.
+    crossed = eye.flip(0)
+    assert perception.info_nce(eye, crossed).item() == pytest.approx(math.log(1.0 + math.exp(1.0 / kappa)), rel=1e-5)
+    # Both samples hold the same object: every column is a positive and the loss vanishes.
+    assert perception.info_nce(eye, crossed, torch.tensor([3, 3])).item() == pytest.approx(0.0, abs=1e-6)
+    # A general 2x2 case by hand.
+    a = torch.nn.functional.normalize(torch.tensor([[1.0, 2.0], [3.0, -1.0]], dtype=torch.float64), dim=1)
+    b = torch.nn.functional.normalize(torch.tensor([[0.5, 1.0], [1.0, 1.0]], dtype=torch.float64), dim=1)
+    logits = (a @ b.T / kappa).tolist()
+    by_hand = sum(-logits[i][i] + math.log(math.exp(logits[i][0]) + math.exp(logits[i][1])) for i in range(2)) / 2
+    assert perception.info_nce(a, b).item() == pytest.approx(by_hand, rel=1e-5)
+
+
+def test_perception_forward_shapes_weights_and_variants():
+    torch.manual_seed(0)
+    batch = 5
+    image, wrench, lidar = torch.rand(batch, 4, 60, 80), torch.randn(batch, 16, 6), torch.rand(batch, 2, 61)
+    quality = torch.rand(batch, 3, 4)
+    gains = torch.softmax(torch.randn(batch, 3), dim=-1)
+    for attention in (True, False):
+        model = perception.Perception((4, 60, 80), (16, 6), (2, 61), attention=attention)
+        out = model(image, wrench, lidar, quality, gains)
+        assert out["fused"].shape == (batch, 64) and out["pose"].shape == (batch, 3)
+        assert out["pose_modality"].shape == (batch, 3, 3)
+        assert ((out["c_vision"] > 0) & (out["c_vision"] < 1)).all()
+        torch.testing.assert_close(out["weights"].sum(-1), torch.ones(batch))
+        losses = model.losses(out, torch.randn(batch, 3) * 0.1, torch.arange(batch))
+        total = sum(losses.values())
+        total.backward()
+        assert all(torch.isfinite(v) for v in losses.values())
+        rewards = model.modality_rewards(out, torch.zeros(batch, 3))
+        assert rewards.shape == (batch, 3) and ((rewards > 0) & (rewards <= 1)).all()
+
+
+def test_intrinsic_reward_bounds_and_schedule():
+    errors = torch.tensor([0.0, 1e-3, 1.0, 5.0, 10.0], dtype=torch.float64)
+    r = curiosity.intrinsic_reward(errors)
+    assert r[0] == 0.0 and (r.diff() > 0).all() and (r < curiosity.ETA).all()  # 0 ≤ R_int < η, increasing
+    assert curiosity.intrinsic_reward(torch.tensor([1e6], dtype=torch.float64)).item() <= curiosity.ETA  # saturates
+    assert r[2].item() == pytest.approx(0.1 * (1 - math.exp(-1.0)))
+    assert curiosity.curiosity_weight(0) == 0.5
+    assert curiosity.curiosity_weight(10_000) == pytest.approx(0.5 * math.exp(-1.0))
+    module = curiosity.ForwardCuriosity(8, 9)
+    assert module.weight_at(20_000) == pytest.approx(0.5 * math.exp(-2.0))
+    assert module.weight_at(torch.tensor(20_000.0)).item() == pytest.approx(0.5 * math.exp(-2.0))
+
+
+def test_forward_model_learns_a_linear_dynamics():
+    torch.manual_seed(0)
+    module = curiosity.ForwardCuriosity(4, 2, hidden_dims=(64,), learning_rate=3e-3)
+    matrix = torch.randn(6, 4) * 0.5
+
+    def batch():
+        s, a = torch.randn(256, 4), torch.randn(256, 2)
+        return s, a, torch.cat([s, a], dim=1) @ matrix
+
+    s, a, s_next = batch()
+    before = module.intrinsic(s, a, s_next).mean()
+    for _ in range(300):
+        module.update(*batch())
+    after = module.intrinsic(s, a, s_next).mean()
+    assert after < 0.3 * before  # a state it has learned to predict stops paying
