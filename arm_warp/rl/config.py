@@ -1,0 +1,107 @@
+"""Configuration of the learner: frozen dataclasses with units in their docstrings, the five ablation variants of §2.6
+as instances, and the one conversion to rsl_rl's runner dict."""
+
+from __future__ import annotations
+
+import dataclasses
+
+VARIANT_NAMES = ("dpg_ddpg", "no_dpg", "no_attn", "no_im", "standard_ddpg")
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Variant:
+    """Which of the method's modules are on (§2.6)."""
+
+    name: str
+    dynamic_gains: bool = True
+    """The policy chooses the gains α (eq. 2); off: α = 1/3 (``no_dpg``)."""
+    attention: bool = True
+    """SNR-aware attention fusion (eqs. 6, 7, 9); off: the features are concatenated (``no_attn``)."""
+    curiosity: bool = True
+    """The intrinsic reward of eqs. 10–13; off: extrinsic reward only (``no_im``)."""
+    perception_modules: bool = True
+    """Confidences in the state (eq. 1), the eq. 5 term, the contrastive loss (eq. 8) and pose losses that shape the
+    encoders; off (``standard_ddpg``), the pose heads only probe detached features, to measure perception error."""
+
+
+VARIANTS = {
+    "dpg_ddpg": Variant(name="dpg_ddpg"),
+    "no_dpg": Variant(name="no_dpg", dynamic_gains=False),
+    "no_attn": Variant(name="no_attn", attention=False),
+    "no_im": Variant(name="no_im", curiosity=False),
+    "standard_ddpg": Variant(
+        name="standard_ddpg", dynamic_gains=False, attention=False, curiosity=False, perception_modules=False
+    ),
+}
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class AlgorithmConfig:
+    """DPG-DDPG (the algorithm box of §2.5) and its losses."""
+
+    gamma: float = 0.99
+    """Discount [-]."""
+    tau: float = 0.005
+    """Soft-update rate of the target networks [-]."""
+    actor_learning_rate: float = 1e-4
+    critic_learning_rate: float = 1e-3
+    perception_learning_rate: float = 3e-4
+    curiosity_learning_rate: float = 1e-3
+    batch_size: int = 256
+    """Transitions per gradient step."""
+    updates_per_iteration: int = 16
+    """Gradient steps after each collection of ``steps_per_iteration`` env steps of every world."""
+    policy_delay: int = 2
+    """Critic steps per actor step."""
+    buffer_capacity: int = 1_000_000
+    """Replay capacity [transitions] (§2.5)."""
+    warmup_steps: int = 10
+    """Env steps of every world with uniformly random actions before the actor acts and updates begin."""
+    exploration_std: float = 0.2
+    """Gaussian exploration noise on the actor's pre-squash outputs [-]."""
+    w_modality: float = 0.1
+    """λ of eq. 5: weight of Σ α_i c_i R_modality,i in the reward."""
+    w_pose: float = 1.0
+    w_contrastive: float = 0.1
+    w_confidence: float = 0.1
+    feature_dim: int = 64
+    hidden_dims: tuple[int, ...] = (256, 256)
+    use_rgb: bool = False
+    """Feed the colour image to f_v as well as the depth."""
+    max_grad_norm: float = 10.0
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class TrainConfig:
+    """One training run."""
+
+    variant: Variant = VARIANTS["dpg_ddpg"]
+    algorithm: AlgorithmConfig = dataclasses.field(default_factory=AlgorithmConfig)
+    steps_per_iteration: int = 8
+    """Env steps of every world per iteration (rsl_rl's ``num_steps_per_env``)."""
+    save_interval: int = 50
+    """Iterations between checkpoints (the last is always saved)."""
+
+
+def to_rsl_rl(config: TrainConfig) -> dict:
+    """The runner dict of rsl_rl for ``config`` (the only conversion; the algorithm rebuilds the dataclasses)."""
+    from .dpg_ddpg import DpgDdpg
+
+    return {
+        "num_steps_per_env": config.steps_per_iteration,
+        "save_interval": config.save_interval,
+        "obs_groups": {"actor": ["proprio"], "critic": ["proprio"]},
+        "algorithm": {"class_name": DpgDdpg, "train_config": dataclasses.asdict(config)},
+        "logger": "tensorboard",
+        "check_for_nan": True,
+        "run_name": config.variant.name,
+    }
+
+
+def from_dict(data: dict) -> TrainConfig:
+    return TrainConfig(
+        variant=Variant(**data["variant"]),
+        algorithm=AlgorithmConfig(**{**data["algorithm"], "hidden_dims": tuple(data["algorithm"]["hidden_dims"])}),
+        steps_per_iteration=data["steps_per_iteration"],
+        save_interval=data["save_interval"],
+    )

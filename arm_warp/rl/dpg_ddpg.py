@@ -1,0 +1,292 @@
+"""DPG-DDPG: the algorithm box of §2.5 of the method, honouring rsl_rl's algorithm contract.
+
+DDPG (Lillicrap et al. 2015) — deterministic actor, Q critic, target networks with Polyak averaging, replay,
+exploration noise — on the state of eq. 1 built by the perception of §2.2–2.4, with:
+
+* the reward ``r = r_ext + λ Σ_i α_i c_i R_modality,i + λ_t R_int``: r_ext from the env (eq. 3, whose
+  R_perception reads the confidences, c_vision written by this learner into the env's ``confidence`` array at
+  every action); the eq. 5 term with R_modality,i the accuracy of modality i's pose head; the curiosity bonus of
+  eqs. 10–13. The last two are computed when a batch is sampled, with the current heads and forward model;
+* losses: the critic's TD error, the actor's −Q (every ``policy_delay`` critic steps), the perception's pose,
+  contrastive (eq. 8) and confidence losses (added to the critic's step: the encoders learn from the critic and the
+  auxiliary losses, the actor reads a detached state), and the forward model's MSE (eq. 12), each with Adam.
+
+rsl_rl's runner drives it (``construct_algorithm``, ``act``, ``process_env_step``, ``compute_returns``, ``update``,
+``save``, ``load``, ``get_policy``, ``train_mode``, ``eval_mode``, ``learning_rate``): rollouts run under
+``torch.inference_mode()``, so every gradient step and every normaliser update happens in ``update``.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict
+from torch import nn
+
+from . import replay
+from .config import AlgorithmConfig, TrainConfig, from_dict
+from .curiosity import ForwardCuriosity
+from .models import GAINS, TORQUES, Actor, Critic, soft_update, squash
+from .perception import Perception
+
+
+class Policy(nn.Module):
+    """Observations → deterministic action: the perception, the state of eq. 1, the actor."""
+
+    def __init__(self, perception: Perception, actor: Actor, use_rgb: bool, confidences: bool):
+        super().__init__()
+        self.perception = perception
+        self.actor = actor
+        self.use_rgb = use_rgb
+        self.confidences = confidences
+
+    def encode(self, obs: TensorDict) -> tuple[torch.Tensor, dict]:
+        """The state s_t (eq. 1) and the perception's outputs for a batch of observations."""
+        image = obs["depth"] if not self.use_rgb else torch.cat([obs["depth"], obs["rgb"]], dim=1)
+        out = self.perception(image, obs["wrench"], obs["lidar"], obs["quality"], obs["gains"])
+        parts = [obs["proprio"]]
+        if self.confidences:
+            c = torch.cat([out["c_vision"].unsqueeze(-1), obs["confidence"][:, 1:]], dim=-1)
+            parts.append(c)
+        parts.append(out["fused"])
+        return torch.cat(parts, dim=-1), out
+
+    def forward(self, obs: TensorDict) -> torch.Tensor:
+        state, _ = self.encode(obs)
+        return self.actor(state)
+
+
+class DpgDdpg:
+    """The learner (see the module docstring).
+
+    Args:
+        obs: One observation of the env (shapes and groups).
+        num_envs: Worlds.
+        action_dim: 9, or 10 with a gripper command.
+        config: The run's configuration (variant and algorithm).
+        device: Training device.
+    """
+
+    def __init__(self, obs: TensorDict, num_envs: int, action_dim: int, config: TrainConfig, device: str,
+                 multi_gpu_cfg: dict | None = None):  # fmt: skip
+        self.config = config
+        self.variant = config.variant
+        a: AlgorithmConfig = config.algorithm
+        self.cfg = a
+        self.device = device
+        self.num_envs = num_envs
+        self.action_dim = action_dim
+        self.multi_gpu_cfg = multi_gpu_cfg
+        channels = obs["depth"].shape[1] + (3 if a.use_rgb else 0)
+        image_shape = (channels, *obs["depth"].shape[2:])
+        perception = Perception(image_shape, obs["wrench"].shape[1:], obs["lidar"].shape[1:],
+                                feature_dim=a.feature_dim, attention=self.variant.attention)  # fmt: skip
+        confidences = self.variant.perception_modules
+        self.state_dim = obs["proprio"].shape[1] + (3 if confidences else 0) + a.feature_dim
+        actor = Actor(self.state_dim, action_dim, hidden_dims=a.hidden_dims, fixed_gains=not self.variant.dynamic_gains)
+        self.policy = Policy(perception, actor, a.use_rgb, confidences).to(device)
+        self.perception, self.actor = self.policy.perception, self.policy.actor
+        self.critic = Critic(self.state_dim, action_dim, hidden_dims=a.hidden_dims).to(device)
+        self.target_policy = copy.deepcopy(self.policy).requires_grad_(False)
+        self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.actor_learning_rate)
+        self.critic_optimizer = torch.optim.Adam([
+            {"params": self.critic.parameters(), "lr": a.critic_learning_rate},
+            {"params": self.perception.parameters(), "lr": a.perception_learning_rate},
+        ])  # fmt: skip
+        self.curiosity = None
+        if self.variant.curiosity:
+            self.curiosity = ForwardCuriosity(self.state_dim, action_dim, learning_rate=a.curiosity_learning_rate)
+            self.curiosity.to(device)
+        self.learning_rate = a.critic_learning_rate
+        self.groups = [g for g in replay.STATE_GROUPS if g in obs.keys() and (g != "rgb" or a.use_rgb)]
+        self.label_groups = [g for g in replay.LABEL_GROUPS if g in obs.keys()]
+        self.storage = replay.make_buffer(num_envs, a.buffer_capacity, device)
+        self.transition = replay.ReplayBuffer.Transition()
+        self.num_env_steps = 0
+        self.num_updates = 0
+        self.episodes = torch.zeros((), device=device)
+        """Finished episodes of all worlds: the clock of λ_t (eq. 13)."""
+
+    # --- rsl_rl's algorithm contract -----------------------------------------------------------------------------
+
+    @staticmethod
+    def construct_algorithm(obs: TensorDict, env, cfg: dict, device: str) -> DpgDdpg:
+        config = from_dict(cfg["algorithm"]["train_config"])
+        return DpgDdpg(obs, env.num_envs, env.num_actions, config, device, multi_gpu_cfg=cfg.get("multi_gpu"))
+
+    @torch.no_grad()
+    def act(self, obs: TensorDict) -> torch.Tensor:
+        """Exploratory actions (uniform during warm-up); writes c_vision into the env's ``confidence`` view."""
+        state, out = self.policy.encode(obs)
+        obs["confidence"][:, 0] = out["c_vision"]  # the env's own array: eq. 3 reads it in the next step
+        if self.num_env_steps < self.cfg.warmup_steps:
+            raw = torch.empty(self.num_envs, self.action_dim, device=self.device).uniform_(-3.0, 3.0)
+        else:
+            raw = self.actor.raw(state) + self.cfg.exploration_std * torch.randn(self.num_envs, self.action_dim,
+                                                                                  device=self.device)  # fmt: skip
+        actions = squash(raw, fixed_gains=self.actor.fixed_gains, gripper=self.actor.gripper)
+        self.transition.observations = replay.encode(obs, self.groups + self.label_groups)
+        self.transition.actions = actions
+        return actions
+
+    @torch.no_grad()
+    def process_env_step(self, obs: TensorDict, rewards: torch.Tensor, dones: torch.Tensor, extras: dict) -> dict:
+        done = dones.reshape(-1).bool()
+        time_out = extras["time_outs"].reshape(-1).bool()
+        final = extras["final_obs"]
+        next_obs = TensorDict(
+            {g: torch.where(done.view(-1, *[1] * (obs[g].dim() - 1)), final[g], obs[g]) for g in self.groups},
+            batch_size=obs.batch_size, device=obs.device,
+        )  # fmt: skip
+        self.transition.rewards = rewards.reshape(-1).float()
+        self.transition.next_observations = replay.encode(next_obs, self.groups)
+        self.transition.dones = done
+        self.transition.terminated = done & ~time_out
+        self.storage.add_transition(self.transition)
+        self.transition.clear()
+        self.num_env_steps += 1
+        self.episodes += done.sum()
+        return {"reward": rewards.float()}
+
+    def compute_returns(self, obs: TensorDict) -> None:
+        """TD targets are computed per sampled batch in ``update`` (no-op)."""
+
+    def update(self) -> tuple[dict[str, float], dict[str, float]]:
+        if self.num_env_steps < self.cfg.warmup_steps:
+            return {}, {}
+        sums: dict[str, torch.Tensor] = {}
+        for _ in range(self.cfg.updates_per_iteration):
+            for key, value in self._update_step().items():
+                sums[key] = sums.get(key, 0.0) + value.detach()
+        n = float(self.cfg.updates_per_iteration)
+        means = {k: float(v / n) for k, v in sums.items()}
+        losses = {k: v for k, v in means.items() if not k.startswith("Perception/") and not k.startswith("Policy/")}
+        stats = {k: v for k, v in means.items() if k not in losses}
+        if self.curiosity is not None:
+            stats["Curiosity/lambda_t"] = float(self.curiosity.weight_at(self.episodes))
+        return losses, stats
+
+    def train_mode(self) -> None:
+        for m in (self.policy, self.critic):
+            m.train()
+
+    def eval_mode(self) -> None:
+        for m in (self.policy, self.critic):
+            m.eval()
+
+    def get_policy(self) -> Policy:
+        return self.policy
+
+    def compile(self, mode: str | None = None) -> None:
+        """``torch.compile`` is not used (the learner's step is small next to the simulation)."""
+
+    def broadcast_parameters(self) -> None:
+        for module in self._modules():
+            for tensor in module.state_dict().values():
+                torch.distributed.broadcast(tensor, src=0)
+
+    def save(self) -> dict:
+        """Only tensors and plain values, so that ``torch.load(..., weights_only=True)`` reads it."""
+        out = {f"{name}_state_dict": m.state_dict() for name, m in self._named_modules()}
+        out["actor_optimizer_state_dict"] = self.actor_optimizer.state_dict()
+        out["critic_optimizer_state_dict"] = self.critic_optimizer.state_dict()
+        if self.curiosity is not None:
+            out["curiosity_optimizer_state_dict"] = self.curiosity.optimizer.state_dict()
+        out["num_env_steps"] = self.num_env_steps
+        out["num_updates"] = self.num_updates
+        out["episodes"] = float(self.episodes)
+        out["variant"] = self.variant.name
+        return out
+
+    def load(self, loaded: dict, load_cfg: dict | None, strict: bool) -> bool:
+        if loaded.get("variant") != self.variant.name:
+            raise ValueError(f"the checkpoint is of variant {loaded.get('variant')!r}, not {self.variant.name!r}")
+        for name, m in self._named_modules():
+            m.load_state_dict(loaded[f"{name}_state_dict"], strict=strict)
+        self.actor_optimizer.load_state_dict(loaded["actor_optimizer_state_dict"])
+        self.critic_optimizer.load_state_dict(loaded["critic_optimizer_state_dict"])
+        if self.curiosity is not None:
+            self.curiosity.optimizer.load_state_dict(loaded["curiosity_optimizer_state_dict"])
+        self.num_env_steps = int(loaded["num_env_steps"])
+        self.num_updates = int(loaded["num_updates"])
+        self.episodes.fill_(float(loaded["episodes"]))
+        return True
+
+    # --- the update ----------------------------------------------------------------------------------------------
+
+    def _named_modules(self):
+        modules = [("policy", self.policy), ("critic", self.critic), ("target_policy", self.target_policy),
+                   ("target_critic", self.target_critic)]  # fmt: skip
+        if self.curiosity is not None:
+            modules.append(("curiosity", self.curiosity))
+        return modules
+
+    def _modules(self):
+        return [m for _, m in self._named_modules()]
+
+    def _update_step(self) -> dict[str, torch.Tensor]:
+        a, v = self.cfg, self.variant
+        batch = self.storage.sample(a.batch_size)
+        obs, next_obs = replay.decode(batch.observations), replay.decode(batch.next_observations)
+        actions = batch.actions
+        target = obs["target_camera"][:, :3]
+        state, out = self.policy.encode(obs)
+        with torch.no_grad():
+            next_state, _ = self.target_policy.encode(next_obs)
+            reward = batch.rewards[:, 0]
+            terms = {"Policy/reward_extrinsic": reward.mean()}
+            if v.perception_modules:
+                c = torch.cat([out["c_vision"].unsqueeze(-1), obs["confidence"][:, 1:]], dim=-1)
+                gains = actions[:, TORQUES : TORQUES + GAINS]
+                modality = (gains * c * Perception.modality_rewards(out, target)).sum(-1)
+                reward = reward + a.w_modality * modality
+                terms["Policy/reward_modality"] = a.w_modality * modality.mean()
+            if self.curiosity is not None:
+                bonus = self.curiosity.weight_at(self.episodes) * self.curiosity.intrinsic(state, actions, next_state)
+                reward = reward + bonus
+                terms["Policy/reward_intrinsic"] = bonus.mean()
+            next_q = self.target_critic(next_state, self.target_policy.actor(next_state))
+            y = reward + a.gamma * (1.0 - batch.terminated.float()) * next_q
+        critic_loss = F.mse_loss(self.critic(state, actions), y)
+        if v.perception_modules:
+            p = self.perception.losses(out, target, obs["object_id"])
+        else:  # the heads only probe the features: no gradient reaches the encoders
+            heads = self.perception.heads(out["fused"].detach(), out["features"].detach())
+            p = self.perception.losses({**out, **heads}, target, None)
+            p["contrastive"] = p["confidence"] = torch.zeros((), device=self.device)
+        perception_loss = a.w_pose * (p["pose"] + p["pose_modality"]) + a.w_confidence * p["confidence"]
+        if v.perception_modules:
+            perception_loss = perception_loss + a.w_contrastive * p["contrastive"]
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        (critic_loss + perception_loss).backward()
+        nn.utils.clip_grad_norm_([*self.critic.parameters(), *self.perception.parameters()], a.max_grad_norm)
+        self.critic_optimizer.step()
+
+        losses = {"critic": critic_loss, "pose": p["pose"], "pose_modality": p["pose_modality"],
+                  "contrastive": p["contrastive"], "confidence": p["confidence"]}  # fmt: skip
+        if self.num_updates % a.policy_delay == 0:
+            s = state.detach()
+            actor_loss = -self.critic(s, self.actor(s)).mean()
+            self.actor_optimizer.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            nn.utils.clip_grad_norm_(self.actor.parameters(), a.max_grad_norm)
+            self.actor_optimizer.step()
+            losses["actor"] = actor_loss
+            soft_update(self.target_policy, self.policy, a.tau)
+            soft_update(self.target_critic, self.critic, a.tau)
+        if self.curiosity is not None:
+            losses["curiosity"] = self.curiosity.update(state.detach(), actions, next_state)
+        self.num_updates += 1
+        with torch.no_grad():
+            error_mm = 1000.0 * (out["pose"] - target).norm(dim=-1)
+            stats = {
+                "Perception/pose_rmse_mm": error_mm.pow(2).mean().sqrt(),
+                "Perception/c_vision": out["c_vision"].mean(),
+                **{f"Perception/beta_{m}": out["weights"][:, i].mean() for i, m in enumerate(("v", "f", "l"))},
+                **{f"Policy/alpha_{m}": actions[:, TORQUES + i].mean() for i, m in enumerate(("v", "f", "l"))},
+                **terms,
+            }
+        return {**losses, **stats}

@@ -1,0 +1,53 @@
+"""The runner: rsl_rl's loop, logger and multi-GPU set-up, with checkpoints that survive a kill and load safely.
+
+``DpgRunner`` is rsl_rl's ``OffPolicyRunner`` (the on-policy loop — act, step, process, update — which drives an
+off-policy algorithm as well) with two overrides: ``save`` writes to a temporary file and renames it into place, so
+a run killed mid-write leaves the previous checkpoint intact; ``load`` reads with ``torch.load(...,
+weights_only=True)``, so a checkpoint from elsewhere cannot run code, and answers a missing, truncated or foreign
+file with one ``CheckpointError`` sentence.
+"""
+
+from __future__ import annotations
+
+import os
+
+import torch
+from rsl_rl.runners import OffPolicyRunner
+
+
+class CheckpointError(Exception):
+    """A checkpoint that cannot be resumed from."""
+
+
+def read_checkpoint(path: str, map_location: str | None = None) -> dict:
+    """A checkpoint's contents, read without running code from it; one ``CheckpointError`` sentence if it cannot be."""
+    if not os.path.isfile(path):
+        raise CheckpointError(f"there is no checkpoint file at {path}")
+    try:
+        loaded = torch.load(path, weights_only=True, map_location=map_location)
+    except Exception as exc:  # a truncated file, a pickle of arbitrary objects, not a torch file at all
+        raise CheckpointError(f"{path} is not a readable arm_warp checkpoint ({type(exc).__name__})") from None
+    if not isinstance(loaded, dict) or "policy_state_dict" not in loaded or "iter" not in loaded:
+        raise CheckpointError(f"{path} is not an arm_warp DPG-DDPG checkpoint")
+    return loaded
+
+
+class DpgRunner(OffPolicyRunner):
+    def save(self, path: str, infos: dict | None = None) -> None:
+        saved = self.alg.save()
+        saved["iter"] = self.current_learning_iteration
+        saved["infos"] = infos
+        partial = f"{path}.partial"
+        torch.save(saved, partial)
+        os.replace(partial, path)
+        self.logger.save_model(path, self.current_learning_iteration)  # type: ignore[arg-type]
+
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None):
+        loaded = read_checkpoint(path, map_location or self.device)
+        try:
+            resume_iteration = self.alg.load(loaded, load_cfg, strict)
+        except (KeyError, RuntimeError, ValueError) as exc:
+            raise CheckpointError(f"{path} does not match this run's configuration: {exc}") from None
+        if resume_iteration:
+            self.current_learning_iteration = loaded["iter"]
+        return loaded["infos"]

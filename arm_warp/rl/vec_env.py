@@ -1,0 +1,99 @@
+"""``ArmVecEnv``: ``ArmEnv`` as an ``rsl_rl.env.VecEnv`` — the one place where torch meets Warp.
+
+Every observation group, the reward, the done and time-out flags and the final observations are torch views of
+``ArmEnv``'s Warp arrays, made once with ``wp.to_torch`` (zero-copy: the tensors share memory with the arrays, so a
+step changes them in place and nothing is copied between devices or buffers). On CUDA, Warp runs on torch's current
+stream, so the policy's kernels and the simulation's are ordered without a host synchronisation.
+
+rsl_rl's contract (``rsl_rl/env/vec_env.py``): ``step(actions)`` returns ``(obs, rewards, dones, extras)`` with
+``obs`` a ``TensorDict`` of groups; ``extras`` holds
+
+* ``time_outs`` — 1 where the episode hit its time limit (not a termination), ``(num_envs,)``;
+* ``final_obs`` — the groups as they were at the end of every finished episode (valid where ``dones`` is 1): the
+  next state of a TD target, since the returned ``obs`` of a finished world already belongs to its new episode;
+* ``log`` — device tensors the runner's logger averages: the mean of each reward term, the success rate and the
+  mean realised occlusion of the episodes that finished in this step (NaN-free: 0 when none did), and the
+  watchdog's reset count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+import warp as wp
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from ..sim import tasks
+from ..sim.env import ArmEnv
+
+
+class ArmVecEnv(VecEnv):
+    """rsl_rl's vectorised environment over ``ArmEnv`` (see the module docstring).
+
+    Args:
+        env: The batched environment; its device is the torch device of every tensor here.
+    """
+
+    def __init__(self, env: ArmEnv):
+        self.env = env
+        self.num_envs = env.world_count
+        self.num_actions = env.action_dim
+        self.max_episode_length = env.max_episode_steps
+        self.device = str(env.device) if env.device.is_cuda else "cpu"
+        self.cfg = dataclasses.asdict(env.config)
+        self.step_dt = env.config.control_dt
+        """Control period [s] (read by rsl_rl's curiosity extensions)."""
+        self._stream = wp.stream_from_torch(torch.cuda.current_stream(self.device)) if env.device.is_cuda else None
+
+        self.obs_torch = TensorDict({k: wp.to_torch(v) for k, v in env.observations().items()},
+                                    batch_size=[self.num_envs], device=self.device)  # fmt: skip
+        """Every observation group as a view of its Warp array."""
+        self.final_obs_torch = TensorDict({k: wp.to_torch(v) for k, v in env.final_observations().items()},
+                                          batch_size=[self.num_envs], device=self.device)  # fmt: skip
+        self.actions_torch = wp.to_torch(env.actions)
+        self.reward_torch = wp.to_torch(env.reward)
+        self.done_torch = wp.to_torch(env.done)
+        self.time_out_torch = wp.to_torch(env.time_out)
+        self.success_torch = wp.to_torch(env.success)
+        self.reward_terms_torch = wp.to_torch(env.reward_terms)
+        self.episode_occlusion_torch = wp.to_torch(env.episode_occlusion)
+        self.watchdog_resets_torch = wp.to_torch(env.watchdog_resets)
+        self.confidence_torch = wp.to_torch(env.confidence)
+        """c_vision, c_force, c_lidar (eq. 3): the learner writes c_vision into column 0 before each step."""
+        self._episode_step_torch = wp.to_torch(env.episode_step)
+
+    # --- rsl_rl.env.VecEnv --------------------------------------------------------------------------------------
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        """Steps into the current episode of every world (a view; assigning writes into the env)."""
+        return self._episode_step_torch
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        self._episode_step_torch.copy_(value.to(self._episode_step_torch))
+
+    def get_observations(self) -> TensorDict:
+        return self.obs_torch
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        self.actions_torch.copy_(actions)
+        if self._stream is not None:
+            with wp.ScopedStream(self._stream):
+                self.env.step()
+        else:
+            self.env.step()
+        return self.obs_torch, self.reward_torch, self.done_torch, self._extras()
+
+    # --- helpers -------------------------------------------------------------------------------------------------
+
+    def _extras(self) -> dict:
+        done = self.done_torch.bool()
+        finished = done.sum().clamp(min=1).float()
+        log = {f"reward/{name}": self.reward_terms_torch[:, i].mean() for i, name in enumerate(tasks.REWARD_TERMS)}
+        log["success_rate"] = (self.success_torch.bool() & done).sum() / finished
+        log["realised_occlusion"] = (self.episode_occlusion_torch * done).sum() / finished
+        log["watchdog_resets"] = self.watchdog_resets_torch[0].float()
+        return {"time_outs": self.time_out_torch, "final_obs": self.final_obs_torch, "log": log}

@@ -1,0 +1,86 @@
+"""Train DPG-DDPG (or an ablation variant) on a task: rsl_rl's runner over ArmEnv's worlds.
+
+Each iteration collects 8 control steps of every world into the replay buffer, then runs the gradient steps of
+the algorithm box (critic, actor, perception, curiosity). rsl_rl's logger prints progress (steps/s, rewards, losses,
+the perception error, the means of α and β, λ_t) and writes TensorBoard events; checkpoints ``model_<it>.pt`` go
+to ``--log-dir`` atomically, every ``save_interval`` iterations and at the end; ``--resume CKPT`` continues from one.
+``--seed`` seeds Python, NumPy, torch and every Warp draw of the simulation.
+
+    python scripts/train.py [--task grasp|place|assembly] [--variant dpg_ddpg|no_dpg|no_attn|no_im|standard_ddpg]
+                            [--num-envs N] [--device cpu|cuda:0] [--seed S] [--max-iterations K] [--log-dir DIR]
+                            [--resume CKPT]
+
+With no arguments: the full method on the grasp task on the best device present (1024 worlds on a GPU, 16 on the
+CPU), 1000 iterations, logs under ``runs/``.
+"""
+
+import os
+import sys
+import time
+
+from arm_warp.cli import ArgumentParser, fail, positive_int, quiet_warp, warp_device
+
+
+def main(argv: list[str] | None = None) -> int:
+    from arm_warp.rl.config import VARIANT_NAMES
+    from arm_warp.sim.config import TASKS
+
+    parser = ArgumentParser(prog="train.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--task", choices=TASKS, default="grasp")
+    parser.add_argument("--variant", choices=VARIANT_NAMES, default="dpg_ddpg")
+    parser.add_argument("--num-envs", type=positive_int, default=None, help="worlds (default 1024 on GPU, 16 on CPU)")
+    parser.add_argument("--device", type=warp_device, default=None, help="default: cuda:0 if present, else cpu")
+    parser.add_argument("--seed", type=int, default=42)
+    parser.add_argument("--max-iterations", type=positive_int, default=1000)
+    parser.add_argument("--log-dir", default=None, help="default: runs/<task>_<variant>_<date-time>")
+    parser.add_argument("--resume", default=None, help="checkpoint to continue from")
+    quiet_warp()
+    args = parser.parse_args(argv)
+
+    import random
+
+    import numpy as np
+    import torch
+    import warp as wp
+
+    from arm_warp.rl.config import VARIANTS, TrainConfig, to_rsl_rl
+    from arm_warp.rl.runner import CheckpointError, DpgRunner, read_checkpoint
+    from arm_warp.rl.vec_env import ArmVecEnv
+    from arm_warp.sim import assets
+    from arm_warp.sim.config import EnvConfig
+    from arm_warp.sim.env import ArmEnv
+
+    device = args.device or ("cuda:0" if wp.is_cuda_available() else "cpu")
+    num_envs = args.num_envs or (1024 if device.startswith("cuda") else 16)
+    log_dir = args.log_dir or os.path.join("runs", f"{args.task}_{args.variant}_{time.strftime('%Y%m%d-%H%M%S')}")
+    if args.resume:
+        try:
+            variant = read_checkpoint(args.resume, "cpu").get("variant")
+        except CheckpointError as exc:
+            fail(parser.prog, f"--resume: {exc}")
+        if variant != args.variant:
+            fail(parser.prog, f"--resume: {args.resume} is a {variant} checkpoint; pass --variant {variant}")
+
+    random.seed(args.seed)
+    np.random.seed(args.seed)  # noqa: NPY002 - seeds any library that draws from the legacy global generator
+    torch.manual_seed(args.seed)
+    try:
+        env = ArmEnv(EnvConfig(task=args.task, seed=args.seed), num_envs, device=device)
+    except assets.AssetError as exc:
+        fail(parser.prog, str(exc))
+    vec_env = ArmVecEnv(env)
+    config = TrainConfig(variant=VARIANTS[args.variant])
+    runner = DpgRunner(vec_env, to_rsl_rl(config), log_dir=log_dir, device=vec_env.device)
+    if args.resume:
+        try:
+            runner.load(args.resume)
+        except CheckpointError as exc:
+            fail(parser.prog, str(exc))
+        print(f"resumed from {args.resume} at iteration {runner.current_learning_iteration}")
+    runner.learn(args.max_iterations)
+    print(f"checkpoints and TensorBoard events in {log_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,153 @@
+"""The learner on the CPU: zero-copy views, the action of eq. 2, the replay buffer, the soft update, and every variant
+on every task training, checkpointing and resuming with a tiny budget."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+import warp as wp
+from tensordict import TensorDict
+
+from arm_warp.rl import replay
+from arm_warp.rl.config import VARIANTS, AlgorithmConfig, TrainConfig, to_rsl_rl
+from arm_warp.rl.models import Actor, soft_update
+from arm_warp.rl.runner import CheckpointError, DpgRunner
+from arm_warp.rl.vec_env import ArmVecEnv
+from arm_warp.sim.config import EnvConfig
+from arm_warp.sim.env import ArmEnv
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY = AlgorithmConfig(batch_size=16, updates_per_iteration=2, warmup_steps=1, buffer_capacity=512,
+                       hidden_dims=(32, 32), feature_dim=16)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def envs(device):
+    tasks = ("grasp", "place", "assembly")
+    return {task: ArmVecEnv(ArmEnv(EnvConfig(task=task, seed=7), 2, device=device)) for task in tasks}
+
+
+def test_observations_are_zero_copy_views_of_the_warp_arrays(envs):
+    vec = envs["grasp"]
+    arrays = vec.env.observations()
+    obs = vec.get_observations()
+    pointers = {name: obs[name].data_ptr() for name in obs.keys()}
+    assert all(pointers[name] == arrays[name].ptr for name in arrays)
+    actions = torch.zeros(vec.num_envs, vec.num_actions)
+    actions[:, 6:9] = 1.0 / 3.0
+    obs, rewards, dones, extras = vec.step(actions)
+    assert {name: obs[name].data_ptr() for name in obs.keys()} == pointers  # the same memory after a step
+    assert rewards.data_ptr() == vec.env.reward.ptr and dones.data_ptr() == vec.env.done.ptr
+    torch.testing.assert_close(obs["proprio"], torch.from_numpy(vec.env.proprio.numpy()))  # and it is current
+    assert set(extras) >= {"time_outs", "final_obs", "log"} and "reward/reach" in extras["log"]
+    torch.testing.assert_close(wp.to_torch(vec.env.actions), actions)
+
+
+def test_actor_gains_sum_to_one_and_no_dpg_holds_a_third():
+    torch.manual_seed(0)
+    state = torch.randn(64, 20) * 5
+    a = Actor(20, 9)(state)
+    assert a.shape == (64, 9) and (a[:, :6].abs() <= 1).all()
+    torch.testing.assert_close(a[:, 6:9].sum(-1), torch.ones(64))
+    assert (a[:, 6:9] > 0).all()
+    fixed = Actor(20, 9, fixed_gains=True)(state)
+    assert (fixed[:, 6:9] == torch.tensor(1.0 / 3.0)).all()  # exactly, whatever the state
+    assert Actor(20, 10)(state).shape == (64, 10)
+
+
+def test_soft_update_is_polyak_averaging():
+    torch.manual_seed(0)
+    source, target = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
+    before = [p.detach().clone() for p in target.parameters()]
+    soft_update(target, source, 0.1)
+    for t, s, b in zip(target.parameters(), source.parameters(), before, strict=True):
+        torch.testing.assert_close(t, 0.1 * s + 0.9 * b)
+
+
+def test_replay_returns_exactly_what_was_stored():
+    torch.manual_seed(0)
+    envs, steps = 3, 5
+    buffer = replay.make_buffer(envs, 100, "cpu")
+    stored = []
+    for t in range(steps):
+        obs = TensorDict({"proprio": torch.randn(envs, 4) + 10 * t, "depth": torch.rand(envs, 1, 6, 8),
+                          "rgb": torch.rand(envs, 3, 6, 8)}, batch_size=[envs])  # fmt: skip
+        transition = replay.ReplayBuffer.Transition()
+        transition.observations = replay.encode(obs, ["proprio", "depth", "rgb"])
+        transition.next_observations = replay.encode(obs, ["proprio"])
+        transition.actions = torch.full((envs, 9), float(t))
+        transition.rewards = torch.arange(envs, dtype=torch.float) + 100 * t
+        transition.dones = torch.zeros(envs, dtype=torch.bool)
+        transition.terminated = torch.zeros(envs, dtype=torch.bool)
+        buffer.add_transition(transition)
+        stored.append(transition.observations)
+    batch = buffer.sample(256)
+    for i in range(256):
+        t = int(batch.actions[i, 0])
+        env = int(batch.rewards[i, 0] - 100 * t)
+        for name in ("proprio", "depth", "rgb"):
+            assert torch.equal(batch.observations[name][i], stored[t][name][env])
+    # The compact storage loses less than a millimetre of depth and 1/510 of an intensity.
+    depth, rgb = torch.tensor([0.5, 0.512, 1.234, 2.0]), torch.rand(4, 3)
+    back = replay.decode(replay.encode(TensorDict({"depth": depth, "rgb": rgb}, [4]), ["depth", "rgb"]))
+    assert (back["depth"] - depth).abs().max() < 1e-3 and (back["rgb"] - rgb).abs().max() <= 0.5 / 255 + 1e-7
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_every_variant_trains_checkpoints_and_resumes_on_every_task(envs, variant, tmp_path):
+    config = TrainConfig(variant=VARIANTS[variant], algorithm=TINY, steps_per_iteration=2, save_interval=1)
+    for task, vec in envs.items():
+        log_dir = str(tmp_path / task)
+        runner = DpgRunner(vec, to_rsl_rl(config), log_dir=log_dir, device="cpu")
+        runner.learn(2)
+        assert {"model_0.pt", "model_1.pt"} <= set(os.listdir(log_dir))
+        assert any(f.startswith("events.out.tfevents") for f in os.listdir(log_dir))
+        assert runner.alg.num_updates == 2 * TINY.updates_per_iteration  # warm-up is one step: both iterations update
+        resumed = DpgRunner(vec, to_rsl_rl(config), log_dir=None, device="cpu")
+        resumed.load(os.path.join(log_dir, "model_1.pt"))
+        assert resumed.current_learning_iteration == 1 and resumed.alg.num_updates == runner.alg.num_updates
+        for a, b in zip(resumed.alg.policy.parameters(), runner.alg.policy.parameters(), strict=True):
+            assert torch.equal(a, b)
+        gains = resumed.alg.get_policy()(vec.get_observations())[:, 6:9]
+        if variant in ("no_dpg", "standard_ddpg"):
+            assert (gains == torch.tensor(1.0 / 3.0)).all()
+        else:
+            torch.testing.assert_close(gains.sum(-1), torch.ones(vec.num_envs))
+
+
+def test_foreign_and_truncated_checkpoints_get_one_clear_error(envs, tmp_path):
+    config = TrainConfig(algorithm=TINY, steps_per_iteration=2)
+    runner = DpgRunner(envs["grasp"], to_rsl_rl(config), log_dir=None, device="cpu")
+    truncated = tmp_path / "model.pt"
+    runner.save(str(truncated))
+    truncated.write_bytes(truncated.read_bytes()[:100])
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    for path, needle in (
+        (truncated, "not a readable"),
+        (foreign, "not an arm_warp"),
+        (tmp_path / "nope.pt", "no checkpoint"),
+    ):
+        with pytest.raises(CheckpointError, match=needle):
+            runner.load(str(path))
+    assert not any(f.endswith(".partial") for f in os.listdir(tmp_path))
+
+
+def test_train_script_smoke_run_and_resume(tmp_path):
+    log_dir = tmp_path / "smoke"
+    cmd = [sys.executable, "scripts/train.py", "--task", "grasp", "--num-envs", "8", "--device", "cpu",
+           "--max-iterations", "3", "--seed", "42", "--log-dir", str(log_dir)]  # fmt: skip
+    result = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert {"model_0.pt", "model_2.pt"} <= set(os.listdir(log_dir))
+    bad = tmp_path / "bad.pt"
+    bad.write_text("not a checkpoint")
+    result = subprocess.run([*cmd[:-2], "--log-dir", str(tmp_path / "r"), "--resume", str(bad)], cwd=ROOT,
+                            capture_output=True, text=True, check=False)  # fmt: skip
+    lines = [x for x in result.stderr.splitlines() if x.strip() and "CUDA driver" not in x]
+    assert result.returncode != 0 and len(lines) == 1 and "not a readable" in lines[0]
+    resume = [*cmd[:-5], "1", "--seed", "42", "--log-dir", str(log_dir), "--resume", str(log_dir / "model_2.pt")]
+    result = subprocess.run(resume, cwd=ROOT, capture_output=True, text=True, check=False)
+    assert result.returncode == 0 and "resumed from" in result.stdout and "model_3.pt" in os.listdir(log_dir)
