@@ -2,8 +2,9 @@
 
 Every observation group, the reward, the done and time-out flags and the final observations are torch views of
 ``ArmEnv``'s Warp arrays, made once with ``wp.to_torch`` (zero-copy: the tensors share memory with the arrays, so a
-step changes them in place and nothing is copied between devices or buffers). On CUDA, Warp runs on torch's current
-stream, so the policy's kernels and the simulation's are ordered without a host synchronisation.
+step changes them in place and nothing is copied between devices or buffers). On CUDA, torch and Warp share one stream
+(Warp's stream of the device becomes torch's current stream), so the policy's kernels and the simulation's are
+ordered without a host synchronisation, and not on CUDA's legacy default stream, on which no graph can be captured.
 
 rsl_rl's contract (``rsl_rl/env/vec_env.py``): ``step(actions)`` returns ``(obs, rewards, dones, extras)`` with
 ``obs`` a ``TensorDict`` of groups; ``extras`` holds
@@ -45,7 +46,8 @@ class ArmVecEnv(VecEnv):
         self.cfg = dataclasses.asdict(env.config)
         self.step_dt = env.config.control_dt
         """Control period [s] (read by rsl_rl's curiosity extensions)."""
-        self._stream = wp.stream_from_torch(torch.cuda.current_stream(self.device)) if env.device.is_cuda else None
+        if env.device.is_cuda:
+            torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(env.device)))
 
         self.obs_torch = TensorDict({k: wp.to_torch(v) for k, v in env.observations().items()},
                                     batch_size=[self.num_envs], device=self.device)  # fmt: skip
@@ -80,11 +82,7 @@ class ArmVecEnv(VecEnv):
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         self.actions_torch.copy_(actions)
-        if self._stream is not None:
-            with wp.ScopedStream(self._stream):
-                self.env.step()
-        else:
-            self.env.step()
+        self.env.step()
         return self.obs_torch, self.reward_torch, self.done_torch, self._extras()
 
     # --- helpers -------------------------------------------------------------------------------------------------

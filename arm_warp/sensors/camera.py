@@ -161,14 +161,15 @@ def shade_camera_kernel(
 
     # --- depth ---
     z = forward_depth[world, y, x]
-    valid = hit and z >= wp.static(DEPTH_RANGE[0]) and z <= wp.static(DEPTH_RANGE[1])
+    sigma = wp.static(DEPTH_NOISE[0]) + wp.static(DEPTH_NOISE[1]) * z * z
+    z_noisy = wp.round((z + sigma * wp.randn(state)) / wp.static(DEPTH_UNIT)) * wp.static(DEPTH_UNIT)
+    # The range limits apply to what the camera measures, noise included.
+    valid = hit and z_noisy >= wp.static(DEPTH_RANGE[0]) and z_noisy <= wp.static(DEPTH_RANGE[1])
     incidence = wp.abs(wp.dot(n, d_world))
     p_drop = wp.clamp((wp.static(GRAZING_COS[0]) - incidence) / wp.static(GRAZING_COS[0] - GRAZING_COS[1]), 0.0, 1.0)
     if surface == SURFACE_BACKGROUND and tex == TEXTURE_GLASS:
         p_drop = wp.max(p_drop, wp.static(GLASS_DROPOUT))
     drop = wp.randf(state) < p_drop
-    sigma = wp.static(DEPTH_NOISE[0]) + wp.static(DEPTH_NOISE[1]) * z * z
-    z_noisy = wp.round((z + sigma * wp.randn(state)) / wp.static(DEPTH_UNIT)) * wp.static(DEPTH_UNIT)
     depth[world, y, x] = wp.where(valid and not drop, z_noisy, 0.0)
 
     if write_rgb == 0:
