@@ -55,12 +55,13 @@ def fail(prog: str, message: str, code: int = 1) -> None:
 
 def git_commit() -> str:
     """The commit of the checkout this package runs from, with ``+dirty`` if tracked files have uncommitted changes
-    (untracked files, such as the results a run is writing, do not count)."""
+    (untracked files, such as the results a run is writing, do not count). Where there is no git repository (a copy
+    of the tree on another machine), the value of ``ARM_WARP_COMMIT`` if set, else ``unknown``."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
         tracked = ["git", "status", "--porcelain", "--untracked-files=no"]
         status = subprocess.run(tracked, cwd=root, capture_output=True, text=True, check=True)
     except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+        return os.environ.get("ARM_WARP_COMMIT", "unknown")
     return head.stdout.strip() + ("+dirty" if status.stdout.strip() else "")

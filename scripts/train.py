@@ -14,11 +14,12 @@ With no arguments: the full method on the grasp task on the best device present 
 CPU), 1000 iterations, logs under ``runs/``.
 """
 
+import json
 import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, fail, positive_int, quiet_warp, warp_device
+from arm_warp.cli import ArgumentParser, fail, git_commit, positive_int, quiet_warp, warp_device
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,8 +78,35 @@ def main(argv: list[str] | None = None) -> int:
         except CheckpointError as exc:
             fail(parser.prog, str(exc))
         print(f"resumed from {args.resume} at iteration {runner.current_learning_iteration}")
+    start_iteration = runner.current_learning_iteration
+    start_env_steps, start_updates = runner.alg.num_env_steps, runner.alg.num_updates
+    start = time.perf_counter()
     runner.learn(args.max_iterations)
-    print(f"checkpoints and TensorBoard events in {log_dir}")
+    wall_s = time.perf_counter() - start
+    env_steps = (runner.alg.num_env_steps - start_env_steps) * num_envs
+    updates = runner.alg.num_updates - start_updates
+    summary = {
+        "command": "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]]),
+        "git_commit": git_commit(),
+        "device": device,
+        "device_name": wp.get_device(device).name,
+        "task": args.task,
+        "variant": args.variant,
+        "num_envs": num_envs,
+        "seed": args.seed,
+        "resumed_from_iteration": start_iteration,
+        "iterations": args.max_iterations,
+        "wall_s": round(wall_s, 2),
+        "env_steps": env_steps,
+        "env_steps_per_s": round(env_steps / wall_s, 2),
+        "gradient_updates": updates,
+        "gradient_updates_per_s": round(updates / wall_s, 2),
+    }
+    with open(os.path.join(log_dir, "summary.json"), "w", encoding="utf-8") as f:
+        json.dump(summary, f, indent=2)
+    print(f"{env_steps} env steps and {updates} gradient updates in {wall_s:.1f} s "
+          f"({summary['env_steps_per_s']} env steps/s, {summary['gradient_updates_per_s']} updates/s); "
+          f"checkpoints, TensorBoard events and summary.json in {log_dir}")  # fmt: skip
     return 0
 
 

@@ -32,7 +32,9 @@ class RewardConfig:
     dense: bool = True
     """Add the staged shaping terms below (the same for every variant of an experiment)."""
     w_reach: float = 0.1
-    """Per step, times 1 - tanh(10 d), d the TCP–object distance [m]."""
+    """Per step, times 1 - tanh(d / reach_distance), d the TCP–object distance [m]."""
+    reach_distance: float = 0.1
+    """Length scale of the reach term [m]: it has fallen to 1 - tanh(1) = 0.24 of its weight at this distance."""
     w_grasped: float = 0.1
     """Per step while the object is held between the closed fingers."""
     w_lift: float = 0.5

@@ -141,6 +141,7 @@ def evaluate_task_kernel(
     w_perception: float,
     w_energy: float,
     dense: int,
+    reach_distance: float,
     shape_body: wp.array[int],
     shape_transform: wp.array[wp.transform],
     body_com: wp.array[wp.vec3],
@@ -240,7 +241,7 @@ def evaluate_task_kernel(
     r_lift = float(0.0)
     r_goal = float(0.0)
     if dense == 1:
-        r_reach = shaping[0] * (1.0 - wp.tanh(10.0 * d_tcp))
+        r_reach = shaping[0] * (1.0 - wp.tanh(d_tcp / reach_distance))
         if held:
             r_grasped = shaping[1]
             r_lift = shaping[2] * wp.clamp(lift / lift_height, 0.0, 1.0)
