@@ -1,6 +1,6 @@
 """Run N worlds of a task under random actions and report the simulation rate, rewards and disturbances.
 
-The main job until the learner exists (``scripts/train.py`` then takes over): it builds ``ArmEnv`` — the UR5e +
+The environment without a learner (the main job is ``scripts/train.py``): it builds ``ArmEnv`` — the UR5e +
 2F-85 on the bench with the task's objects, every Table 3 disturbance drawn per world — steps it with smooth
 random torques (an Ornstein-Uhlenbeck process; the gripper reflex closes on anything that comes between the
 pads), and prints control steps per second, episodes, successes, the realised occlusion and the mean of every

@@ -63,6 +63,13 @@ def test_actor_gains_sum_to_one_and_no_dpg_holds_a_third():
     fixed = Actor(20, 9, fixed_gains=True)(state)
     assert (fixed[:, 6:9] == torch.tensor(1.0 / 3.0)).all()  # exactly, whatever the state
     assert Actor(20, 10)(state).shape == (64, 10)
+    # Exploration and warm-up stay in the action space: torques in [-1, 1], gains on the simplex (or 1/3).
+    for actor in (Actor(20, 9), Actor(20, 10), Actor(20, 9, fixed_gains=True)):
+        for action in (actor.explore(state, 0.5), actor.uniform(64, "cpu")):
+            assert (action[:, :6].abs() <= 1).all() and (action[:, 9:].abs() <= 1).all()
+            torch.testing.assert_close(action[:, 6:9].sum(-1), torch.ones(64))
+            if actor.fixed_gains:
+                assert (action[:, 6:9] == torch.tensor(1.0 / 3.0)).all()
 
 
 def test_soft_update_is_polyak_averaging():

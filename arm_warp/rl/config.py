@@ -57,8 +57,8 @@ class AlgorithmConfig:
     """Replay capacity [transitions] (§2.5)."""
     warmup_steps: int = 10
     """Env steps of every world with uniformly random actions before the actor acts and updates begin."""
-    exploration_std: float = 0.2
-    """Gaussian exploration noise on the actor's pre-squash outputs [-]."""
+    exploration_std: float = 0.1
+    """Gaussian exploration noise on the torques in action space (and on the gain logits) [-]."""
     w_modality: float = 0.1
     """λ of eq. 5: weight of Σ α_i c_i R_modality,i in the reward."""
     w_pose: float = 1.0

@@ -28,7 +28,7 @@ from torch import nn
 from . import replay
 from .config import AlgorithmConfig, TrainConfig, from_dict
 from .curiosity import ForwardCuriosity
-from .models import GAINS, TORQUES, Actor, Critic, soft_update, squash
+from .models import GAINS, TORQUES, Actor, Critic, soft_update
 from .perception import Perception
 
 
@@ -123,11 +123,9 @@ class DpgDdpg:
         state, out = self.policy.encode(obs)
         obs["confidence"][:, 0] = out["c_vision"]  # the env's own array: eq. 3 reads it in the next step
         if self.num_env_steps < self.cfg.warmup_steps:
-            raw = torch.empty(self.num_envs, self.action_dim, device=self.device).uniform_(-3.0, 3.0)
+            actions = self.actor.uniform(self.num_envs, self.device)
         else:
-            raw = self.actor.raw(state) + self.cfg.exploration_std * torch.randn(self.num_envs, self.action_dim,
-                                                                                  device=self.device)  # fmt: skip
-        actions = squash(raw, fixed_gains=self.actor.fixed_gains, gripper=self.actor.gripper)
+            actions = self.actor.explore(state, self.cfg.exploration_std)
         self.transition.observations = replay.encode(obs, self.groups + self.label_groups)
         self.transition.actions = actions
         return actions

@@ -64,6 +64,28 @@ class Actor(nn.Module):
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         return squash(self.raw(state), fixed_gains=self.fixed_gains, gripper=self.gripper)
 
+    def explore(self, state: torch.Tensor, std: float) -> torch.Tensor:
+        """Exploratory actions: Gaussian noise of ``std`` on the torques (and gripper) in action space, clipped to
+        [-1, 1] as in DDPG, and on the gain logits, so the gains stay on the simplex. Noise before the tanh would
+        vanish wherever the actor saturates."""
+        raw = self.raw(state)
+        action = squash(raw, fixed_gains=self.fixed_gains, gripper=self.gripper)
+        noise = std * torch.randn_like(action)
+        action = (action + noise).clamp(-1.0, 1.0)
+        if not self.fixed_gains:
+            logits = raw[:, TORQUES : TORQUES + GAINS] + noise[:, TORQUES : TORQUES + GAINS]
+            action[:, TORQUES : TORQUES + GAINS] = torch.softmax(logits, dim=-1)
+        else:
+            action[:, TORQUES : TORQUES + GAINS] = 1.0 / GAINS
+        return action
+
+    def uniform(self, batch: int, device) -> torch.Tensor:
+        """Warm-up actions: torques (and gripper) uniform in [-1, 1], gains softmax of standard normal logits."""
+        action = torch.empty(batch, self.net[-1].out_features, device=device).uniform_(-1.0, 1.0)
+        gains = torch.randn(batch, GAINS, device=device).softmax(-1) if not self.fixed_gains else 1.0 / GAINS
+        action[:, TORQUES : TORQUES + GAINS] = gains
+        return action
+
 
 class Critic(nn.Module):
     """Q(s, a)."""

@@ -33,7 +33,14 @@ import numpy as np
 import warp as wp
 from newton.sensors import SensorCamera
 
-from .frames import POSE_DIM, SensorRate, mount_transforms_kernel, preserve_unmasked_kernel, target_pose_kernel
+from .frames import (
+    POSE_DIM,
+    SensorRate,
+    masked_out,
+    mount_transforms_kernel,
+    preserve_unmasked_kernel,
+    target_pose_kernel,
+)
 
 WIDTH, HEIGHT = 640, 480
 """Full frame of the camera [px] (Table 2)."""
@@ -139,7 +146,7 @@ def shade_camera_kernel(
     rgb: wp.array4d[float],
 ):
     world, y, x = wp.tid()
-    if world_mask.shape[0] > 0 and world_mask[world] == 0:
+    if masked_out(world_mask, world):
         return
     height = depth.shape[1]
     width = depth.shape[2]

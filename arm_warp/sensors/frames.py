@@ -19,6 +19,12 @@ _DISABLE_PRESERVE = wp.constant(int(SensorCamera.WorldRenderFlag.DISABLE_PRESERV
 
 
 @wp.func
+def masked_out(world_mask: wp.array[wp.int32], world: int) -> bool:
+    """Whether an update restricted to ``world_mask`` skips ``world`` (an empty mask skips none)."""
+    return world_mask.shape[0] > 0 and world_mask[world] == 0
+
+
+@wp.func
 def site_transform(
     body_q: wp.array[wp.transform],
     shape_body: wp.array[int],
@@ -60,7 +66,7 @@ def target_pose_kernel(
 ):
     """The target body's pose in the sensor frame, for the worlds being updated."""
     world = wp.tid()
-    if world_mask.shape[0] > 0 and world_mask[world] == 0:
+    if masked_out(world_mask, world):
         return
     local = wp.transform_multiply(wp.transform_inverse(mount_transform[world]), body_q[target_body[world]])
     p = wp.transform_get_translation(local)

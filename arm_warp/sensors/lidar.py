@@ -18,7 +18,14 @@ import numpy as np
 import warp as wp
 from newton.sensors import SensorCamera
 
-from .frames import POSE_DIM, SensorRate, mount_transforms_kernel, preserve_unmasked_kernel, target_pose_kernel
+from .frames import (
+    POSE_DIM,
+    SensorRate,
+    masked_out,
+    mount_transforms_kernel,
+    preserve_unmasked_kernel,
+    target_pose_kernel,
+)
 
 wp.set_module_options({"enable_backward": False})
 
@@ -52,7 +59,7 @@ def read_ranges_kernel(
     valid: wp.array2d[float],
 ):
     world, row, col = wp.tid()
-    if world_mask.shape[0] > 0 and world_mask[world] == 0:
+    if masked_out(world_mask, world):
         return
     cols = ray_depth.shape[2]
     beam = row * cols + col

@@ -30,6 +30,8 @@ import math
 import numpy as np
 import warp as wp
 
+from .frames import masked_out
+
 wp.set_module_options({"enable_backward": False})
 
 VISION, FORCE, LIDAR = 0, 1, 2
@@ -77,7 +79,7 @@ def vision_sums_kernel(
 ):
     """Per world: Σ I, Σ I², Σ (∇²BI)², Σ (∇²I − ∇²BI)², and the histogram; one block of threads per world."""
     world, lane = wp.tid()
-    if world_mask.shape[0] > 0 and world_mask[world] == 0:
+    if masked_out(world_mask, world):
         return
     height = image.shape[2]
     width = image.shape[3]
@@ -129,7 +131,7 @@ def vision_stats_kernel(
     stats: wp.array3d[float],
 ):
     world = wp.tid()
-    if world_mask.shape[0] > 0 and world_mask[world] == 0:
+    if masked_out(world_mask, world):
         return
     n = float(pixel_count)
     mean = sums[world, 0] / n
@@ -200,7 +202,7 @@ def lidar_stats_kernel(
     confidence: wp.array2d[float],
 ):
     world = wp.tid()
-    if world_mask.shape[0] > 0 and world_mask[world] == 0:
+    if masked_out(world_mask, world):
         return
     beams = ranges.shape[1]
     count = float(0.0)
