@@ -166,3 +166,40 @@ def test_train_script_smoke_run_and_resume(tmp_path):
     resume = [*cmd[:-5], "1", "--seed", "42", "--log-dir", str(log_dir), "--resume", str(log_dir / "model_2.pt")]
     result = subprocess.run(resume, cwd=ROOT, capture_output=True, text=True, check=False)
     assert result.returncode == 0 and "resumed from" in result.stdout and "model_3.pt" in os.listdir(log_dir)
+
+
+def test_ddpg_update_drives_the_torques_to_the_minimum_of_a_torque_cost():
+    """The algorithm box on a bandit: reward -‖τ‖², states of random observations. The critic must learn the cost
+    and the actor follow its gradient to τ = 0 (a regression test: with noise before the tanh and saturated
+    warm-up actions, the actor once drove itself to ±1)."""
+    torch.manual_seed(0)
+    n = 8
+
+    def observation():
+        return TensorDict({
+            "proprio": torch.randn(n, 25), "depth": torch.rand(n, 1, 15, 20), "wrench": torch.randn(n, 16, 6),
+            "lidar": torch.rand(n, 2, 61), "quality": torch.rand(n, 3, 4), "gains": torch.full((n, 3), 1 / 3),
+            "confidence": torch.rand(n, 3), "target_camera": torch.randn(n, 7),
+            "object_id": torch.zeros(n, dtype=torch.int32),
+        }, [n])  # fmt: skip
+
+    algorithm = AlgorithmConfig(batch_size=64, updates_per_iteration=2, warmup_steps=0, hidden_dims=(64, 64),
+                                feature_dim=16, buffer_capacity=10_000, gamma=0.9)  # fmt: skip
+    from arm_warp.rl.dpg_ddpg import DpgDdpg
+
+    alg = DpgDdpg(observation(), n, 9, TrainConfig(variant=VARIANTS["standard_ddpg"], algorithm=algorithm), "cpu")
+    probe = observation()
+
+    def cost():
+        with torch.no_grad():
+            return alg.get_policy()(probe)[:, :6].pow(2).sum(-1).mean().item()
+
+    before = cost()
+    no_done = torch.zeros(n, dtype=torch.int32)
+    for _ in range(1500):
+        with torch.inference_mode():
+            actions = alg.act(observation())
+            reward = -actions[:, :6].pow(2).sum(-1)
+            alg.process_env_step(observation(), reward, no_done, {"time_outs": no_done, "final_obs": observation()})
+        alg.update()
+    assert cost() < 0.1 * before, (before, cost())
