@@ -20,7 +20,7 @@ def test_step_is_graph_captured_and_sensors_update(task):
         a = rng.uniform(-0.3, 0.3, size=(64, env.action_dim)).astype(np.float32)
         a[:, 6:9] = 1.0 / 3.0
         env.step(wp.array(a, dtype=float, device=env.device))
-        frames.append(int(env.camera.frame.numpy()[0]))
+        frames.append(int(env.camera.update_count.numpy()[0]))
     assert 1 <= len(env._graphs) <= 5  # one graph per distinct pattern of sensor updates
     assert np.isfinite(env.proprio.numpy()).all()
     for name, group in env.observations().items():

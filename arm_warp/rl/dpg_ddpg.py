@@ -156,11 +156,14 @@ class DpgDdpg:
         if self.num_env_steps < self.cfg.warmup_steps:
             return {}, {}
         sums: dict[str, torch.Tensor] = {}
+        counts: dict[str, int] = {}  # the actor's loss comes every policy_delay steps only
         for _ in range(self.cfg.updates_per_iteration):
             for key, value in self._update_step().items():
                 sums[key] = sums.get(key, 0.0) + value.detach()
-        n = float(self.cfg.updates_per_iteration)
-        means = {k: float(v / n) for k, v in sums.items()}
+                counts[key] = counts.get(key, 0) + 1
+        # One read-back for all of them, not one per figure.
+        values = torch.stack([v.float() / counts[k] for k, v in sums.items()]).tolist()
+        means = dict(zip(sums, values, strict=True))
         losses = {k: v for k, v in means.items() if not k.startswith("Perception/") and not k.startswith("Policy/")}
         stats = {k: v for k, v in means.items() if k not in losses}
         if self.curiosity is not None:

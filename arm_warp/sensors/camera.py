@@ -33,14 +33,7 @@ import numpy as np
 import warp as wp
 from newton.sensors import SensorCamera
 
-from .frames import (
-    POSE_DIM,
-    SensorRate,
-    masked_out,
-    mount_transforms_kernel,
-    preserve_unmasked_kernel,
-    target_pose_kernel,
-)
+from .frames import MountedSensor, SensorRate, masked_out
 
 WIDTH, HEIGHT = 640, 480
 """Full frame of the camera [px] (Table 2)."""
@@ -130,7 +123,7 @@ def shade_camera_kernel(
     camera_rays: wp.array4d[wp.vec3f],
     mount_transform: wp.array[wp.transformf],
     world_mask: wp.array[wp.int32],
-    frame: wp.array[wp.int32],
+    update_count: wp.array[wp.int32],
     lux: wp.array[float],
     light_azimuth: wp.array[float],
     light_elevation: wp.array[float],
@@ -150,7 +143,7 @@ def shade_camera_kernel(
         return
     height = depth.shape[1]
     width = depth.shape[2]
-    hsh = wp.uint32(frame[0]) * wp.uint32(747796405) + wp.uint32(seed)
+    hsh = wp.uint32(update_count[0]) * wp.uint32(747796405) + wp.uint32(seed)
     state = wp.rand_init(wp.int32(hsh), (world * height + y) * width + x)
 
     camera = mount_transform[world]
@@ -212,11 +205,6 @@ def shade_camera_kernel(
         rgb[world, c, y, x] = wp.clamp(v + sigma_rgb * wp.randn(state), 0.0, 1.0)
 
 
-@wp.kernel
-def advance_frame_kernel(frame: wp.array[wp.int32]):
-    frame[0] = frame[0] + 1
-
-
 class _View:
     """Rays, G-buffer and outputs of one resolution."""
 
@@ -235,7 +223,7 @@ class _View:
                             device=device)  # fmt: skip
 
 
-class WristCamera:
+class WristCamera(MountedSensor):
     """The wrist RGB-D camera of every world, batched (see the module docstring).
 
     Args:
@@ -274,18 +262,14 @@ class WristCamera:
             raise ValueError(f"camera view must be at least 1x1 px, got {width}x{height}")
         if not all(0.0 < f < 180.0 for f in fov_deg):
             raise ValueError(f"field of view must be in (0, 180) degrees, got {fov_deg}")
-        self.world_count = model.world_count
-        if mount_site.shape != (self.world_count,) or shape_surface.shape != (model.shape_count,):
-            raise ValueError("mount_site must have one site per world and shape_surface one entry per shape")
-        self.model = model
-        self.device = model.device
+        super().__init__(model, mount_site, target_body)
+        if shape_surface.shape != (model.shape_count,):
+            raise ValueError("shape_surface must have one entry per shape")
         self.rate = SensorRate(rate_hz, physics_dt)
         self.fov_deg = tuple(fov_deg)
         self.seed = seed
         self.rgb_enabled = rgb
-        self.mount_site = mount_site
         self.shape_surface = shape_surface
-        self.target_body = target_body
         self.tracer = tracer if tracer is not None else SensorCamera(model, load_textures=False)
         self._view = _View(self.tracer, self.world_count, width, height, fov_deg, rgb, self.device)
         self._full: _View | None = None
@@ -295,14 +279,6 @@ class WristCamera:
         """Colour of the learning view in [0, 1], ``(world_count, 3, height, width)`` (``(…, 3, 1, 1)`` if off)."""
         self.shape_index = self._view.shape_index
         """Shape seen by each learning-view pixel (``0xFFFFFFFF``: nothing), ``(world_count, height, width)``."""
-        self.mount_transform = wp.zeros(self.world_count, dtype=wp.transformf, device=self.device)
-        """World pose of each camera at its last update."""
-        self.target_pose = wp.zeros((self.world_count, POSE_DIM), dtype=float, device=self.device)
-        """True pose of the target in the camera frame at the last update [m, quaternion x, y, z, w]."""
-        self.frame = wp.zeros(1, dtype=wp.int32, device=self.device)
-        """Updates so far (on the device, so noise differs between replays of a CUDA graph)."""
-        self._no_mask = wp.zeros(0, dtype=wp.int32, device=self.device)
-        self._world_indices = wp.zeros(self.world_count, dtype=wp.int32, device=self.device)
 
     @property
     def width(self) -> int:
@@ -350,16 +326,9 @@ class WristCamera:
         return self._full.rgb.numpy().transpose(0, 2, 3, 1), self._full.depth.numpy()
 
     def _render(self, view: _View, state, conditions, world_mask, rgb: bool | None = None) -> None:
-        model, dev = self.model, self.device
+        model = self.model
         rgb = self.rgb_enabled if rgb is None else rgb
-        wp.launch(mount_transforms_kernel, dim=self.world_count,
-                  inputs=[model.shape_body, model.shape_transform, self.mount_site, state.body_q],
-                  outputs=[self.mount_transform], device=dev)  # fmt: skip
-        world_indices = None
-        if world_mask is not None:
-            wp.launch(preserve_unmasked_kernel, dim=self.world_count, inputs=[world_mask],
-                      outputs=[self._world_indices], device=dev)  # fmt: skip
-            world_indices = self._world_indices
+        self._locate(state)
         self.tracer.update(
             state,
             self.mount_transform,
@@ -369,24 +338,19 @@ class WristCamera:
             normal_image=view.normal,
             albedo_image=view.albedo if rgb else None,
             shape_index_image=view.shape_index,
-            world_indices=world_indices,
+            world_indices=self._views(world_mask),
         )
-        mask = world_mask if world_mask is not None else self._no_mask
         albedo = view.albedo if rgb else view.shape_index  # unread when rgb is off
         wp.launch(
             shade_camera_kernel,
             dim=(self.world_count, view.depth.shape[1], view.depth.shape[2]),
-            inputs=[model.shape_count, self.shape_surface, self.seed, int(rgb), view.rays, self.mount_transform, mask,
-                    self.frame, *conditions, view.ray_depth, view.forward_depth, view.normal, albedo,
-                    view.shape_index],
+            inputs=[model.shape_count, self.shape_surface, self.seed, int(rgb), view.rays, self.mount_transform,
+                    self._mask(world_mask), self.update_count, *conditions, view.ray_depth, view.forward_depth,
+                    view.normal, albedo, view.shape_index],
             outputs=[view.depth, view.rgb],
-            device=dev,
+            device=self.device,
         )  # fmt: skip
-        if self.target_body is not None:
-            wp.launch(target_pose_kernel, dim=self.world_count,
-                      inputs=[self.target_body, state.body_q, self.mount_transform, mask],
-                      outputs=[self.target_pose], device=dev)  # fmt: skip
-        wp.launch(advance_frame_kernel, dim=1, outputs=[self.frame], device=dev)
+        self._finish(state, world_mask)
 
 
 def save_frames_png(path: str, rgb: np.ndarray, depth: np.ndarray, *, max_depth: float = 1.0) -> None:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .frames import POSE_DIM, SensorRate, mount_transforms_kernel, target_pose_kernel
+from .frames import MountedSensor, SensorRate
 
 wp.set_module_options({"enable_backward": False})
 
@@ -47,7 +47,7 @@ def read_wrench_kernel(
     body_parent_f: wp.array[wp.spatial_vector],
     mount_transform: wp.array[wp.transformf],
     drift: wp.array[wp.vec3],
-    sample: wp.array[wp.int32],
+    update_count: wp.array[wp.int32],
     # Data out:
     wrench: wp.array2d[float],
     window: wp.array3d[float],
@@ -64,7 +64,7 @@ def read_wrench_kernel(
     torque = -(tau_com + wp.cross(com - origin, f))
     force_s = wp.transform_vector(wp.transform_inverse(sensor), force) + drift[world]
     torque_s = wp.transform_vector(wp.transform_inverse(sensor), torque)
-    state = wp.rand_init(seed, sample[0] * wrench.shape[0] + world)
+    state = wp.rand_init(seed, update_count[0] * wrench.shape[0] + world)
     taps = window.shape[1]
     for t in range(taps - 1):
         for c in range(6):
@@ -89,12 +89,7 @@ def clear_window_kernel(world_mask: wp.array[wp.int32], wrench: wp.array2d[float
             wrench[world, c] = 0.0
 
 
-@wp.kernel
-def advance_sample_kernel(sample: wp.array[wp.int32]):
-    sample[0] = sample[0] + 1
-
-
-class WristForceTorque:
+class WristForceTorque(MountedSensor):
     """The wrist F/T sensor of every world, batched (see the module docstring).
 
     Args:
@@ -124,19 +119,15 @@ class WristForceTorque:
         seed: int = 0,
         target_body: wp.array | None = None,
     ):
-        self.world_count = model.world_count
-        if sensor_body.shape != (self.world_count,) or mount_site.shape != (self.world_count,):
-            raise ValueError("sensor_body and mount_site must have one entry per world")
+        super().__init__(model, mount_site, target_body)
+        if sensor_body.shape != (self.world_count,):
+            raise ValueError("sensor_body must have one entry per world")
         if window < 1:
             raise ValueError(f"window must hold at least one reading, got {window}")
         if min(resolution) <= 0.0 or min(noise) < 0.0:
             raise ValueError("resolution must be positive and noise non-negative")
-        self.model = model
-        self.device = model.device
         self.rate = SensorRate(rate_hz, physics_dt)
         self.sensor_body = sensor_body
-        self.mount_site = mount_site
-        self.target_body = target_body
         self.seed = seed
         self.resolution = wp.vec2(*resolution)
         self.noise = wp.vec2(*noise)
@@ -145,13 +136,6 @@ class WristForceTorque:
         """Last reading: force (3) [N] and torque (3) [N·m] in the sensor frame, shape ``(world_count, 6)``."""
         self.window = wp.zeros((n, window, 6), dtype=float, device=dev)
         """The last ``window`` readings, oldest first, shape ``(world_count, window, 6)``."""
-        self.mount_transform = wp.zeros(n, dtype=wp.transformf, device=dev)
-        """World pose of each sensor frame at the last reading."""
-        self.target_pose = wp.zeros((n, POSE_DIM), dtype=float, device=dev)
-        """True pose of the target in the sensor frame at the last reading [m, quaternion x, y, z, w]."""
-        self.sample = wp.zeros(1, dtype=wp.int32, device=dev)
-        """Readings so far (on the device, so noise differs between replays of a CUDA graph)."""
-        self._no_mask = wp.zeros(0, dtype=wp.int32, device=dev)
 
     def update(self, state, body_parent_f: wp.array, drift: wp.array) -> None:
         """Take one reading in every world.
@@ -161,23 +145,16 @@ class WristForceTorque:
             body_parent_f: The solver observable, world frame, about each body's centre of mass, ``(body_count,)``.
             drift: Force drift per world in the sensor frame [N], ``(world_count,)`` of ``vec3``.
         """
-        model, dev = self.model, self.device
-        wp.launch(mount_transforms_kernel, dim=self.world_count,
-                  inputs=[model.shape_body, model.shape_transform, self.mount_site, state.body_q],
-                  outputs=[self.mount_transform], device=dev)  # fmt: skip
+        self._locate(state)
         wp.launch(
             read_wrench_kernel,
             dim=self.world_count,
-            inputs=[model.body_com, self.sensor_body, self.resolution, self.noise, self.seed, state.body_q,
-                    body_parent_f, self.mount_transform, drift, self.sample],
+            inputs=[self.model.body_com, self.sensor_body, self.resolution, self.noise, self.seed, state.body_q,
+                    body_parent_f, self.mount_transform, drift, self.update_count],
             outputs=[self.wrench, self.window],
-            device=dev,
+            device=self.device,
         )  # fmt: skip
-        if self.target_body is not None:
-            wp.launch(target_pose_kernel, dim=self.world_count,
-                      inputs=[self.target_body, state.body_q, self.mount_transform, self._no_mask],
-                      outputs=[self.target_pose], device=dev)  # fmt: skip
-        wp.launch(advance_sample_kernel, dim=1, outputs=[self.sample], device=dev)
+        self._finish(state, None)
 
     def clear(self, world_mask: wp.array) -> None:
         """Empty the window of the worlds where ``world_mask`` (int32) is 1, e.g. on reset."""

@@ -84,6 +84,66 @@ def preserve_unmasked_kernel(world_mask: wp.array[wp.int32], world_indices: wp.a
     world_indices[world] = wp.where(world_mask[world] != 0, world, _DISABLE_PRESERVE)
 
 
+@wp.kernel
+def advance_counter_kernel(count: wp.array[wp.int32]):
+    count[0] = count[0] + 1
+
+
+class MountedSensor:
+    """What every sensor here shares: its mount per world, the true target pose in its frame, an update counter.
+
+    Args:
+        model: The Newton model of ``world_count`` worlds.
+        mount_site: The sensor's site shape per world, ``(world_count,)``.
+        target_body: The task's target body per world, for ``target_pose``; ``None`` leaves it zero.
+    """
+
+    def __init__(self, model, mount_site: wp.array, target_body: wp.array | None):
+        self.world_count = model.world_count
+        if mount_site.shape != (self.world_count,):
+            raise ValueError("mount_site must have one site per world")
+        self.model = model
+        self.device = model.device
+        self.mount_site = mount_site
+        self.target_body = target_body
+        n, dev = self.world_count, self.device
+        self.mount_transform = wp.zeros(n, dtype=wp.transformf, device=dev)
+        """World pose of each sensor frame at its last update."""
+        self.target_pose = wp.zeros((n, POSE_DIM), dtype=float, device=dev)
+        """True pose of the target in the sensor frame at the last update [m, quaternion x, y, z, w]."""
+        self.update_count = wp.zeros(1, dtype=wp.int32, device=dev)
+        """Updates so far, on the device (the noise counter: it differs between replays of a CUDA graph)."""
+        self._no_mask = wp.zeros(0, dtype=wp.int32, device=dev)
+        self._world_indices = wp.zeros(n, dtype=wp.int32, device=dev)
+
+    def _locate(self, state) -> None:
+        """Put every sensor frame where its site is in ``state``."""
+        model = self.model
+        wp.launch(mount_transforms_kernel, dim=self.world_count,
+                  inputs=[model.shape_body, model.shape_transform, self.mount_site, state.body_q],
+                  outputs=[self.mount_transform], device=self.device)  # fmt: skip
+
+    def _mask(self, world_mask: wp.array | None) -> wp.array:
+        """The mask kernels read: ``world_mask``, or an empty array for every world."""
+        return world_mask if world_mask is not None else self._no_mask
+
+    def _views(self, world_mask: wp.array | None) -> wp.array | None:
+        """``SensorCamera.update``'s ``world_indices`` that trace only the masked worlds (``None``: all)."""
+        if world_mask is None:
+            return None
+        wp.launch(preserve_unmasked_kernel, dim=self.world_count, inputs=[world_mask],
+                  outputs=[self._world_indices], device=self.device)  # fmt: skip
+        return self._world_indices
+
+    def _finish(self, state, world_mask: wp.array | None) -> None:
+        """Record the target's true pose in the sensor frames and count the update."""
+        if self.target_body is not None:
+            wp.launch(target_pose_kernel, dim=self.world_count,
+                      inputs=[self.target_body, state.body_q, self.mount_transform, self._mask(world_mask)],
+                      outputs=[self.target_pose], device=self.device)  # fmt: skip
+        wp.launch(advance_counter_kernel, dim=1, outputs=[self.update_count], device=self.device)
+
+
 class SensorRate:
     """When a sensor of ``rate_hz`` updates on a physics clock of ``physics_hz`` (both whole numbers).
 

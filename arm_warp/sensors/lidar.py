@@ -18,14 +18,7 @@ import numpy as np
 import warp as wp
 from newton.sensors import SensorCamera
 
-from .frames import (
-    POSE_DIM,
-    SensorRate,
-    masked_out,
-    mount_transforms_kernel,
-    preserve_unmasked_kernel,
-    target_pose_kernel,
-)
+from .frames import MountedSensor, SensorRate, masked_out
 
 wp.set_module_options({"enable_backward": False})
 
@@ -52,7 +45,7 @@ def read_ranges_kernel(
     # Data in:
     ray_depth: wp.array3d[float],
     shape_index: wp.array3d[wp.uint32],
-    scan_count: wp.array[wp.int32],
+    update_count: wp.array[wp.int32],
     world_mask: wp.array[wp.int32],
     # Data out:
     ranges: wp.array2d[float],
@@ -63,17 +56,12 @@ def read_ranges_kernel(
         return
     cols = ray_depth.shape[2]
     beam = row * cols + col
-    state = wp.rand_init(seed, (scan_count[0] * ranges.shape[0] + world) * ranges.shape[1] + beam)
+    state = wp.rand_init(seed, (update_count[0] * ranges.shape[0] + world) * ranges.shape[1] + beam)
     r = ray_depth[world, row, col]
     r = r + (noise[0] + noise[1] * r) * wp.randn(state)
     ok = shape_index[world, row, col] != _MISS and r >= range_limits[0] and r <= range_limits[1]
     ranges[world, beam] = wp.where(ok, r, 0.0)
     valid[world, beam] = wp.where(ok, 1.0, 0.0)
-
-
-@wp.kernel
-def advance_scan_kernel(scan_count: wp.array[wp.int32]):
-    scan_count[0] = scan_count[0] + 1
 
 
 def fan_directions(horizontal_fov_deg: float, vertical_fov_deg: float, resolution_deg: float) -> np.ndarray:
@@ -88,7 +76,7 @@ def fan_directions(horizontal_fov_deg: float, vertical_fov_deg: float, resolutio
     return np.stack([np.sin(az) * np.cos(el), np.sin(el), -np.cos(az) * np.cos(el)], axis=-1)
 
 
-class EndEffectorLidar:
+class EndEffectorLidar(MountedSensor):
     """The end-effector lidar of every world, batched (see the module docstring).
 
     Args:
@@ -122,18 +110,12 @@ class EndEffectorLidar:
         target_body: wp.array | None = None,
         tracer: SensorCamera | None = None,
     ):
-        self.world_count = model.world_count
-        if mount_site.shape != (self.world_count,):
-            raise ValueError("mount_site must have one site per world")
+        super().__init__(model, mount_site, target_body)
         if not 0.0 <= range_limits[0] < range_limits[1]:
             raise ValueError(f"range limits must satisfy 0 <= min < max, got {range_limits}")
         if max(horizontal_fov_deg, vertical_fov_deg) >= 180.0:
             raise ValueError("a lidar fan must be narrower than 180 degrees")
-        self.model = model
-        self.device = model.device
         self.rate = SensorRate(rate_hz, physics_dt)
-        self.mount_site = mount_site
-        self.target_body = target_body
         self.seed = seed
         self.range_limits = wp.vec2(*range_limits)
         self.noise = wp.vec2(*noise)
@@ -154,13 +136,6 @@ class EndEffectorLidar:
         """Range of each beam [m], 0 where invalid, shape ``(world_count, beam_count)`` (a view into ``scan``)."""
         self.valid = self.scan[:, 1]
         """1 where the beam returned within range, else 0, shape ``(world_count, beam_count)`` (a view)."""
-        self.mount_transform = wp.zeros(n, dtype=wp.transformf, device=dev)
-        self.target_pose = wp.zeros((n, POSE_DIM), dtype=float, device=dev)
-        """True pose of the target in the lidar frame at the last scan [m, quaternion x, y, z, w]."""
-        self.scan_count = wp.zeros(1, dtype=wp.int32, device=dev)
-        """Scans so far (on the device, so noise differs between replays of a CUDA graph)."""
-        self._no_mask = wp.zeros(0, dtype=wp.int32, device=dev)
-        self._world_indices = wp.zeros(n, dtype=wp.int32, device=dev)
 
     @property
     def beam_count(self) -> int:
@@ -177,36 +152,16 @@ class EndEffectorLidar:
             state: The state to scan (its BVH refitted by the caller).
             world_mask: int32 ``(world_count,)``; ``None``: all worlds.
         """
-        model, dev = self.model, self.device
-        wp.launch(mount_transforms_kernel, dim=self.world_count,
-                  inputs=[model.shape_body, model.shape_transform, self.mount_site, state.body_q],
-                  outputs=[self.mount_transform], device=dev)  # fmt: skip
-        world_indices = None
-        if world_mask is not None:
-            wp.launch(preserve_unmasked_kernel, dim=self.world_count, inputs=[world_mask],
-                      outputs=[self._world_indices], device=dev)  # fmt: skip
-            world_indices = self._world_indices
+        self._locate(state)
         self.tracer.update(state, self.mount_transform, self.rays, depth_image=self._ray_depth,
-                           shape_index_image=self._shape_index, world_indices=world_indices)  # fmt: skip
+                           shape_index_image=self._shape_index, world_indices=self._views(world_mask))  # fmt: skip
         rows, cols = self._ray_depth.shape[1:]
-        mask = world_mask if world_mask is not None else self._no_mask
         wp.launch(
             read_ranges_kernel,
             dim=(self.world_count, rows, cols),
-            inputs=[
-                self.range_limits,
-                self.noise,
-                self.seed,
-                self._ray_depth,
-                self._shape_index,
-                self.scan_count,
-                mask,
-            ],
+            inputs=[self.range_limits, self.noise, self.seed, self._ray_depth, self._shape_index, self.update_count,
+                    self._mask(world_mask)],
             outputs=[self.ranges, self.valid],
-            device=dev,
-        )
-        if self.target_body is not None:
-            wp.launch(target_pose_kernel, dim=self.world_count,
-                      inputs=[self.target_body, state.body_q, self.mount_transform, mask],
-                      outputs=[self.target_pose], device=dev)  # fmt: skip
-        wp.launch(advance_scan_kernel, dim=1, outputs=[self.scan_count], device=dev)
+            device=self.device,
+        )  # fmt: skip
+        self._finish(state, world_mask)

@@ -48,8 +48,8 @@ PROPRIO_DIM = 25
 PRIVILEGED_DIM = 7
 OCCLUSION_RAYS = (24, 18)
 """Rays of the occlusion test across the wrist camera's field of view (width, height)."""
-CAMERA_FOV = (np.radians(57.0), np.radians(43.0))
-"""Horizontal and vertical field of view of the wrist camera [rad] (Table 2)."""
+CAMERA_FOV = tuple(np.radians(camera_sensor.FOV_DEG))
+"""Horizontal and vertical field of view of the wrist camera [rad] (the camera sensor's, Table 2)."""
 OCCLUDER_HEIGHT = (0.12, 0.16)
 """Height of each occluder's path above the object's spawn point [m]."""
 OCCLUDER_HALF_PATH = 0.12
