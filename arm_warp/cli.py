@@ -27,6 +27,17 @@ def positive_int(text: str) -> int:
     return value
 
 
+def positive_float(text: str) -> float:
+    """A ``float`` above 0, for durations such as ``--episode-length-s``."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0.0:
+        raise argparse.ArgumentTypeError(f"must be above 0, got {value}")
+    return value
+
+
 def warp_device(text: str) -> str:
     """A Warp device name that exists on this machine (``cpu``, ``cuda:0``, …)."""
     import warp as wp

@@ -8,7 +8,7 @@ to ``--log-dir`` atomically, every ``save_interval`` iterations and at the end; 
 
     python scripts/train.py [--task grasp|place|assembly] [--variant dpg_ddpg|no_dpg|no_attn|no_im|standard_ddpg]
                             [--num-envs N] [--device cpu|cuda:0] [--seed S] [--max-iterations K] [--log-dir DIR]
-                            [--resume CKPT]
+                            [--resume CKPT] [--episode-length-s T] [--buffer-capacity C]
 
 With no arguments: the full method on the grasp task on the best device present (1024 worlds on a GPU, 16 on the
 CPU), 1000 iterations, logs under ``runs/``.
@@ -19,7 +19,7 @@ import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, fail, git_commit, positive_int, quiet_warp, warp_device
+from arm_warp.cli import ArgumentParser, fail, git_commit, positive_float, positive_int, quiet_warp, warp_device
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,9 +35,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-iterations", type=positive_int, default=1000)
     parser.add_argument("--log-dir", default=None, help="default: runs/<task>_<variant>_<date-time>")
     parser.add_argument("--resume", default=None, help="checkpoint to continue from")
+    parser.add_argument("--episode-length-s", type=positive_float, default=None,
+                        help="time limit of an episode in seconds (default 8)")  # fmt: skip
+    parser.add_argument("--buffer-capacity", type=positive_int, default=None,
+                        help="replay capacity in transitions (default 10^6, §2.5)")  # fmt: skip
     quiet_warp()
     args = parser.parse_args(argv)
 
+    import dataclasses
     import random
 
     import numpy as np
@@ -66,12 +71,30 @@ def main(argv: list[str] | None = None) -> int:
     np.random.seed(args.seed)  # noqa: NPY002 - seeds any library that draws from the legacy global generator
     torch.manual_seed(args.seed)
     try:
-        env = ArmEnv(EnvConfig(task=args.task, seed=args.seed), num_envs, device=device)
+        env_config = EnvConfig(task=args.task, seed=args.seed)
+        if args.episode_length_s:
+            env_config = dataclasses.replace(env_config, episode_length_s=args.episode_length_s)
+        env = ArmEnv(env_config, num_envs, device=device)
     except assets.AssetError as exc:
         fail(parser.prog, str(exc))
     vec_env = ArmVecEnv(env)
     config = TrainConfig(variant=VARIANTS[args.variant])
+    if args.buffer_capacity:
+        config = dataclasses.replace(
+            config, algorithm=dataclasses.replace(config.algorithm, buffer_capacity=args.buffer_capacity)
+        )
     runner = DpgRunner(vec_env, to_rsl_rl(config), log_dir=log_dir, device=vec_env.device)
+    runner.run_info = {"task": args.task, "num_envs": num_envs, "seed": args.seed,
+                       "env_config": dataclasses.asdict(env.config)}  # fmt: skip
+    curve = []
+
+    def record(runner, iteration, losses, stats):
+        """The training curve: cumulative env steps, finished and successful episodes after each iteration."""
+        alg = runner.alg
+        curve.append({"iteration": iteration, "env_steps": alg.num_env_steps * num_envs,
+                      "episodes": int(alg.episodes), "successes": int(alg.successes)})  # fmt: skip
+
+    runner.iteration_callbacks.append(record)
     if args.resume:
         try:
             runner.load(args.resume)
@@ -101,6 +124,9 @@ def main(argv: list[str] | None = None) -> int:
         "env_steps_per_s": round(env_steps / wall_s, 2),
         "gradient_updates": updates,
         "gradient_updates_per_s": round(updates / wall_s, 2),
+        "buffer_capacity": config.algorithm.buffer_capacity,
+        "checkpoint": os.path.join(log_dir, f"model_{runner.current_learning_iteration}.pt"),
+        "curve": curve,
     }
     with open(os.path.join(log_dir, "summary.json"), "w", encoding="utf-8") as f:
         json.dump(summary, f, indent=2)

@@ -160,19 +160,24 @@ def test_reset_restores_exactly_the_sampled_state(device):
 
 def test_disturbance_draws_follow_table_3(device):
     n = 20000
-    d = randomization.allocate(n, device)
     ones = wp.ones(n, dtype=wp.int32, device=device)
     episodes = wp.zeros(n, dtype=wp.int32, device=device)
     authored = wp.zeros(25, dtype=wp.int32, device=device)
-    wp.launch(
-        randomization.sample_disturbances_kernel,
-        dim=n,
-        inputs=[42, 25, authored, wp.array(randomization.MATERIAL_DENSITY, dtype=float, device=device),
-                wp.array(randomization.MATERIAL_FRICTION, dtype=float, device=device), ones, episodes],
-        outputs=[d],
-        device=device,
-    )  # fmt: skip
-    h = randomization.to_numpy(d)
+
+    def draw(level: float = -1.0):
+        out = randomization.allocate(n, device)
+        wp.launch(
+            randomization.sample_disturbances_kernel,
+            dim=n,
+            inputs=[42, 25, authored, wp.array(randomization.MATERIAL_DENSITY, dtype=float, device=device),
+                    wp.array(randomization.MATERIAL_FRICTION, dtype=float, device=device),
+                    wp.full(1, level, dtype=float, device=device), ones, episodes],
+            outputs=[out],
+            device=device,
+        )  # fmt: skip
+        return randomization.to_numpy(out)
+
+    h = draw()
     assert 0.0 <= h["lux"].min() and h["lux"].max() <= 10000.0 and abs(h["lux"].mean() - 5000.0) < 100.0
     assert abs(h["light_azimuth"].mean() - math.pi) < 0.05 and h["light_elevation"].max() <= math.pi / 2
     assert 0.0 <= h["occlusion_ratio"].min() and h["occlusion_ratio"].max() <= 0.7
@@ -192,13 +197,16 @@ def test_disturbance_draws_follow_table_3(device):
     assert set(np.unique(h["variant"])) == set(range(25))
     lo, hi = randomization.OBJECT_X
     assert lo <= h["object_pose"][:, 0].min() and h["object_pose"][:, 0].max() <= hi
-    # Another episode of the same world draws anew; the same (seed, world, episode) draws the same.
-    again = randomization.allocate(n, device)
-    wp.launch(randomization.sample_disturbances_kernel, dim=n,
-              inputs=[42, 25, authored, wp.array(randomization.MATERIAL_DENSITY, dtype=float, device=device),
-                      wp.array(randomization.MATERIAL_FRICTION, dtype=float, device=device), ones, episodes],
-              outputs=[again], device=device)  # fmt: skip
-    np.testing.assert_array_equal(again.lux.numpy(), h["lux"])
+    # The same (seed, world, episode) draws the same.
+    np.testing.assert_array_equal(draw()["lux"], h["lux"])
+    # Held at level 0.5: the intensities sit at half their range, the rest is drawn exactly as before.
+    held = draw(0.5)
+    np.testing.assert_allclose(held["occlusion_ratio"], 0.35, rtol=1e-6)
+    np.testing.assert_allclose(held["occluder_speed"], 0.15, rtol=1e-6)
+    np.testing.assert_allclose(held["visual_noise"], 0.03, rtol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(held["force_drift"], axis=1), 0.25, rtol=1e-5)
+    np.testing.assert_array_equal(held["lux"], h["lux"])
+    np.testing.assert_array_equal(held["object_pose"], h["object_pose"])
 
 
 def _rollout(seed: int, device) -> np.ndarray:

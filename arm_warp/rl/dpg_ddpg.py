@@ -19,6 +19,7 @@ rsl_rl's runner drives it (``construct_algorithm``, ``act``, ``process_env_step`
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import torch
 import torch.nn.functional as F
@@ -109,6 +110,8 @@ class DpgDdpg:
         self.num_updates = 0
         self.episodes = torch.zeros((), device=device)
         """Finished episodes of all worlds: the clock of λ_t (eq. 13)."""
+        self.successes = torch.zeros((), device=device)
+        """Of those, the successful ones (the training curve of the evaluation reads both)."""
 
     # --- rsl_rl's algorithm contract -----------------------------------------------------------------------------
 
@@ -147,6 +150,7 @@ class DpgDdpg:
         self.transition.clear()
         self.num_env_steps += 1
         self.episodes += done.sum()
+        self.successes += (done & extras["success"].reshape(-1).bool()).sum()
         return {"reward": rewards.float()}
 
     def compute_returns(self, obs: TensorDict) -> None:
@@ -199,7 +203,9 @@ class DpgDdpg:
         out["num_env_steps"] = self.num_env_steps
         out["num_updates"] = self.num_updates
         out["episodes"] = float(self.episodes)
+        out["successes"] = float(self.successes)
         out["variant"] = self.variant.name
+        out["train_config"] = dataclasses.asdict(self.config)
         return out
 
     def load(self, loaded: dict, load_cfg: dict | None, strict: bool) -> bool:
@@ -214,6 +220,7 @@ class DpgDdpg:
         self.num_env_steps = int(loaded["num_env_steps"])
         self.num_updates = int(loaded["num_updates"])
         self.episodes.fill_(float(loaded["episodes"]))
+        self.successes.fill_(float(loaded.get("successes", 0.0)))
         return True
 
     # --- the update ----------------------------------------------------------------------------------------------

@@ -33,10 +33,15 @@ def read_checkpoint(path: str, map_location: str | None = None) -> dict:
 
 
 class DpgRunner(OffPolicyRunner):
+    run_info: dict | None = None
+    """Plain values saved with every checkpoint as ``run`` (``train.py``: the task, worlds, seed and env config),
+    so that ``evaluate.py`` rebuilds the run's env from the checkpoint alone."""
+
     def save(self, path: str, infos: dict | None = None) -> None:
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
         saved["infos"] = infos
+        saved["run"] = self.run_info
         partial = f"{path}.partial"
         torch.save(saved, partial)
         os.replace(partial, path)

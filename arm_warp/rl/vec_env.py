@@ -12,6 +12,7 @@ rsl_rl's contract (``rsl_rl/env/vec_env.py``): ``step(actions)`` returns ``(obs,
 * ``time_outs`` — 1 where the episode hit its time limit (not a termination), ``(num_envs,)``;
 * ``final_obs`` — the groups as they were at the end of every finished episode (valid where ``dones`` is 1): the
   next state of a TD target, since the returned ``obs`` of a finished world already belongs to its new episode;
+* ``success`` — 1 where the world's episode has succeeded (its episode ended successfully where ``dones`` is 1);
 * ``log`` — device tensors the runner's logger averages: the mean of each reward term, the success rate and the
   mean realised occlusion of the episodes that finished in this step (NaN-free: 0 when none did), and the
   watchdog's reset count.
@@ -61,6 +62,9 @@ class ArmVecEnv(VecEnv):
         self.success_torch = wp.to_torch(env.success)
         self.reward_terms_torch = wp.to_torch(env.reward_terms)
         self.episode_occlusion_torch = wp.to_torch(env.episode_occlusion)
+        """Mean realised occlusion of each world's last finished episode."""
+        self.occlusion_torch = wp.to_torch(env.occlusion)
+        """Realised occlusion at the last step (the evaluation bins the perception error by it)."""
         self.watchdog_resets_torch = wp.to_torch(env.watchdog_resets)
         self.confidence_torch = wp.to_torch(env.confidence)
         """c_vision, c_force, c_lidar (eq. 3): the learner writes c_vision into column 0 before each step."""
@@ -94,4 +98,5 @@ class ArmVecEnv(VecEnv):
         log["success_rate"] = (self.success_torch.bool() & done).sum() / finished
         log["realised_occlusion"] = (self.episode_occlusion_torch * done).sum() / finished
         log["watchdog_resets"] = self.watchdog_resets_torch[0].float()
-        return {"time_outs": self.time_out_torch, "final_obs": self.final_obs_torch, "log": log}
+        return {"time_outs": self.time_out_torch, "final_obs": self.final_obs_torch, "success": self.success_torch,
+                "log": log}  # fmt: skip

@@ -98,6 +98,12 @@ class EnvConfig:
     """Watchdog: a joint speed above this [rad/s or m/s] counts as a blown-up world and resets it. Far above what
     the arm reaches (3.1 rad/s) but not above a small object struck by it, which may spin at tens of rad/s."""
 
+    @staticmethod
+    def from_dict(data: dict) -> EnvConfig:
+        """The inverse of ``dataclasses.asdict`` (a checkpoint's copy of the run's env config)."""
+        reward = {**data["reward"], "perception_weights": tuple(data["reward"]["perception_weights"])}
+        return EnvConfig(**{**data, "reward": RewardConfig(**reward), "sensors": SensorConfig(**data["sensors"])})
+
     @property
     def substeps(self) -> int:
         return round(self.control_dt / self.physics_dt)

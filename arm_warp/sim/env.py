@@ -532,6 +532,9 @@ class ArmEnv:
         self._variant_material = wp.array(self._authored_materials(), dtype=wp.int32, device=dev)
         self._material_density = wp.array(randomization.MATERIAL_DENSITY, dtype=float, device=dev)
         self._material_friction = wp.array(randomization.MATERIAL_FRICTION, dtype=float, device=dev)
+        self.disturbance_level = wp.full(1, -1.0, dtype=float, device=dev)
+        """Held disturbance level in [0, 1] for the episodes that start from now on, or -1 for the draws of Table 3
+        (see ``randomization``; an array, so that captured graphs read the current value; ``set_disturbance_level``)."""
         self._home_q = wp.array(tasks.HOME_Q, dtype=float, device=dev)
         joint_world = model.joint_world.numpy()
         q_start, qd_start = model.joint_q_start.numpy(), model.joint_qd_start.numpy()
@@ -552,6 +555,13 @@ class ArmEnv:
         self.reset()
 
     # --- public API ----------------------------------------------------------------------------------------------
+
+    def set_disturbance_level(self, level: float | None) -> None:
+        """Hold the disturbances of the episodes that start from now on at ``level`` ∈ [0, 1] of their range, or
+        draw them from Table 3 again (``None``)."""
+        if level is not None and not 0.0 <= level <= 1.0:
+            raise ValueError(f"the disturbance level must lie in [0, 1], got {level}")
+        self.disturbance_level.fill_(-1.0 if level is None else float(level))
 
     def reset(self, mask: wp.array | None = None) -> None:
         """Reset the worlds where ``mask`` (int32, ``(world_count,)``) is 1, or every world; draw new disturbances."""
@@ -697,7 +707,7 @@ class ArmEnv:
             randomization.sample_disturbances_kernel,
             dim=self.world_count,
             inputs=[cfg.seed, len(sc.variant_names), self._variant_material, self._material_density,
-                    self._material_friction, self.done, self.episode],
+                    self._material_friction, self.disturbance_level, self.done, self.episode],
             outputs=[d],
             device=self.device,
         )  # fmt: skip

@@ -22,6 +22,11 @@ force drift                 0–0.5 N                              normal (μ 0.
 Physical: the object (a uniform choice among the task's variants), its material (metal, plastic, wood: sets the
 density, hence the mass, and the friction, each jittered by ±10 %), its position on the bench and yaw, and the
 pose of the container or slotted base.
+
+Held disturbance (``level`` ≥ 0, for robustness curves): the draws that have an intensity are held at the share
+``level`` ∈ [0, 1] of their Table 3 range instead of drawn — occlusion ratio 0.7·level, occluder speed
+0.3·level m/s, visual noise σ 0.01 + 0.04·level, force drift 0.5·level N (direction still uniform). Light
+intensity and direction and the background texture have no order of severity and are drawn as in Table 3.
 """
 
 from __future__ import annotations
@@ -123,6 +128,7 @@ def sample_disturbances_kernel(
     variant_authored_material: wp.array[wp.int32],
     material_density: wp.array[float],
     material_friction: wp.array[float],
+    level: wp.array[float],
     # Data in:
     reset_mask: wp.array[wp.int32],
     episode: wp.array[wp.int32],
@@ -147,10 +153,14 @@ def sample_disturbances_kernel(
     d.texture[world] = wp.min(wp.int32(wp.randf(state) * float(wp.static(len(TEXTURES)))), wp.static(len(TEXTURES) - 1))
     d.visual_noise[world] = wp.randf(state, wp.static(NOISE_RANGE[0]), wp.static(NOISE_RANGE[1]))
     direction = wp.normalize(wp.vec3(wp.randn(state), wp.randn(state), wp.randn(state)) + wp.vec3(1.0e-9))
-    d.force_drift[world] = (
-        _clipped_normal(state, wp.static(DRIFT[0]), wp.static(DRIFT[1]), wp.static(DRIFT[2]), wp.static(DRIFT[3]))
-        * direction
-    )
+    drift = _clipped_normal(state, wp.static(DRIFT[0]), wp.static(DRIFT[1]), wp.static(DRIFT[2]), wp.static(DRIFT[3]))
+    held = level[0]
+    if held >= 0.0:  # the same draws are consumed either way, so a world's other draws do not change with it
+        d.occlusion_ratio[world] = held * wp.static(OCCLUSION_RANGE[1])
+        d.occluder_speed[world] = held * wp.static(OCCLUDER_SPEED[3])
+        d.visual_noise[world] = wp.static(NOISE_RANGE[0]) + held * wp.static(NOISE_RANGE[1] - NOISE_RANGE[0])
+        drift = held * wp.static(DRIFT[3])
+    d.force_drift[world] = drift * direction
     variant = wp.min(wp.int32(wp.randf(state) * float(variant_count)), variant_count - 1)
     d.variant[world] = variant
     material = wp.min(wp.int32(wp.randf(state) * 3.0), 2)

@@ -1,0 +1,180 @@
+"""Evaluation of a trained policy: the metrics of §2.6 of the method, and the episodes they are computed from.
+
+Metrics (each reported with the number of episodes or estimates it rests on):
+
+* **SR** — the share of episodes that end in success;
+* **SR-hard** — the same over the episodes whose realised occlusion (the mean over the episode of the share of the
+  camera's rays to the object that an occluder stops) exceeds 50 %;
+* **perception error** — the RMSE [mm] of the learner's fused estimate of the target's position (in the camera
+  frame) against the true position, over every control step of every counted episode, overall and binned by the
+  realised occlusion of that step: 0–20 %, 20–40 %, 40–60 %, 60–80 % (and 80–100 %, which the occluders can
+  reach for a moment). A step's estimate is counted only when its observation belongs to the same episode as its
+  occlusion measurement: not the first observation after a reset;
+* **steps to success** — the mean episode length [control steps] of the successful episodes;
+* **robustness decay coefficient** — with the disturbances held at intensity levels x_1 … x_m ∈ [0, 1] (see
+  ``arm_warp.sim.randomization``: occlusion 0.7 x, occluder speed 0.3 x m/s, visual noise 0.01 + 0.04 x, force
+  drift 0.5 x N), SR measured at each: ``k = -b``, with ``b`` the least-squares slope of SR on x, so that k is the
+  fall in SR from no disturbance to the strongest, per unit of intensity (positive when SR falls); its standard
+  error is ``sqrt(Σ r_i² / (m − 2) / Σ (x_i − x̄)²)`` with r_i the residuals of the fit (m ≥ 3).
+
+Episode counting: each of the N worlds runs exactly ``ceil(E / N)`` episodes from a reset of all worlds, so that
+short (successful) episodes are not over-represented, as they would be by stopping at the first E to finish.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+OCCLUSION_BINS = ((0.0, 0.2), (0.2, 0.4), (0.4, 0.6), (0.6, 0.8), (0.8, 1.0))
+HARD_OCCLUSION = 0.5
+"""SR-hard counts the episodes whose realised occlusion exceeds this."""
+
+
+# --- metrics ---------------------------------------------------------------------------------------------------
+
+
+def rmse_mm(errors_m: np.ndarray) -> float | None:
+    """Root-mean-square of position errors given in metres, in millimetres (None for no errors)."""
+    errors_m = np.asarray(errors_m, dtype=np.float64)
+    if errors_m.size == 0:
+        return None
+    return float(1000.0 * math.sqrt(np.mean(errors_m**2)))
+
+
+def success_rates(success: np.ndarray, occlusion: np.ndarray) -> dict:
+    """SR and SR-hard of episodes with flags ``success`` and realised occlusion ``occlusion`` [0, 1]."""
+    success = np.asarray(success, dtype=bool)
+    hard = np.asarray(occlusion) > HARD_OCCLUSION
+    return {
+        "sr": float(success.mean()) if success.size else None,
+        "episodes": int(success.size),
+        "sr_hard": float(success[hard].mean()) if hard.any() else None,
+        "episodes_hard": int(hard.sum()),
+    }
+
+
+def error_by_occlusion(errors_m: np.ndarray, occlusion: np.ndarray) -> list[dict]:
+    """RMSE [mm] and count of the errors in each occlusion bin (lower bound inclusive; the last bin includes 1)."""
+    errors_m, occlusion = np.asarray(errors_m), np.asarray(occlusion)
+    out = []
+    for lo, hi in OCCLUSION_BINS:
+        inside = (occlusion >= lo) & ((occlusion < hi) | (hi == OCCLUSION_BINS[-1][1]))
+        out.append({"bin": f"{round(100 * lo)}-{round(100 * hi)}%", "rmse_mm": rmse_mm(errors_m[inside]),
+                    "count": int(inside.sum())})  # fmt: skip
+    return out
+
+
+def decay_coefficient(levels, success_rate) -> dict:
+    """The robustness decay coefficient (module docstring): ``k = -slope`` of the least-squares line of SR over the
+    disturbance level, and its standard error (None with fewer than three levels)."""
+    x, y = np.asarray(levels, dtype=np.float64), np.asarray(success_rate, dtype=np.float64)
+    if x.size < 2 or np.ptp(x) == 0.0:
+        raise ValueError("the decay coefficient needs at least two distinct disturbance levels")
+    sxx = np.sum((x - x.mean()) ** 2)
+    slope = np.sum((x - x.mean()) * (y - y.mean())) / sxx
+    residuals = y - (y.mean() + slope * (x - x.mean()))
+    se = math.sqrt(np.sum(residuals**2) / (x.size - 2) / sxx) if x.size > 2 else None
+    return {"k": float(-slope), "se": se, "levels": x.tolist(), "sr": y.tolist()}
+
+
+def welch_t_test(a, b) -> dict:
+    """Two-tailed Welch t-test of mean(a) against mean(b): t, the Welch–Satterthwaite degrees of freedom, p."""
+    from scipy import stats
+
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.size < 2 or b.size < 2:
+        raise ValueError("a t-test needs at least two values on each side")
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    if va + vb == 0.0:
+        return {"t": None, "df": None, "p": None, "note": "both samples are constant"}
+    t = (a.mean() - b.mean()) / math.sqrt(va + vb)
+    df = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+    return {"t": float(t), "df": float(df), "p": float(2.0 * stats.t.sf(abs(t), df))}
+
+
+def summarize(episodes: dict) -> dict:
+    """The metrics of one set of episodes (the output of ``run_episodes``)."""
+    success = episodes["success"]
+    steps = episodes["steps"][success]
+    return {
+        **success_rates(success, episodes["occlusion"]),
+        "pose_rmse_mm": rmse_mm(episodes["errors_m"]),
+        "pose_estimates": int(episodes["errors_m"].size),
+        "pose_rmse_by_occlusion": error_by_occlusion(episodes["errors_m"], episodes["error_occlusion"]),
+        "steps_to_success": float(steps.mean()) if steps.size else None,
+        "successful_episodes": int(steps.size),
+    }
+
+
+# --- episodes --------------------------------------------------------------------------------------------------
+
+
+@torch.inference_mode()
+def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) -> dict[str, np.ndarray]:
+    """Run the deterministic ``policy`` (``dpg_ddpg.Policy``) for ``ceil(episodes / N)`` episodes of each world.
+
+    Args:
+        vec_env: An ``ArmVecEnv``.
+        policy: Observations → actions; its perception's pose estimate is scored.
+        episodes: Episodes wanted in all (rounded up to a multiple of the world count).
+        level: Hold the disturbances at this intensity in [0, 1]; None draws them from Table 3.
+
+    Returns:
+        ``success`` (bool), ``occlusion`` (realised, per episode) and ``steps`` (length) of each episode, and
+        ``errors_m`` (position error of the fused estimate [m]) with ``error_occlusion`` of each counted step.
+    """
+    env = vec_env.env
+    n = vec_env.num_envs
+    quota = math.ceil(episodes / n)
+    env.set_disturbance_level(level)
+    env.reset()
+    obs = vec_env.get_observations()
+    device = vec_env.device
+    finished = torch.zeros(n, dtype=torch.long, device=device)
+    length = torch.zeros(n, dtype=torch.long, device=device)
+    same_episode = torch.zeros(n, dtype=torch.bool, device=device)
+    success, occlusion, steps, errors, error_occlusion = [], [], [], [], []
+    for _ in range(quota * env.max_episode_steps + 1):
+        active = finished < quota
+        state, out = policy.encode(obs)
+        obs["confidence"][:, 0] = out["c_vision"]
+        counted = active & same_episode
+        errors.append((out["pose"] - obs["target_camera"][:, :3]).norm(dim=-1)[counted])
+        error_occlusion.append(vec_env.occlusion_torch[counted].clone())
+        obs, _, dones, extras = vec_env.step(policy.actor(state))
+        length += 1
+        ended = dones.bool() & active
+        success.append(extras["success"].bool()[ended])
+        occlusion.append(vec_env.episode_occlusion_torch[ended].clone())
+        steps.append(length[ended])
+        finished += ended.long()
+        length = torch.where(dones.bool(), 0, length)
+        same_episode = ~dones.bool()
+        if not bool((finished < quota).any()):
+            break
+    else:
+        raise RuntimeError("the episodes did not end within their time limit")
+    env.set_disturbance_level(None)
+    return {k: torch.cat(v).cpu().numpy() for k, v in
+            {"success": success, "occlusion": occlusion, "steps": steps, "errors_m": errors,
+             "error_occlusion": error_occlusion}.items()}  # fmt: skip
+
+
+def load_policy(loaded: dict, vec_env):
+    """The deterministic policy of a checkpoint read by ``runner.read_checkpoint``, built for ``vec_env``."""
+    import dataclasses
+
+    from .config import from_dict
+    from .dpg_ddpg import DpgDdpg
+
+    config = from_dict(loaded["train_config"])
+    # No replay is needed to act: one transition per world keeps the buffer out of the way.
+    config = dataclasses.replace(config, algorithm=dataclasses.replace(config.algorithm,
+                                                                       buffer_capacity=vec_env.num_envs))  # fmt: skip
+    alg = DpgDdpg(vec_env.get_observations(), vec_env.num_envs, vec_env.num_actions, config, vec_env.device)
+    alg.load(loaded, None, True)
+    alg.eval_mode()
+    return alg.policy

@@ -1,0 +1,324 @@
+"""The ablation study of §2.6: runs of the grid variants × tasks × seeds, one result file each, and their merge.
+
+A run is ``scripts/train.py`` with a stated budget, then ``scripts/evaluate.py`` on its last checkpoint; its result
+file ``<task>_<variant>_seed<seed>.json`` holds both commands, the git commit, the device, the budget, the wall
+times, the training curve and the evaluation's metrics. Files from several sessions and machines merge into:
+
+* ``sr.csv`` and the Markdown table — SR and SR-hard per task and variant, mean ± sample std over the seeds;
+* ``contributions.csv`` — the contribution of each module as the difference of mean SR (and SR-hard) between
+  consecutive variants along No-IM → No-Attn → No-DPG → DPG-DDPG (the method's ordering of §2.6);
+* ``rmse_by_occlusion.csv`` — perception RMSE [mm] by occlusion bin for Standard-DDPG, No-DPG and DPG-DDPG,
+  pooled over seeds by their estimate counts (the root of the count-weighted mean square);
+* ``t_tests.csv`` — two-tailed Welch t-tests of DPG-DDPG against each variant on the per-seed SR and SR-hard;
+* ``convergence_<task>.png`` — training success rate over environment steps, mean and min–max band over the seeds,
+  one line per variant: the share of successful episodes among those that ended in each of ``CURVE_POINTS``
+  equal spans of the run.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import glob
+import itertools
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+import warnings
+
+import numpy as np
+
+from . import evaluation
+from .config import VARIANT_NAMES
+
+ORDER = ("no_im", "no_attn", "no_dpg", "dpg_ddpg")
+"""The chain along which the contributions are read (§2.6)."""
+RMSE_VARIANTS = ("standard_ddpg", "no_dpg", "dpg_ddpg")
+CURVE_POINTS = 20
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Budget:
+    """What one run of the grid may spend."""
+
+    iterations: int
+    """Training iterations (each: 8 env steps of every world, then the gradient steps)."""
+    num_envs: int
+    """Worlds, for training and evaluation."""
+    episodes: int
+    """Evaluation episodes under the disturbances of Table 3."""
+    sweep_episodes: int
+    """Evaluation episodes at each held disturbance level (0: no sweep, no decay coefficient)."""
+    buffer_capacity: int
+    """Replay capacity [transitions]."""
+    episode_length_s: float | None = None
+    """Episode time limit [s]; None: the env's default (8 s)."""
+
+
+def run_name(task: str, variant: str, seed: int) -> str:
+    return f"{task}_{variant}_seed{seed}"
+
+
+def run_one(task: str, variant: str, seed: int, budget: Budget, *, device: str, out_dir: str, runs_dir: str) -> dict:
+    """Train and evaluate one cell of the grid; write and return its result file's contents."""
+    from ..cli import git_commit
+
+    name = run_name(task, variant, seed)
+    log_dir = os.path.join(runs_dir, name)
+    os.makedirs(os.path.join(out_dir, "logs"), exist_ok=True)
+    train = [sys.executable, os.path.join(ROOT, "scripts", "train.py"), "--task", task, "--variant", variant,
+             "--seed", str(seed), "--num-envs", str(budget.num_envs), "--device", device,
+             "--max-iterations", str(budget.iterations), "--buffer-capacity", str(budget.buffer_capacity),
+             "--log-dir", log_dir]  # fmt: skip
+    if budget.episode_length_s:
+        train += ["--episode-length-s", str(budget.episode_length_s)]
+    evaluate_json = os.path.join(log_dir, "evaluation.json")
+    evaluate = [sys.executable, os.path.join(ROOT, "scripts", "evaluate.py"), "--episodes", str(budget.episodes),
+                "--sweep-episodes", str(budget.sweep_episodes), "--device", device, "--out", evaluate_json]  # fmt: skip
+    wall = {}
+    with open(os.path.join(out_dir, "logs", f"{name}.log"), "w", encoding="utf-8") as log:
+        for stage, command in (("train", train), ("evaluate", evaluate)):
+            if stage == "evaluate":
+                with open(os.path.join(log_dir, "summary.json"), encoding="utf-8") as f:
+                    summary = json.load(f)
+                command = [*command, "--checkpoint", summary["checkpoint"]]
+            start = time.perf_counter()
+            done = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, check=False)
+            wall[stage] = round(time.perf_counter() - start, 2)
+            if done.returncode != 0:
+                raise RuntimeError(f"{name}: {stage} exited with {done.returncode}; see {log.name}")
+    with open(evaluate_json, encoding="utf-8") as f:
+        metrics = json.load(f)
+    result = {
+        "task": task,
+        "variant": variant,
+        "seed": seed,
+        "commands": [_command(train), _command([*evaluate, "--checkpoint", summary["checkpoint"]])],
+        "git_commit": git_commit(),
+        "device": device,
+        "device_name": metrics["device_name"],
+        "budget": dataclasses.asdict(budget),
+        "wall_s": wall,
+        "train": {k: summary[k] for k in ("env_steps", "env_steps_per_s", "gradient_updates", "wall_s", "curve")},
+        "metrics": {k: metrics[k] for k in ("table3", "sweep", "decay")},
+    }
+    with open(os.path.join(out_dir, f"{name}.json"), "w", encoding="utf-8") as f:
+        json.dump(result, f, indent=2)
+    return result
+
+
+def _command(argv: list[str]) -> str:
+    return "python " + " ".join(os.path.relpath(a, ROOT) if a.startswith(ROOT) else a for a in argv[1:])
+
+
+# --- merge -------------------------------------------------------------------------------------------------------
+
+
+def load_runs(out_dir: str) -> list[dict]:
+    runs = []
+    for path in sorted(glob.glob(os.path.join(out_dir, "*_seed*.json"))):
+        with open(path, encoding="utf-8") as f:
+            runs.append(json.load(f))
+    return runs
+
+
+def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
+    values = [v for v in values if v is not None]
+    if not values:
+        return None, None
+    return float(np.mean(values)), (float(np.std(values, ddof=1)) if len(values) > 1 else None)
+
+
+def _pm(mean, std) -> str:
+    if mean is None:
+        return "n/a"
+    return f"{mean:.3f}" + (f" ± {std:.3f}" if std is not None else "")
+
+
+def curve(run: dict, points: int = CURVE_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """Env steps at the end of each span, and the success rate of the episodes that ended within it (NaN: none)."""
+    c = run["train"]["curve"]
+    steps = np.array([p["env_steps"] for p in c], dtype=np.float64)
+    episodes = np.array([0] + [p["episodes"] for p in c], dtype=np.float64)
+    successes = np.array([0] + [p["successes"] for p in c], dtype=np.float64)
+    edges = np.unique(np.linspace(0, len(c), min(points, len(c)) + 1).round().astype(int))
+    d_episodes = np.diff(episodes[edges])
+    d_successes = np.diff(successes[edges])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rate = np.where(d_episodes > 0, d_successes / d_episodes, np.nan)
+    return steps[edges[1:] - 1], rate
+
+
+def merge(out_dir: str) -> dict:
+    """Write the merged tables, CSVs and convergence plots of every result file in ``out_dir``; return the tables."""
+    runs = load_runs(out_dir)
+    if not runs:
+        raise FileNotFoundError(f"there are no run files (*_seed*.json) in {out_dir}")
+    tasks = sorted({r["task"] for r in runs})
+    variants = [v for v in VARIANT_NAMES if any(r["variant"] == v for r in runs)]
+
+    def cell(task, variant, key):
+        return [r["metrics"]["table3"][key] for r in runs if r["task"] == task and r["variant"] == variant]
+
+    sr_rows = []
+    for task in tasks:
+        for variant in variants:
+            sr, hard = cell(task, variant, "sr"), cell(task, variant, "sr_hard")
+            if not sr:
+                continue
+            decay = [r["metrics"]["decay"]["k"] for r in runs if r["task"] == task and r["variant"] == variant
+                     and r["metrics"]["decay"]]  # fmt: skip
+            sr_rows.append({
+                "task": task, "variant": variant, "seeds": len(sr),
+                "sr_mean": _mean_std(sr)[0], "sr_std": _mean_std(sr)[1],
+                "sr_hard_mean": _mean_std(hard)[0], "sr_hard_std": _mean_std(hard)[1],
+                "episodes": sum(cell(task, variant, "episodes")),
+                "episodes_hard": sum(cell(task, variant, "episodes_hard")),
+                "decay_mean": _mean_std(decay)[0], "decay_std": _mean_std(decay)[1],
+                "pose_rmse_mm_mean": _mean_std(cell(task, variant, "pose_rmse_mm"))[0],
+            })  # fmt: skip
+    by = {(r["task"], r["variant"]): r for r in sr_rows}
+
+    contributions = []
+    for task in tasks:
+        for before, after in itertools.pairwise(ORDER):
+            if (task, before) in by and (task, after) in by:
+                b, a = by[task, before], by[task, after]
+                contributions.append({
+                    "task": task, "step": f"{before} -> {after}",
+                    "delta_sr": _diff(a["sr_mean"], b["sr_mean"]),
+                    "delta_sr_hard": _diff(a["sr_hard_mean"], b["sr_hard_mean"]),
+                })  # fmt: skip
+
+    rmse_rows = []
+    for task in tasks:
+        for variant in RMSE_VARIANTS:
+            cells = [r["metrics"]["table3"]["pose_rmse_by_occlusion"] for r in runs
+                     if r["task"] == task and r["variant"] == variant]  # fmt: skip
+            if not cells:
+                continue
+            row = {"task": task, "variant": variant}
+            for i, b in enumerate(cells[0]):
+                counts = [c[i]["count"] for c in cells if c[i]["rmse_mm"] is not None]
+                squares = [c[i]["count"] * c[i]["rmse_mm"] ** 2 for c in cells if c[i]["rmse_mm"] is not None]
+                row[b["bin"]] = math.sqrt(sum(squares) / sum(counts)) if counts else None
+                row[f"n {b['bin']}"] = sum(counts)
+            rmse_rows.append(row)
+
+    tests = []
+    for task in tasks:
+        for variant in variants:
+            if variant == "dpg_ddpg":
+                continue
+            for key in ("sr", "sr_hard"):
+                full, other = cell(task, "dpg_ddpg", key), cell(task, variant, key)
+                full, other = [v for v in full if v is not None], [v for v in other if v is not None]
+                if len(full) < 2 or len(other) < 2:
+                    continue
+                t = evaluation.welch_t_test(full, other)
+                tests.append({"task": task, "metric": key, "against": variant, "n_full": len(full),
+                              "n_other": len(other), **{k: t.get(k) for k in ("t", "df", "p")}})  # fmt: skip
+
+    for name, rows in (("sr", sr_rows), ("contributions", contributions), ("rmse_by_occlusion", rmse_rows),
+                       ("t_tests", tests)):  # fmt: skip
+        _write_csv(os.path.join(out_dir, f"{name}.csv"), rows)
+    plots = [_plot_convergence(out_dir, task, [r for r in runs if r["task"] == task]) for task in tasks]
+    tables = {"sr": sr_rows, "contributions": contributions, "rmse_by_occlusion": rmse_rows, "t_tests": tests}
+    with open(os.path.join(out_dir, "summary.md"), "w", encoding="utf-8") as f:
+        f.write(markdown(runs, tables, [os.path.basename(p) for p in plots]))
+    return tables
+
+
+def _diff(a, b):
+    return None if a is None or b is None else a - b
+
+
+def _write_csv(path: str, rows: list[dict]) -> None:
+    keys = list(dict.fromkeys(k for row in rows for k in row))
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _plot_convergence(out_dir: str, task: str, runs: list[dict]) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    for variant in VARIANT_NAMES:
+        curves = [curve(r) for r in runs if r["variant"] == variant]
+        if not curves:
+            continue
+        length = min(len(c[0]) for c in curves)
+        x = curves[0][0][:length]
+        y = np.stack([c[1][:length] for c in curves])
+        with warnings.catch_warnings():  # a span in which no seed's episode ended is NaN for all of them
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean, lo, hi = np.nanmean(y, 0), np.nanmin(y, 0), np.nanmax(y, 0)
+        (line,) = ax.plot(x, mean, label=f"{variant} ({len(curves)} seeds)")
+        ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("success rate of training episodes")
+    ax.set_title(f"{task}: mean and min–max over seeds")
+    ax.set_ylim(bottom=0.0)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    path = os.path.join(out_dir, f"convergence_{task}.png")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def markdown(runs: list[dict], tables: dict, plots: list[str]) -> str:
+    """The merged study as Markdown: provenance, then one table per CSV, then the plots."""
+    devices = sorted({r["device_name"] for r in runs})
+    commits = sorted({r["git_commit"] for r in runs})
+    budgets = sorted({json.dumps(r["budget"], sort_keys=True) for r in runs})
+    lines = [
+        "# Ablation study (generated by `scripts/ablation.py`; do not edit)",
+        "",
+        f"{len(runs)} runs on {', '.join(devices)}; commits {', '.join(commits)}.",
+        "",
+        "Budget per run: " + "; ".join(f"`{b}`" for b in budgets) + ".",
+        "",
+        f"Example command: `{runs[0]['commands'][0]}` then `{runs[0]['commands'][1]}`.",
+        "",
+        "## Success rate under the disturbances of Table 3 (mean ± std over seeds)",
+        "",
+        "| task | variant | seeds | SR | SR-hard (occlusion > 50 %) | episodes (hard) | decay k | pose RMSE [mm] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in tables["sr"]:
+        rmse = "n/a" if r["pose_rmse_mm_mean"] is None else f"{r['pose_rmse_mm_mean']:.1f}"
+        lines.append(f"| {r['task']} | {r['variant']} | {r['seeds']} | {_pm(r['sr_mean'], r['sr_std'])} | "
+                     f"{_pm(r['sr_hard_mean'], r['sr_hard_std'])} | {r['episodes']} ({r['episodes_hard']}) | "
+                     f"{_pm(r['decay_mean'], r['decay_std'])} | {rmse} |")  # fmt: skip
+    lines += ["", "## Contribution of each module (difference of mean SR)", "",
+              "| task | step | ΔSR | ΔSR-hard |", "|---|---|---|---|"]  # fmt: skip
+    for r in tables["contributions"]:
+        lines.append(f"| {r['task']} | {r['step']} | {_pm(r['delta_sr'], None)} | {_pm(r['delta_sr_hard'], None)} |")
+    if tables["rmse_by_occlusion"]:
+        bins = [b for b in tables["rmse_by_occlusion"][0] if b.endswith("%") and not b.startswith("n ")]
+        lines += ["", "## Perception RMSE [mm] by realised occlusion (estimates in brackets)", "",
+                  "| task | variant | " + " | ".join(bins) + " |", "|---|---|" + "---|" * len(bins)]  # fmt: skip
+        for r in tables["rmse_by_occlusion"]:
+            cells = [("n/a" if r[b] is None else f"{r[b]:.1f}") + f" ({r['n ' + b]})" for b in bins]
+            lines.append(f"| {r['task']} | {r['variant']} | " + " | ".join(cells) + " |")
+    lines += ["", "## Welch t-tests, DPG-DDPG against each variant (two-tailed)", "",
+              "| task | metric | against | n | t | df | p |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in tables["t_tests"]:
+        t = "n/a" if r["t"] is None else f"{r['t']:.3f}"
+        df = "n/a" if r["df"] is None else f"{r['df']:.2f}"
+        p = "n/a (both constant)" if r["p"] is None else f"{r['p']:.4f}"
+        lines.append(f"| {r['task']} | {r['metric']} | {r['against']} | {r['n_full']} vs {r['n_other']} | {t} | "
+                     f"{df} | {p} |")  # fmt: skip
+    lines += ["", "## Convergence", ""] + [f"![{p}]({p})" for p in plots] + [""]
+    return "\n".join(lines)

@@ -1,0 +1,104 @@
+"""Run the ablation study of §2.6 — variants × tasks × seeds, each trained and evaluated — and merge the results.
+
+Each run trains with ``train.py`` for ``--budget`` iterations and evaluates its last checkpoint with
+``evaluate.py``; its result file ``<task>_<variant>_seed<seed>.json`` goes to ``--out`` (see
+``arm_warp.rl.study``), checkpoints and TensorBoard logs to ``--runs-dir``. A run whose file exists is skipped, so a
+grid can be filled over several sessions and machines; then every file in ``--out`` is merged into ``summary.md``,
+CSV tables and ``convergence_<task>.png``. ``--jobs K`` runs K cells at once (on one GPU, they share it).
+
+    python scripts/ablation.py [--tasks T ...] [--variants V ...] [--seeds S ...] [--budget ITERATIONS]
+                               [--num-envs N] [--episodes E] [--sweep-episodes E] [--buffer-capacity C]
+                               [--episode-length-s T] [--device D] [--jobs K] [--out DIR] [--runs-dir DIR]
+                               [--merge-only | --no-merge]
+"""
+
+import os
+import sys
+import time
+
+from arm_warp.cli import ArgumentParser, fail, positive_float, positive_int, quiet_warp, warp_device
+
+
+def main(argv: list[str] | None = None) -> int:
+    from arm_warp.rl.config import VARIANT_NAMES
+    from arm_warp.sim.config import TASKS
+
+    parser = ArgumentParser(prog="ablation.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", choices=TASKS, nargs="+", default=list(TASKS))
+    parser.add_argument("--variants", choices=VARIANT_NAMES, nargs="+", default=list(VARIANT_NAMES))
+    parser.add_argument("--seeds", type=int, nargs="+", default=[42, 123, 456, 789, 1024])
+    parser.add_argument("--budget", type=positive_int, default=300, help="training iterations per run (default 300)")
+    parser.add_argument("--num-envs", type=positive_int, default=None, help="default 1024 on GPU, 16 on CPU")
+    parser.add_argument("--episodes", type=positive_int, default=1024, help="evaluation episodes (default 1024)")
+    parser.add_argument("--sweep-episodes", type=int, default=256, help="per disturbance level (default 256)")
+    parser.add_argument("--buffer-capacity", type=positive_int, default=1_000_000)
+    parser.add_argument("--episode-length-s", type=positive_float, default=None)
+    parser.add_argument("--device", type=warp_device, default=None, help="default: cuda:0 if present, else cpu")
+    parser.add_argument("--jobs", type=positive_int, default=1, help="runs at once (default 1)")
+    parser.add_argument("--out", default="results/ablation", help="result files and merged tables")
+    parser.add_argument("--runs-dir", default="runs/ablation", help="checkpoints and TensorBoard logs")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--merge-only", action="store_true", help="merge the files in --out, run nothing")
+    mode.add_argument("--no-merge", action="store_true", help="run, do not merge (e.g. where matplotlib is absent)")
+    quiet_warp()
+    args = parser.parse_args(argv)
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    from arm_warp.rl import study
+
+    os.makedirs(args.out, exist_ok=True)
+    if not args.merge_only:
+        import warp as wp
+
+        device = args.device or ("cuda:0" if wp.is_cuda_available() else "cpu")
+        budget = study.Budget(
+            iterations=args.budget,
+            num_envs=args.num_envs or (1024 if device.startswith("cuda") else 16),
+            episodes=args.episodes,
+            sweep_episodes=args.sweep_episodes,
+            buffer_capacity=args.buffer_capacity,
+            episode_length_s=args.episode_length_s,
+        )
+        cells = [(t, v, s) for s in args.seeds for t in args.tasks for v in args.variants
+                 if not os.path.exists(os.path.join(args.out, f"{study.run_name(t, v, s)}.json"))]  # fmt: skip
+        print(f"{len(cells)} runs to make ({args.jobs} at once), budget {budget}")
+        start = time.perf_counter()
+
+        def run(cell):
+            t0 = time.perf_counter()
+            result = study.run_one(*cell, budget, device=device, out_dir=args.out, runs_dir=args.runs_dir)
+            sr = result["metrics"]["table3"]["sr"]
+            print(f"{study.run_name(*cell)}: SR {sr:.3f} in {time.perf_counter() - t0:.0f} s", flush=True)
+
+        with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+            failures = [exc for exc in pool.map(_capture(run), cells) if exc is not None]
+        print(f"{len(cells) - len(failures)} runs in {time.perf_counter() - start:.0f} s")
+        for exc in failures:
+            print(f"ablation.py: {exc}", file=sys.stderr)
+        if failures:
+            return 1
+    if not args.no_merge:
+        try:
+            tables = study.merge(args.out)
+        except FileNotFoundError as exc:
+            fail(parser.prog, str(exc))
+        print(f"merged {sum(r['seeds'] for r in tables['sr'])} runs into {os.path.join(args.out, 'summary.md')}")
+    return 0
+
+
+def _capture(fn):
+    """``fn`` returning the RuntimeError it raised (a failed run), so that the other runs go on."""
+
+    def wrapped(cell):
+        try:
+            fn(cell)
+        except RuntimeError as exc:
+            return exc
+        return None
+
+    return wrapped
+
+
+if __name__ == "__main__":
+    sys.exit(main())
