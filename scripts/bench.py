@@ -1,4 +1,4 @@
-"""Benchmark the simulation and every sensor stage, per world count, on one device.
+"""Benchmark the simulation, every sensor stage, policy inference and training, per world count, on one device.
 
 For each ``--num-envs`` N it builds ``ArmEnv`` (all sensors at their rates) and measures, after a warm-up that
 compiles every kernel and captures every CUDA graph, the median over ``--repeats`` of:
@@ -9,18 +9,29 @@ compiles every kernel and captures every CUDA graph, the median over ``--repeats
   20 Hz, signal statistics, rewards, resets, observations.
 * **(b′) env step, full frame** — the same with the camera's view at 640×480 for every world (skipped above
   ``--full-frame-max`` worlds: its G-buffer alone takes ~45 bytes a pixel).
+* **(c) policy step** — a control step driven by the learner's deterministic policy through ``ArmVecEnv``, under
+  ``torch.inference_mode()``: ``DpgDdpg.policy(obs)`` (perception encoders, the state of eq. 1, the actor; eager
+  torch, as in training) then ``ArmVecEnv.step``. (c) − (b) is the torch side of a step.
 * **stages** — one update of each sensor (BVH refit included for the ray-traced ones) and of the statistics, and
   their cost per control step (per update × updates per control step, 0.6 camera, 2 F/T and 0.4 lidar at 50 Hz);
   the statistics of each modality after its sensor's update; the *reset refresh*, which every step launches to
   re-render and rescan the worlds it resets (all views disabled when none is); "rest" is the env step minus all
   of these: actions, occluders, observations, rewards, resets (negative within the timing noise).
 
-Reports env steps/s (worlds × control steps per second), ms per control step by stage, the ratios (b)/(a) and
-(b′)/(a) of step times, and the device's memory in use. ``--json`` and ``--markdown`` write the figures with the
-command, git commit and device. Policy inference and training (through ``ArmVecEnv``) are not measured here yet.
+and **(d) training** — ``DpgRunner.learn``, the loop of ``train.py`` (8 steps of every world collected with
+exploration, then 16 gradient updates, then rsl_rl's logging, its printing discarded and its TensorBoard events and
+checkpoints written to a temporary folder that is removed afterwards): after warm-up iterations that run the
+learner's ``warmup_steps`` of uniform actions and at least one update, the median over ``--train-iterations``
+iterations of the iteration's time, split into collection (act, step, replay, rsl_rl's non-finite checks),
+update and logging; the replay holds exactly the transitions of the run (not the default 10^6).
+
+Reports env steps/s (worlds × control steps per second; for (d) including the updates), gradient updates/s, ms per
+control step by stage, the ratios (b)/(a) and (b′)/(a) of step times, and the device's memory in use (Warp's
+memory pool, and torch's peak allocation during (c) and during (d)). ``--json`` and ``--markdown`` write the figures
+with the command, git commit and device.
 
     python scripts/bench.py [--task T] [--num-envs N ...] [--steps K] [--repeats R] [--full-frame-max N]
-                            [--device D] [--json FILE] [--markdown FILE]
+                            [--train-iterations I] [--device D] [--json FILE] [--markdown FILE]
 """
 
 import json
@@ -68,23 +79,153 @@ def _memory_gb(device) -> float | None:
     return round(wp.get_mempool_used_mem_current(device) / 1e9, 2)
 
 
+def _synchronize(device) -> None:
+    """Wait for the work Warp and torch queued on ``device`` (both run in order on the CPU)."""
+    import torch
+    import warp as wp
+
+    if device.is_cuda:
+        torch.cuda.synchronize(str(device))
+        wp.synchronize_device(device)
+
+
+def _median_step_ms(step, device, repeats: int, steps: int) -> float:
+    """Median ms of one ``step()`` over ``repeats`` blocks of ``steps`` calls, after 12 untimed calls that capture
+    the env's graph of every sensor pattern of its 5-step cycle."""
+    import numpy as np
+
+    for _ in range(12):
+        step()
+    times = []
+    for _ in range(repeats):
+        _synchronize(device)
+        start = time.perf_counter()
+        for _ in range(steps):
+            step()
+        _synchronize(device)
+        times.append((time.perf_counter() - start) / steps * 1000.0)
+    return float(np.median(times))
+
+
 def _bench_env(env, timer: Timer, steps: int) -> float:
     """Median ms of ``ArmEnv.step`` over blocks of ``steps`` control steps (all graphs captured first)."""
-    import numpy as np
     import warp as wp
 
     actions = wp.zeros((env.world_count, env.action_dim), dtype=float, device=env.device)
-    for _ in range(12):  # every sensor pattern of the 5-step cycle, captured
-        env.step(actions)
-    times = []
-    for _ in range(timer.repeats):
-        wp.synchronize_device(env.device)
-        start = time.perf_counter()
-        for _ in range(steps):
-            env.step(actions)
-        wp.synchronize_device(env.device)
-        times.append((time.perf_counter() - start) / steps * 1000.0)
-    return float(np.median(times))
+    return _median_step_ms(lambda: env.step(actions), env.device, timer.repeats, steps)
+
+
+def _torch_memory_gb(device) -> float | None:
+    """Torch's peak allocation on ``device`` since the last reset of its statistics."""
+    import torch
+
+    if not device.is_cuda:
+        return None
+    return round(torch.cuda.max_memory_allocated(str(device)) / 1e9, 2)
+
+
+def _bench_policy(vec_env, alg, timer: Timer, steps: int) -> float:
+    """(c): median ms of a control step driven by the deterministic policy through ``ArmVecEnv``."""
+    import torch
+
+    obs = vec_env.get_observations()  # views of the env's arrays: every step refreshes them in place
+    alg.eval_mode()
+    with torch.inference_mode():
+        return _median_step_ms(lambda: vec_env.step(alg.policy(obs)), vec_env.env.device, timer.repeats, steps)
+
+
+def warmup_iterations(config) -> int:
+    """Iterations of ``config`` that take the learner past its ``warmup_steps`` of uniform actions and run its first
+    exploring steps and its first update (the last of them has both)."""
+    return config.algorithm.warmup_steps // config.steps_per_iteration + 1
+
+
+def _bench_training(runner, device, iterations: int) -> dict:
+    """(d): ``runner.learn`` over the warm-up and ``iterations`` timed iterations; medians of the timed ones.
+
+    ``alg.update`` and ``logger.log`` are wrapped to mark when the update starts and ends and when the iteration's
+    logging ends, each after a device synchronisation (the loop reads back at these points anyway: the non-finite
+    check before the update, the losses after it, the logged values), so collection is the time from the end of the
+    previous iteration's logging to the start of the update.
+    """
+    import contextlib
+
+    import numpy as np
+
+    alg, logger = runner.alg, runner.logger
+    warmup = warmup_iterations(alg.config)
+    marks: list[list[float]] = []  # per iteration: update start, update end, logging end [s]
+    updates: list[int] = []
+    update, log = alg.update, logger.log
+
+    def timed_update():
+        _synchronize(device)
+        before, start = alg.num_updates, time.perf_counter()
+        result = update()
+        _synchronize(device)
+        marks.append([start, time.perf_counter()])
+        updates.append(alg.num_updates - before)
+        return result
+
+    def timed_log(*args, **kwargs):
+        log(*args, **kwargs)
+        _synchronize(device)
+        marks[-1].append(time.perf_counter())
+
+    alg.update, logger.log = timed_update, timed_log
+    with open(os.devnull, "w", encoding="utf-8") as devnull, contextlib.redirect_stdout(devnull):
+        runner.learn(warmup + iterations)
+    if logger.writer is not None:
+        logger.writer.close()
+    t = np.array(marks) * 1000.0
+    assert t.shape == (warmup + iterations, 3) and all(updates[warmup:]), "every timed iteration updates"
+    collect = np.median(t[warmup:, 0] - t[warmup - 1 : -1, 2])
+    update_ms = np.median(t[warmup:, 1] - t[warmup:, 0])
+    log_ms = np.median(t[warmup:, 2] - t[warmup:, 1])
+    iteration_ms = float(np.median(t[warmup:, 2] - t[warmup - 1 : -1, 2]))
+    steps = alg.num_envs * alg.config.steps_per_iteration
+    return {
+        "d_iteration_ms": round(iteration_ms, 3),
+        "d_collect_ms_per_iteration": round(float(collect), 3),
+        "d_update_ms_per_iteration": round(float(update_ms), 3),
+        "d_log_ms_per_iteration": round(float(log_ms), 3),
+        "d_train_env_steps_per_s": round(steps / iteration_ms * 1000.0, 1),
+        "d_updates_per_s": round(float(np.mean(updates[warmup:])) / iteration_ms * 1000.0, 2),
+    }
+
+
+def _bench_learner(env, timer: Timer, steps: int, iterations: int, step_ms: float) -> dict:
+    """(c) and (d) on ``env`` with one ``DpgRunner`` of the default configuration, its replay sized to the run;
+    ``step_ms`` is (b), whose difference from (c) is the torch side of a step."""
+    import dataclasses
+    import tempfile
+
+    import torch
+
+    from arm_warp.rl.config import AlgorithmConfig, TrainConfig, to_rsl_rl
+    from arm_warp.rl.runner import DpgRunner
+    from arm_warp.rl.vec_env import ArmVecEnv
+
+    config = TrainConfig()
+    capacity = env.world_count * config.steps_per_iteration * (warmup_iterations(config) + iterations)
+    config = dataclasses.replace(config, algorithm=dataclasses.replace(AlgorithmConfig(), buffer_capacity=capacity))
+    vec_env = ArmVecEnv(env)
+    with tempfile.TemporaryDirectory(prefix="arm_warp_bench_") as log_dir:
+        runner = DpgRunner(vec_env, to_rsl_rl(config), log_dir=log_dir, device=vec_env.device)
+        if env.device.is_cuda:
+            torch.cuda.reset_peak_memory_stats(str(env.device))
+        policy_ms = _bench_policy(vec_env, runner.alg, timer, steps)
+        policy_memory = _torch_memory_gb(env.device)
+        if env.device.is_cuda:
+            torch.cuda.reset_peak_memory_stats(str(env.device))
+        out = {"c_policy_step_ms": round(policy_ms, 3),
+               "c_torch_ms": round(policy_ms - step_ms, 3),
+               "c_env_steps_per_s": round(env.world_count / policy_ms * 1000.0, 1),
+               "c_torch_memory_gb": policy_memory,
+               **_bench_training(runner, env.device, iterations),
+               "d_torch_memory_gb": _torch_memory_gb(env.device),
+               "d_buffer_capacity": capacity}  # fmt: skip
+    return out
 
 
 def _stages(env) -> dict:
@@ -131,7 +272,9 @@ def _stages(env) -> dict:
     }
 
 
-def bench_world_count(task: str, n: int, device, steps: int, repeats: int, full_frame: bool) -> dict:
+def bench_world_count(
+    task: str, n: int, device, steps: int, repeats: int, full_frame: bool, train_iterations: int
+) -> dict:
     import warp as wp
 
     from arm_warp.sim.config import EnvConfig, SensorConfig
@@ -164,6 +307,7 @@ def bench_world_count(task: str, n: int, device, steps: int, repeats: int, full_
         "ms_per_control_step": {k: round(v, 3) for k, v in stages.items()},
         "memory_gb": memory,
     }
+    out.update(_bench_learner(env, timer, steps, train_iterations, step_ms))
     del env
     if full_frame:
         sensors = SensorConfig(camera_width=640, camera_height=480)
@@ -183,17 +327,35 @@ def markdown(report: dict) -> str:
         f"# arm_warp benchmark — {report['task']} on {report['device_name']}",
         "",
         f"`{report['command']}` at commit `{report['git_commit']}`, {report['date']}. Medians of "
-        f"{report['repeats']} timings; ms per control step (50 Hz, 10 physics substeps).",
+        f"{report['repeats']} timings; ms per control step (50 Hz, 10 physics substeps); (d) medians of "
+        f"{report['train_iterations']} training iterations after {report['warmup_iterations']} of warm-up; torch on "
+        f"{report['torch_threads']} CPU threads.",
         "",
         "| worlds | (a) physics ms | (b) step ms | (b) env steps/s | (a)/(b) | (b′) full-frame step ms | (a)/(b′) "
-        "| memory GB |",
-        "|---|---|---|---|---|---|---|---|",
+        "| (c) env steps/s | (d) env steps/s | memory GB |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['num_envs']} | {r['a_physics_ms']:.2f} | {r['b_step_ms']:.2f} | {r['b_env_steps_per_s']:.0f} | "
             f"{r['b_over_a']:.2f} | {r.get('b_full_frame_step_ms', '—')} | {r.get('b_full_frame_over_a', '—')} | "
+            f"{r['c_env_steps_per_s']:.0f} | {r['d_train_env_steps_per_s']:.0f} | "
             f"{r['memory_gb'] if r['memory_gb'] is not None else '—'} |"
+        )
+    lines += [
+        "",
+        "policy step (c) and training (d), ms:",
+        "",
+        "| worlds | (c) step | (c) − (b) torch | (d) iteration | (d) collect | (d) update | (d) log | (d) updates/s "
+        "| torch GB (c) | torch GB (d) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        memory = [r[k] if r[k] is not None else "—" for k in ("c_torch_memory_gb", "d_torch_memory_gb")]
+        lines.append(
+            f"| {r['num_envs']} | {r['c_policy_step_ms']:.2f} | {r['c_torch_ms']:.2f} | {r['d_iteration_ms']:.1f} | "
+            f"{r['d_collect_ms_per_iteration']:.1f} | {r['d_update_ms_per_iteration']:.1f} | "
+            f"{r['d_log_ms_per_iteration']:.1f} | {r['d_updates_per_s']:.1f} | {memory[0]} | {memory[1]} |"
         )
     stages = list(rows[0]["ms_per_control_step"])
     for title, key in (("ms per control step, by stage", "ms_per_control_step"), ("ms per update", "ms_per_update")):
@@ -213,6 +375,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=positive_int, default=50, help="control steps per timing (default 50)")
     parser.add_argument("--repeats", type=positive_int, default=5, help="timings per figure (default 5)")
     parser.add_argument("--full-frame-max", type=int, default=1024, help="largest N for (b′) (default 1024)")
+    parser.add_argument("--train-iterations", type=positive_int, default=5,
+                        help="timed training iterations of (d), after the warm-up (default 5)")  # fmt: skip
     parser.add_argument("--device", type=warp_device, default=None)
     parser.add_argument("--json", default=None)
     parser.add_argument("--markdown", default=None)
@@ -222,18 +386,28 @@ def main(argv: list[str] | None = None) -> int:
         if path and not os.path.isdir(os.path.dirname(os.path.abspath(path))):
             fail(parser.prog, f"the folder of {path} does not exist")
 
+    import torch
     import warp as wp
 
+    from arm_warp.rl.config import TrainConfig
+
     device = wp.get_device(args.device)
+    train = TrainConfig()
     results = []
     for n in args.num_envs:
-        r = bench_world_count(args.task, n, device, args.steps, args.repeats, n <= args.full_frame_max)
+        r = bench_world_count(
+            args.task, n, device, args.steps, args.repeats, n <= args.full_frame_max, args.train_iterations
+        )
         results.append(r)
         print(
             f"{n} worlds: (a) physics {r['a_physics_ms']:.2f} ms, (b) step {r['b_step_ms']:.2f} ms "
             f"= {r['b_env_steps_per_s']:.0f} env steps/s, (a)/(b) {r['b_over_a']:.2f}; per update "
             + ", ".join(f"{k} {v:.2f} ms" for k, v in r["ms_per_update"].items())
             + (f"; (b′) full frame {r['b_full_frame_step_ms']:.2f} ms" if "b_full_frame_step_ms" in r else "")
+            + f"; (c) policy step {r['c_policy_step_ms']:.2f} ms (torch {r['c_torch_ms']:.2f} ms); (d) training "
+            f"{r['d_train_env_steps_per_s']:.0f} env steps/s, {r['d_updates_per_s']:.1f} updates/s "
+            f"(collect {r['d_collect_ms_per_iteration']:.0f}, update {r['d_update_ms_per_iteration']:.0f}, "
+            f"log {r['d_log_ms_per_iteration']:.0f} ms an iteration)"
         )
     report = {
         "command": "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]]),
@@ -241,9 +415,21 @@ def main(argv: list[str] | None = None) -> int:
         "date": time.strftime("%Y-%m-%d"),
         "device": str(device),
         "device_name": device.name,
+        "torch_threads": torch.get_num_threads(),
         "task": args.task,
         "repeats": args.repeats,
         "steps": args.steps,
+        "train_iterations": args.train_iterations,
+        "warmup_iterations": warmup_iterations(train),
+        "train_config": {
+            "variant": train.variant.name,
+            "steps_per_iteration": train.steps_per_iteration,
+            "updates_per_iteration": train.algorithm.updates_per_iteration,
+            "batch_size": train.algorithm.batch_size,
+            "warmup_steps": train.algorithm.warmup_steps,
+            "buffer_capacity": "num_envs × steps_per_iteration × (warmup_iterations + train_iterations) "
+            "transitions: d_buffer_capacity of each result",
+        },
         "results": results,
     }
     if args.json:

@@ -50,13 +50,24 @@ def test_camera_frames_writes_a_png_of_four_worlds_and_a_caption(tmp_path):
 def test_bench_cpu_mode_times_every_stage(tmp_path):
     out = tmp_path / "bench.json"
     result = _run("scripts/bench.py", "--num-envs", "2", "--steps", "2", "--repeats", "1", "--full-frame-max", "2",
-                  "--device", "cpu", "--json", str(out), "--markdown", str(tmp_path / "bench.md"))  # fmt: skip
+                  "--train-iterations", "2", "--device", "cpu", "--json", str(out),
+                  "--markdown", str(tmp_path / "bench.md"))  # fmt: skip
     assert result.returncode == 0, result.stderr
     report = json.loads(out.read_text())
     (r,) = report["results"]
     assert r["num_envs"] == 2 and r["a_physics_ms"] > 0 and r["b_step_ms"] > 0 and r["b_full_frame_step_ms"] > 0
     assert {"camera", "lidar", "force_torque", "vision_statistics", "reset_refresh"} <= set(r["ms_per_update"])
     assert all(v > 0 for v in r["ms_per_update"].values())
+    # (c) policy inference through ArmVecEnv and (d) the training loop, with updates in every timed iteration.
+    learner = ["c_policy_step_ms", "c_env_steps_per_s", "d_iteration_ms", "d_collect_ms_per_iteration",
+               "d_update_ms_per_iteration", "d_log_ms_per_iteration", "d_train_env_steps_per_s",
+               "d_updates_per_s"]  # fmt: skip
+    assert all(r[k] > 0 for k in learner), {k: r[k] for k in learner}
+    # The torch side is (c) − (b), a difference of two timings: at 2 worlds it may be negative within their noise.
+    assert r["c_torch_ms"] == pytest.approx(r["c_policy_step_ms"] - r["b_step_ms"], abs=2e-3)
+    assert r["c_torch_memory_gb"] is None and r["d_torch_memory_gb"] is None  # GPU figures
+    assert r["d_buffer_capacity"] == 2 * 8 * (report["warmup_iterations"] + 2) and report["warmup_iterations"] >= 2
+    assert r["d_collect_ms_per_iteration"] + r["d_update_ms_per_iteration"] <= r["d_iteration_ms"] + 1e-2
     assert report["device"] == "cpu" and report["git_commit"]
     assert "| 2 |" in (tmp_path / "bench.md").read_text()
 
@@ -73,6 +84,7 @@ def test_bench_cpu_mode_times_every_stage(tmp_path):
         ("scripts/camera_frames.py", ["--out", "frames.jpg"], "must name a .png file"),
         ("scripts/camera_frames.py", ["--steps", "-1", "--out", "x.png"], "must be 0 or more"),
         ("scripts/bench.py", ["--num-envs", "0"], "must be at least 1"),
+        ("scripts/bench.py", ["--train-iterations", "0"], "must be at least 1"),
         ("scripts/bench.py", ["--json", "/no/such/folder/b.json"], "does not exist"),
     ],
 )
