@@ -203,3 +203,16 @@ def test_ddpg_update_drives_the_torques_to_the_minimum_of_a_torque_cost():
             alg.process_env_step(observation(), reward, no_done, {"time_outs": no_done, "final_obs": observation()})
         alg.update()
     assert cost() < 0.1 * before, (before, cost())
+
+
+def test_policy_exports_to_torchscript_through_rsl_rl(envs, tmp_path):
+    config = TrainConfig(algorithm=TINY, steps_per_iteration=2)
+    runner = DpgRunner(envs["grasp"], to_rsl_rl(config), log_dir=None, device="cpu")
+    runner.export_policy_to_jit(str(tmp_path), "policy.pt")  # rsl_rl's own export, over Policy.as_jit
+    exported = torch.jit.load(str(tmp_path / "policy.pt"))
+    policy = runner.alg.get_policy().eval()
+    obs = envs["grasp"].get_observations()
+    with torch.no_grad():
+        expected = policy(obs)
+        actual = exported(*[obs[g] for g in policy.input_names])  # a batch of 2, traced with a batch of 1
+    torch.testing.assert_close(actual, expected)

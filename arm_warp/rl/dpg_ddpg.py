@@ -36,12 +36,16 @@ from .perception import Perception
 class Policy(nn.Module):
     """Observations → deterministic action: the perception, the state of eq. 1, the actor."""
 
-    def __init__(self, perception: Perception, actor: Actor, use_rgb: bool, confidences: bool):
+    def __init__(self, perception: Perception, actor: Actor, use_rgb: bool, confidences: bool, example: TensorDict):
         super().__init__()
         self.perception = perception
         self.actor = actor
         self.use_rgb = use_rgb
         self.confidences = confidences
+        self.input_names = ["proprio", *(["confidence"] if confidences else []), "gains", "depth",
+                            *(["rgb"] if use_rgb else []), "wrench", "lidar", "quality"]  # fmt: skip
+        """The observation groups the policy reads, in the order of the exported module's arguments."""
+        self._example = {g: example[g][:1].detach().cpu().clone() for g in self.input_names}
 
     def encode(self, obs: TensorDict) -> tuple[torch.Tensor, dict]:
         """The state s_t (eq. 1) and the perception's outputs for a batch of observations."""
@@ -57,6 +61,32 @@ class Policy(nn.Module):
     def forward(self, obs: TensorDict) -> torch.Tensor:
         state, _ = self.encode(obs)
         return self.actor(state)
+
+    def as_jit(self) -> torch.jit.ScriptModule:
+        """TorchScript of the policy for rsl_rl's ``export_policy_to_jit``, traced (a ``TensorDict`` argument cannot
+        be scripted): the groups of ``input_names`` as positional tensors → actions. Run on the CPU."""
+        exported = _Exported(self)
+        return torch.jit.trace(exported, exported.get_dummy_inputs())
+
+    def as_onnx(self) -> nn.Module:
+        """The same module for rsl_rl's ``export_policy_to_onnx`` (``get_dummy_inputs``, input and output names)."""
+        return _Exported(self)
+
+
+class _Exported(nn.Module):
+    """A CPU copy of a ``Policy`` that takes its observation groups as positional tensors."""
+
+    def __init__(self, policy: Policy):
+        super().__init__()
+        self.policy = copy.deepcopy(policy).cpu().eval()
+        self.input_names = list(policy.input_names)
+        self.output_names = ["actions"]
+
+    def forward(self, *groups: torch.Tensor) -> torch.Tensor:
+        return self.policy(dict(zip(self.input_names, groups, strict=True)))
+
+    def get_dummy_inputs(self) -> tuple[torch.Tensor, ...]:
+        return tuple(self.policy._example[g] for g in self.input_names)
 
 
 class DpgDdpg:
@@ -87,7 +117,7 @@ class DpgDdpg:
         confidences = self.variant.perception_modules
         self.state_dim = obs["proprio"].shape[1] + (3 if confidences else 0) + a.feature_dim
         actor = Actor(self.state_dim, action_dim, hidden_dims=a.hidden_dims, fixed_gains=not self.variant.dynamic_gains)
-        self.policy = Policy(perception, actor, a.use_rgb, confidences).to(device)
+        self.policy = Policy(perception, actor, a.use_rgb, confidences, obs).to(device)
         self.perception, self.actor = self.policy.perception, self.policy.actor
         self.critic = Critic(self.state_dim, action_dim, hidden_dims=a.hidden_dims).to(device)
         self.target_policy = copy.deepcopy(self.policy).requires_grad_(False)

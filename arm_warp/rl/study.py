@@ -63,8 +63,13 @@ def run_name(task: str, variant: str, seed: int) -> str:
     return f"{task}_{variant}_seed{seed}"
 
 
-def run_one(task: str, variant: str, seed: int, budget: Budget, *, device: str, out_dir: str, runs_dir: str) -> dict:
-    """Train and evaluate one cell of the grid; write and return its result file's contents."""
+def run_one(task: str, variant: str, seed: int, budget: Budget, *, device: str, out_dir: str, runs_dir: str,
+            torch_threads: int | None = None) -> dict:  # fmt: skip
+    """Train and evaluate one cell of the grid; write and return its result file's contents.
+
+    ``torch_threads`` caps each process's intra-op threads (``OMP_NUM_THREADS``): runs side by side on the CPU,
+    each with as many threads as cores, slow torch's small ops down a hundredfold.
+    """
     from ..cli import git_commit
 
     name = run_name(task, variant, seed)
@@ -87,7 +92,8 @@ def run_one(task: str, variant: str, seed: int, budget: Budget, *, device: str, 
                     summary = json.load(f)
                 command = [*command, "--checkpoint", summary["checkpoint"]]
             start = time.perf_counter()
-            done = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, check=False)
+            environment = {**os.environ, **({"OMP_NUM_THREADS": str(torch_threads)} if torch_threads else {})}
+            done = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=environment, check=False)
             wall[stage] = round(time.perf_counter() - start, 2)
             if done.returncode != 0:
                 raise RuntimeError(f"{name}: {stage} exited with {done.returncode}; see {log.name}")

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+
+from .robot_spec import UR5E_JOINT_SPEED_DEG
 
 TASKS = ("grasp", "place", "assembly")
 """Task names, in the order of their integer ids."""
@@ -33,8 +36,10 @@ class RewardConfig:
     """Add the staged shaping terms below (the same for every variant of an experiment)."""
     w_reach: float = 0.1
     """Per step, times 1 - tanh(d / reach_distance), d the TCP–object distance [m]."""
-    reach_distance: float = 0.1
-    """Length scale of the reach term [m]: it has fallen to 1 - tanh(1) = 0.24 of its weight at this distance."""
+    reach_distance: float = 0.4
+    """Length scale of the reach term [m]: it has fallen to 1 - tanh(1) = 0.24 of its weight at this distance, the
+    TCP–object distance at the start of an episode (0.39–0.46 m, measured over 16 worlds), so that the term guides
+    the arm from the first step; at 0.1 m it paid 10⁻⁴ there, nothing a critic can tell from noise."""
     w_grasped: float = 0.1
     """Per step while the object is held between the closed fingers."""
     w_lift: float = 0.5
@@ -94,6 +99,11 @@ class EnvConfig:
     """Seed of every random draw (per world and episode, in Warp kernels)."""
     reward: RewardConfig = dataclasses.field(default_factory=RewardConfig)
     sensors: SensorConfig = dataclasses.field(default_factory=SensorConfig)
+    motor_no_load_speed: float = math.radians(UR5E_JOINT_SPEED_DEG)
+    """Speed [rad/s] at which a joint motor's torque has fallen to 0: the torque that drives a joint on falls
+    linearly from its limit at rest (a DC motor's torque–speed line), so that no joint outruns the UR5e's 180°/s,
+    as the UR controller's speed limiting ensures; without it the wrists spin at ~100 rad/s under full torque.
+    0 turns the envelope off."""
     max_joint_speed: float = 500.0
     """Watchdog: a joint speed above this [rad/s or m/s] counts as a blown-up world and resets it. Far above what
     the arm reaches (3.1 rad/s) but not above a small object struck by it, which may spin at tens of rad/s."""

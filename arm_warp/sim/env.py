@@ -72,19 +72,43 @@ def apply_actions_kernel(
     actions: wp.array2d[float],
     gripper_closed: wp.array[wp.int32],
     # Data out:
-    joint_f: wp.array[float],
+    torque_command: wp.array2d[float],
     joint_target_q: wp.array[float],
     gains: wp.array2d[float],
 ):
     world = wp.tid()
     for i in range(6):
-        joint_f[arm_qd_start[world] + i] = wp.clamp(actions[world, i], -1.0, 1.0) * torque_limit[i]
+        torque_command[world, i] = wp.clamp(actions[world, i], -1.0, 1.0) * torque_limit[i]
     for i in range(3):
         gains[world, i] = actions[world, 6 + i]
     goal = wp.where(gripper_closed[world] == 1, finger_limit, 0.0)
     for i in range(2):
         dof = finger_qd[world, i]
         joint_target_q[dof] = wp.clamp(goal, joint_target_q[dof] - finger_step, joint_target_q[dof] + finger_step)
+
+
+@wp.kernel
+def limit_torque_kernel(
+    # Model:
+    arm_qd_start: wp.array[wp.int32],
+    torque_limit: wp.array[float],
+    no_load_speed: float,
+    # Data in:
+    torque_command: wp.array2d[float],
+    joint_qd: wp.array[float],
+    # Data out:
+    joint_f: wp.array[float],
+):
+    """The joint torque within its motor's envelope at the present speed: from ±τ_max at rest, the torque that
+    drives a joint on falls linearly to 0 at the no-load speed (beyond it, the motor brakes)."""
+    world, i = wp.tid()
+    dof = arm_qd_start[world] + i
+    tau = torque_command[world, i]
+    if no_load_speed > 0.0:
+        limit = torque_limit[i]
+        speed = joint_qd[dof] / no_load_speed
+        tau = wp.clamp(tau, wp.max(-limit * (1.0 + speed), -limit), wp.min(limit * (1.0 - speed), limit))
+    joint_f[dof] = tau
 
 
 @wp.func
@@ -490,6 +514,8 @@ class ArmEnv:
             return wp.zeros(shape, dtype=dtype, device=dev)
 
         self.actions = zeros((n, self.action_dim))
+        self.torque_command = zeros((n, 6))
+        """The policy's arm torques [N·m] of this control step, before the motors' speed envelope."""
         """Input: the actions of the next ``step`` (write into it, or pass an array to ``step``)."""
         self.confidence = zeros((n, 3))
         """Input: c_vision, c_force, c_lidar of eq. 3 in [0, 1], supplied by the sensors and the learner."""
@@ -606,7 +632,7 @@ class ArmEnv:
             dim=self.world_count,
             inputs=[self.action_dim, sc.arm_qd_start, sc.arm_torque_limit, sc.finger_qd,
                     GRIPPER_SPEED * cfg.control_dt, self._finger_limit, self.actions, self.gripper_closed],
-            outputs=[self.control.joint_f, self.control.joint_target_q, self.gains],
+            outputs=[self.torque_command, self.control.joint_target_q, self.gains],
             device=self.device,
         )  # fmt: skip
         wp.launch(
@@ -618,6 +644,14 @@ class ArmEnv:
             device=self.device,
         )  # fmt: skip
         for ft_due, camera_due, lidar_due in pattern:
+            wp.launch(
+                limit_torque_kernel,
+                dim=(self.world_count, 6),
+                inputs=[sc.arm_qd_start, sc.arm_torque_limit, cfg.motor_no_load_speed, self.torque_command,
+                        self.state_0.joint_qd],
+                outputs=[self.control.joint_f],
+                device=self.device,
+            )  # fmt: skip
             self.pipeline.collide(self.state_0, self.contacts)
             self.solver.step(self.state_0, self.state_1, self.control, self.contacts, cfg.physics_dt,
                              observables=self.observables)  # fmt: skip

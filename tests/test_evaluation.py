@@ -1,0 +1,91 @@
+"""The evaluation's metrics against hand-computed answers, and the ablation script end to end on a tiny grid."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from arm_warp.rl import evaluation, study
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_rmse_in_millimetres():
+    assert evaluation.rmse_mm(np.array([0.003, 0.004])) == pytest.approx(math.sqrt((9 + 16) / 2))
+    assert evaluation.rmse_mm(np.array([])) is None
+
+
+def test_sr_hard_counts_only_episodes_above_half_occlusion():
+    rates = evaluation.success_rates(np.array([1, 0, 1, 0], bool), np.array([0.6, 0.7, 0.2, 0.55]))
+    assert rates == {"sr": 0.5, "episodes": 4, "sr_hard": pytest.approx(1 / 3), "episodes_hard": 3}
+    # Exactly 50 % is not "above 50 %"; no hard episode gives no SR-hard rather than a made-up 0.
+    assert evaluation.success_rates(np.array([True]), np.array([0.5]))["sr_hard"] is None
+
+
+def test_error_bins_by_occlusion():
+    errors = np.array([0.001, 0.002, 0.010, 0.020, 0.030])
+    occlusion = np.array([0.0, 0.19, 0.2, 0.65, 1.0])
+    bins = {b["bin"]: b for b in evaluation.error_by_occlusion(errors, occlusion)}
+    assert bins["0-20%"]["count"] == 2 and bins["0-20%"]["rmse_mm"] == pytest.approx(math.sqrt(2.5))
+    assert bins["20-40%"]["rmse_mm"] == pytest.approx(10.0) and bins["40-60%"]["rmse_mm"] is None
+    assert bins["60-80%"]["rmse_mm"] == pytest.approx(20.0) and bins["80-100%"]["count"] == 1
+
+
+def test_decay_coefficient_on_a_synthetic_sweep():
+    levels = [0.0, 0.25, 0.5, 0.75, 1.0]
+    exact = evaluation.decay_coefficient(levels, [0.9 - 0.4 * x for x in levels])
+    assert exact["k"] == pytest.approx(0.4) and exact["se"] == pytest.approx(0.0, abs=1e-12)
+    # Worked by hand: slope -0.275 / 0.625 = -0.44; residuals 0, .01, .02, -.07, .04; se = sqrt(.007 / 3 / .625).
+    noisy = evaluation.decay_coefficient(levels, [0.9, 0.8, 0.7, 0.5, 0.5])
+    assert noisy["k"] == pytest.approx(0.44) and noisy["se"] == pytest.approx(math.sqrt(0.007 / 3 / 0.625))
+    reference = stats.linregress(levels, [0.9, 0.8, 0.7, 0.5, 0.5])
+    assert noisy["k"] == pytest.approx(-reference.slope) and noisy["se"] == pytest.approx(reference.stderr)
+    with pytest.raises(ValueError, match="two distinct"):
+        evaluation.decay_coefficient([0.5, 0.5], [0.1, 0.2])
+
+
+def test_welch_t_test_matches_scipy():
+    a, b = [0.62, 0.70, 0.66], [0.50, 0.58, 0.49, 0.55]
+    ours = evaluation.welch_t_test(a, b)
+    reference = stats.ttest_ind(a, b, equal_var=False)
+    assert ours["t"] == pytest.approx(reference.statistic) and ours["p"] == pytest.approx(reference.pvalue)
+    assert ours["df"] == pytest.approx(reference.df)
+    assert evaluation.welch_t_test([0.0, 0.0], [0.0, 0.0])["p"] is None
+
+
+def test_convergence_curve_is_the_success_share_of_each_span():
+    run = {"train": {"curve": [{"env_steps": 10 * (i + 1), "episodes": 4 * (i + 1), "successes": i} for i in range(4)]}}
+    steps, rate = study.curve(run, points=2)
+    np.testing.assert_array_equal(steps, [20, 40])
+    np.testing.assert_allclose(rate, [1 / 8, 2 / 8])  # cumulative counts: 1 success of 8 episodes, then 2 of 8
+
+
+def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
+    out, runs = tmp_path / "results", tmp_path / "runs"
+    command = [sys.executable, "scripts/ablation.py", "--tasks", "grasp", "--variants", "dpg_ddpg", "no_im",
+               "--seeds", "1", "2", "--budget", "2", "--num-envs", "2", "--episodes", "2", "--sweep-episodes", "2",
+               "--buffer-capacity", "200", "--episode-length-s", "0.2", "--device", "cpu", "--jobs", "2",
+               "--out", str(out), "--runs-dir", str(runs)]  # fmt: skip
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, check=False)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    for variant in ("dpg_ddpg", "no_im"):
+        for seed in (1, 2):
+            run = json.loads((out / f"grasp_{variant}_seed{seed}.json").read_text())
+            assert run["device_name"] and run["git_commit"] and run["budget"]["iterations"] == 2
+            assert run["metrics"]["table3"]["episodes"] == 2 and run["train"]["curve"][-1]["env_steps"] == 2 * 2 * 8
+            assert run["commands"][0].startswith("python scripts/train.py --task grasp")
+            assert len(run["metrics"]["sweep"]) == 5 and "k" in run["metrics"]["decay"]
+    rows = (out / "sr.csv").read_text().splitlines()
+    assert len(rows) == 3 and rows[0].startswith("task,variant,seeds,sr_mean")
+    assert (out / "t_tests.csv").exists() and (out / "rmse_by_occlusion.csv").exists()
+    summary = (out / "summary.md").read_text()
+    assert "| grasp | dpg_ddpg | 2 |" in summary and "convergence_grasp.png" in summary
+    assert (out / "convergence_grasp.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # A second call finds every file and only merges.
+    again = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, check=False)
+    assert again.returncode == 0 and "0 runs to make" in again.stdout
