@@ -62,12 +62,14 @@ def main(argv: list[str] | None = None) -> int:
         )
         cells = [(t, v, s) for s in args.seeds for t in args.tasks for v in args.variants
                  if not os.path.exists(os.path.join(args.out, f"{study.run_name(t, v, s)}.json"))]  # fmt: skip
+        threads = max(1, (os.cpu_count() or 1) // args.jobs) if device == "cpu" else None
         print(f"{len(cells)} runs to make ({args.jobs} at once), budget {budget}")
         start = time.perf_counter()
 
         def run(cell):
             t0 = time.perf_counter()
-            result = study.run_one(*cell, budget, device=device, out_dir=args.out, runs_dir=args.runs_dir)
+            result = study.run_one(*cell, budget, device=device, out_dir=args.out, runs_dir=args.runs_dir,
+                                   torch_threads=threads)  # fmt: skip
             sr = result["metrics"]["table3"]["sr"]
             print(f"{study.run_name(*cell)}: SR {sr:.3f} in {time.perf_counter() - t0:.0f} s", flush=True)
 
