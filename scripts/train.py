@@ -56,7 +56,12 @@ def main(argv: list[str] | None = None) -> int:
     from arm_warp.sim.config import EnvConfig
     from arm_warp.sim.env import ArmEnv
 
+    # Under torchrun: one process per GPU (or CPU rank), each with its own worlds and seed; rank 0 alone writes.
+    world_size, rank = int(os.getenv("WORLD_SIZE", "1")), int(os.getenv("RANK", "0"))
     device = args.device or ("cuda:0" if wp.is_cuda_available() else "cpu")
+    if world_size > 1 and device.startswith("cuda"):
+        device = f"cuda:{os.getenv('LOCAL_RANK', '0')}"
+    seed = args.seed + rank
     num_envs = args.num_envs or (1024 if device.startswith("cuda") else 16)
     log_dir = args.log_dir or os.path.join("runs", f"{args.task}_{args.variant}_{time.strftime('%Y%m%d-%H%M%S')}")
     if args.resume:
@@ -67,11 +72,11 @@ def main(argv: list[str] | None = None) -> int:
         if variant != args.variant:
             fail(parser.prog, f"--resume: {args.resume} is a {variant} checkpoint; pass --variant {variant}")
 
-    random.seed(args.seed)
-    np.random.seed(args.seed)  # noqa: NPY002 - seeds any library that draws from the legacy global generator
-    torch.manual_seed(args.seed)
+    random.seed(seed)
+    np.random.seed(seed)  # noqa: NPY002 - seeds any library that draws from the legacy global generator
+    torch.manual_seed(seed)
     try:
-        env_config = EnvConfig(task=args.task, seed=args.seed)
+        env_config = EnvConfig(task=args.task, seed=seed)
         if args.episode_length_s:
             env_config = dataclasses.replace(env_config, episode_length_s=args.episode_length_s)
         env = ArmEnv(env_config, num_envs, device=device)
@@ -84,12 +89,13 @@ def main(argv: list[str] | None = None) -> int:
             config, algorithm=dataclasses.replace(config.algorithm, buffer_capacity=args.buffer_capacity)
         )
     runner = DpgRunner(vec_env, to_rsl_rl(config), log_dir=log_dir, device=vec_env.device)
-    runner.run_info = {"task": args.task, "num_envs": num_envs, "seed": args.seed,
+    runner.run_info = {"task": args.task, "num_envs": num_envs, "seed": args.seed, "world_size": world_size,
                        "env_config": dataclasses.asdict(env.config)}  # fmt: skip
     curve = []
 
     def record(runner, iteration, losses, stats):
-        """The training curve: cumulative env steps, finished and successful episodes after each iteration."""
+        """The training curve: cumulative env steps, finished and successful episodes after each iteration (of this
+        process's worlds; under torchrun, rank 0's)."""
         alg = runner.alg
         curve.append({"iteration": iteration, "env_steps": alg.num_env_steps * num_envs,
                       "episodes": int(alg.episodes), "successes": int(alg.successes)})  # fmt: skip
@@ -106,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     runner.learn(args.max_iterations)
     wall_s = time.perf_counter() - start
-    env_steps = (runner.alg.num_env_steps - start_env_steps) * num_envs
+    env_steps = (runner.alg.num_env_steps - start_env_steps) * num_envs * world_size
     updates = runner.alg.num_updates - start_updates
     summary = {
         "command": "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]]),
@@ -116,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         "task": args.task,
         "variant": args.variant,
         "num_envs": num_envs,
+        "world_size": world_size,
         "seed": args.seed,
         "resumed_from_iteration": start_iteration,
         "iterations": args.max_iterations,
@@ -128,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
         "checkpoint": os.path.join(log_dir, f"model_{runner.current_learning_iteration}.pt"),
         "curve": curve,
     }
+    if rank != 0:
+        return 0
     with open(os.path.join(log_dir, "summary.json"), "w", encoding="utf-8") as f:
         json.dump(summary, f, indent=2)
     print(f"{env_steps} env steps and {updates} gradient updates in {wall_s:.1f} s "

@@ -81,11 +81,16 @@ class ForwardCuriosity(nn.Module):
         with torch.no_grad():
             return intrinsic_reward(self.error(state, action, next_state), self.eta, self.beta)
 
-    def update(self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
-        """One step of eq. 12 on a batch (the normaliser first takes in the batch's states); returns the loss."""
+    def update(self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor,
+               reduce_gradients=None) -> torch.Tensor:  # fmt: skip
+        """One step of eq. 12 on a batch (the normaliser first takes in the batch's states, reduced over the ranks by
+        rsl_rl's normaliser when distributed); ``reduce_gradients(params)`` averages the gradients over the ranks
+        before the step. Returns the loss."""
         self.normalizer.update(state)
         loss = self.error(state, action, next_state).mean()
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        if reduce_gradients is not None:
+            reduce_gradients(self.model.parameters())
         self.optimizer.step()
         return loss.detach()

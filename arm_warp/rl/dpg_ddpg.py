@@ -23,6 +23,7 @@ import dataclasses
 
 import torch
 import torch.nn.functional as F
+from rsl_rl.utils import reduce_gradients_in_buckets
 from tensordict import TensorDict
 from torch import nn
 
@@ -31,6 +32,9 @@ from .config import AlgorithmConfig, TrainConfig, from_dict
 from .curiosity import ForwardCuriosity
 from .models import GAINS, TORQUES, Actor, Critic, soft_update
 from .perception import Perception
+
+GRADIENT_BUCKET_MB = 64.0
+"""Largest packed buffer of one gradient all-reduce [MB]."""
 
 
 class Policy(nn.Module):
@@ -110,6 +114,9 @@ class DpgDdpg:
         self.num_envs = num_envs
         self.action_dim = action_dim
         self.multi_gpu_cfg = multi_gpu_cfg
+        self.world_size = multi_gpu_cfg["world_size"] if multi_gpu_cfg else 1
+        """Processes of a ``torchrun`` launch: each steps its own worlds and samples its own replay; gradients are
+        averaged over all of them before every optimiser step, so that the parameters stay identical."""
         channels = obs["depth"].shape[1] + (3 if a.use_rgb else 0)
         image_shape = (channels, *obs["depth"].shape[2:])
         perception = Perception(image_shape, obs["wrench"].shape[1:], obs["lidar"].shape[1:],
@@ -139,7 +146,9 @@ class DpgDdpg:
         self.num_env_steps = 0
         self.num_updates = 0
         self.episodes = torch.zeros((), device=device)
-        """Finished episodes of all worlds: the clock of λ_t (eq. 13)."""
+        """Finished episodes of this process's worlds."""
+        self.clock = torch.zeros((), device=device)
+        """Finished episodes of the worlds of all ranks at the last update: the clock of λ_t (eq. 13)."""
         self.successes = torch.zeros((), device=device)
         """Of those, the successful ones (the training curve of the evaluation reads both)."""
 
@@ -189,6 +198,9 @@ class DpgDdpg:
     def update(self) -> tuple[dict[str, float], dict[str, float]]:
         if self.num_env_steps < self.cfg.warmup_steps:
             return {}, {}
+        self.clock = self.episodes.clone()
+        if self.world_size > 1:  # λ_t runs on the episodes of all ranks, so that every rank weighs R_int alike
+            torch.distributed.all_reduce(self.clock)
         sums: dict[str, torch.Tensor] = {}
         counts: dict[str, int] = {}  # the actor's loss comes every policy_delay steps only
         for _ in range(self.cfg.updates_per_iteration):
@@ -201,7 +213,7 @@ class DpgDdpg:
         losses = {k: v for k, v in means.items() if not k.startswith("Perception/") and not k.startswith("Policy/")}
         stats = {k: v for k, v in means.items() if k not in losses}
         if self.curiosity is not None:
-            stats["Curiosity/lambda_t"] = float(self.curiosity.weight_at(self.episodes))
+            stats["Curiosity/lambda_t"] = float(self.curiosity.weight_at(self.clock))
         return losses, stats
 
     def train_mode(self) -> None:
@@ -265,6 +277,11 @@ class DpgDdpg:
     def _modules(self):
         return [m for _, m in self._named_modules()]
 
+    def _reduce_gradients(self, params) -> None:
+        """Average the gradients of ``params`` over the ranks (rsl_rl's bucketed all-reduce, as its PPO does)."""
+        if self.world_size > 1:
+            reduce_gradients_in_buckets(params, self.world_size, GRADIENT_BUCKET_MB)
+
     def _update_step(self) -> dict[str, torch.Tensor]:
         a, v = self.cfg, self.variant
         batch = self.storage.sample(a.batch_size)
@@ -283,7 +300,7 @@ class DpgDdpg:
                 reward = reward + a.w_modality * modality
                 terms["Policy/reward_modality"] = a.w_modality * modality.mean()
             if self.curiosity is not None:
-                bonus = self.curiosity.weight_at(self.episodes) * self.curiosity.intrinsic(state, actions, next_state)
+                bonus = self.curiosity.weight_at(self.clock) * self.curiosity.intrinsic(state, actions, next_state)
                 reward = reward + bonus
                 terms["Policy/reward_intrinsic"] = bonus.mean()
             next_q = self.target_critic(next_state, self.target_policy.actor(next_state))
@@ -300,6 +317,7 @@ class DpgDdpg:
             perception_loss = perception_loss + a.w_contrastive * p["contrastive"]
         self.critic_optimizer.zero_grad(set_to_none=True)
         (critic_loss + perception_loss).backward()
+        self._reduce_gradients([*self.critic.parameters(), *self.perception.parameters()])
         nn.utils.clip_grad_norm_([*self.critic.parameters(), *self.perception.parameters()], a.max_grad_norm)
         self.critic_optimizer.step()
 
@@ -310,13 +328,15 @@ class DpgDdpg:
             actor_loss = -self.critic(s, self.actor(s)).mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward()
+            self._reduce_gradients(self.actor.parameters())
             nn.utils.clip_grad_norm_(self.actor.parameters(), a.max_grad_norm)
             self.actor_optimizer.step()
             losses["actor"] = actor_loss
             soft_update(self.target_policy, self.policy, a.tau)
             soft_update(self.target_critic, self.critic, a.tau)
         if self.curiosity is not None:
-            losses["curiosity"] = self.curiosity.update(state.detach(), actions, next_state)
+            reduce = self._reduce_gradients if self.world_size > 1 else None
+            losses["curiosity"] = self.curiosity.update(state.detach(), actions, next_state, reduce)
         self.num_updates += 1
         with torch.no_grad():
             error_mm = 1000.0 * (out["pose"] - target).norm(dim=-1)

@@ -1,7 +1,8 @@
 """The runner: rsl_rl's loop, logger and multi-GPU set-up, with checkpoints that survive a kill and load safely.
 
 ``DpgRunner`` is rsl_rl's ``OffPolicyRunner`` (the on-policy loop — act, step, process, update — which drives an
-off-policy algorithm as well) with two overrides: ``save`` writes to a temporary file and renames it into place, so
+off-policy algorithm as well) with three overrides: ``_configure_multi_gpu`` joins CPU ranks over gloo (rsl_rl's
+only knows NCCL on CUDA); ``save`` writes to a temporary file and renames it into place, so
 a run killed mid-write leaves the previous checkpoint intact; ``load`` reads with ``torch.load(...,
 weights_only=True)``, so a checkpoint from elsewhere cannot run code, and answers a missing, truncated or foreign
 file with one ``CheckpointError`` sentence.
@@ -33,9 +34,28 @@ def read_checkpoint(path: str, map_location: str | None = None) -> dict:
 
 
 class DpgRunner(OffPolicyRunner):
+    """rsl_rl's runner with safe checkpoints (module docstring); under ``torchrun`` on the CPU it joins the ranks
+    over gloo, on CUDA over NCCL on the GPU of its local rank, as rsl_rl does."""
+
     run_info: dict | None = None
     """Plain values saved with every checkpoint as ``run`` (``train.py``: the task, worlds, seed and env config),
     so that ``evaluate.py`` rebuilds the run's env from the checkpoint alone."""
+
+    def _configure_multi_gpu(self) -> None:
+        if torch.device(self.device).type == "cuda":
+            return super()._configure_multi_gpu()
+        self.gpu_world_size = int(os.getenv("WORLD_SIZE", "1"))
+        self.is_distributed = self.gpu_world_size > 1
+        self.gpu_local_rank = int(os.getenv("LOCAL_RANK", "0")) if self.is_distributed else 0
+        self.gpu_global_rank = int(os.getenv("RANK", "0")) if self.is_distributed else 0
+        if not self.is_distributed:
+            self.cfg["multi_gpu"] = None
+            return
+        self.cfg["multi_gpu"] = {"global_rank": self.gpu_global_rank, "local_rank": self.gpu_local_rank,
+                                 "world_size": self.gpu_world_size}  # fmt: skip
+        if not torch.distributed.is_initialized():
+            torch.distributed.init_process_group(backend="gloo", rank=self.gpu_global_rank,
+                                                 world_size=self.gpu_world_size)  # fmt: skip
 
     def save(self, path: str, infos: dict | None = None) -> None:
         saved = self.alg.save()

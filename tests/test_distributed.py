@@ -1,0 +1,32 @@
+"""The distributed path on the CPU: two ranks over gloo, launched by torchrun, stay identical and only rank 0 writes."""
+
+import os
+import socket
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_gloo_ranks_hold_identical_parameters_after_every_update_and_only_rank_0_writes(tmp_path):
+    log_dir, checks = tmp_path / "run", tmp_path / "checks"
+    checks.mkdir()
+    command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", f"--master_port={_free_port()}",
+               "tests/distributed_worker.py", str(log_dir), str(checks)]  # fmt: skip
+    environment = {**os.environ, "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, env=environment, check=False)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    for rank in (0, 1):
+        mine = (checks / f"rank{rank}.txt").read_text().splitlines()
+        assert [line.split()[1] for line in mine] == ["0", "1", "2"], mine
+        assert all(line.endswith("identical") for line in mine), mine
+        assert mine[-1].split()[3] == "6"  # both ranks ran every update (warm-up of one step, 2 updates a step)
+    files = sorted(os.listdir(log_dir))
+    assert {"model_0.pt", "model_1.pt", "model_2.pt"} <= set(files)
+    assert len([f for f in files if f.startswith("events.out.tfevents")]) == 1, files  # rank 0's logger alone
