@@ -216,3 +216,21 @@ def test_policy_exports_to_torchscript_through_rsl_rl(envs, tmp_path):
         expected = policy(obs)
         actual = exported(*[obs[g] for g in policy.input_names])  # a batch of 2, traced with a batch of 1
     torch.testing.assert_close(actual, expected)
+
+
+def test_policy_exports_to_onnx_through_rsl_rl(envs, tmp_path):
+    onnx = pytest.importorskip("onnx")
+    from onnx.reference import ReferenceEvaluator
+
+    config = TrainConfig(algorithm=TINY, steps_per_iteration=2)
+    runner = DpgRunner(envs["grasp"], to_rsl_rl(config), log_dir=None, device="cpu")
+    runner.export_policy_to_onnx(str(tmp_path), "policy.onnx")  # rsl_rl's own export, over Policy.as_onnx
+    model = onnx.load(str(tmp_path / "policy.onnx"))
+    onnx.checker.check_model(model)
+    policy = runner.alg.get_policy().eval()
+    obs = envs["grasp"].get_observations()
+    with torch.no_grad():
+        expected = policy(obs[:1])
+    feeds = {g: obs[g][:1].numpy() for g in policy.input_names}
+    (actual,) = ReferenceEvaluator(model).run(None, feeds)
+    torch.testing.assert_close(torch.from_numpy(actual), expected, atol=1e-5, rtol=1e-4)
