@@ -41,7 +41,7 @@ def test_observations_are_zero_copy_views_of_the_warp_arrays(envs):
     assert {name: obs[name].data_ptr() for name in obs.keys()} == pointers  # the same memory after a step
     assert rewards.data_ptr() == vec.env.reward.ptr and dones.data_ptr() == vec.env.done.ptr
     torch.testing.assert_close(obs["proprio"], torch.from_numpy(vec.env.proprio.numpy()))  # and it is current
-    assert set(extras) >= {"time_outs", "final_obs", "log"} and "reward/reach" in extras["log"]
+    assert set(extras) >= {"time_outs", "final_obs", "success", "log"} and "reward/reach" in extras["log"]
     torch.testing.assert_close(wp.to_torch(vec.env.actions), actions)
 
 
@@ -200,7 +200,9 @@ def test_ddpg_update_drives_the_torques_to_the_minimum_of_a_torque_cost():
         with torch.inference_mode():
             actions = alg.act(observation())
             reward = -actions[:, :6].pow(2).sum(-1)
-            alg.process_env_step(observation(), reward, no_done, {"time_outs": no_done, "final_obs": observation()})
+            alg.process_env_step(
+                observation(), reward, no_done, {"time_outs": no_done, "final_obs": observation(), "success": no_done}
+            )
         alg.update()
     assert cost() < 0.1 * before, (before, cost())
 

@@ -207,13 +207,13 @@ class DpgDdpg:
             for key, value in self._update_step().items():
                 sums[key] = sums.get(key, 0.0) + value.detach()
                 counts[key] = counts.get(key, 0) + 1
+        if self.curiosity is not None:
+            sums["Curiosity/lambda_t"], counts["Curiosity/lambda_t"] = self.curiosity.weight_at(self.clock), 1
         # One read-back for all of them, not one per figure.
         values = torch.stack([v.float() / counts[k] for k, v in sums.items()]).tolist()
         means = dict(zip(sums, values, strict=True))
-        losses = {k: v for k, v in means.items() if not k.startswith("Perception/") and not k.startswith("Policy/")}
+        losses = {k: v for k, v in means.items() if k.split("/")[0] not in ("Perception", "Policy", "Curiosity")}
         stats = {k: v for k, v in means.items() if k not in losses}
-        if self.curiosity is not None:
-            stats["Curiosity/lambda_t"] = float(self.curiosity.weight_at(self.clock))
         return losses, stats
 
     def train_mode(self) -> None:

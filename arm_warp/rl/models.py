@@ -101,7 +101,8 @@ class Critic(nn.Module):
 @torch.no_grad()
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     """Polyak averaging θ' ← τ θ + (1 − τ) θ' of parameters; buffers are copied."""
-    for t, s in zip(target.parameters(), source.parameters(), strict=True):
-        t.lerp_(s, tau)
+    targets, sources = list(target.parameters()), list(source.parameters())
+    assert len(targets) == len(sources), "the target network must mirror its source"
+    torch._foreach_lerp_(targets, sources, tau)  # one fused launch group, not one kernel per tensor
     for t, s in zip(target.buffers(), source.buffers(), strict=True):
         t.copy_(s)
