@@ -64,6 +64,23 @@ def fail(prog: str, message: str, code: int = 1) -> None:
     raise SystemExit(code)
 
 
+def provenance(device) -> dict:
+    """What a result file records of its making: the command line, the git commit, the date and the device (a Warp
+    device or its name)."""
+    import time
+
+    import warp as wp
+
+    device = wp.get_device(device)
+    return {
+        "command": "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]]),
+        "git_commit": git_commit(),
+        "date": time.strftime("%Y-%m-%d"),
+        "device": str(device),
+        "device_name": device.name,
+    }
+
+
 def git_commit() -> str:
     """The commit of the checkout this package runs from, with ``+dirty`` if tracked files have uncommitted changes
     (untracked files, such as the results a run is writing, do not count). Where there is no git repository (a copy

@@ -39,7 +39,7 @@ import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, fail, git_commit, positive_int, quiet_warp, warp_device
+from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, warp_device
 
 
 class Timer:
@@ -410,11 +410,7 @@ def main(argv: list[str] | None = None) -> int:
             f"log {r['d_log_ms_per_iteration']:.0f} ms an iteration)"
         )
     report = {
-        "command": "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]]),
-        "git_commit": git_commit(),
-        "date": time.strftime("%Y-%m-%d"),
-        "device": str(device),
-        "device_name": device.name,
+        **provenance(device),
         "torch_threads": torch.get_num_threads(),
         "task": args.task,
         "repeats": args.repeats,

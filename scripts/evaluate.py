@@ -15,7 +15,7 @@ import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, fail, git_commit, positive_int, quiet_warp, warp_device
+from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, warp_device
 
 
 def _level(text: str) -> float:
@@ -94,10 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         decay = evaluation.decay_coefficient([s["level"] for s in sweep], [s["sr"] for s in sweep])
         print(f"robustness decay coefficient {decay['k']:.4f} ± {_fmt(decay['se'])}")
     report = {
-        "command": "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]]),
-        "git_commit": git_commit(),
-        "device": device,
-        "device_name": wp.get_device(device).name,
+        **provenance(device),
         "checkpoint": args.checkpoint,
         "run": {k: v for k, v in run.items() if k != "env_config"},
         "variant": loaded["variant"],

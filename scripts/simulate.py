@@ -16,7 +16,7 @@ import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, fail, git_commit, positive_int, quiet_warp, warp_device
+from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, warp_device
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,9 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         terms += env.reward_terms.numpy().mean(axis=0)
     steps = args.steps - 1
     figures = {
-        "command": "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]]),
-        "git_commit": git_commit(),
-        "device": str(env.device),
+        **provenance(env.device),
         "task": args.task,
         "num_envs": args.num_envs,
         "sensors": not args.no_sensors,

@@ -19,7 +19,7 @@ import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, fail, git_commit, positive_float, positive_int, quiet_warp, warp_device
+from arm_warp.cli import ArgumentParser, fail, positive_float, positive_int, provenance, quiet_warp, warp_device
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,10 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     env_steps = (runner.alg.num_env_steps - start_env_steps) * num_envs * world_size
     updates = runner.alg.num_updates - start_updates
     summary = {
-        "command": "python " + " ".join([os.path.relpath(sys.argv[0]), *sys.argv[1:]]),
-        "git_commit": git_commit(),
-        "device": device,
-        "device_name": wp.get_device(device).name,
+        **provenance(device),
         "task": args.task,
         "variant": args.variant,
         "num_envs": num_envs,
