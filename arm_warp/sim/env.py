@@ -514,9 +514,9 @@ class ArmEnv:
             return wp.zeros(shape, dtype=dtype, device=dev)
 
         self.actions = zeros((n, self.action_dim))
+        """Input: the actions of the next ``step`` (write into it, or pass an array to ``step``)."""
         self.torque_command = zeros((n, 6))
         """The policy's arm torques [N·m] of this control step, before the motors' speed envelope."""
-        """Input: the actions of the next ``step`` (write into it, or pass an array to ``step``)."""
         self.confidence = zeros((n, 3))
         """Input: c_vision, c_force, c_lidar of eq. 3 in [0, 1], supplied by the sensors and the learner."""
         self.proprio = zeros((n, PROPRIO_DIM))
