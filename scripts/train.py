@@ -11,7 +11,9 @@ to ``--log-dir`` atomically, every ``save_interval`` iterations and at the end; 
                             [--resume CKPT] [--episode-length-s T] [--buffer-capacity C]
 
 With no arguments: the full method on the grasp task on the best device present (1024 worlds on a GPU, 16 on the
-CPU), 1000 iterations, logs under ``runs/``.
+CPU), 1000 iterations, logs under ``runs/``. Under ``torchrun --nproc_per_node=K scripts/train.py ...`` each process
+steps ``--num-envs`` worlds of its own (seed + rank) on GPU ``LOCAL_RANK`` (or the CPU, over gloo), the gradients are
+averaged over the processes, and rank 0 alone writes logs, checkpoints and the summary.
 """
 
 import json
