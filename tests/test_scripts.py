@@ -86,6 +86,10 @@ def test_bench_cpu_mode_times_every_stage(tmp_path):
         ("scripts/bench.py", ["--num-envs", "0"], "must be at least 1"),
         ("scripts/bench.py", ["--train-iterations", "0"], "must be at least 1"),
         ("scripts/bench.py", ["--json", "/no/such/folder/b.json"], "does not exist"),
+        ("scripts/evaluate.py", ["--checkpoint", "/no/such/model.pt"], "there is no checkpoint file"),
+        ("scripts/evaluate.py", ["--checkpoint", "x.pt", "--levels", "1.5"], "lies in [0, 1]"),
+        ("scripts/ablation.py", ["--merge-only", "--out", "tests"], "there are no run files"),
+        ("scripts/ablation.py", ["--variants", "full"], "invalid choice: 'full'"),
     ],
 )
 def test_bad_argument_gives_one_line_and_nonzero_exit(script, args, needle):
