@@ -197,18 +197,17 @@ def _bench_training(runner, device, iterations: int) -> dict:
 def _bench_learner(env, timer: Timer, steps: int, iterations: int, step_ms: float) -> dict:
     """(c) and (d) on ``env`` with one ``DpgRunner`` of the default configuration, its replay sized to the run;
     ``step_ms`` is (b), whose difference from (c) is the torch side of a step."""
-    import dataclasses
     import tempfile
 
     import torch
 
-    from arm_warp.rl.config import AlgorithmConfig, TrainConfig, to_rsl_rl
+    from arm_warp.rl.config import TrainConfig, to_rsl_rl
     from arm_warp.rl.runner import DpgRunner
     from arm_warp.rl.vec_env import ArmVecEnv
 
     config = TrainConfig()
     capacity = env.world_count * config.steps_per_iteration * (warmup_iterations(config) + iterations)
-    config = dataclasses.replace(config, algorithm=dataclasses.replace(AlgorithmConfig(), buffer_capacity=capacity))
+    config = config.with_buffer_capacity(capacity)
     vec_env = ArmVecEnv(env)
     with tempfile.TemporaryDirectory(prefix="arm_warp_bench_") as log_dir:
         runner = DpgRunner(vec_env, to_rsl_rl(config), log_dir=log_dir, device=vec_env.device)

@@ -87,9 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     vec_env = ArmVecEnv(env)
     config = TrainConfig(variant=VARIANTS[args.variant])
     if args.buffer_capacity:
-        config = dataclasses.replace(
-            config, algorithm=dataclasses.replace(config.algorithm, buffer_capacity=args.buffer_capacity)
-        )
+        config = config.with_buffer_capacity(args.buffer_capacity)
     runner = DpgRunner(vec_env, to_rsl_rl(config), log_dir=log_dir, device=vec_env.device)
     runner.run_info = {"task": args.task, "num_envs": num_envs, "seed": args.seed, "world_size": world_size,
                        "env_config": dataclasses.asdict(env.config)}  # fmt: skip

@@ -82,6 +82,10 @@ class TrainConfig:
     save_interval: int = 50
     """Iterations between checkpoints (the last is always saved)."""
 
+    def with_buffer_capacity(self, capacity: int) -> TrainConfig:
+        """This configuration with a replay of ``capacity`` transitions."""
+        return dataclasses.replace(self, algorithm=dataclasses.replace(self.algorithm, buffer_capacity=capacity))
+
 
 def to_rsl_rl(config: TrainConfig) -> dict:
     """The runner dict of rsl_rl for ``config`` (the only conversion; the algorithm rebuilds the dataclasses)."""

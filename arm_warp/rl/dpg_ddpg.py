@@ -182,7 +182,7 @@ class DpgDdpg:
             batch_size=obs.batch_size, device=obs.device,
         )  # fmt: skip
         self.transition.rewards = rewards.reshape(-1).float()
-        self.transition.next_observations = replay.encode(next_obs, self.groups)
+        self.transition.next_observations = replay.encode(next_obs, self.groups, copy=False)  # torch.where made it
         self.transition.dones = done
         self.transition.terminated = done & ~time_out
         self.storage.add_transition(self.transition)

@@ -165,15 +165,11 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
 
 def load_policy(loaded: dict, vec_env):
     """The deterministic policy of a checkpoint read by ``runner.read_checkpoint``, built for ``vec_env``."""
-    import dataclasses
-
     from .config import from_dict
     from .dpg_ddpg import DpgDdpg
 
-    config = from_dict(loaded["train_config"])
     # No replay is needed to act: one transition per world keeps the buffer out of the way.
-    config = dataclasses.replace(config, algorithm=dataclasses.replace(config.algorithm,
-                                                                       buffer_capacity=vec_env.num_envs))  # fmt: skip
+    config = from_dict(loaded["train_config"]).with_buffer_capacity(vec_env.num_envs)
     alg = DpgDdpg(vec_env.get_observations(), vec_env.num_envs, vec_env.num_actions, config, vec_env.device)
     alg.load(loaded, None, True)
     alg.eval_mode()

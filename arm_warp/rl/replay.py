@@ -26,8 +26,9 @@ LABEL_GROUPS = ("target_camera", "object_id")
 _STORED_DTYPE = {"depth": torch.float16, "rgb": torch.uint8}
 
 
-def encode(obs: TensorDict, groups) -> TensorDict:
-    """Compact copies of ``groups`` of ``obs`` for the buffer."""
+def encode(obs: TensorDict, groups, *, copy: bool = True) -> TensorDict:
+    """Compact copies of ``groups`` of ``obs`` for the buffer. ``copy=False`` leaves float32 groups uncopied, for
+    tensors that are already the caller's own (not views of the env's arrays, which the next step overwrites)."""
     out = {}
     for name in groups:
         value = obs[name]
@@ -35,7 +36,7 @@ def encode(obs: TensorDict, groups) -> TensorDict:
             value = (value * 255.0).round().to(torch.uint8)
         elif name in _STORED_DTYPE:
             value = value.to(_STORED_DTYPE[name])
-        else:
+        elif copy:
             value = value.clone()
         out[name] = value
     return TensorDict(out, batch_size=obs.batch_size, device=obs.device)
