@@ -1,5 +1,6 @@
 """ArmEnv on the CPU device: every task steps, a scripted grasp succeeds, resets are exact, draws follow Table 3."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -236,3 +237,25 @@ def test_watchdog_resets_a_world_made_non_finite(device):
     assert np.isfinite(env.state_0.joint_q.numpy()).all() and np.isfinite(env.state_0.joint_qd.numpy()).all()
     env.step(_random_actions(rng, env))
     assert env.watchdog_resets.numpy()[0] == 1 and np.isfinite(env.proprio.numpy()).all()
+
+
+def _peak_arm_speed(device, no_load_speed: float) -> float:
+    """Peak |joint speed| [rad/s] of the arm under full positive torque on every joint for 1 s, 2 worlds."""
+    config = EnvConfig(task="grasp", seed=1, motor_no_load_speed=no_load_speed)
+    config = dataclasses.replace(config, sensors=dataclasses.replace(config.sensors, enabled=False))
+    env = ArmEnv(config, 2, device=device)
+    actions = np.zeros((2, env.action_dim), np.float32)
+    actions[:, :6], actions[:, 6:9] = 1.0, 1.0 / 3.0
+    actions = wp.array(actions, device=device)
+    starts, peak = env.scene.arm_qd_start.numpy(), 0.0
+    for _ in range(50):
+        env.step(actions)
+        qd = env.state_0.joint_qd.numpy()
+        peak = max(peak, max(np.abs(qd[s : s + 6]).max() for s in starts))
+    return peak
+
+
+def test_motor_envelope_keeps_the_joints_near_their_rated_speed(device):
+    # Rated 180 deg/s = 3.14 rad/s; the wrists overshoot it, pushed by the other joints, but stay within a few times.
+    assert _peak_arm_speed(device, math.radians(180.0)) < 10.0
+    assert _peak_arm_speed(device, 0.0) > 20.0  # without the envelope the joints run away

@@ -102,8 +102,8 @@ class EnvConfig:
     motor_no_load_speed: float = math.radians(UR5E_JOINT_SPEED_DEG)
     """Speed [rad/s] at which a joint motor's torque has fallen to 0: the torque that drives a joint on falls
     linearly from its limit at rest (a DC motor's torque–speed line) and brakes beyond, which keeps the joints near
-    the UR5e's 180°/s. Full torque on every joint for 2 s (8 worlds) peaks at 3.3–8.1 rad/s with it, 23–91 rad/s
-    without; the wrists overshoot most, driven by the other joints' motion that their 28 N·m cannot fully brake.
+    the UR5e's 180°/s (the wrists overshoot most, driven by the other joints' motion that their 28 N·m cannot
+    fully brake; ``tests/test_env.py`` checks the peak under full torque). Without it the joints run away.
     0 turns the envelope off."""
     max_joint_speed: float = 500.0
     """Watchdog: a joint speed above this [rad/s or m/s] counts as a blown-up world and resets it. Far above what
