@@ -106,7 +106,7 @@ def test_scripted_grasp_lifts_the_object_and_success_fires_then(device):
             step += 1
             if env.success.numpy()[0]:
                 fired_at = step
-                lift = env.final_privileged.numpy()[0, 2] - spawn_z
+                lift = env.privileged.numpy()[0, 2] - spawn_z
                 break
             heights.append(env.privileged.numpy()[0, 2] - spawn_z)
         if fired_at is not None:
@@ -115,11 +115,17 @@ def test_scripted_grasp_lifts_the_object_and_success_fires_then(device):
     # It fired on the first step that ended with the object 0.2 m up, and not before.
     assert lift >= 0.2 and before < 0.2
     assert max(heights) < 0.2
-    assert env.terminated.numpy()[0] == 1 and env.time_out.numpy()[0] == 0
-    assert env.reward_terms.numpy()[0, tasks.REWARD_TERMS.index("task")] == pytest.approx(1.0)
-    # The world was reset: the object is back on the bench and a new episode has begun.
-    assert env.episode.numpy()[0] == 2 and env.episode_step.numpy()[0] == 0
-    assert env.privileged.numpy()[0, 2] < 0.01
+    task = tasks.REWARD_TERMS.index("task")
+    assert env.reward_terms.numpy()[0, task] == pytest.approx(1.0)
+    # The episode goes on: success stays latched, is paid once, and the object stays up in the closed gripper.
+    assert env.terminated.numpy()[0] == 0 and env.done.numpy()[0] == 0 and env.episode.numpy()[0] == 1
+    hold = action.copy()
+    for _ in range(10):
+        obs = env.proprio.numpy()[0]
+        hold[0, :6] = np.clip((kp * (q_goal - obs[:6]) - kd * obs[6:12]) / limits, -1.0, 1.0)
+        env.step(wp.array(hold, dtype=float, device=env.device))
+        assert env.success.numpy()[0] == 1 and env.reward_terms.numpy()[0, task] == 0.0
+    assert env.privileged.numpy()[0, 2] - spawn_z > 0.15
 
 
 def test_reset_restores_exactly_the_sampled_state(device):
@@ -239,23 +245,35 @@ def test_watchdog_resets_a_world_made_non_finite(device):
     assert env.watchdog_resets.numpy()[0] == 1 and np.isfinite(env.proprio.numpy()).all()
 
 
-def _peak_arm_speed(device, no_load_speed: float) -> float:
-    """Peak |joint speed| [rad/s] of the arm under full positive torque on every joint for 1 s, 2 worlds."""
+def _arm_speeds(device, no_load_speed: float) -> tuple[float, float]:
+    """Peak |joint speed| [rad/s] of the arm under full positive torque on every joint for 1 s, then the largest
+    |joint speed| after 0.5 s of zero torque; 2 worlds."""
     config = EnvConfig(task="grasp", seed=1, motor_no_load_speed=no_load_speed)
     config = dataclasses.replace(config, sensors=dataclasses.replace(config.sensors, enabled=False))
     env = ArmEnv(config, 2, device=device)
-    actions = np.zeros((2, env.action_dim), np.float32)
-    actions[:, :6], actions[:, 6:9] = 1.0, 1.0 / 3.0
-    actions = wp.array(actions, device=device)
-    starts, peak = env.scene.arm_qd_start.numpy(), 0.0
-    for _ in range(50):
-        env.step(actions)
+    full = np.zeros((2, env.action_dim), np.float32)
+    full[:, :6], full[:, 6:9] = 1.0, 1.0 / 3.0
+    zero = full.copy()
+    zero[:, :6] = 0.0
+    starts = env.scene.arm_qd_start.numpy()
+
+    def speed() -> float:
         qd = env.state_0.joint_qd.numpy()
-        peak = max(peak, max(np.abs(qd[s : s + 6]).max() for s in starts))
-    return peak
+        return max(np.abs(qd[s : s + 6]).max() for s in starts)
+
+    peak = 0.0
+    for _ in range(50):
+        env.step(wp.array(full, device=device))
+        peak = max(peak, speed())
+    for _ in range(25):
+        env.step(wp.array(zero, device=device))
+    return peak, speed()
 
 
-def test_motor_envelope_keeps_the_joints_near_their_rated_speed(device):
+def test_motor_back_emf_holds_the_rated_speed_and_brakes(device):
     # Rated 180 deg/s = 3.14 rad/s; the wrists overshoot it, pushed by the other joints, but stay within a few times.
-    assert _peak_arm_speed(device, math.radians(180.0)) < 10.0
-    assert _peak_arm_speed(device, 0.0) > 20.0  # without the envelope the joints run away
+    peak, after = _arm_speeds(device, math.radians(180.0))
+    assert peak < 10.0
+    assert after < 0.05  # a zero command brakes every joint to rest (time constants of tens of ms)
+    peak, after = _arm_speeds(device, 0.0)
+    assert peak > 20.0 and after > 1.0  # pure torque: the joints run away, and coast on without a command

@@ -2,7 +2,7 @@
 
 Metrics (each reported with the number of episodes or estimates it rests on):
 
-* **SR** — the share of episodes that end in success;
+* **SR** — the share of episodes that succeed (at any step: success is latched and the episode runs on);
 * **SR-hard** — the same over the episodes whose realised occlusion (the mean over the episode of the share of the
   camera's rays to the object that an occluder stops) exceeds 50 %;
 * **perception error** — the RMSE [mm] of the learner's fused estimate of the target's position (in the camera
@@ -10,15 +10,15 @@ Metrics (each reported with the number of episodes or estimates it rests on):
   realised occlusion of that step: 0–20 %, 20–40 %, 40–60 %, 60–80 % (and 80–100 %, which the occluders can
   reach for a moment). A step's estimate is counted only when its observation belongs to the same episode as its
   occlusion measurement: not the first observation after a reset;
-* **steps to success** — the mean episode length [control steps] of the successful episodes;
+* **steps to success** — the mean number of control steps to the first success, over the successful episodes;
 * **robustness decay coefficient** — with the disturbances held at intensity levels x_1 … x_m ∈ [0, 1] (see
   ``arm_warp.sim.randomization``: occlusion 0.7 x, occluder speed 0.3 x m/s, visual noise 0.01 + 0.04 x, force
   drift 0.5 x N), SR measured at each: ``k = -b``, with ``b`` the least-squares slope of SR on x, so that k is the
   fall in SR from no disturbance to the strongest, per unit of intensity (positive when SR falls); its standard
   error is ``sqrt(Σ r_i² / (m − 2) / Σ (x_i − x̄)²)`` with r_i the residuals of the fit (m ≥ 3).
 
-Episode counting: each of the N worlds runs exactly ``ceil(E / N)`` episodes from a reset of all worlds, so that
-short (successful) episodes are not over-represented, as they would be by stopping at the first E to finish.
+Episode counting: each of the N worlds runs exactly ``ceil(E / N)`` episodes from a reset of all worlds (every
+episode runs to its time limit unless the watchdog resets its world).
 """
 
 from __future__ import annotations
@@ -123,7 +123,8 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
         level: Hold the disturbances at this intensity in [0, 1]; None draws them from Table 3.
 
     Returns:
-        ``success`` (bool), ``occlusion`` (realised, per episode) and ``steps`` (length) of each episode, and
+        ``success`` (bool), ``occlusion`` (realised, per episode) and ``steps`` (to the first success; the length
+        where there was none) of each episode, and
         ``errors_m`` (position error of the fused estimate [m]) with ``error_occlusion`` of each counted step.
     """
     env = vec_env.env
@@ -135,6 +136,7 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
     device = vec_env.device
     finished = torch.zeros(n, dtype=torch.long, device=device)
     length = torch.zeros(n, dtype=torch.long, device=device)
+    first = torch.zeros(n, dtype=torch.long, device=device)  # the step of the episode's first success, 0: none yet
     same_episode = torch.zeros(n, dtype=torch.bool, device=device)
     success, occlusion, steps, errors, error_occlusion = [], [], [], [], []
     for _ in range(quota * env.max_episode_steps + 1):
@@ -146,12 +148,15 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
         error_occlusion.append(vec_env.occlusion_torch[counted].clone())
         obs, _, dones, extras = vec_env.step(policy.actor(state))
         length += 1
+        succeeded = extras["success"].bool()
+        first = torch.where(succeeded & (first == 0), length, first)
         ended = dones.bool() & active
-        success.append(extras["success"].bool()[ended])
+        success.append(succeeded[ended])
         occlusion.append(vec_env.episode_occlusion_torch[ended].clone())
-        steps.append(length[ended])
+        steps.append(torch.where(first > 0, first, length)[ended])
         finished += ended.long()
         length = torch.where(dones.bool(), 0, length)
+        first = torch.where(dones.bool(), 0, first)
         same_episode = ~dones.bool()
         if not bool((finished < quota).any()):
             break

@@ -12,7 +12,8 @@ rsl_rl's contract (``rsl_rl/env/vec_env.py``): ``step(actions)`` returns ``(obs,
 * ``time_outs`` — 1 where the episode hit its time limit (not a termination), ``(num_envs,)``;
 * ``final_obs`` — the groups as they were at the end of every finished episode (valid where ``dones`` is 1): the
   next state of a TD target, since the returned ``obs`` of a finished world already belongs to its new episode;
-* ``success`` — 1 where the world's episode has succeeded (its episode ended successfully where ``dones`` is 1);
+* ``success`` — 1 where the world's episode has succeeded at some step so far (latched until the episode ends, so
+  where ``dones`` is 1 it says whether the finished episode succeeded);
 * ``log`` — device tensors the runner's logger averages: the mean of each reward term, the success rate and the
   mean realised occlusion of the episodes that finished in this step (NaN-free: 0 when none did), and the
   watchdog's reset count.

@@ -100,11 +100,11 @@ class EnvConfig:
     reward: RewardConfig = dataclasses.field(default_factory=RewardConfig)
     sensors: SensorConfig = dataclasses.field(default_factory=SensorConfig)
     motor_no_load_speed: float = math.radians(UR5E_JOINT_SPEED_DEG)
-    """Speed [rad/s] at which a joint motor's torque has fallen to 0: the torque that drives a joint on falls
-    linearly from its limit at rest (a DC motor's torque–speed line) and brakes beyond, which keeps the joints near
-    the UR5e's 180°/s (the wrists overshoot most, driven by the other joints' motion that their 28 N·m cannot
-    fully brake; ``tests/test_env.py`` checks the peak under full torque). Without it the joints run away.
-    0 turns the envelope off."""
+    """No-load speed ω₀ [rad/s] of the joint motors: the drive delivers τ_cmd − τ_max ω/ω₀ within ±τ_max (a DC
+    motor's back-EMF: its torque–speed line falls from τ_max at rest to 0 at ω₀ under a full command). It keeps
+    the joints near the UR5e's 180°/s under full torque (``tests/test_env.py`` checks the peak) and damps them: a
+    constant command settles at a proportional speed, a zero command brakes, so that the policy's torque sets a
+    speed rather than an acceleration that coasts on. 0 turns it off (pure torque: the joints run away)."""
     max_joint_speed: float = 500.0
     """Watchdog: a joint speed above this [rad/s or m/s] counts as a blown-up world and resets it. Far above what
     the arm reaches (3.1 rad/s) but not above a small object struck by it, which may spin at tens of rad/s."""

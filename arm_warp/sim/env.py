@@ -99,15 +99,16 @@ def limit_torque_kernel(
     # Data out:
     joint_f: wp.array[float],
 ):
-    """The joint torque within its motor's envelope at the present speed: from ±τ_max at rest, the torque that
-    drives a joint on falls linearly to 0 at the no-load speed (beyond it, the motor brakes)."""
+    """The torque a joint's motor delivers at the present speed: the command less the back-EMF, τ = τ_cmd − τ_max ω/ω₀,
+    within ±τ_max (a DC motor's torque–speed line through ±τ_max at rest and 0 at the no-load speed ω₀ for a
+    full command). The speed feedback damps every joint, commanded or not: a constant command u τ_max settles at
+    the speed u ω₀, and a zero command brakes the joint to rest."""
     world, i = wp.tid()
     dof = arm_qd_start[world] + i
     tau = torque_command[world, i]
     if no_load_speed > 0.0:
         limit = torque_limit[i]
-        speed = joint_qd[dof] / no_load_speed
-        tau = wp.clamp(tau, wp.max(-limit * (1.0 + speed), -limit), wp.min(limit * (1.0 - speed), limit))
+        tau = wp.clamp(tau - limit * joint_qd[dof] / no_load_speed, -limit, limit)
     joint_f[dof] = tau
 
 
@@ -516,7 +517,7 @@ class ArmEnv:
         self.actions = zeros((n, self.action_dim))
         """Input: the actions of the next ``step`` (write into it, or pass an array to ``step``)."""
         self.torque_command = zeros((n, 6))
-        """The policy's arm torques [N·m] of this control step, before the motors' speed envelope."""
+        """The policy's arm torque commands [N·m] of this control step, before the motors' back-EMF."""
         self.confidence = zeros((n, 3))
         """Input: c_vision, c_force, c_lidar of eq. 3 in [0, 1], supplied by the sensors and the learner."""
         self.proprio = zeros((n, PROPRIO_DIM))
@@ -673,8 +674,8 @@ class ArmEnv:
                     sc.finger_qd, self._finger_limit,
                     self.state_0.body_q, self.state_0.body_qd, self.state_0.joint_q, self.actions,
                     self.confidence, d.variant, self.spawn_height, self.episode_step, self.gripper_closed,
-                    self.milestone],
-            outputs=[self.reward, self.reward_terms, self.success, self.terminated, self.time_out],
+                    self.milestone, self.success],
+            outputs=[self.reward, self.reward_terms, self.terminated, self.time_out],
             device=self.device,
         )  # fmt: skip
         wp.launch(

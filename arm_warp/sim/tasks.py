@@ -9,7 +9,11 @@ Success:
 * **assembly** — the peg's bottom is inside its matching slot (within the clearance, laterally) and at least
   20 mm below the slot's rim. Pays ``assembly_success`` (+1.0; the method states no value).
 
-An episode ends (terminated) on success; a time-out is reported apart. The gripper reflex (used unless the policy
+Success does not end an episode: it is latched (``success`` stays 1 from the step it is first reached to the end of
+the episode) and paid once, and every episode runs to its time limit (a time-out, not a termination; only the
+watchdog terminates). Ending on success would make success a loss to the learner: the per-step terms (the
+perception reward of eq. 3 and the shaping of a held, lifted object) are worth more over the rest of an episode
+than the one-off payment, so a critic would learn to hold just short of it. The gripper reflex (used unless the policy
 commands the gripper): close once the object's centre is within ``reflex_radius`` of the TCP; for place, open
 again once the object is over the container's inside and within 4 cm above its floor; for assembly, once the peg
 is 10 mm into its slot.
@@ -162,10 +166,10 @@ def evaluate_task_kernel(
     episode_step: wp.array[wp.int32],
     gripper_closed: wp.array[wp.int32],
     milestone: wp.array[wp.int32],
+    success: wp.array[wp.int32],
     # Data out:
     reward: wp.array[float],
     reward_terms: wp.array2d[float],
-    success: wp.array[wp.int32],
     terminated: wp.array[wp.int32],
     time_out: wp.array[wp.int32],
 ):
@@ -183,14 +187,16 @@ def evaluate_task_kernel(
     lift = wp.transform_get_translation(target)[2] - spawn_height[world]
     speed = wp.length(wp.spatial_top(body_qd[target_body[world]]))
 
+    # Success is latched for the episode (the flag of its first step starts clear) and paid once, on the step it
+    # is first reached; the episode goes on to its time limit.
+    succeeded = wp.where(episode_step[world] == 0, 0, success[world])
     r_task = float(0.0)
-    done = int(0)
+    reached = int(0)
     goal_dist = float(0.0)
     release = int(0)
     if task == 0:
         if held and lift >= lift_height:
-            r_task = rewards[0]
-            done = 1
+            reached = 1
     else:
         prop = body_q[prop_body[world]]
         goal = _goal_position(task, prop, variant[world])
@@ -204,8 +210,7 @@ def evaluate_task_kernel(
             if inside and local[2] < CONTAINER_FLOOR + 0.04:
                 release = 1
             if inside and local[2] < CONTAINER_RIM and speed < 0.05 and gripper_closed[world] == 0:
-                r_task = r_task + rewards[1]
-                done = 1
+                reached = 1
         else:
             local = wp.transform_point(wp.transform_inverse(prop), wp.transform_get_translation(target))
             # In the base's frame, the peg's bottom centre (its body frame) against the slot.
@@ -214,8 +219,10 @@ def evaluate_task_kernel(
             if lateral < SLOT_TOLERANCE and local[2] < SLOT_TOP - 0.01:
                 release = 1
             if lateral < SLOT_TOLERANCE and local[2] < SLOT_TOP - 0.02:
-                r_task = rewards[2]
-                done = 1
+                reached = 1
+    if reached == 1 and succeeded == 0:
+        r_task = r_task + rewards[task]  # grasp, place, assembly in task order
+        succeeded = 1
 
     # The gripper command for the next step: the reflex, or the policy's tenth action.
     if use_reflex == 1:
@@ -258,6 +265,6 @@ def evaluate_task_kernel(
 
     step = episode_step[world] + 1
     episode_step[world] = step
-    success[world] = done
-    terminated[world] = done
-    time_out[world] = wp.where(done == 0 and step >= max_steps, 1, 0)
+    success[world] = succeeded
+    terminated[world] = 0
+    time_out[world] = wp.where(step >= max_steps, 1, 0)
