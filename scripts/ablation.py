@@ -5,10 +5,13 @@ Each run trains with ``train.py`` for ``--budget`` iterations and evaluates its 
 ``arm_warp.rl.study``), checkpoints and TensorBoard logs to ``--runs-dir``. A run whose file exists is skipped, so a
 grid can be filled over several sessions and machines; then every file in ``--out`` is merged into ``summary.md``,
 CSV tables and ``convergence_<task>.png``. ``--jobs K`` runs K cells at once (on one GPU, they share it).
+``--time-limit-s T`` stops training T seconds after the start, each run with a checkpoint (every 10 iterations
+too, against a kill); called again, the script resumes every unfinished run with the iterations it still owes.
 
     python scripts/ablation.py [--tasks T ...] [--variants V ...] [--seeds S ...] [--budget ITERATIONS]
                                [--num-envs N] [--episodes E] [--sweep-episodes E] [--buffer-capacity C]
-                               [--episode-length-s T] [--device D] [--jobs K] [--out DIR] [--runs-dir DIR]
+                               [--episode-length-s T] [--batch-size B] [--updates-per-iteration U]
+                               [--device D] [--jobs K] [--time-limit-s T] [--out DIR] [--runs-dir DIR]
                                [--merge-only | --no-merge]
 """
 
@@ -33,8 +36,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sweep-episodes", type=int, default=256, help="per disturbance level (default 256)")
     parser.add_argument("--buffer-capacity", type=positive_int, default=1_000_000)
     parser.add_argument("--episode-length-s", type=positive_float, default=None)
+    parser.add_argument("--batch-size", type=positive_int, default=None, help="default: train.py's (256)")
+    parser.add_argument("--updates-per-iteration", type=positive_int, default=None, help="default: train.py's (16)")
     parser.add_argument("--device", type=warp_device, default=None, help="default: cuda:0 if present, else cpu")
     parser.add_argument("--jobs", type=positive_int, default=1, help="runs at once (default 1)")
+    parser.add_argument(
+        "--time-limit-s",
+        type=positive_float,
+        default=None,
+        help="stop training this many seconds after the start, with checkpoints; a later call resumes",
+    )
     parser.add_argument("--out", default="results/ablation", help="result files and merged tables")
     parser.add_argument("--runs-dir", default="runs/ablation", help="checkpoints and TensorBoard logs")
     mode = parser.add_mutually_exclusive_group()
@@ -59,28 +70,39 @@ def main(argv: list[str] | None = None) -> int:
             sweep_episodes=args.sweep_episodes,
             buffer_capacity=args.buffer_capacity,
             episode_length_s=args.episode_length_s,
+            batch_size=args.batch_size,
+            updates_per_iteration=args.updates_per_iteration,
         )
         cells = [(t, v, s) for s in args.seeds for t in args.tasks for v in args.variants
                  if not os.path.exists(os.path.join(args.out, f"{study.run_name(t, v, s)}.json"))]  # fmt: skip
         threads = max(1, (os.cpu_count() or 1) // args.jobs) if device == "cpu" else None
         print(f"{len(cells)} runs to make ({args.jobs} at once), budget {budget}")
         start = time.perf_counter()
+        deadline = time.time() + args.time_limit_s if args.time_limit_s else None
+        stopped = []
 
         def run(cell):
             t0 = time.perf_counter()
             result = study.run_one(*cell, budget, device=device, out_dir=args.out, runs_dir=args.runs_dir,
-                                   torch_threads=threads)  # fmt: skip
+                                   torch_threads=threads, deadline=deadline)  # fmt: skip
+            if result is None:
+                stopped.append(cell)
+                print(f"{study.run_name(*cell)}: stopped at --time-limit-s; the next call resumes it", flush=True)
+                return
             sr = result["metrics"]["table3"]["sr"]
             print(f"{study.run_name(*cell)}: SR {sr:.3f} in {time.perf_counter() - t0:.0f} s", flush=True)
 
         with ThreadPoolExecutor(max_workers=args.jobs) as pool:
             failures = [exc for exc in pool.map(_capture(run), cells) if exc is not None]
-        print(f"{len(cells) - len(failures)} runs in {time.perf_counter() - start:.0f} s")
+        finished = len(cells) - len(failures) - len(stopped)
+        print(f"{finished} runs finished, {len(stopped)} stopped to resume, in {time.perf_counter() - start:.0f} s")
         for exc in failures:
             print(f"ablation.py: {exc}", file=sys.stderr)
         if failures:
             return 1
-    if not args.no_merge:
+    if not args.no_merge and not args.merge_only and not study.load_runs(args.out):
+        print(f"no finished run in {args.out} yet: nothing to merge")
+    elif not args.no_merge:
         try:
             tables = study.merge(args.out)
         except FileNotFoundError as exc:

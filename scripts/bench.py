@@ -207,7 +207,7 @@ def _bench_learner(env, timer: Timer, steps: int, iterations: int, step_ms: floa
 
     config = TrainConfig()
     capacity = env.world_count * config.steps_per_iteration * (warmup_iterations(config) + iterations)
-    config = config.with_buffer_capacity(capacity)
+    config = config.with_algorithm(buffer_capacity=capacity)
     vec_env = ArmVecEnv(env)
     with tempfile.TemporaryDirectory(prefix="arm_warp_bench_") as log_dir:
         runner = DpgRunner(vec_env, to_rsl_rl(config), log_dir=log_dir, device=vec_env.device)

@@ -8,10 +8,14 @@ to ``--log-dir`` atomically, every ``save_interval`` iterations and at the end; 
 
     python scripts/train.py [--task grasp|place|assembly] [--variant dpg_ddpg|no_dpg|no_attn|no_im|standard_ddpg]
                             [--num-envs N] [--device cpu|cuda:0] [--seed S] [--max-iterations K] [--log-dir DIR]
-                            [--resume CKPT] [--episode-length-s T] [--buffer-capacity C]
+                            [--resume CKPT] [--episode-length-s T] [--buffer-capacity C] [--batch-size B]
+                            [--updates-per-iteration U] [--save-interval K] [--time-limit-s T]
 
 With no arguments: the full method on the grasp task on the best device present (1024 worlds on a GPU, 16 on the
-CPU), 1000 iterations, logs under ``runs/``. Under ``torchrun --nproc_per_node=K scripts/train.py ...`` each process
+CPU), 1000 iterations, logs under ``runs/``. ``--time-limit-s T`` stops a run early, after the iteration that
+passes T seconds, with a checkpoint; ``summary.json`` then says ``"complete": false``, and ``--resume`` continues it
+(the curve and the training time so far travel in the checkpoint; the replay buffer does not, and refills).
+Under ``torchrun --nproc_per_node=K scripts/train.py ...`` each process
 steps ``--num-envs`` worlds of its own (seed + rank) on GPU ``LOCAL_RANK`` (or the CPU, over gloo), the gradients are
 averaged over the processes, and rank 0 alone writes logs, checkpoints and the summary.
 """
@@ -41,6 +45,16 @@ def main(argv: list[str] | None = None) -> int:
                         help="time limit of an episode in seconds (default 8)")  # fmt: skip
     parser.add_argument("--buffer-capacity", type=positive_int, default=None,
                         help="replay capacity in transitions (default 10^6, §2.5)")  # fmt: skip
+    parser.add_argument("--save-interval", type=positive_int, default=None, help="iterations between checkpoints (50)")
+    parser.add_argument(
+        "--time-limit-s",
+        type=positive_float,
+        default=None,
+        help="stop after the iteration that passes this many seconds, with a checkpoint to resume",
+    )
+    parser.add_argument("--batch-size", type=positive_int, default=None, help="transitions per gradient step (256)")
+    parser.add_argument("--updates-per-iteration", type=positive_int, default=None,
+                        help="gradient steps after each 8 env steps of every world (default 16)")  # fmt: skip
     quiet_warp()
     args = parser.parse_args(argv)
 
@@ -85,32 +99,51 @@ def main(argv: list[str] | None = None) -> int:
     except assets.AssetError as exc:
         fail(parser.prog, str(exc))
     vec_env = ArmVecEnv(env)
-    config = TrainConfig(variant=VARIANTS[args.variant])
-    if args.buffer_capacity:
-        config = config.with_buffer_capacity(args.buffer_capacity)
+    changes = {"buffer_capacity": args.buffer_capacity, "batch_size": args.batch_size,
+               "updates_per_iteration": args.updates_per_iteration}  # fmt: skip
+    config = TrainConfig(variant=VARIANTS[args.variant]).with_algorithm(
+        **{k: v for k, v in changes.items() if v is not None}
+    )
+    if args.save_interval:
+        config = dataclasses.replace(config, save_interval=args.save_interval)
     runner = DpgRunner(vec_env, to_rsl_rl(config), log_dir=log_dir, device=vec_env.device)
+    # The curve and the training time so far travel in every checkpoint, so that a resumed run reports all of it.
+    progress = {"curve": [], "train_wall_s": 0.0, "segments": 1}
     runner.run_info = {"task": args.task, "num_envs": num_envs, "seed": args.seed, "world_size": world_size,
-                       "env_config": dataclasses.asdict(env.config)}  # fmt: skip
-    curve = []
-
-    def record(runner, iteration, losses, stats):
-        """The training curve: cumulative env steps, finished and successful episodes after each iteration (of this
-        process's worlds; under torchrun, rank 0's)."""
-        alg = runner.alg
-        curve.append({"iteration": iteration, "env_steps": alg.num_env_steps * num_envs,
-                      "episodes": int(alg.episodes), "successes": int(alg.successes)})  # fmt: skip
-
-    runner.iteration_callbacks.append(record)
+                       "env_config": dataclasses.asdict(env.config), "progress": progress}  # fmt: skip
     if args.resume:
         try:
             runner.load(args.resume)
+            previous = read_checkpoint(args.resume, "cpu").get("run") or {}
         except CheckpointError as exc:
             fail(parser.prog, str(exc))
+        if "progress" in previous:
+            progress.update(previous["progress"], segments=previous["progress"]["segments"] + 1)
         print(f"resumed from {args.resume} at iteration {runner.current_learning_iteration}")
     start_iteration = runner.current_learning_iteration
     start_env_steps, start_updates = runner.alg.num_env_steps, runner.alg.num_updates
     start = time.perf_counter()
-    runner.learn(args.max_iterations)
+    wall_before = progress["train_wall_s"]
+
+    def record(runner, iteration, losses, stats):
+        """The training curve: cumulative env steps, finished and successful episodes after each iteration (of this
+        process's worlds; under torchrun, rank 0's); past ``--time-limit-s``, a checkpoint and a stop."""
+        alg = runner.alg
+        progress["curve"].append({"iteration": iteration, "env_steps": alg.num_env_steps * num_envs,
+                                  "episodes": int(alg.episodes), "successes": int(alg.successes)})  # fmt: skip
+        progress["train_wall_s"] = round(wall_before + time.perf_counter() - start, 2)
+        if args.time_limit_s and time.perf_counter() - start > args.time_limit_s and iteration + 1 < last_iteration:
+            if rank == 0:
+                runner.save(os.path.join(log_dir, f"model_{iteration}.pt"))
+            raise _TimeUp
+
+    runner.iteration_callbacks.append(record)
+    last_iteration = (start_iteration + 1 if start_iteration is not None else 0) + args.max_iterations
+    complete = True
+    try:
+        runner.learn(args.max_iterations)
+    except _TimeUp:
+        complete = False
     wall_s = time.perf_counter() - start
     env_steps = (runner.alg.num_env_steps - start_env_steps) * num_envs * world_size
     updates = runner.alg.num_updates - start_updates
@@ -123,23 +156,38 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "resumed_from_iteration": start_iteration,
         "iterations": args.max_iterations,
+        "complete": complete,
+        "last_iteration": runner.current_learning_iteration,
+        "train_wall_s": progress["train_wall_s"],
+        "segments": progress["segments"],
         "wall_s": round(wall_s, 2),
         "env_steps": env_steps,
         "env_steps_per_s": round(env_steps / wall_s, 2),
         "gradient_updates": updates,
         "gradient_updates_per_s": round(updates / wall_s, 2),
+        "total_env_steps": runner.alg.num_env_steps * num_envs * world_size,
+        "total_gradient_updates": runner.alg.num_updates,
         "buffer_capacity": config.algorithm.buffer_capacity,
+        "batch_size": config.algorithm.batch_size,
+        "updates_per_iteration": config.algorithm.updates_per_iteration,
         "checkpoint": os.path.join(log_dir, f"model_{runner.current_learning_iteration}.pt"),
-        "curve": curve,
+        "curve": progress["curve"],
     }
     if rank != 0:
         return 0
     with open(os.path.join(log_dir, "summary.json"), "w", encoding="utf-8") as f:
         json.dump(summary, f, indent=2)
+    if not complete:
+        print(f"stopped at iteration {runner.current_learning_iteration} after --time-limit-s {args.time_limit_s:g}; "
+              f"resume with --resume {summary['checkpoint']}")  # fmt: skip
     print(f"{env_steps} env steps and {updates} gradient updates in {wall_s:.1f} s "
           f"({summary['env_steps_per_s']} env steps/s, {summary['gradient_updates_per_s']} updates/s); "
           f"checkpoints, TensorBoard events and summary.json in {log_dir}")  # fmt: skip
     return 0
+
+
+class _TimeUp(Exception):
+    """``--time-limit-s`` has passed: the run stops with a checkpoint to resume from."""
 
 
 if __name__ == "__main__":

@@ -71,13 +71,21 @@ def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
                "--seeds", "1", "2", "--budget", "2", "--num-envs", "2", "--episodes", "2", "--sweep-episodes", "2",
                "--buffer-capacity", "200", "--episode-length-s", "0.2", "--device", "cpu", "--jobs", "2",
                "--out", str(out), "--runs-dir", str(runs)]  # fmt: skip
+    # A first call past its time limit stops every run after its first iteration, with a checkpoint ...
+    first = subprocess.run([*command, "--time-limit-s", "0.001"], cwd=ROOT, capture_output=True, text=True, check=False)
+    assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
+    assert "0 runs finished, 4 stopped to resume" in first.stdout and not list(out.glob("*_seed*.json"))
+    assert (runs / "grasp_no_im_seed2" / "model_0.pt").exists()
+    # ... and the next resumes each with the iteration it still owes.
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, check=False)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     for variant in ("dpg_ddpg", "no_im"):
         for seed in (1, 2):
             run = json.loads((out / f"grasp_{variant}_seed{seed}.json").read_text())
             assert run["device_name"] and run["git_commit"] and run["budget"]["iterations"] == 2
-            assert run["metrics"]["table3"]["episodes"] == 2 and run["train"]["curve"][-1]["env_steps"] == 2 * 2 * 8
+            assert run["train"]["segments"] == 2 and [p["iteration"] for p in run["train"]["curve"]] == [0, 1]
+            assert run["metrics"]["table3"]["episodes"] == 2 and run["train"]["env_steps"] == 2 * 2 * 8
+            assert run["train"]["curve"][-1]["env_steps"] == 2 * 2 * 8
             assert run["commands"][0].startswith("python scripts/train.py --task grasp")
             assert len(run["metrics"]["sweep"]) == 5 and "k" in run["metrics"]["decay"]
     rows = (out / "sr.csv").read_text().splitlines()

@@ -168,10 +168,10 @@ def test_train_script_smoke_run_and_resume(tmp_path):
     assert result.returncode == 0 and "resumed from" in result.stdout and "model_3.pt" in os.listdir(log_dir)
 
 
-def test_ddpg_update_drives_the_torques_to_the_minimum_of_a_torque_cost():
-    """The algorithm box on a bandit: reward -‖τ‖², states of random observations. The critic must learn the cost
-    and the actor follow its gradient to τ = 0 (a regression test: with noise before the tanh and saturated
-    warm-up actions, the actor once drove itself to ±1)."""
+def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():
+    """The algorithm box on a bandit: reward -‖τ - τ*‖² for a fixed τ* inside the box, states of random
+    observations. The critic must learn the cost and the actor follow its gradient from τ ≈ 0 (its initialisation)
+    to τ* (a regression test: with noise before the tanh, the actor once drove itself to ±1)."""
     torch.manual_seed(0)
     n = 8
 
@@ -190,16 +190,18 @@ def test_ddpg_update_drives_the_torques_to_the_minimum_of_a_torque_cost():
     alg = DpgDdpg(observation(), n, 9, TrainConfig(variant=VARIANTS["standard_ddpg"], algorithm=algorithm), "cpu")
     probe = observation()
 
+    optimum = torch.tensor([0.5, -0.5, 0.3, -0.3, 0.6, -0.6])
+
     def cost():
         with torch.no_grad():
-            return alg.get_policy()(probe)[:, :6].pow(2).sum(-1).mean().item()
+            return (alg.get_policy()(probe)[:, :6] - optimum).pow(2).sum(-1).mean().item()
 
     before = cost()
     no_done = torch.zeros(n, dtype=torch.int32)
     for _ in range(1500):
         with torch.inference_mode():
             actions = alg.act(observation())
-            reward = -actions[:, :6].pow(2).sum(-1)
+            reward = -(actions[:, :6] - optimum).pow(2).sum(-1)
             alg.process_env_step(
                 observation(), reward, no_done, {"time_outs": no_done, "final_obs": observation(), "success": no_done}
             )

@@ -82,9 +82,9 @@ class TrainConfig:
     save_interval: int = 50
     """Iterations between checkpoints (the last is always saved)."""
 
-    def with_buffer_capacity(self, capacity: int) -> TrainConfig:
-        """This configuration with a replay of ``capacity`` transitions."""
-        return dataclasses.replace(self, algorithm=dataclasses.replace(self.algorithm, buffer_capacity=capacity))
+    def with_algorithm(self, **changes) -> TrainConfig:
+        """This configuration with the fields ``changes`` of its ``AlgorithmConfig`` replaced."""
+        return dataclasses.replace(self, algorithm=dataclasses.replace(self.algorithm, **changes))
 
 
 def to_rsl_rl(config: TrainConfig) -> dict:

@@ -174,7 +174,7 @@ def load_policy(loaded: dict, vec_env):
     from .dpg_ddpg import DpgDdpg
 
     # No replay is needed to act: one transition per world keeps the buffer out of the way.
-    config = from_dict(loaded["train_config"]).with_buffer_capacity(vec_env.num_envs)
+    config = from_dict(loaded["train_config"]).with_algorithm(buffer_capacity=vec_env.num_envs)
     alg = DpgDdpg(vec_env.get_observations(), vec_env.num_envs, vec_env.num_actions, config, vec_env.device)
     alg.load(loaded, None, True)
     alg.eval_mode()

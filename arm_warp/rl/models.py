@@ -17,12 +17,23 @@ TORQUES = 6
 GAINS = 3
 
 
+FINAL_INIT = 3e-3
+"""Bound of the uniform initialisation of the actor's and critic's output layers (Lillicrap et al. 2015, §7)."""
+
+
 def mlp(inputs: int, hidden_dims, outputs: int) -> nn.Sequential:
+    """Linear–LayerNorm–ELU layers; the output layer drawn from U(±``FINAL_INIT``), as DDPG does, so that the first
+    actions are near zero torque and the first Q estimates near zero, with an action gradient that is near zero
+    too: a critic at its default initialisation has a random but state-independent slope in the action, which the
+    actor follows into saturated torques before the critic has learnt anything."""
     layers, width = [], inputs
     for h in hidden_dims:
         layers += [nn.Linear(width, h), nn.LayerNorm(h), nn.ELU()]
         width = h
-    layers.append(nn.Linear(width, outputs))
+    final = nn.Linear(width, outputs)
+    nn.init.uniform_(final.weight, -FINAL_INIT, FINAL_INIT)
+    nn.init.uniform_(final.bias, -FINAL_INIT, FINAL_INIT)
+    layers.append(final)
     return nn.Sequential(*layers)
 
 

@@ -38,6 +38,8 @@ ORDER = ("no_im", "no_attn", "no_dpg", "dpg_ddpg")
 """The chain along which the contributions are read (§2.6)."""
 RMSE_VARIANTS = ("standard_ddpg", "no_dpg", "dpg_ddpg")
 CURVE_POINTS = 20
+SAVE_INTERVAL = 10
+"""Iterations between a grid run's checkpoints: what a kill can cost it."""
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
@@ -57,6 +59,10 @@ class Budget:
     """Replay capacity [transitions]."""
     episode_length_s: float | None = None
     """Episode time limit [s]; None: the env's default (8 s)."""
+    batch_size: int | None = None
+    """Transitions per gradient step; None: the learner's default (256)."""
+    updates_per_iteration: int | None = None
+    """Gradient steps per iteration; None: the learner's default (16)."""
 
 
 def run_name(task: str, variant: str, seed: int) -> str:
@@ -64,9 +70,12 @@ def run_name(task: str, variant: str, seed: int) -> str:
 
 
 def run_one(task: str, variant: str, seed: int, budget: Budget, *, device: str, out_dir: str, runs_dir: str,
-            torch_threads: int | None = None) -> dict:  # fmt: skip
+            torch_threads: int | None = None, deadline: float | None = None) -> dict | None:  # fmt: skip
     """Train and evaluate one cell of the grid; write and return its result file's contents.
 
+    A cell whose training stopped early (``deadline``, or a kill) resumes from its last checkpoint with the
+    iterations it still owes, so that a grid too long for one sitting is filled over several: ``deadline`` (a
+    ``time.time()``) stops training after the iteration that passes it, with a checkpoint, and returns None.
     ``torch_threads`` caps each process's intra-op threads (``OMP_NUM_THREADS``): runs side by side on the CPU,
     each with as many threads as cores, slow torch's small ops down a hundredfold.
     """
@@ -75,46 +84,77 @@ def run_one(task: str, variant: str, seed: int, budget: Budget, *, device: str, 
     name = run_name(task, variant, seed)
     log_dir = os.path.join(runs_dir, name)
     os.makedirs(os.path.join(out_dir, "logs"), exist_ok=True)
+    summary_json = os.path.join(log_dir, "summary.json")
     train = [sys.executable, os.path.join(ROOT, "scripts", "train.py"), "--task", task, "--variant", variant,
              "--seed", str(seed), "--num-envs", str(budget.num_envs), "--device", device,
-             "--max-iterations", str(budget.iterations), "--buffer-capacity", str(budget.buffer_capacity),
-             "--log-dir", log_dir]  # fmt: skip
-    if budget.episode_length_s:
-        train += ["--episode-length-s", str(budget.episode_length_s)]
+             "--buffer-capacity", str(budget.buffer_capacity), "--log-dir", log_dir,
+             "--save-interval", str(SAVE_INTERVAL)]  # fmt: skip
+    for flag, value in (("--episode-length-s", budget.episode_length_s), ("--batch-size", budget.batch_size),
+                        ("--updates-per-iteration", budget.updates_per_iteration)):  # fmt: skip
+        if value:
+            train += [flag, str(value)]
+    done_iterations, resume = _progress(log_dir)
+    command = [*train, "--max-iterations", str(budget.iterations - done_iterations)]
+    if resume:
+        command += ["--resume", resume]
+    if deadline is not None:
+        command += ["--time-limit-s", f"{max(1.0, deadline - time.time()):.0f}"]
     evaluate_json = os.path.join(log_dir, "evaluation.json")
     evaluate = [sys.executable, os.path.join(ROOT, "scripts", "evaluate.py"), "--episodes", str(budget.episodes),
                 "--sweep-episodes", str(budget.sweep_episodes), "--device", device, "--out", evaluate_json]  # fmt: skip
-    wall = {}
-    with open(os.path.join(out_dir, "logs", f"{name}.log"), "w", encoding="utf-8") as log:
-        for stage, command in (("train", train), ("evaluate", evaluate)):
-            if stage == "evaluate":
-                with open(os.path.join(log_dir, "summary.json"), encoding="utf-8") as f:
-                    summary = json.load(f)
-                command = [*command, "--checkpoint", summary["checkpoint"]]
+    environment = {**os.environ, **({"OMP_NUM_THREADS": str(torch_threads)} if torch_threads else {})}
+    with open(os.path.join(out_dir, "logs", f"{name}.log"), "a", encoding="utf-8") as log:
+
+        def call(stage, argv):
             start = time.perf_counter()
-            environment = {**os.environ, **({"OMP_NUM_THREADS": str(torch_threads)} if torch_threads else {})}
-            done = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=environment, check=False)
-            wall[stage] = round(time.perf_counter() - start, 2)
+            log.write(f"$ {_command(argv)}\n")
+            log.flush()
+            done = subprocess.run(argv, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=environment, check=False)
             if done.returncode != 0:
                 raise RuntimeError(f"{name}: {stage} exited with {done.returncode}; see {log.name}")
+            return round(time.perf_counter() - start, 2)
+
+        if done_iterations < budget.iterations:
+            call("train", command)
+        if not os.path.isfile(summary_json):
+            raise RuntimeError(f"{name}: training left no {summary_json}; delete {log_dir} to start it again")
+        with open(summary_json, encoding="utf-8") as f:
+            summary = json.load(f)
+        if not summary["complete"]:
+            return None
+        evaluate += ["--checkpoint", summary["checkpoint"]]
+        evaluate_s = call("evaluate", evaluate)
     with open(evaluate_json, encoding="utf-8") as f:
         metrics = json.load(f)
     result = {
         "task": task,
         "variant": variant,
         "seed": seed,
-        "commands": [_command(train), _command([*evaluate, "--checkpoint", summary["checkpoint"]])],
+        "commands": [_command([*train, "--max-iterations", str(budget.iterations)]), _command(evaluate)],
         "git_commit": git_commit(),
         "device": device,
         "device_name": metrics["device_name"],
         "budget": dataclasses.asdict(budget),
-        "wall_s": wall,
-        "train": {k: summary[k] for k in ("env_steps", "env_steps_per_s", "gradient_updates", "wall_s", "curve")},
+        "wall_s": {"train": summary["train_wall_s"], "evaluate": evaluate_s},
+        "train": {
+            "env_steps": summary["total_env_steps"],
+            "gradient_updates": summary["total_gradient_updates"],
+            **{k: summary[k] for k in ("env_steps_per_s", "segments", "curve")},
+        },
         "metrics": {k: metrics[k] for k in ("table3", "sweep", "decay")},
     }
     with open(os.path.join(out_dir, f"{name}.json"), "w", encoding="utf-8") as f:
         json.dump(result, f, indent=2)
     return result
+
+
+def _progress(log_dir: str) -> tuple[int, str | None]:
+    """Iterations a cell's training has done, and the checkpoint to resume from (None: start afresh)."""
+    checkpoints = glob.glob(os.path.join(log_dir, "model_*.pt"))
+    if not checkpoints:
+        return 0, None
+    latest = max(checkpoints, key=lambda p: int(os.path.basename(p)[len("model_") : -len(".pt")]))
+    return int(os.path.basename(latest)[len("model_") : -len(".pt")]) + 1, latest
 
 
 def _command(argv: list[str]) -> str:
