@@ -77,6 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     device = args.device or ("cuda:0" if wp.is_cuda_available() else "cpu")
     if world_size > 1 and device.startswith("cuda"):
         device = f"cuda:{os.getenv('LOCAL_RANK', '0')}"
+    if args.time_limit_s and world_size > 1:
+        fail(parser.prog, "--time-limit-s is for one process: ranks that stopped at different iterations would hang")
     seed = args.seed + rank
     num_envs = args.num_envs or (1024 if device.startswith("cuda") else 16)
     log_dir = args.log_dir or os.path.join("runs", f"{args.task}_{args.variant}_{time.strftime('%Y%m%d-%H%M%S')}")
