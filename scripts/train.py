@@ -84,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     log_dir = args.log_dir or os.path.join("runs", f"{args.task}_{args.variant}_{time.strftime('%Y%m%d-%H%M%S')}")
     if args.resume:
         try:
-            variant = read_checkpoint(args.resume, "cpu").get("variant")
+            resumed = read_checkpoint(args.resume, "cpu")
+            variant = resumed.get("variant")
         except CheckpointError as exc:
             fail(parser.prog, f"--resume: {exc}")
         if variant != args.variant:
@@ -116,9 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.resume:
         try:
             runner.load(args.resume)
-            previous = read_checkpoint(args.resume, "cpu").get("run") or {}
         except CheckpointError as exc:
             fail(parser.prog, str(exc))
+        previous = resumed.get("run") or {}
         if "progress" in previous:
             progress.update(previous["progress"], segments=previous["progress"]["segments"] + 1)
         print(f"resumed from {args.resume} at iteration {runner.current_learning_iteration}")

@@ -150,11 +150,12 @@ def run_one(task: str, variant: str, seed: int, budget: Budget, *, device: str, 
 
 def _progress(log_dir: str) -> tuple[int, str | None]:
     """Iterations a cell's training has done, and the checkpoint to resume from (None: start afresh)."""
-    checkpoints = glob.glob(os.path.join(log_dir, "model_*.pt"))
-    if not checkpoints:
+    paths = glob.glob(os.path.join(log_dir, "model_*.pt"))
+    saved = {int(os.path.basename(p)[len("model_") : -len(".pt")]): p for p in paths}
+    if not saved:
         return 0, None
-    latest = max(checkpoints, key=lambda p: int(os.path.basename(p)[len("model_") : -len(".pt")]))
-    return int(os.path.basename(latest)[len("model_") : -len(".pt")]) + 1, latest
+    last = max(saved)
+    return last + 1, saved[last]
 
 
 def _command(argv: list[str]) -> str:
