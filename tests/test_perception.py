@@ -91,3 +91,35 @@ def test_forward_model_learns_a_linear_dynamics():
         module.update(*batch())
     after = module.intrinsic(s, a, s_next).mean()
     assert after < 0.3 * before  # a state it has learned to predict stops paying
+
+
+def test_attention_starts_uniform_and_learns_the_informative_modality():
+    """β = 1/3 at initialisation whatever the statistics; trained on a pose target that only the image carries (the
+    F/T and lidar inputs are noise), the weight moves to vision."""
+    torch.manual_seed(0)
+    model = perception.Perception((1, 16, 16), (4, 6), (2, 9), feature_dim=16)
+    batch = 64
+
+    def data():
+        target = torch.rand(batch, 3) * 0.2 - 0.1
+        image = torch.zeros(batch, 1, 16, 16)
+        for i, (x, y) in enumerate(((target[:, :2] + 0.1) * 75).long().tolist()):  # a bright 2×2 spot at the target
+            image[i, 0, y : y + 2, x : x + 2] = 1.0
+        image[:, 0] += target[:, 2].view(-1, 1, 1) * 5.0  # the depth as the brightness of the whole image
+        quality = torch.rand(batch, 3, 4) * torch.tensor([1.0, 20.0, 3.0, 1.0])
+        return image, torch.randn(batch, 4, 6), torch.rand(batch, 2, 9), quality, target
+
+    gains = torch.full((batch, 3), 1 / 3)
+    image, wrench, lidar, quality, _ = data()
+    weights = model(image, wrench, lidar, quality, gains)["weights"]
+    torch.testing.assert_close(weights, torch.full((batch, 3), 1 / 3))
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    for _ in range(60):
+        image, wrench, lidar, quality, target = data()
+        out = model(image, wrench, lidar, quality, gains)
+        loss = torch.nn.functional.mse_loss(out["pose"], target)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    weights = model(*data()[:4], gains)["weights"].mean(0)
+    assert weights[0] > 0.6, weights

@@ -10,7 +10,8 @@
   (target ``exp(-e_v / POSE_SCALE)``, e_v that head's position error) — the method leaves its training signal open;
   this makes c_vision a calibrated confidence.
 * **g_SNR (eq. 6) and β (eq. 7)** — per modality an MLP over its four statistics ``[μ, σ², H, q]`` (the
-  ``quality`` group, with σ² log-compressed) gives SNR_i; ``β = softmax(SNR / τ)``, τ = 0.1.
+  ``quality`` group, with σ² log-compressed) gives SNR_i; ``β = softmax(SNR / τ)``, τ = 0.1. The MLPs' output layers
+  start at zero, so β starts at 1/3 for every modality.
 * **Gains (§2.1)** — the policy's gains α of the previous step (the ``gains`` group) modulate the attention
   multiplicatively: ``w_i = β_i α_i / Σ_j β_j α_j``. With α fixed to 1/3 (``no_dpg``) w = β; with attention off
   (``no_attn``) the features are concatenated and projected instead (simple splicing), and α scales each modality's
@@ -113,7 +114,13 @@ class Perception(nn.Module):
         self.w_v = nn.Linear(feature_dim, 1)
         """W_v of eq. 4."""
         self.g_snr = nn.ModuleList([_mlp(4, 32, 1) for _ in MODALITIES])
-        """g_SNR of eq. 6, one per modality."""
+        """g_SNR of eq. 6, one per modality. Their output layers start at zero, so that the attention starts uniform
+        (β = 1/3) and is learnt from there: at a default initialisation the SNRs differ by a few tenths, which τ = 0.1
+        turns into weights near 0 and 1 that depend on the draw (over five seeds the largest took 0.62–0.95 on real
+        statistics), and a first modality blind to the target — F/T, lidar — starves the others of gradient."""
+        for g in self.g_snr:
+            nn.init.zeros_(g[-1].weight)
+            nn.init.zeros_(g[-1].bias)
         self.splice = nn.Linear(3 * feature_dim, feature_dim)
         """The concatenation's projection (``no_attn``)."""
         self.project_v = nn.Linear(feature_dim, projection_dim)
