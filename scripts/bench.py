@@ -28,7 +28,7 @@ update and logging; the replay holds exactly the transitions of the run (not the
 Reports env steps/s (worlds × control steps per second; for (d) including the updates), gradient updates/s, ms per
 control step by stage, the ratios (b)/(a) and (b′)/(a) of step times, and the device's memory in use (Warp's
 memory pool, and torch's peak allocation during (c) and during (d)). ``--json`` and ``--markdown`` write the figures
-with the command, git commit and device.
+with the command, git commit and device, after every world count (a run cut short keeps what it measured).
 
     python scripts/bench.py [--task T] [--num-envs N ...] [--steps K] [--repeats R] [--full-frame-max N]
                             [--train-iterations I] [--device D] [--json FILE] [--markdown FILE]
@@ -393,21 +393,6 @@ def main(argv: list[str] | None = None) -> int:
     device = wp.get_device(args.device)
     train = TrainConfig()
     results = []
-    for n in args.num_envs:
-        r = bench_world_count(
-            args.task, n, device, args.steps, args.repeats, n <= args.full_frame_max, args.train_iterations
-        )
-        results.append(r)
-        print(
-            f"{n} worlds: (a) physics {r['a_physics_ms']:.2f} ms, (b) step {r['b_step_ms']:.2f} ms "
-            f"= {r['b_env_steps_per_s']:.0f} env steps/s, (a)/(b) {r['b_over_a']:.2f}; per update "
-            + ", ".join(f"{k} {v:.2f} ms" for k, v in r["ms_per_update"].items())
-            + (f"; (b′) full frame {r['b_full_frame_step_ms']:.2f} ms" if "b_full_frame_step_ms" in r else "")
-            + f"; (c) policy step {r['c_policy_step_ms']:.2f} ms (torch {r['c_torch_ms']:.2f} ms); (d) training "
-            f"{r['d_train_env_steps_per_s']:.0f} env steps/s, {r['d_updates_per_s']:.1f} updates/s "
-            f"(collect {r['d_collect_ms_per_iteration']:.0f}, update {r['d_update_ms_per_iteration']:.0f}, "
-            f"log {r['d_log_ms_per_iteration']:.0f} ms an iteration)"
-        )
     report = {
         **provenance(device),
         "torch_threads": torch.get_num_threads(),
@@ -425,14 +410,29 @@ def main(argv: list[str] | None = None) -> int:
             "buffer_capacity": "num_envs × steps_per_iteration × (warmup_iterations + train_iterations) "
             "transitions: d_buffer_capacity of each result",
         },
-        "results": results,
+        "results": results,  # filled below, and the files rewritten after every world count
     }
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as f:
-            json.dump(report, f, indent=2)
-    if args.markdown:
-        with open(args.markdown, "w", encoding="utf-8") as f:
-            f.write(markdown(report))
+    for n in args.num_envs:
+        r = bench_world_count(
+            args.task, n, device, args.steps, args.repeats, n <= args.full_frame_max, args.train_iterations
+        )
+        results.append(r)
+        print(
+            f"{n} worlds: (a) physics {r['a_physics_ms']:.2f} ms, (b) step {r['b_step_ms']:.2f} ms "
+            f"= {r['b_env_steps_per_s']:.0f} env steps/s, (a)/(b) {r['b_over_a']:.2f}; per update "
+            + ", ".join(f"{k} {v:.2f} ms" for k, v in r["ms_per_update"].items())
+            + (f"; (b′) full frame {r['b_full_frame_step_ms']:.2f} ms" if "b_full_frame_step_ms" in r else "")
+            + f"; (c) policy step {r['c_policy_step_ms']:.2f} ms (torch {r['c_torch_ms']:.2f} ms); (d) training "
+            f"{r['d_train_env_steps_per_s']:.0f} env steps/s, {r['d_updates_per_s']:.1f} updates/s "
+            f"(collect {r['d_collect_ms_per_iteration']:.0f}, update {r['d_update_ms_per_iteration']:.0f}, "
+            f"log {r['d_log_ms_per_iteration']:.0f} ms an iteration)"
+        )
+        if args.json:
+            with open(args.json, "w", encoding="utf-8") as f:
+                json.dump(report, f, indent=2)
+        if args.markdown:
+            with open(args.markdown, "w", encoding="utf-8") as f:
+                f.write(markdown(report))
     return 0
 
 
