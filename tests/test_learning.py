@@ -45,6 +45,17 @@ def test_observations_are_zero_copy_views_of_the_warp_arrays(envs):
     torch.testing.assert_close(wp.to_torch(vec.env.actions), actions)
 
 
+def test_random_episode_start_reaches_the_env_and_times_out_on_schedule(envs):
+    """rsl_rl's ``init_at_random_ep_len`` assigns ``episode_length_buf``: the steps must land in the env's own array,
+    and a world put one step before its limit must time out on the next step while the other goes on."""
+    vec = envs["grasp"]
+    vec.episode_length_buf = torch.tensor([vec.max_episode_length - 1, 5])
+    assert vec.env.episode_step.numpy().tolist() == [vec.max_episode_length - 1, 5]
+    _, _, dones, extras = vec.step(torch.zeros(vec.num_envs, vec.num_actions))
+    assert dones.tolist() == [1, 0] and extras["time_outs"].tolist() == [1, 0]
+    assert vec.env.episode_step.numpy().tolist() == [0, 6]
+
+
 def test_replay_memory_of_the_default_groups(envs):
     obs = envs["grasp"].get_observations()
     groups = [g for g in replay.STATE_GROUPS if g != "rgb"]
