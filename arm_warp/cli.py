@@ -81,6 +81,17 @@ def provenance(device) -> dict:
     }
 
 
+def write_json(path: str, data: dict) -> None:
+    """Write ``data`` as indented JSON to ``path`` through a temporary file renamed into place, so that a kill
+    mid-write leaves the previous file, never a truncated one."""
+    import json
+
+    partial = f"{path}.partial"
+    with open(partial, "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=2)
+    os.replace(partial, path)
+
+
 def git_commit() -> str:
     """The commit of the checkout this package runs from, with ``+dirty`` if tracked files have uncommitted changes
     (untracked files, such as the results a run is writing, do not count). Where there is no git repository (a copy

@@ -34,12 +34,11 @@ with the command, git commit and device, after every world count (a run cut shor
                             [--train-iterations I] [--device D] [--json FILE] [--markdown FILE]
 """
 
-import json
 import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, warp_device
+from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, warp_device, write_json
 
 
 class Timer:
@@ -428,8 +427,7 @@ def main(argv: list[str] | None = None) -> int:
             f"log {r['d_log_ms_per_iteration']:.0f} ms an iteration)"
         )
         if args.json:
-            with open(args.json, "w", encoding="utf-8") as f:
-                json.dump(report, f, indent=2)
+            write_json(args.json, report)
         if args.markdown:
             with open(args.markdown, "w", encoding="utf-8") as f:
                 f.write(markdown(report))

@@ -10,12 +10,11 @@ seed of the evaluation's draws is the run's seed + 10000, so that no evaluation 
                                [--levels X ...] [--device D] [--seed S] [--out FILE.json]
 """
 
-import json
 import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, warp_device
+from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, warp_device, write_json
 
 
 def _level(text: str) -> float:
@@ -107,8 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         "decay": decay,
     }
     if args.out:
-        with open(args.out, "w", encoding="utf-8") as f:
-            json.dump(report, f, indent=2)
+        write_json(args.out, report)
     return 0
 
 

@@ -11,12 +11,11 @@ also writes these figures with the command, git commit and device.
                                [--no-sensors] [--device cpu|cuda:0] [--json FILE]
 """
 
-import json
 import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, warp_device
+from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, warp_device, write_json
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,8 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{episodes} episodes finished, {successes} successes, {figures['watchdog_resets']} watchdog resets"
     )
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as f:
-            json.dump(figures, f, indent=2)
+        write_json(args.json, figures)
     return 0
 
 

@@ -20,12 +20,20 @@ steps ``--num-envs`` worlds of its own (seed + rank) on GPU ``LOCAL_RANK`` (or t
 averaged over the processes, and rank 0 alone writes logs, checkpoints and the summary.
 """
 
-import json
 import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, fail, positive_float, positive_int, provenance, quiet_warp, warp_device
+from arm_warp.cli import (
+    ArgumentParser,
+    fail,
+    positive_float,
+    positive_int,
+    provenance,
+    quiet_warp,
+    warp_device,
+    write_json,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -180,8 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     if rank != 0:
         return 0
-    with open(os.path.join(log_dir, "summary.json"), "w", encoding="utf-8") as f:
-        json.dump(summary, f, indent=2)
+    write_json(os.path.join(log_dir, "summary.json"), summary)
     if not complete:
         print(f"stopped at iteration {runner.current_learning_iteration} after --time-limit-s {args.time_limit_s:g}; "
               f"resume with --resume {summary['checkpoint']}")  # fmt: skip

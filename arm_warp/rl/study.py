@@ -31,6 +31,7 @@ import warnings
 
 import numpy as np
 
+from ..cli import write_json
 from . import evaluation
 from .config import VARIANT_NAMES
 
@@ -143,8 +144,7 @@ def run_one(task: str, variant: str, seed: int, budget: Budget, *, device: str, 
         },
         "metrics": {k: metrics[k] for k in ("table3", "sweep", "decay")},
     }
-    with open(os.path.join(out_dir, f"{name}.json"), "w", encoding="utf-8") as f:
-        json.dump(result, f, indent=2)
+    write_json(os.path.join(out_dir, f"{name}.json"), result)
     return result
 
 
