@@ -116,8 +116,8 @@ class Perception(nn.Module):
         self.g_snr = nn.ModuleList([_mlp(4, 32, 1) for _ in MODALITIES])
         """g_SNR of eq. 6, one per modality. Their output layers start at zero, so that the attention starts uniform
         (β = 1/3) and is learnt from there: at a default initialisation the SNRs differ by a few tenths, which τ = 0.1
-        turns into weights near 0 and 1 that depend on the draw (over five seeds the largest took 0.62–0.95 on real
-        statistics), and a first modality blind to the target — F/T, lidar — starves the others of gradient."""
+        turns into weights near 0 and 1 that depend on the draw, and a first modality blind to the target — F/T,
+        lidar — starves the others of gradient."""
         for g in self.g_snr:
             nn.init.zeros_(g[-1].weight)
             nn.init.zeros_(g[-1].bias)
