@@ -133,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"resumed from {args.resume} at iteration {runner.current_learning_iteration}")
     start_iteration = runner.current_learning_iteration
     start_env_steps, start_updates = runner.alg.num_env_steps, runner.alg.num_updates
+    made_by = provenance(device)  # the commit this run started from, not whatever HEAD is when it ends
     start = time.perf_counter()
     wall_before = progress["train_wall_s"]
 
@@ -161,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     env_steps = (runner.alg.num_env_steps - start_env_steps) * num_envs * world_size
     updates = runner.alg.num_updates - start_updates
     summary = {
-        **provenance(device),
+        **made_by,
         "task": args.task,
         "variant": args.variant,
         "num_envs": num_envs,
