@@ -81,15 +81,20 @@ def provenance(device) -> dict:
     }
 
 
-def write_json(path: str, data: dict) -> None:
-    """Write ``data`` as indented JSON to ``path`` through a temporary file renamed into place, so that a kill
-    mid-write leaves the previous file, never a truncated one."""
-    import json
-
+def write_text(path: str, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file renamed into place, so that a kill mid-write leaves the
+    previous file, never a truncated one."""
     partial = f"{path}.partial"
     with open(partial, "w", encoding="utf-8") as f:
-        json.dump(data, f, indent=2)
+        f.write(text)
     os.replace(partial, path)
+
+
+def write_json(path: str, data: dict) -> None:
+    """``data`` as indented JSON, written as ``write_text`` does."""
+    import json
+
+    write_text(path, json.dumps(data, indent=2))
 
 
 def git_commit() -> str:

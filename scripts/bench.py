@@ -38,7 +38,7 @@ import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, warp_device, write_json
+from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, warp_device, write_json, write_text
 
 
 class Timer:
@@ -429,8 +429,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.json:
             write_json(args.json, report)
         if args.markdown:
-            with open(args.markdown, "w", encoding="utf-8") as f:
-                f.write(markdown(report))
+            write_text(args.markdown, markdown(report))
     return 0
 
 

@@ -153,9 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     last_iteration = (start_iteration + 1 if start_iteration is not None else 0) + args.max_iterations
     complete = True
     try:
-        # Worlds start at random steps into their first episode (rsl_rl's init_at_random_ep_len), so that their
-        # resets are spread over the episode and every replay sample mixes all its phases, not one at a time.
-        runner.learn(args.max_iterations, init_at_random_ep_len=True)
+        runner.learn(args.max_iterations)  # the worlds' first episodes staggered (DpgRunner.learn)
     except _TimeUp:
         complete = False
     wall_s = time.perf_counter() - start

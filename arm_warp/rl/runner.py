@@ -1,11 +1,11 @@
 """The runner: rsl_rl's loop, logger and multi-GPU set-up, with checkpoints that survive a kill and load safely.
 
 ``DpgRunner`` is rsl_rl's ``OffPolicyRunner`` (the on-policy loop — act, step, process, update — which drives an
-off-policy algorithm as well) with three overrides: ``_configure_multi_gpu`` joins CPU ranks over gloo (rsl_rl's
-only knows NCCL on CUDA); ``save`` writes to a temporary file and renames it into place, so
-a run killed mid-write leaves the previous checkpoint intact; ``load`` reads with ``torch.load(...,
-weights_only=True)``, so a checkpoint from elsewhere cannot run code, and answers a missing, truncated or foreign
-file with one ``CheckpointError`` sentence.
+off-policy algorithm as well) with four overrides: ``learn`` staggers the worlds' first episodes by default;
+``_configure_multi_gpu`` joins CPU ranks over gloo (rsl_rl's only knows NCCL on CUDA); ``save`` writes to a
+temporary file and renames it into place, so a run killed mid-write leaves the previous checkpoint intact; ``load``
+reads with ``torch.load(..., weights_only=True)``, so a checkpoint from elsewhere cannot run code, and answers a
+missing, truncated or foreign file with one ``CheckpointError`` sentence.
 """
 
 from __future__ import annotations
@@ -40,6 +40,11 @@ class DpgRunner(OffPolicyRunner):
     run_info: dict | None = None
     """Plain values saved with every checkpoint as ``run`` (``train.py``: the task, worlds, seed and env config),
     so that ``evaluate.py`` rebuilds the run's env from the checkpoint alone."""
+
+    def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = True) -> None:
+        """rsl_rl's loop, with the worlds started at random steps into their first episode by default: their resets
+        then spread over the episode, and every replay sample mixes all of its phases instead of one at a time."""
+        super().learn(num_learning_iterations, init_at_random_ep_len)
 
     def _configure_multi_gpu(self) -> None:
         if torch.device(self.device).type == "cuda":
