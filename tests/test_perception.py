@@ -123,3 +123,34 @@ def test_attention_starts_uniform_and_learns_the_informative_modality():
         optimizer.step()
     weights = model(*data()[:4], gains)["weights"].mean(0)
     assert weights[0] > 0.6, weights
+
+
+def test_vision_feature_locates_a_spot_anywhere_in_the_image():
+    """f_v's spatial-softmax keypoints carry where a response lies: a linear read-out of the feature, trained briefly,
+    finds a 3×3 spot 0.1 m nearer than a plane at a random place of a 24×32 depth image. (With the channel means
+    alone, or with zero padding, the same training ends near the 0.82 of guessing the centre.)"""
+    torch.manual_seed(0)
+    encoder = perception.VisionEncoder(1, 24, 32, 16)
+    head = torch.nn.Linear(16, 2)
+
+    def data(batch=64):
+        where = torch.rand(batch, 2) * 2.0 - 1.0  # spot centre, x and y in [-1, 1]
+        cols = ((where[:, 0] + 1.0) / 2.0 * 29).long()
+        rows = ((where[:, 1] + 1.0) / 2.0 * 21).long()
+        image = torch.full((batch, 1, 24, 32), 0.5)  # a plane at 0.5 m, the spot 0.1 m nearer
+        for i, (r, c) in enumerate(zip(rows.tolist(), cols.tolist(), strict=True)):
+            image[i, 0, r : r + 3, c : c + 3] = 0.4
+        return image, torch.stack([(cols + 1) / 30.5 * 2 - 1, (rows + 1) / 22.5 * 2 - 1], dim=-1)
+
+    optimizer = torch.optim.Adam([*encoder.parameters(), *head.parameters()], lr=3e-3)
+    for _ in range(300):
+        image, where = data()
+        loss = torch.nn.functional.mse_loss(head(encoder(image)[0]), where)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    image, where = data(256)
+    with torch.no_grad():
+        rmse = (head(encoder(image)[0]) - where).pow(2).sum(-1).mean().sqrt().item()
+    # Predicting the centre errs by sqrt(2/3) = 0.82 on this uniform spread.
+    assert rmse < 0.25, rmse

@@ -2,8 +2,9 @@
 (eq. 9) modulated by the policy's gains, the cross-modal InfoNCE loss (eq. 8) and the pose heads.
 
 * **Encoders** — f_v: a small CNN on the learning view (depth, optionally with RGB as three more channels) whose
-  last feature map is a set of tokens; f_f: an MLP on the F/T window; f_l: an MLP on the lidar scan (ranges and
-  validity). Each gives a feature of ``feature_dim``.
+  last feature map is a set of tokens, summarised per channel by its spatial-softmax keypoint and its mean; f_f:
+  an MLP on the F/T window; f_l: an MLP on the lidar scan (ranges and validity). Each gives a feature of
+  ``feature_dim``.
 * **c_vision (eq. 4)** — ``σ(W_vᵀ · mean_k [Softmax(F Fᵀ / √d) F]_k)``: the self-attention of the CNN's tokens
   F (k over tokens), pooled and projected by a learned vector W_v. Occlusion and blur change the token
   structure, hence the attention and c_vision. It is trained to predict how accurate the vision-only pose head is
@@ -73,20 +74,36 @@ def _mlp(inputs: int, hidden: int, outputs: int) -> nn.Sequential:
 
 
 class VisionEncoder(nn.Module):
-    """f_v: a CNN on the learning view; returns the pooled feature and the tokens of its last feature map."""
+    """f_v: a CNN on the learning view; returns the feature and the tokens of its last feature map.
+
+    The feature is a projection of two summaries of that map per channel: its **spatial-softmax keypoint** — the
+    expected image position (x, y in [-1, 1]) under the softmax of the channel's activations over the map (Levine et
+    al., "End-to-end training of deep visuomotor policies", 2016) — and its mean. A mean alone is blind to where
+    in the image a response lies (the convolutions are translation-equivariant), so on its own it cannot say where
+    the target is; the keypoints can. The convolutions pad by replicating the border: zero padding would put a step
+    of the full depth (≈ 0.5 m) around every view, far stronger than an object's few centimetres of relief, and
+    the keypoints would settle on the frame.
+    """
 
     def __init__(self, channels: int, height: int, width: int, feature_dim: int):
         super().__init__()
         self.conv = nn.Sequential(
-            nn.Conv2d(channels, 32, 5, stride=2, padding=2), nn.ELU(),
-            nn.Conv2d(32, 64, 3, stride=2, padding=1), nn.ELU(),
-            nn.Conv2d(64, feature_dim, 3, stride=2, padding=1), nn.ELU(),
+            nn.Conv2d(channels, 32, 5, stride=2, padding=2, padding_mode="replicate"), nn.ELU(),
+            nn.Conv2d(32, 64, 3, stride=2, padding=1, padding_mode="replicate"), nn.ELU(),
+            nn.Conv2d(64, feature_dim, 3, stride=2, padding=1, padding_mode="replicate"), nn.ELU(),
         )  # fmt: skip
-        self.out = nn.Linear(feature_dim, feature_dim)
+        rows, cols = height, width
+        for _ in range(3):  # each convolution halves the map, rounding up (stride 2, "same" padding)
+            rows, cols = (rows + 1) // 2, (cols + 1) // 2
+        y, x = torch.meshgrid(torch.linspace(-1.0, 1.0, rows), torch.linspace(-1.0, 1.0, cols), indexing="ij")
+        self.register_buffer("grid", torch.stack([x.flatten(), y.flatten()], dim=-1), persistent=False)
+        """Image position (x right, y down, in [-1, 1]) of each token, (tokens, 2)."""
+        self.out = nn.Linear(3 * feature_dim, feature_dim)
 
     def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         tokens = self.conv(image).flatten(2).transpose(1, 2)  # (B, tokens, d)
-        return self.out(tokens.mean(dim=1)), tokens
+        keypoints = torch.softmax(tokens, dim=1).transpose(1, 2) @ self.grid  # (B, d, 2)
+        return self.out(torch.cat([keypoints.flatten(1), tokens.mean(dim=1)], dim=-1)), tokens
 
 
 class Perception(nn.Module):
