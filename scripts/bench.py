@@ -30,12 +30,27 @@ control step by stage, the ratios (b)/(a) and (b′)/(a) of step times, and the 
 memory pool, and torch's peak allocation during (c) and during (d)). ``--json`` and ``--markdown`` write the figures
 with the command, git commit and device, after every world count (a run cut short keeps what it measured).
 
+**Scaling** (``--gpus K``, instead of the stages): the training throughput of ``train.py`` under ``torchrun``
+with 1 and with K processes — one GPU each (one CPU rank each on the CPU, over gloo), the same ``--num-envs``
+worlds per process, rank 0 alone writing — and the scaling efficiency, throughput(K) / (K × throughput(1)). Each
+run trains ``--warmup-iterations`` iterations (compilation, the learner's uniform warm-up, its first updates) and
+then ``--train-iterations`` more; throughput is over those last ones, from the seconds after each iteration that
+``train.py`` records in its ``summary.json``: env steps/s of all ranks, gradient updates/s (every rank takes each
+update together, on its own batch, gradients averaged) and sampled transitions/s (updates × batch × ranks).
+NVLink multicast stays off (``NCCL_NVLS_ENABLE=0``); each process gets ``os.cpu_count() // K`` torch threads in
+both runs.
+
     python scripts/bench.py [--task T] [--num-envs N ...] [--steps K] [--repeats R] [--full-frame-max N]
                             [--train-iterations I] [--device D] [--json FILE] [--markdown FILE]
+    python scripts/bench.py --gpus K [--task T] [--num-envs N] [--warmup-iterations W] [--train-iterations I]
+                            [--device D] [--json FILE] [--markdown FILE]
 """
 
+import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 
 from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, warp_device, write_json, write_text
@@ -364,17 +379,94 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _scaling_run(task: str, processes: int, num_envs: int, iterations: int, warmup: int, device: str,
+                 threads: int, log_dir: str) -> dict:  # fmt: skip
+    """One ``train.py`` run under torchrun with ``processes`` ranks; its steady-state throughput."""
+    train = os.path.join(os.path.dirname(os.path.abspath(__file__)), "train.py")
+    command = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={processes}", train,
+               "--task", task, "--num-envs", str(num_envs), "--max-iterations", str(warmup + iterations),
+               "--device", device, "--log-dir", log_dir, "--seed", "1"]  # fmt: skip
+    environment = {**os.environ, "OMP_NUM_THREADS": str(threads), "NCCL_NVLS_ENABLE": "0"}
+    result = subprocess.run(command, capture_output=True, text=True, env=environment, check=False)
+    summary_path = os.path.join(log_dir, "summary.json")
+    if result.returncode != 0 or not os.path.exists(summary_path):
+        tail = (result.stdout + result.stderr).strip().splitlines()[-12:]
+        raise RuntimeError(f"train.py under torchrun with {processes} processes failed:\n" + "\n".join(tail))
+    with open(summary_path) as f:
+        summary = json.load(f)
+    first, last = summary["curve"][warmup - 1], summary["curve"][-1]
+    seconds = last["wall_s"] - first["wall_s"]
+    updates = iterations * summary["updates_per_iteration"]
+    return {
+        "processes": processes,
+        "world_size": summary["world_size"],
+        "num_envs_per_process": num_envs,
+        "timed_iterations": iterations,
+        "timed_s": round(seconds, 3),
+        "iteration_ms": round(seconds / iterations * 1000.0, 1),
+        "env_steps_per_s": round((last["env_steps"] - first["env_steps"]) * processes / seconds, 1),
+        "updates_per_s": round(updates / seconds, 2),
+        "sampled_transitions_per_s": round(updates * summary["batch_size"] * processes / seconds, 1),
+        "train_wall_s": summary["train_wall_s"],
+        "git_commit": summary.get("git_commit"),
+    }
+
+
+def bench_scaling(task: str, num_envs: int, gpus: int, iterations: int, warmup: int, device) -> dict:
+    """Training throughput with 1 and with ``gpus`` processes of ``num_envs`` worlds each (module docstring)."""
+    threads = max(1, (os.cpu_count() or 1) // gpus)
+    runs = []
+    with tempfile.TemporaryDirectory(prefix="arm_warp_scaling_") as scratch:
+        for processes in (1, gpus):
+            log_dir = os.path.join(scratch, f"p{processes}")
+            runs.append(_scaling_run(task, processes, num_envs, iterations, warmup, str(device), threads, log_dir))
+    one, many = runs
+    return {
+        "gpus": gpus,
+        "num_envs_per_process": num_envs,
+        "torch_threads_per_process": threads,
+        "warmup_iterations": warmup,
+        "runs": runs,
+        "scaling_efficiency": round(many["env_steps_per_s"] / (gpus * one["env_steps_per_s"]), 3),
+    }
+
+
+def scaling_markdown(report: dict) -> str:
+    s = report["scaling"]
+    lines = [
+        f"# arm_warp training scaling — {report['task']} on {report['device_name']}",
+        "",
+        f"`{report['command']}` at commit `{report['git_commit']}`, {report['date']}. `train.py` under torchrun, "
+        f"{s['num_envs_per_process']} worlds per process, {s['torch_threads_per_process']} torch threads per "
+        f"process; throughput over the iterations after {s['warmup_iterations']} of warm-up.",
+        "",
+        "| processes | timed iterations | ms per iteration | env steps/s | updates/s | sampled transitions/s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in s["runs"]:
+        lines.append(f"| {r['processes']} | {r['timed_iterations']} | {r['iteration_ms']} | {r['env_steps_per_s']:.0f} "
+                     f"| {r['updates_per_s']} | {r['sampled_transitions_per_s']:.0f} |")  # fmt: skip
+    lines += ["", f"Scaling efficiency at {s['gpus']} processes (env steps/s over {s['gpus']} × one process's): "
+              f"**{s['scaling_efficiency']}**."]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     from arm_warp.sim.config import TASKS
 
     parser = ArgumentParser(prog="bench.py", description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=TASKS, default="grasp")
-    parser.add_argument("--num-envs", type=positive_int, nargs="+", default=[256, 1024, 4096])
+    parser.add_argument("--num-envs", type=positive_int, nargs="+", default=None,
+                        help="world counts (default 256 1024 4096); --gpus: one, worlds per process")  # fmt: skip
     parser.add_argument("--steps", type=positive_int, default=50, help="control steps per timing (default 50)")
     parser.add_argument("--repeats", type=positive_int, default=5, help="timings per figure (default 5)")
     parser.add_argument("--full-frame-max", type=int, default=1024, help="largest N for (b′) (default 1024)")
     parser.add_argument("--train-iterations", type=positive_int, default=5,
                         help="timed training iterations of (d), after the warm-up (default 5)")  # fmt: skip
+    parser.add_argument("--gpus", type=positive_int, default=None,
+                        help="measure training with 1 and with this many processes under torchrun instead")  # fmt: skip
+    parser.add_argument("--warmup-iterations", type=positive_int, default=5,
+                        help="--gpus: untimed training iterations before the timed ones (default 5)")  # fmt: skip
     parser.add_argument("--device", type=warp_device, default=None)
     parser.add_argument("--json", default=None)
     parser.add_argument("--markdown", default=None)
@@ -390,6 +482,9 @@ def main(argv: list[str] | None = None) -> int:
     from arm_warp.rl.config import TrainConfig
 
     device = wp.get_device(args.device)
+    if args.gpus:
+        return _main_scaling(parser, args, device)
+    args.num_envs = args.num_envs or [256, 1024, 4096]
     train = TrainConfig()
     results = []
     report = {
@@ -430,6 +525,33 @@ def main(argv: list[str] | None = None) -> int:
             write_json(args.json, report)
         if args.markdown:
             write_text(args.markdown, markdown(report))
+    return 0
+
+
+def _main_scaling(parser, args, device) -> int:
+    import torch
+
+    num_envs = args.num_envs or [1024 if device.is_cuda else 2]
+    if len(num_envs) != 1:
+        fail(parser.prog, "--gpus takes one --num-envs: the worlds of each process")
+    if args.gpus < 2:
+        fail(parser.prog, "--gpus must be at least 2 (the run with one process is always made)")
+    if device.is_cuda and torch.cuda.device_count() < args.gpus:
+        fail(parser.prog, f"--gpus {args.gpus}: this machine has {torch.cuda.device_count()} CUDA devices")
+    try:
+        scaling = bench_scaling(args.task, num_envs[0], args.gpus, args.train_iterations,
+                                args.warmup_iterations, "cuda:0" if device.is_cuda else "cpu")  # fmt: skip
+    except RuntimeError as exc:
+        fail(parser.prog, str(exc))
+    report = {**provenance(device), "cuda_devices": torch.cuda.device_count(), "task": args.task, "scaling": scaling}
+    for r in scaling["runs"]:
+        print(f"{r['processes']} processes × {r['num_envs_per_process']} worlds: {r['env_steps_per_s']:.0f} env "
+              f"steps/s, {r['updates_per_s']} updates/s, {r['iteration_ms']} ms an iteration")  # fmt: skip
+    print(f"scaling efficiency at {args.gpus}: {scaling['scaling_efficiency']}")
+    if args.json:
+        write_json(args.json, report)
+    if args.markdown:
+        write_text(args.markdown, scaling_markdown(report))
     return 0
 
 

@@ -138,12 +138,14 @@ def main(argv: list[str] | None = None) -> int:
     wall_before = progress["train_wall_s"]
 
     def record(runner, iteration, losses, stats):
-        """The training curve: cumulative env steps, finished and successful episodes after each iteration (of this
-        process's worlds; under torchrun, rank 0's); past ``--time-limit-s``, a checkpoint and a stop."""
+        """The training curve: cumulative env steps, finished and successful episodes and training seconds after each
+        iteration (of this process's worlds; under torchrun, rank 0's); past ``--time-limit-s``, a checkpoint and a
+        stop."""
         alg = runner.alg
-        progress["curve"].append({"iteration": iteration, "env_steps": alg.num_env_steps * num_envs,
-                                  "episodes": int(alg.episodes), "successes": int(alg.successes)})  # fmt: skip
         progress["train_wall_s"] = round(wall_before + time.perf_counter() - start, 2)
+        progress["curve"].append({"iteration": iteration, "env_steps": alg.num_env_steps * num_envs,
+                                  "episodes": int(alg.episodes), "successes": int(alg.successes),
+                                  "wall_s": progress["train_wall_s"]})  # fmt: skip
         if args.time_limit_s and time.perf_counter() - start > args.time_limit_s and iteration + 1 < last_iteration:
             if rank == 0:
                 runner.save(os.path.join(log_dir, f"model_{iteration}.pt"))

@@ -1,9 +1,12 @@
 """The distributed path on the CPU: two ranks over gloo, launched by torchrun, stay identical and only rank 0 writes."""
 
+import json
 import os
 import socket
 import subprocess
 import sys
+
+import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -30,3 +33,24 @@ def test_two_gloo_ranks_hold_identical_parameters_after_every_update_and_only_ra
     files = sorted(os.listdir(log_dir))
     assert {"model_0.pt", "model_1.pt", "model_2.pt"} <= set(files)
     assert len([f for f in files if f.startswith("events.out.tfevents")]) == 1, files  # rank 0's logger alone
+
+
+def test_bench_scaling_times_training_with_one_and_two_ranks(tmp_path):
+    """``bench.py --gpus 2`` on the CPU: train.py under torchrun with 1 and 2 gloo ranks, throughput over the timed
+    iterations and the efficiency computed from them."""
+    out = tmp_path / "scaling.json"
+    command = [sys.executable, "scripts/bench.py", "--gpus", "2", "--num-envs", "2", "--warmup-iterations", "3",
+               "--train-iterations", "2", "--device", "cpu", "--json", str(out),
+               "--markdown", str(tmp_path / "scaling.md")]  # fmt: skip
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, check=False)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    scaling = json.loads(out.read_text())["scaling"]
+    one, two = scaling["runs"]
+    assert (one["processes"], one["world_size"], two["processes"], two["world_size"]) == (1, 1, 2, 2)
+    for run in (one, two):
+        # 2 worlds × 8 steps an iteration on every rank, over the 2 timed iterations.
+        assert run["env_steps_per_s"] * run["timed_s"] == pytest.approx(run["processes"] * 2 * 8 * 2, rel=0.01)
+        assert run["updates_per_s"] * run["timed_s"] == pytest.approx(2 * 16, rel=0.01)
+    assert scaling["scaling_efficiency"] == pytest.approx(two["env_steps_per_s"] / (2 * one["env_steps_per_s"]),
+                                                          abs=1e-3)  # fmt: skip
+    assert "| 2 | 2 |" in (tmp_path / "scaling.md").read_text()

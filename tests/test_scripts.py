@@ -86,6 +86,8 @@ def test_bench_cpu_mode_times_every_stage(tmp_path):
         ("scripts/bench.py", ["--num-envs", "0"], "must be at least 1"),
         ("scripts/bench.py", ["--train-iterations", "0"], "must be at least 1"),
         ("scripts/bench.py", ["--json", "/no/such/folder/b.json"], "does not exist"),
+        ("scripts/bench.py", ["--gpus", "1"], "must be at least 2"),
+        ("scripts/bench.py", ["--gpus", "2", "--num-envs", "2", "4"], "takes one --num-envs"),
         ("scripts/evaluate.py", ["--checkpoint", "/no/such/model.pt"], "there is no checkpoint file"),
         ("scripts/evaluate.py", ["--checkpoint", "x.pt", "--levels", "1.5"], "lies in [0, 1]"),
         ("scripts/ablation.py", ["--merge-only", "--out", "tests"], "there are no run files"),
