@@ -396,6 +396,7 @@ def _scaling_run(task: str, processes: int, num_envs: int, iterations: int, warm
         summary = json.load(f)
     first, last = summary["curve"][warmup - 1], summary["curve"][-1]
     seconds = last["wall_s"] - first["wall_s"]
+    env_steps = (last["env_steps"] - first["env_steps"]) * processes
     updates = iterations * summary["updates_per_iteration"]
     return {
         "processes": processes,
@@ -403,8 +404,10 @@ def _scaling_run(task: str, processes: int, num_envs: int, iterations: int, warm
         "num_envs_per_process": num_envs,
         "timed_iterations": iterations,
         "timed_s": round(seconds, 3),
+        "timed_env_steps": env_steps,
+        "timed_updates": updates,
         "iteration_ms": round(seconds / iterations * 1000.0, 1),
-        "env_steps_per_s": round((last["env_steps"] - first["env_steps"]) * processes / seconds, 1),
+        "env_steps_per_s": round(env_steps / seconds, 1),
         "updates_per_s": round(updates / seconds, 2),
         "sampled_transitions_per_s": round(updates * summary["batch_size"] * processes / seconds, 1),
         "train_wall_s": summary["train_wall_s"],

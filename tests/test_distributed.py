@@ -39,8 +39,8 @@ def test_bench_scaling_times_training_with_one_and_two_ranks(tmp_path):
     """``bench.py --gpus 2`` on the CPU: train.py under torchrun with 1 and 2 gloo ranks, throughput over the timed
     iterations and the efficiency computed from them."""
     out = tmp_path / "scaling.json"
-    command = [sys.executable, "scripts/bench.py", "--gpus", "2", "--num-envs", "2", "--warmup-iterations", "3",
-               "--train-iterations", "2", "--device", "cpu", "--json", str(out),
+    command = [sys.executable, "scripts/bench.py", "--gpus", "2", "--num-envs", "2", "--warmup-iterations", "2",
+               "--train-iterations", "1", "--device", "cpu", "--json", str(out),
                "--markdown", str(tmp_path / "scaling.md")]  # fmt: skip
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, check=False)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
@@ -48,9 +48,11 @@ def test_bench_scaling_times_training_with_one_and_two_ranks(tmp_path):
     one, two = scaling["runs"]
     assert (one["processes"], one["world_size"], two["processes"], two["world_size"]) == (1, 1, 2, 2)
     for run in (one, two):
-        # 2 worlds × 8 steps an iteration on every rank, over the 2 timed iterations.
-        assert run["env_steps_per_s"] * run["timed_s"] == pytest.approx(run["processes"] * 2 * 8 * 2, rel=0.01)
-        assert run["updates_per_s"] * run["timed_s"] == pytest.approx(2 * 16, rel=0.01)
+        # 2 worlds × 8 steps an iteration on every rank and 16 updates, over the one timed iteration (the two of
+        # warm-up cover the learner's 10 uniform steps and its first updates).
+        assert (run["timed_env_steps"], run["timed_updates"]) == (run["processes"] * 2 * 8, 16)
+        assert run["env_steps_per_s"] == pytest.approx(run["timed_env_steps"] / run["timed_s"], abs=0.051)
+        assert run["updates_per_s"] == pytest.approx(run["timed_updates"] / run["timed_s"], abs=0.0051)
     assert scaling["scaling_efficiency"] == pytest.approx(two["env_steps_per_s"] / (2 * one["env_steps_per_s"]),
                                                           abs=1e-3)  # fmt: skip
-    assert "| 2 | 2 |" in (tmp_path / "scaling.md").read_text()
+    assert "| 2 | 1 |" in (tmp_path / "scaling.md").read_text()
