@@ -98,14 +98,17 @@ def write_json(path: str, data: dict) -> None:
 
 
 def git_commit() -> str:
-    """The commit of the checkout this package runs from, with ``+dirty`` if tracked files have uncommitted changes
-    (untracked files, such as the results a run is writing, do not count). Where there is no git repository (a copy
-    of the tree on another machine), the value of ``ARM_WARP_COMMIT`` if set, else ``unknown``."""
+    """The commit of the code that runs: the value of ``ARM_WARP_COMMIT`` if set — a copy of the tree on another
+    machine may carry a stale git repository, whose HEAD is not the code it holds — else the commit of the checkout
+    this package runs from, with ``+dirty`` if tracked files have uncommitted changes (untracked files, such as the
+    results a run is writing, do not count), else ``unknown``."""
+    if os.environ.get("ARM_WARP_COMMIT"):
+        return os.environ["ARM_WARP_COMMIT"]
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
         tracked = ["git", "status", "--porcelain", "--untracked-files=no"]
         status = subprocess.run(tracked, cwd=root, capture_output=True, text=True, check=True)
     except (OSError, subprocess.CalledProcessError):
-        return os.environ.get("ARM_WARP_COMMIT", "unknown")
+        return "unknown"
     return head.stdout.strip() + ("+dirty" if status.stdout.strip() else "")

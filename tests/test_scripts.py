@@ -100,3 +100,14 @@ def test_bad_argument_gives_one_line_and_nonzero_exit(script, args, needle):
     lines = [line for line in result.stderr.splitlines() if line.strip() and "CUDA driver" not in line]
     assert len(lines) == 1, result.stderr
     assert needle in lines[0] and "Traceback" not in result.stderr
+
+
+def test_git_commit_is_the_checkout_unless_arm_warp_commit_names_the_code(monkeypatch):
+    from arm_warp import cli
+
+    monkeypatch.delenv("ARM_WARP_COMMIT", raising=False)
+    head = cli.git_commit().removesuffix("+dirty")
+    assert len(head) == 40 and int(head, 16) >= 0
+    # A copy of the tree on the GPU machine carried a stale repository: the variable must win over its HEAD.
+    monkeypatch.setenv("ARM_WARP_COMMIT", "3f2699b")
+    assert cli.git_commit() == "3f2699b"

@@ -69,6 +69,10 @@ TEXTURES = ("metal", "glass", "wood", "fabric", "checker")
 """Background texture classes in the order of their ids (as ``arm_warp.sim.randomization.TEXTURES``)."""
 TEXTURE_METAL, TEXTURE_GLASS, TEXTURE_WOOD, TEXTURE_FABRIC, TEXTURE_CHECKER = (wp.constant(i) for i in range(5))
 _MISS = wp.constant(wp.uint32(0xFFFFFFFF))
+_TILED = SensorCamera.RenderConfig(render_order=SensorCamera.RenderOrder.TILED)
+"""Newton's tracer renders in tiles of 16×8 pixels of one view (``RenderOrder.TILED``), so that neighbouring threads
+trace neighbouring rays through the same world's BVH; its default order (the same pixel of every view side by side)
+was 2.6× slower for the 80×60 view and 4.7× for 640×480 at 1024 worlds on an H100 (``docs/performance.md``)."""
 
 wp.set_module_options({"enable_backward": False})
 
@@ -339,6 +343,7 @@ class WristCamera(MountedSensor):
             albedo_image=view.albedo if rgb else None,
             shape_index_image=view.shape_index,
             world_indices=self._views(world_mask),
+            render_config=_TILED,
         )
         albedo = view.albedo if rgb else view.shape_index  # unread when rgb is off
         wp.launch(
