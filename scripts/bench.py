@@ -334,12 +334,17 @@ def bench_world_count(
     return out
 
 
+def _title(report: dict, what: str) -> list[str]:
+    """A Markdown report's heading and the start of its first sentence: command, commit, date."""
+    return [f"# arm_warp {what} — {report['task']} on {report['device_name']}", "",
+            f"`{report['command']}` at commit `{report['git_commit']}`, {report['date']}. "]  # fmt: skip
+
+
 def markdown(report: dict) -> str:
     rows = report["results"]
-    lines = [
-        f"# arm_warp benchmark — {report['task']} on {report['device_name']}",
-        "",
-        f"`{report['command']}` at commit `{report['git_commit']}`, {report['date']}. Medians of "
+    *lines, opening = _title(report, "benchmark")
+    lines += [
+        opening + "Medians of "
         f"{report['repeats']} timings; ms per control step (50 Hz, 10 physics substeps); (d) medians of "
         f"{report['train_iterations']} training iterations after {report['warmup_iterations']} of warm-up; torch on "
         f"{report['torch_threads']} CPU threads.",
@@ -436,10 +441,9 @@ def bench_scaling(task: str, num_envs: int, gpus: int, iterations: int, warmup: 
 
 def scaling_markdown(report: dict) -> str:
     s = report["scaling"]
-    lines = [
-        f"# arm_warp training scaling — {report['task']} on {report['device_name']}",
-        "",
-        f"`{report['command']}` at commit `{report['git_commit']}`, {report['date']}. `train.py` under torchrun, "
+    *lines, opening = _title(report, "training scaling")
+    lines += [
+        opening + "`train.py` under torchrun, "
         f"{s['num_envs_per_process']} worlds per process, {s['torch_threads_per_process']} torch threads per "
         f"process; throughput over the iterations after {s['warmup_iterations']} of warm-up.",
         "",
