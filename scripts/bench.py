@@ -7,8 +7,9 @@ compiles every kernel and captures every CUDA graph, the median over ``--repeats
   the same worlds with the same settings (a CUDA graph on GPU): the ceiling.
 * **(b) env step** — ``ArmEnv.step``: actions, physics, the camera learning view at 30 Hz, F/T at 100 Hz, lidar at
   20 Hz, signal statistics, rewards, resets, observations.
-* **(b′) env step, full frame** — the same with the camera's view at 640×480 for every world (skipped above
-  ``--full-frame-max`` worlds: its G-buffer alone takes ~45 bytes a pixel).
+* **(b′) env step, full frame** — the same with the full 640×480 camera frame also rendered at 30 Hz
+  (``SensorConfig.full_frame_worlds``) for every world, or for the first ``--full-frame-max`` of them above that
+  (44 bytes a pixel, 13.5 MB a world); 0 skips it.
 * **(c) policy step** — a control step driven by the learner's deterministic policy through ``ArmVecEnv``, under
   ``torch.inference_mode()``: ``DpgDdpg.policy(obs)`` (perception encoders, the state of eq. 1, the actor; eager
   torch, as in training) then ``ArmVecEnv.step``. (c) − (b) is the torch side of a step.
@@ -286,7 +287,7 @@ def _stages(env) -> dict:
 
 
 def bench_world_count(
-    task: str, n: int, device, steps: int, repeats: int, full_frame: bool, train_iterations: int
+    task: str, n: int, device, steps: int, repeats: int, full_frame_worlds: int, train_iterations: int
 ) -> dict:
     import warp as wp
 
@@ -322,16 +323,22 @@ def bench_world_count(
     }
     out.update(_bench_learner(env, timer, steps, train_iterations, step_ms))
     del env
-    if full_frame:
-        sensors = SensorConfig(camera_width=640, camera_height=480)
+    if full_frame_worlds:
+        sensors = SensorConfig(full_frame_worlds=full_frame_worlds)
         full = ArmEnv(EnvConfig(task=task, sensors=sensors), n, device=device)
         full_ms = _bench_env(full, timer, steps)
+        out["full_frame_worlds"] = full_frame_worlds
         out["b_full_frame_step_ms"] = round(full_ms, 3)
         out["b_full_frame_env_steps_per_s"] = round(n / full_ms * 1000.0, 1)
         out["b_full_frame_over_a"] = round(physics_ms / full_ms, 3)
         out["full_frame_memory_gb"] = _memory_gb(full.device)
         del full
     return out
+
+
+FULL_FRAME_KEYS = ("full_frame_worlds", "b_full_frame_step_ms", "b_full_frame_env_steps_per_s", "b_full_frame_over_a",
+                   "full_frame_memory_gb")  # fmt: skip
+"""The (b′) figures of a result, in the order of the Markdown table's columns."""
 
 
 def _title(report: dict, what: str) -> list[str]:
@@ -349,14 +356,15 @@ def markdown(report: dict) -> str:
         f"{report['train_iterations']} training iterations after {report['warmup_iterations']} of warm-up; torch on "
         f"{report['torch_threads']} CPU threads.",
         "",
-        "| worlds | (a) physics ms | (b) step ms | (b) env steps/s | (a)/(b) | (b′) full-frame step ms | (a)/(b′) "
-        "| (c) env steps/s | (d) env steps/s | memory GB |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| worlds | (a) physics ms | (b) step ms | (b) env steps/s | (a)/(b) | (b′) full-frame worlds "
+        "| (b′) step ms | (b′) env steps/s | (a)/(b′) | (b′) memory GB | (c) env steps/s | (d) env steps/s "
+        "| memory GB |",
+        "|---" * 13 + "|",
     ]
     for r in rows:
         lines.append(
             f"| {r['num_envs']} | {r['a_physics_ms']:.2f} | {r['b_step_ms']:.2f} | {r['b_env_steps_per_s']:.0f} | "
-            f"{r['b_over_a']:.2f} | {r.get('b_full_frame_step_ms', '—')} | {r.get('b_full_frame_over_a', '—')} | "
+            f"{r['b_over_a']:.2f} | " + " | ".join(str(r.get(k, "—")) for k in FULL_FRAME_KEYS) + " | "
             f"{r['c_env_steps_per_s']:.0f} | {r['d_train_env_steps_per_s']:.0f} | "
             f"{r['memory_gb'] if r['memory_gb'] is not None else '—'} |"
         )
@@ -467,7 +475,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="world counts (default 256 1024 4096); --gpus: one, worlds per process")  # fmt: skip
     parser.add_argument("--steps", type=positive_int, default=50, help="control steps per timing (default 50)")
     parser.add_argument("--repeats", type=positive_int, default=5, help="timings per figure (default 5)")
-    parser.add_argument("--full-frame-max", type=int, default=1024, help="largest N for (b′) (default 1024)")
+    parser.add_argument("--full-frame-max", type=int, default=1024,
+                        help="most worlds with the full frame in (b′), 0 for none (default 1024)")  # fmt: skip
     parser.add_argument("--train-iterations", type=positive_int, default=5,
                         help="timed training iterations of (d), after the warm-up (default 5)")  # fmt: skip
     parser.add_argument("--gpus", type=positive_int, default=None,
@@ -479,6 +488,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--markdown", default=None)
     quiet_warp()
     args = parser.parse_args(argv)
+    if args.full_frame_max < 0:
+        fail(parser.prog, f"--full-frame-max must be 0 or more, got {args.full_frame_max}", 2)
     for path in (args.json, args.markdown):
         if path and not os.path.isdir(os.path.dirname(os.path.abspath(path))):
             fail(parser.prog, f"the folder of {path} does not exist")
@@ -515,14 +526,17 @@ def main(argv: list[str] | None = None) -> int:
     }
     for n in args.num_envs:
         r = bench_world_count(
-            args.task, n, device, args.steps, args.repeats, n <= args.full_frame_max, args.train_iterations
+            args.task, n, device, args.steps, args.repeats, min(n, args.full_frame_max), args.train_iterations
         )
         results.append(r)
+        full_frame = ""
+        if "b_full_frame_step_ms" in r:
+            full_frame = f"; (b′) full frame of {r['full_frame_worlds']} worlds {r['b_full_frame_step_ms']:.2f} ms"
         print(
             f"{n} worlds: (a) physics {r['a_physics_ms']:.2f} ms, (b) step {r['b_step_ms']:.2f} ms "
             f"= {r['b_env_steps_per_s']:.0f} env steps/s, (a)/(b) {r['b_over_a']:.2f}; per update "
             + ", ".join(f"{k} {v:.2f} ms" for k, v in r["ms_per_update"].items())
-            + (f"; (b′) full frame {r['b_full_frame_step_ms']:.2f} ms" if "b_full_frame_step_ms" in r else "")
+            + full_frame
             + f"; (c) policy step {r['c_policy_step_ms']:.2f} ms (torch {r['c_torch_ms']:.2f} ms); (d) training "
             f"{r['d_train_env_steps_per_s']:.0f} env steps/s, {r['d_updates_per_s']:.1f} updates/s "
             f"(collect {r['d_collect_ms_per_iteration']:.0f}, update {r['d_update_ms_per_iteration']:.0f}, "

@@ -56,6 +56,7 @@ def test_bench_cpu_mode_times_every_stage(tmp_path):
     report = json.loads(out.read_text())
     (r,) = report["results"]
     assert r["num_envs"] == 2 and r["a_physics_ms"] > 0 and r["b_step_ms"] > 0 and r["b_full_frame_step_ms"] > 0
+    assert r["full_frame_worlds"] == 2
     assert {"camera", "lidar", "force_torque", "vision_statistics", "reset_refresh"} <= set(r["ms_per_update"])
     assert all(v > 0 for v in r["ms_per_update"].values())
     # (c) policy inference through ArmVecEnv and (d) the training loop, with updates in every timed iteration.
@@ -85,6 +86,7 @@ def test_bench_cpu_mode_times_every_stage(tmp_path):
         ("scripts/camera_frames.py", ["--steps", "-1", "--out", "x.png"], "must be 0 or more"),
         ("scripts/bench.py", ["--num-envs", "0"], "must be at least 1"),
         ("scripts/bench.py", ["--train-iterations", "0"], "must be at least 1"),
+        ("scripts/bench.py", ["--full-frame-max", "-1"], "must be 0 or more"),
         ("scripts/bench.py", ["--json", "/no/such/folder/b.json"], "does not exist"),
         ("scripts/bench.py", ["--gpus", "1"], "must be at least 2"),
         ("scripts/bench.py", ["--gpus", "2", "--num-envs", "2", "4"], "takes one --num-envs"),

@@ -107,6 +107,29 @@ def test_full_frame_has_the_table_2_resolution_and_the_same_intrinsics(scene):
     assert abs(covered - 0.1 / (0.5 * math.tan(math.radians(28.5)))) < 0.01
 
 
+def test_full_frame_stream_renders_the_first_worlds_each_its_own_and_keeps_masked_ones(scene):
+    # Plates 0.25 m and 0.3 m below the camera in worlds 0 and 1: each frame shows its own world's plate.
+    heights = [0.25, 0.3, 0.25, 0.25]
+    scene.place(floor=[(0.0, 0.0, -0.01)] * WORLDS, plate=[(0.0, 0.0, CAMERA_HEIGHT - h - 0.005) for h in heights])
+    cam = _camera(scene, full_frame_views=2)
+    cam.update(scene.state, *scene.conditions())
+    depth = cam.frame_depth.numpy()
+    assert depth.shape == (2, 480, 640) and cam.frame_rgb.shape == (2, 3, 480, 640)
+    for w in range(2):
+        covered = np.mean(np.abs(depth[w, 240] - heights[w]) < 0.01)
+        assert abs(covered - 0.1 / (2 * heights[w] * math.tan(math.radians(28.5)))) < 0.01, (w, covered)
+    # Its frames agree with the learning view of the same worlds: the plate's depth at the image centre.
+    np.testing.assert_allclose(depth[:, 240, 320], cam.depth.numpy()[:2, 30, 40], atol=0.01)
+    # An update restricted to world 0 leaves world 1's frame as it was.
+    scene.place(floor=[(0.0, 0.0, -0.01)] * WORLDS)
+    cam.update(scene.state, *scene.conditions(), world_mask=wp.array([1, 0, 0, 0], dtype=wp.int32, device=scene.device))
+    after = cam.frame_depth.numpy()
+    assert np.abs(after[0] - CAMERA_HEIGHT).max() < 0.01
+    np.testing.assert_array_equal(after[1], depth[1])
+    with pytest.raises(ValueError, match="full_frame_views"):
+        _camera(scene, full_frame_views=WORLDS + 1)
+
+
 def test_brighter_light_raises_mean_intensity_and_strong_light_saturates(scene):
     scene.place(floor=[(0.0, 0.0, FLOOR_TOP - 0.01)] * WORLDS)
     cam = _camera(scene)

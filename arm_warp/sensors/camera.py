@@ -2,7 +2,10 @@
 
 The camera of Table 2 of the method: mounted on the wrist, 640×480, field of view 57°×43°, 30 Hz. The learning
 view (80×60 by default) is ray-traced directly at its own resolution with the same intrinsics — one ray a pixel,
-never 307,200 rays pooled away — and the full 640×480 frame is rendered on demand (``render_full``).
+never 307,200 rays pooled away. The full 640×480 frame is rendered at the camera's rate for the first
+``full_frame_views`` worlds only (``frame_rgb``, ``frame_depth``: recordings, or a model that needs it), or on demand
+for every world (``render_full``). A full frame takes 44 bytes a pixel (Newton's G-buffer: ray and forward depth,
+normal, albedo, shape index, 28 bytes; our depth and colour, 16): 13.5 MB a world, 13.8 GB for 1024 worlds.
 
 Per update, Newton's ``SensorCamera`` returns the G-buffer (ray distance, forward depth, world normal, albedo and
 shape index) for every world's view; ``shade_camera_kernel`` then makes the two images a real RGB-D camera gives:
@@ -244,6 +247,7 @@ class WristCamera(MountedSensor):
         seed: Seed of the image and depth noise.
         target_body: The task's target body per world, for ``target_pose``; ``None`` leaves it zero.
         tracer: A ``SensorCamera`` of ``model`` to share (with the lidar); one is made if ``None``.
+        full_frame_views: Worlds 0 … K−1 whose full 640×480 colour and depth frame is also rendered at every update.
     """
 
     def __init__(
@@ -261,12 +265,15 @@ class WristCamera(MountedSensor):
         seed: int = 0,
         target_body: wp.array | None = None,
         tracer: SensorCamera | None = None,
+        full_frame_views: int = 0,
     ):
         if width < 1 or height < 1:
             raise ValueError(f"camera view must be at least 1x1 px, got {width}x{height}")
         if not all(0.0 < f < 180.0 for f in fov_deg):
             raise ValueError(f"field of view must be in (0, 180) degrees, got {fov_deg}")
         super().__init__(model, mount_site, target_body)
+        if not 0 <= full_frame_views <= self.world_count:
+            raise ValueError(f"full_frame_views must lie in [0, {self.world_count}], got {full_frame_views}")
         if shape_surface.shape != (model.shape_count,):
             raise ValueError("shape_surface must have one entry per shape")
         self.rate = SensorRate(rate_hz, physics_dt)
@@ -283,6 +290,13 @@ class WristCamera(MountedSensor):
         """Colour of the learning view in [0, 1], ``(world_count, 3, height, width)`` (``(…, 3, 1, 1)`` if off)."""
         self.shape_index = self._view.shape_index
         """Shape seen by each learning-view pixel (``0xFFFFFFFF``: nothing), ``(world_count, height, width)``."""
+        self._stream = None
+        if full_frame_views:
+            self._stream = _View(self.tracer, full_frame_views, WIDTH, HEIGHT, fov_deg, True, self.device)
+        self.frame_depth = self._stream.depth if self._stream else None
+        """Depth of the full frame of worlds 0 … K−1 [m], ``(K, 480, 640)``; ``None`` without ``full_frame_views``."""
+        self.frame_rgb = self._stream.rgb if self._stream else None
+        """Colour of the full frame of worlds 0 … K−1 in [0, 1], ``(K, 3, 480, 640)``."""
 
     @property
     def width(self) -> int:
@@ -303,7 +317,8 @@ class WristCamera(MountedSensor):
         *,
         world_mask: wp.array | None = None,
     ) -> None:
-        """Render the learning view of every world (or of the worlds where ``world_mask`` is 1).
+        """Render the learning view of every world (or of the worlds where ``world_mask`` is 1), and the full frame
+        of the first ``full_frame_views`` of them.
 
         Args:
             state: The state to render (its BVH refitted by the caller).
@@ -314,7 +329,13 @@ class WristCamera(MountedSensor):
             noise_std: Colour noise σ per world [-, on intensities in 0–1].
             world_mask: int32 ``(world_count,)``; worlds at 0 keep their images. ``None``: all worlds.
         """
-        self._render(self._view, state, (lux, light_azimuth, light_elevation, texture, noise_std), world_mask)
+        conditions = (lux, light_azimuth, light_elevation, texture, noise_std)
+        self._locate(state)
+        world_indices = self._views(world_mask)
+        self._trace(self._view, state, conditions, world_mask, world_indices, self.rgb_enabled)
+        if self._stream is not None:
+            self._trace(self._stream, state, conditions, world_mask, world_indices, True)
+        self._finish(state, world_mask)
 
     def render_full(self, state, lux, light_azimuth, light_elevation, texture, noise_std, *, width: int = WIDTH,
                     height: int = HEIGHT) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
@@ -326,36 +347,38 @@ class WristCamera(MountedSensor):
         """
         if self._full is None or self._full.depth.shape[1:] != (height, width):
             self._full = _View(self.tracer, self.world_count, width, height, self.fov_deg, True, self.device)
-        self._render(self._full, state, (lux, light_azimuth, light_elevation, texture, noise_std), None, rgb=True)
+        self._locate(state)
+        self._trace(self._full, state, (lux, light_azimuth, light_elevation, texture, noise_std), None, None, True)
+        self._finish(state, None)
         return self._full.rgb.numpy().transpose(0, 2, 3, 1), self._full.depth.numpy()
 
-    def _render(self, view: _View, state, conditions, world_mask, rgb: bool | None = None) -> None:
+    def _trace(self, view: _View, state, conditions, world_mask, world_indices, rgb: bool) -> None:
+        """Ray-trace and shade ``view``, whose K views are those of worlds 0 … K−1 (the sensor frames located;
+        ``world_indices`` from ``_views``)."""
         model = self.model
-        rgb = self.rgb_enabled if rgb is None else rgb
-        self._locate(state)
+        views = view.depth.shape[0]
         self.tracer.update(
             state,
-            self.mount_transform,
+            self.mount_transform[:views],
             view.rays,
             depth_image=view.ray_depth,
             forward_depth_image=view.forward_depth,
             normal_image=view.normal,
             albedo_image=view.albedo if rgb else None,
             shape_index_image=view.shape_index,
-            world_indices=self._views(world_mask),
+            world_indices=world_indices[:views] if world_indices is not None else None,
             render_config=_TILED,
         )
         albedo = view.albedo if rgb else view.shape_index  # unread when rgb is off
         wp.launch(
             shade_camera_kernel,
-            dim=(self.world_count, view.depth.shape[1], view.depth.shape[2]),
+            dim=view.depth.shape,
             inputs=[model.shape_count, self.shape_surface, self.seed, int(rgb), view.rays, self.mount_transform,
                     self._mask(world_mask), self.update_count, *conditions, view.ray_depth, view.forward_depth,
                     view.normal, albedo, view.shape_index],
             outputs=[view.depth, view.rgb],
             device=self.device,
         )  # fmt: skip
-        self._finish(state, world_mask)
 
 
 def save_frames_png(path: str, rgb: np.ndarray, depth: np.ndarray, *, max_depth: float = 1.0) -> None:

@@ -60,6 +60,9 @@ class SensorConfig:
     """Learning-view height [px]."""
     camera_rgb: bool = True
     """Shade the colour image (the ``rgb`` group) as well as the depth."""
+    full_frame_worlds: int = 0
+    """Worlds (0 … K−1) whose camera also renders the full 640×480 colour and depth frame at its rate
+    (``ArmEnv.camera.frame_rgb`` / ``frame_depth``, not an observation group): 13.5 MB of device memory a world."""
     camera_rate_hz: int = 30
     """[Hz]"""
     ft_rate_hz: int = 100
@@ -134,3 +137,5 @@ class EnvConfig:
         s = self.sensors
         if min(s.camera_width, s.camera_height, s.ft_window) < 1:
             raise ValueError("camera view and F/T window must be at least 1")
+        if s.full_frame_worlds < 0:
+            raise ValueError(f"full_frame_worlds must not be negative, got {s.full_frame_worlds}")

@@ -20,7 +20,8 @@ Observation arrays (``(world_count, …)``, float32, overwritten every step):
 
 With the sensors (``observations()`` gives every group by name): ``depth``, ``rgb``, ``wrench``, ``lidar``,
 ``quality`` (see ``arm_warp.sensors``) and ``target_camera`` (7), the target's true pose in the camera frame at the
-last frame, for the pose losses.
+last frame, for the pose losses. With ``sensors.full_frame_worlds`` K, the camera of worlds 0 … K−1 also renders the
+full 640×480 frame at its rate into ``camera.frame_rgb`` and ``camera.frame_depth`` (K rows; not a group).
 
 Watchdog: a world whose joint state is non-finite or faster than ``max_joint_speed``, or whose MuJoCo contact or
 constraint buffers overflowed (Newton can drop contacts when a gripper closes, newton-physics/newton #3702), is
@@ -485,6 +486,8 @@ class ArmEnv:
         config.validate()
         if world_count < 1:
             raise ValueError(f"world_count must be at least 1, got {world_count}")
+        if config.sensors.full_frame_worlds > world_count:
+            raise ValueError(f"full_frame_worlds ({config.sensors.full_frame_worlds}) exceeds the {world_count} worlds")
         self.config = config
         self.world_count = world_count
         self.scene = scene.build_scene(config.task, world_count, device=device)
@@ -851,7 +854,7 @@ class ArmEnv:
         self.camera = camera_sensor.WristCamera(
             model, sc.site_shape["wrist_camera"], physics_dt=physics_dt, shape_surface=self.shape_surface,
             width=cfg.camera_width, height=cfg.camera_height, rgb=cfg.camera_rgb, rate_hz=cfg.camera_rate_hz,
-            seed=seed + 11, target_body=sc.target_body, tracer=tracer,
+            seed=seed + 11, target_body=sc.target_body, tracer=tracer, full_frame_views=cfg.full_frame_worlds,
         )  # fmt: skip
         self.force_torque = force_torque.WristForceTorque(
             model, sc.gripper_body, sc.site_shape["ft_sensor"], physics_dt=physics_dt, rate_hz=cfg.ft_rate_hz,
