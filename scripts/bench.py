@@ -9,7 +9,8 @@ compiles every kernel and captures every CUDA graph, the median over ``--repeats
   20 Hz, signal statistics, rewards, resets, observations.
 * **(b′) env step, full frame** — the same with the full 640×480 camera frame also rendered at 30 Hz
   (``SensorConfig.full_frame_worlds``) for every world, or for the first ``--full-frame-max`` of them above that
-  (44 bytes a pixel, 13.5 MB a world); 0 skips it.
+  (44 bytes a pixel, 13.5 MB a world); 0 skips it. If the frames do not fit the device, ``full_frame_error`` says
+  so and the run goes on.
 * **(c) policy step** — a control step driven by the learner's deterministic policy through ``ArmVecEnv``, under
   ``torch.inference_mode()``: ``DpgDdpg.policy(obs)`` (perception encoders, the state of eq. 1, the actor; eager
   torch, as in training) then ``ArmVecEnv.step``. (c) − (b) is the torch side of a step.
@@ -324,10 +325,16 @@ def bench_world_count(
     out.update(_bench_learner(env, timer, steps, train_iterations, step_ms))
     del env
     if full_frame_worlds:
-        sensors = SensorConfig(full_frame_worlds=full_frame_worlds)
-        full = ArmEnv(EnvConfig(task=task, sensors=sensors), n, device=device)
-        full_ms = _bench_env(full, timer, steps)
         out["full_frame_worlds"] = full_frame_worlds
+        sensors = SensorConfig(full_frame_worlds=full_frame_worlds)
+        try:
+            full = ArmEnv(EnvConfig(task=task, sensors=sensors), n, device=device)
+        except RuntimeError as exc:  # Warp's "Failed to allocate …": the frames do not fit; say so and go on
+            if "allocate" not in str(exc):
+                raise
+            out["full_frame_error"] = str(exc).splitlines()[0]
+            return out
+        full_ms = _bench_env(full, timer, steps)
         out["b_full_frame_step_ms"] = round(full_ms, 3)
         out["b_full_frame_env_steps_per_s"] = round(n / full_ms * 1000.0, 1)
         out["b_full_frame_over_a"] = round(physics_ms / full_ms, 3)
