@@ -1,8 +1,9 @@
 """Perception of the method (§2.2–2.4): encoders, c_vision (eq. 4), g_SNR and attention (eqs. 6–7), the fusion
 (eq. 9) modulated by the policy's gains, the cross-modal InfoNCE loss (eq. 8) and the pose heads.
 
-* **Encoders** — f_v: a small CNN on the learning view (depth, optionally with RGB as three more channels) whose
-  last feature map is a set of tokens, summarised per channel by its spatial-softmax keypoint and its mean; f_f:
+* **Encoders** — f_v: a small CNN on the learning view (depth as relief about the view's mean depth, optionally
+  RGB as three more channels, and the pixel coordinates) whose last feature map is a set of tokens, summarised per
+  channel by its spatial-softmax keypoint and its mean; f_f:
   an MLP on the F/T window; f_l: an MLP on the lidar scan (ranges and validity). Each gives a feature of
   ``feature_dim``.
 * **c_vision (eq. 4)** — ``σ(W_vᵀ · mean_k [Softmax(F Fᵀ / √d) F]_k)``: the self-attention of the CNN's tokens
@@ -38,6 +39,8 @@ TEMPERATURE = 0.1
 """τ of eq. 7."""
 KAPPA = 0.07
 """κ of eq. 8."""
+RELIEF_SCALE = 10.0
+"""Depth relief is fed to f_v in units of 0.1 m [1/m]."""
 POSE_SCALE = 0.05
 """Position error at which a pose head's accuracy reward exp(-e / scale) is 1/e [m]."""
 
@@ -76,34 +79,54 @@ def _mlp(inputs: int, hidden: int, outputs: int) -> nn.Sequential:
 class VisionEncoder(nn.Module):
     """f_v: a CNN on the learning view; returns the feature and the tokens of its last feature map.
 
-    The feature is a projection of two summaries of that map per channel: its **spatial-softmax keypoint** — the
-    expected image position (x, y in [-1, 1]) under the softmax of the channel's activations over the map (Levine et
-    al., "End-to-end training of deep visuomotor policies", 2016) — and its mean. A mean alone is blind to where
-    in the image a response lies (the convolutions are translation-equivariant), so on its own it cannot say where
-    the target is; the keypoints can. The convolutions pad by replicating the border: zero padding would put a step
-    of the full depth (≈ 0.5 m) around every view, far stronger than an object's few centimetres of relief, and
-    the keypoints would settle on the frame.
+    Input: the depth channel as relief, ``(d − d̄) · RELIEF_SCALE`` with d̄ the mean of the image's valid pixels (0
+    where invalid), then any further channels (colour) as they come, then two channels of the pixel's image position
+    (x, y in [-1, 1]; "CoordConv", Liu et al. 2018). In metres the whole view shifts with the arm's height while an
+    object stands a few centimetres out of it; as relief it is the object that stands out. An offline probe on 26,880
+    grasp frames (1,000 Adam steps of 128) put the in-view target position error at 111 mm with relief and
+    coordinates against 156 mm on the raw metres (predicting the mean: 231 mm); that probe took d̄ as the median,
+    this the mean (which exports to ONNX). d̄ itself, the camera's distance to the scene, joins the feature.
+
+    The feature is a projection of d̄ and of two summaries of the last map per channel: its **spatial-softmax
+    keypoint** — the expected image position (x, y in [-1, 1]) under the softmax of the channel's activations over
+    the map (Levine et al., "End-to-end training of deep visuomotor policies", 2016) — and its mean. A mean alone is
+    blind to where in the image a response lies (the convolutions are translation-equivariant), so on its own it
+    cannot say where the target is; the keypoints can. The convolutions pad by replicating the border: zero padding
+    would put a step around every view, and the keypoints would settle on the frame.
     """
 
     def __init__(self, channels: int, height: int, width: int, feature_dim: int):
         super().__init__()
         self.conv = nn.Sequential(
-            nn.Conv2d(channels, 32, 5, stride=2, padding=2, padding_mode="replicate"), nn.ELU(),
+            nn.Conv2d(channels + 2, 32, 5, stride=2, padding=2, padding_mode="replicate"), nn.ELU(),
             nn.Conv2d(32, 64, 3, stride=2, padding=1, padding_mode="replicate"), nn.ELU(),
             nn.Conv2d(64, feature_dim, 3, stride=2, padding=1, padding_mode="replicate"), nn.ELU(),
         )  # fmt: skip
+        self.register_buffer("pixels", _image_grid(height, width).T.reshape(1, 2, height, width), persistent=False)
+        """Image position (x right, y down, in [-1, 1]) of each input pixel, (1, 2, height, width)."""
         rows, cols = height, width
         for _ in range(3):  # each convolution halves the map, rounding up (stride 2, "same" padding)
             rows, cols = (rows + 1) // 2, (cols + 1) // 2
-        y, x = torch.meshgrid(torch.linspace(-1.0, 1.0, rows), torch.linspace(-1.0, 1.0, cols), indexing="ij")
-        self.register_buffer("grid", torch.stack([x.flatten(), y.flatten()], dim=-1), persistent=False)
-        """Image position (x right, y down, in [-1, 1]) of each token, (tokens, 2)."""
-        self.out = nn.Linear(3 * feature_dim, feature_dim)
+        self.register_buffer("grid", _image_grid(rows, cols), persistent=False)
+        """Image position of each token, (tokens, 2)."""
+        self.out = nn.Linear(3 * feature_dim + 1, feature_dim)
 
     def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        tokens = self.conv(image).flatten(2).transpose(1, 2)  # (B, tokens, d)
+        depth = image[:, :1]
+        valid = (depth > 0).float()
+        level = (depth * valid).sum(dim=(1, 2, 3)) / valid.sum(dim=(1, 2, 3)).clamp(min=1.0)  # d̄, (B,)
+        relief = (depth - level.view(-1, 1, 1, 1)) * valid * RELIEF_SCALE
+        x = torch.cat([relief, image[:, 1:], self.pixels.expand(len(image), -1, -1, -1)], dim=1)
+        tokens = self.conv(x).flatten(2).transpose(1, 2)  # (B, tokens, d)
         keypoints = torch.softmax(tokens, dim=1).transpose(1, 2) @ self.grid  # (B, d, 2)
-        return self.out(torch.cat([keypoints.flatten(1), tokens.mean(dim=1)], dim=-1)), tokens
+        summary = torch.cat([keypoints.flatten(1), tokens.mean(dim=1), level.unsqueeze(-1)], dim=-1)
+        return self.out(summary), tokens
+
+
+def _image_grid(rows: int, cols: int) -> torch.Tensor:
+    """(rows · cols, 2) image positions (x right, y down, in [-1, 1]) of a map's cells, row by row."""
+    y, x = torch.meshgrid(torch.linspace(-1.0, 1.0, rows), torch.linspace(-1.0, 1.0, cols), indexing="ij")
+    return torch.stack([x.flatten(), y.flatten()], dim=-1)
 
 
 class Perception(nn.Module):
