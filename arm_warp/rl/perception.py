@@ -1,7 +1,7 @@
 """Perception of the method (§2.2–2.4): encoders, c_vision (eq. 4), g_SNR and attention (eqs. 6–7), the fusion
 (eq. 9) modulated by the policy's gains, the cross-modal InfoNCE loss (eq. 8) and the pose heads.
 
-* **Encoders** — f_v: a small CNN on the learning view (depth as relief about the view's mean depth, optionally
+* **Encoders** — f_v: a small CNN on the learning view (depth as relief about the view's median depth, optionally
   RGB as three more channels, and the pixel coordinates) whose last feature map is a set of tokens, summarised per
   channel by its spatial-softmax keypoint and its mean; f_f:
   an MLP on the F/T window; f_l: an MLP on the lidar scan (ranges and validity). Each gives a feature of
@@ -79,13 +79,14 @@ def _mlp(inputs: int, hidden: int, outputs: int) -> nn.Sequential:
 class VisionEncoder(nn.Module):
     """f_v: a CNN on the learning view; returns the feature and the tokens of its last feature map.
 
-    Input: the depth channel as relief, ``(d − d̄) · RELIEF_SCALE`` with d̄ the mean of the image's valid pixels (0
-    where invalid), then any further channels (colour) as they come, then two channels of the pixel's image position
+    Input: the depth channel as relief, ``(d − d̄) · RELIEF_SCALE`` with d̄ the median of the image's valid pixels
+    (0 where invalid), then any further channels (colour) as they come, then two channels of the pixel's image position
     (x, y in [-1, 1]; "CoordConv", Liu et al. 2018). In metres the whole view shifts with the arm's height while an
     object stands a few centimetres out of it; as relief it is the object that stands out. An offline probe on 26,880
     grasp frames (1,000 Adam steps of 128) put the in-view target position error at 111 mm with relief and
-    coordinates against 156 mm on the raw metres (predicting the mean: 231 mm); that probe took d̄ as the median,
-    this the mean (which exports to ONNX). d̄ itself, the camera's distance to the scene, joins the feature.
+    coordinates against 156 mm on the raw metres (predicting the mean: 231 mm); with the mean for d̄, which the
+    near gripper fingers pull, 142 mm at 600 steps where the median had 115. d̄ itself, the camera's distance to the
+    scene, joins the feature.
 
     The feature is a projection of d̄ and of two summaries of the last map per channel: its **spatial-softmax
     keypoint** — the expected image position (x, y in [-1, 1]) under the softmax of the channel's activations over
@@ -113,14 +114,23 @@ class VisionEncoder(nn.Module):
 
     def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         depth = image[:, :1]
-        valid = (depth > 0).float()
-        level = (depth * valid).sum(dim=(1, 2, 3)) / valid.sum(dim=(1, 2, 3)).clamp(min=1.0)  # d̄, (B,)
+        valid = depth > 0
+        level = _valid_median(depth.flatten(1), valid.flatten(1))  # d̄, (B,)
         relief = (depth - level.view(-1, 1, 1, 1)) * valid * RELIEF_SCALE
-        x = torch.cat([relief, image[:, 1:], self.pixels.expand(len(image), -1, -1, -1)], dim=1)
+        x = torch.cat([relief, image[:, 1:], self.pixels.expand(image.shape[0], -1, -1, -1)], dim=1)
         tokens = self.conv(x).flatten(2).transpose(1, 2)  # (B, tokens, d)
         keypoints = torch.softmax(tokens, dim=1).transpose(1, 2) @ self.grid  # (B, d, 2)
         summary = torch.cat([keypoints.flatten(1), tokens.mean(dim=1), level.unsqueeze(-1)], dim=-1)
         return self.out(summary), tokens
+
+
+def _valid_median(values: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Per row of ``values`` (B, N), the lower median of the entries where ``valid``, 0 where there is none; by
+    sorting (the invalid last), so that it exports to ONNX, which has no median."""
+    ordered = torch.sort(torch.where(valid, values, torch.full_like(values, float("inf"))), dim=1).values
+    count = valid.sum(dim=1, keepdim=True)
+    median = ordered.gather(1, ((count - 1).clamp(min=0) // 2)).squeeze(1)
+    return torch.where(count.squeeze(1) > 0, median, torch.zeros_like(median))
 
 
 def _image_grid(rows: int, cols: int) -> torch.Tensor:
