@@ -82,11 +82,11 @@ class VisionEncoder(nn.Module):
     Input: the depth channel as relief, ``(d − d̄) · RELIEF_SCALE`` with d̄ the median of the image's valid pixels
     (0 where invalid), then any further channels (colour) as they come, then two channels of the pixel's image position
     (x, y in [-1, 1]; "CoordConv", Liu et al. 2018). In metres the whole view shifts with the arm's height while an
-    object stands a few centimetres out of it; as relief it is the object that stands out. An offline probe on 26,880
-    grasp frames (1,000 Adam steps of 128) put the in-view target position error at 111 mm with relief and
-    coordinates against 156 mm on the raw metres (predicting the mean: 231 mm); with the mean for d̄, which the
-    near gripper fingers pull, 142 mm at 600 steps where the median had 115. d̄ itself, the camera's distance to the
-    scene, joins the feature.
+    object stands a few centimetres out of it; as relief it is the object that stands out. d̄ itself, the camera's
+    distance to the scene, joins the feature. An offline probe on 26,880 grasp frames (32 worlds under random
+    torques, 6 held out; Adam, batch 128, one CPU thread) put the held-out error on frames with the target in view at
+    124 mm after 900 steps with this input against 155 mm on the raw metres (predicting the mean: 232 mm); with the
+    mean for d̄, which the near gripper fingers pull, 142 mm at 600 steps where the median had 123.
 
     The feature is a projection of d̄ and of two summaries of the last map per channel: its **spatial-softmax
     keypoint** — the expected image position (x, y in [-1, 1]) under the softmax of the channel's activations over
