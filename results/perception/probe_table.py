@@ -6,7 +6,7 @@
 import json
 import pathlib
 
-COMMITS = {"A": "3bea583", "B": "3bea583", "C": "3bea583", "D": "3bea583", "E": "1ca2cb5", "F": "74994e7"}
+COMMITS = {"A": "5eab458", "B": "5eab458", "C": "5eab458", "D": "5eab458", "E": "1ca2cb5", "F": "74994e7"}
 """The commit whose ``VisionEncoder`` each run trained (A–D before the relief input; E with the mean, F the median)."""
 
 here = pathlib.Path(__file__).parent
