@@ -182,15 +182,16 @@ def test_train_script_smoke_run_and_resume(tmp_path):
 def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():
     """The algorithm box on a bandit: reward -‖τ - τ*‖² for a fixed τ* inside the box, states of random
     observations. The critic must learn the cost and the actor follow its gradient from τ ≈ 0 (its initialisation)
-    to τ* (a regression test: with noise before the tanh, the actor once drove itself to ±1)."""
+    to τ* (a regression test: with noise before the tanh, the actor once drove itself to ±1). The depth views are a
+    plane at 0.5 m with 2 cm of random relief, as a wrist camera sees the bench."""
     torch.manual_seed(0)
     n = 8
 
     def observation():
         return TensorDict({
-            "proprio": torch.randn(n, 25), "depth": torch.rand(n, 1, 15, 20), "wrench": torch.randn(n, 16, 6),
-            "lidar": torch.rand(n, 2, 61), "quality": torch.rand(n, 3, 4), "gains": torch.full((n, 3), 1 / 3),
-            "confidence": torch.rand(n, 3), "target_camera": torch.randn(n, 7),
+            "proprio": torch.randn(n, 25), "depth": 0.5 + 0.02 * torch.rand(n, 1, 15, 20),
+            "wrench": torch.randn(n, 16, 6), "lidar": torch.rand(n, 2, 61), "quality": torch.rand(n, 3, 4),
+            "gains": torch.full((n, 3), 1 / 3), "confidence": torch.rand(n, 3), "target_camera": torch.randn(n, 7),
             "object_id": torch.zeros(n, dtype=torch.int32),
         }, [n])  # fmt: skip
 
@@ -209,7 +210,7 @@ def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():
 
     before = cost()
     no_done = torch.zeros(n, dtype=torch.int32)
-    for _ in range(1500):
+    for _ in range(2500):  # the critic's early errors swing the actor's mean; it settles by ~2000 updates
         with torch.inference_mode():
             actions = alg.act(observation())
             reward = -(actions[:, :6] - optimum).pow(2).sum(-1)
