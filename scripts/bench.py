@@ -375,6 +375,10 @@ def markdown(report: dict) -> str:
             f"{r['c_env_steps_per_s']:.0f} | {r['d_train_env_steps_per_s']:.0f} | "
             f"{r['memory_gb'] if r['memory_gb'] is not None else '—'} |"
         )
+    for r in rows:
+        if "full_frame_error" in r:
+            lines += ["", f"(b′) at {r['num_envs']} worlds: the full frames of {r['full_frame_worlds']} worlds do not "
+                      f"fit the device ({r['full_frame_error']})."]  # fmt: skip
     lines += [
         "",
         "policy step (c) and training (d), ms:",
