@@ -58,10 +58,10 @@ def test_random_episode_start_reaches_the_env_and_times_out_on_schedule(envs):
 
 def test_replay_memory_of_the_default_groups(envs):
     obs = envs["grasp"].get_observations()
-    groups = [g for g in replay.STATE_GROUPS if g != "rgb"]
-    state = 25 * 4 + 4800 * 2 + 96 * 4 + 122 * 4 + 12 * 4 + 3 * 4 + 3 * 4  # depth as float16
+    groups = [g for g in replay.STATE_GROUPS if g != "rgb"] + list(replay.CRITIC_GROUPS)
+    state = 25 * 4 + 4800 * 2 + 96 * 4 + 122 * 4 + 12 * 4 + 3 * 4 + 3 * 4 + 7 * 4  # depth as float16
     by_hand = state + 7 * 4 + 4 + state + 9 * 4 + 4 + 2
-    assert replay.bytes_per_transition(obs, groups + list(replay.LABEL_GROUPS), groups, 9) == by_hand == 21362
+    assert replay.bytes_per_transition(obs, groups + list(replay.LABEL_GROUPS), groups, 9) == by_hand == 21418
 
 
 def test_actor_gains_sum_to_one_and_no_dpg_holds_a_third():

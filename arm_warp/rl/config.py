@@ -69,6 +69,11 @@ class AlgorithmConfig:
     use_rgb: bool = False
     """Feed the colour image to f_v as well as the depth."""
     max_grad_norm: float = 10.0
+    asymmetric_critic: bool = True
+    """The critic (and its target) also reads the privileged target pose — its world pose and its offset from the
+    TCP — which the simulator knows and the deployed policy never needs (asymmetric actor-critic, Pinto et al. 2017):
+    Q of the dense reach and lift terms then does not wait on the encoders' pose estimate. The actor reads the state
+    of eq. 1 only, in every variant."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

@@ -7,6 +7,8 @@ exploration noise — on the state of eq. 1 built by the perception of §2.2–2
   R_perception reads the confidences, c_vision written by this learner into the env's ``confidence`` array at
   every action); the eq. 5 term with R_modality,i the accuracy of modality i's pose head; the curiosity bonus of
   eqs. 10–13. The last two are computed when a batch is sampled, with the current heads and forward model;
+* an asymmetric critic (``asymmetric_critic``, on by default): Q also reads the true target pose, which only the
+  simulator knows; the actor, and so the exported policy, reads the state of eq. 1 alone;
 * losses: the critic's TD error, the actor's −Q (every ``policy_delay`` critic steps), the perception's pose,
   contrastive (eq. 8) and confidence losses (added to the critic's step: the encoders learn from the critic and the
   auxiliary losses, the actor reads a detached state), and the forward model's MSE (eq. 12), each with Adam.
@@ -33,6 +35,10 @@ from .curiosity import ForwardCuriosity
 from .models import GAINS, TORQUES, Actor, Critic, soft_update
 from .perception import Perception
 
+PRIVILEGED_FEATURES = 10
+"""What the asymmetric critic reads beyond the state: the target's world pose (7) and its offset from the TCP (3)."""
+TCP_POSITION = slice(12, 15)
+"""The TCP position in the ``proprio`` group [m]."""
 GRADIENT_BUCKET_MB = 64.0
 """Largest packed buffer of one gradient all-reduce [MB]."""
 
@@ -126,7 +132,9 @@ class DpgDdpg:
         actor = Actor(self.state_dim, action_dim, hidden_dims=a.hidden_dims, fixed_gains=not self.variant.dynamic_gains)
         self.policy = Policy(perception, actor, a.use_rgb, confidences, obs).to(device)
         self.perception, self.actor = self.policy.perception, self.policy.actor
-        self.critic = Critic(self.state_dim, action_dim, hidden_dims=a.hidden_dims).to(device)
+        self.critic_groups = [g for g in replay.CRITIC_GROUPS if g in obs.keys()] if a.asymmetric_critic else []
+        critic_dim = self.state_dim + (PRIVILEGED_FEATURES if self.critic_groups else 0)
+        self.critic = Critic(critic_dim, action_dim, hidden_dims=a.hidden_dims).to(device)
         self.target_policy = copy.deepcopy(self.policy).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.actor_learning_rate)
@@ -140,6 +148,7 @@ class DpgDdpg:
             self.curiosity.to(device)
         self.learning_rate = a.critic_learning_rate
         self.groups = [g for g in replay.STATE_GROUPS if g in obs.keys() and (g != "rgb" or a.use_rgb)]
+        self.groups += self.critic_groups
         self.label_groups = [g for g in replay.LABEL_GROUPS if g in obs.keys()]
         self.storage = replay.make_buffer(num_envs, a.buffer_capacity, device)
         self.transition = replay.ReplayBuffer.Transition()
@@ -282,6 +291,13 @@ class DpgDdpg:
         if self.world_size > 1:
             reduce_gradients_in_buckets(params, self.world_size, GRADIENT_BUCKET_MB)
 
+    def _critic_input(self, state: torch.Tensor, obs: TensorDict) -> torch.Tensor:
+        """The state, and for an asymmetric critic the target's privileged pose and its offset from the TCP."""
+        if not self.critic_groups:
+            return state
+        target = obs["privileged"]
+        return torch.cat([state, target, target[:, :3] - obs["proprio"][:, TCP_POSITION]], dim=-1)
+
     def _update_step(self) -> dict[str, torch.Tensor]:
         a, v = self.cfg, self.variant
         batch = self.storage.sample(a.batch_size)
@@ -303,9 +319,9 @@ class DpgDdpg:
                 bonus = self.curiosity.weight_at(self.clock) * self.curiosity.intrinsic(state, actions, next_state)
                 reward = reward + bonus
                 terms["Policy/reward_intrinsic"] = bonus.mean()
-            next_q = self.target_critic(next_state, self.target_policy.actor(next_state))
+            next_q = self.target_critic(self._critic_input(next_state, next_obs), self.target_policy.actor(next_state))
             y = reward + a.gamma * (1.0 - batch.terminated.float()) * next_q
-        critic_loss = F.mse_loss(self.critic(state, actions), y)
+        critic_loss = F.mse_loss(self.critic(self._critic_input(state, obs), actions), y)
         if v.perception_modules:
             p = self.perception.losses(out, target, obs["object_id"])
         else:  # the heads only probe the features: no gradient reaches the encoders
@@ -325,7 +341,7 @@ class DpgDdpg:
                   "contrastive": p["contrastive"], "confidence": p["confidence"]}  # fmt: skip
         if self.num_updates % a.policy_delay == 0:
             s = state.detach()
-            actor_loss = -self.critic(s, self.actor(s)).mean()
+            actor_loss = -self.critic(self._critic_input(s, obs), self.actor(s)).mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward()
             self._reduce_gradients(self.actor.parameters())

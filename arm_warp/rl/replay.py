@@ -8,9 +8,10 @@ they are computed when a batch is sampled, with the current curiosity model and 
 ``rsl_rl.storage.ReplayBuffer`` does the ring (capacity rounded down to whole env steps, overwriting the oldest);
 this file says what goes in and how: depth as float16 (millimetre steps fit exactly up to 2 m; above, to 2 mm), colour
 as uint8, the rest as float32. ``bytes_per_transition`` gives the memory: for the default groups (80×60 depth, no
-RGB) 21,362 bytes — s_t 10,676 (proprio 100, depth 9,600, wrench 384, lidar 488, quality 48, gains 12, confidence
-12, target pose 28, object 4), s_{t+1} 10,644, action 36, reward 4, flags 2 — so the default 10^6 transitions take
-21.4 GB whatever the world count (at 1024 worlds, 976 steps of each world); with RGB, 50,162 bytes and 50.2 GB.
+RGB, the asymmetric critic's privileged pose) 21,418 bytes — s_t 10,704 (proprio 100, depth 9,600, wrench 384, lidar
+488, quality 48, gains 12, confidence 12, privileged pose 28, pose label 28, object 4), s_{t+1} 10,672, action 36,
+reward 4, flags 2 — so the default 10^6 transitions take 21.4 GB whatever the world count (at 1024 worlds, 976 steps
+of each world); with RGB, 50,218 bytes and 50.2 GB.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from tensordict import TensorDict
 
 STATE_GROUPS = ("proprio", "depth", "rgb", "wrench", "lidar", "quality", "gains", "confidence")
 """Groups that make a state (eq. 1 and the perception inputs): stored for s_t and s_{t+1}."""
+CRITIC_GROUPS = ("privileged",)
+"""Groups that only an asymmetric critic reads (the true target pose): stored for s_t and s_{t+1}."""
 LABEL_GROUPS = ("target_camera", "object_id")
 """Groups needed only at s_t: the pose label and the contrastive positives."""
 _STORED_DTYPE = {"depth": torch.float16, "rgb": torch.uint8}
