@@ -1,6 +1,7 @@
 """The learner on the CPU: zero-copy views, the action of eq. 2, the replay buffer, the soft update, and every variant
 on every task training, checkpointing and resuming with a tiny budget."""
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -141,6 +142,29 @@ def test_every_variant_trains_checkpoints_and_resumes_on_every_task(envs, varian
             assert (gains == torch.tensor(1.0 / 3.0)).all()
         else:
             torch.testing.assert_close(gains.sum(-1), torch.ones(vec.num_envs))
+
+
+def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_does_not(envs):
+    vec = envs["grasp"]
+    obs = vec.get_observations().clone()
+    asym = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=TINY)), log_dir=None, device="cpu").alg
+    assert "privileged" in asym.groups  # stored for s_t and s_{t+1}: the TD target's critic reads it too
+    assert asym.critic.net[0].in_features == asym.state_dim + 10 + 9
+    with torch.no_grad():
+        state, _ = asym.policy.encode(obs)
+        x = asym._critic_input(state, obs)
+        target = torch.from_numpy(vec.env.privileged.numpy())
+        tcp = torch.from_numpy(vec.env.proprio.numpy())[:, 12:15]
+        torch.testing.assert_close(x[:, -10:-3], target)
+        torch.testing.assert_close(x[:, -3:], target[:, :3] - tcp)
+        moved = obs.clone()
+        moved["privileged"][:, :3] += 0.1  # the target 10 cm away: Q changes, the action does not
+        torch.testing.assert_close(asym.policy(moved), asym.policy(obs), rtol=0, atol=0)
+        q, q_moved = (asym.critic(asym._critic_input(state, o), asym.policy(obs)) for o in (obs, moved))
+        assert (q - q_moved).abs().min() > 0
+    plain = TrainConfig(algorithm=dataclasses.replace(TINY, asymmetric_critic=False))
+    sym = DpgRunner(vec, to_rsl_rl(plain), log_dir=None, device="cpu").alg
+    assert "privileged" not in sym.groups and sym.critic.net[0].in_features == sym.state_dim + 9
 
 
 def test_foreign_and_truncated_checkpoints_get_one_clear_error(envs, tmp_path):
