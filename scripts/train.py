@@ -63,6 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch-size", type=positive_int, default=None, help="transitions per gradient step (256)")
     parser.add_argument("--updates-per-iteration", type=positive_int, default=None,
                         help="gradient steps after each 8 env steps of every world (default 16)")  # fmt: skip
+    parser.add_argument("--plain-critic", action="store_true",
+                        help="the critic reads the state of eq. 1 only, not the true target pose")  # fmt: skip
     quiet_warp()
     args = parser.parse_args(argv)
 
@@ -111,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
         fail(parser.prog, str(exc))
     vec_env = ArmVecEnv(env)
     changes = {"buffer_capacity": args.buffer_capacity, "batch_size": args.batch_size,
-               "updates_per_iteration": args.updates_per_iteration}  # fmt: skip
+               "updates_per_iteration": args.updates_per_iteration,
+               "asymmetric_critic": False if args.plain_critic else None}  # fmt: skip
     config = TrainConfig(variant=VARIANTS[args.variant]).with_algorithm(
         **{k: v for k, v in changes.items() if v is not None}
     )

@@ -144,7 +144,7 @@ def test_every_variant_trains_checkpoints_and_resumes_on_every_task(envs, varian
             torch.testing.assert_close(gains.sum(-1), torch.ones(vec.num_envs))
 
 
-def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_does_not(envs):
+def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_does_not(envs, tmp_path):
     vec = envs["grasp"]
     obs = vec.get_observations().clone()
     asym = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=TINY)), log_dir=None, device="cpu").alg
@@ -163,8 +163,12 @@ def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_does_not(env
         q, q_moved = (asym.critic(asym._critic_input(state, o), asym.policy(obs)) for o in (obs, moved))
         assert (q - q_moved).abs().min() > 0
     plain = TrainConfig(algorithm=dataclasses.replace(TINY, asymmetric_critic=False))
-    sym = DpgRunner(vec, to_rsl_rl(plain), log_dir=None, device="cpu").alg
-    assert "privileged" not in sym.groups and sym.critic.net[0].in_features == sym.state_dim + 9
+    sym = DpgRunner(vec, to_rsl_rl(plain), log_dir=None, device="cpu")
+    assert "privileged" not in sym.alg.groups and sym.alg.critic.net[0].in_features == sym.alg.state_dim + 9
+    asym_runner = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=TINY)), log_dir=None, device="cpu")
+    asym_runner.save(str(tmp_path / "asym.pt"))
+    with pytest.raises(CheckpointError, match="has an asymmetric critic, this run a plain one"):
+        sym.load(str(tmp_path / "asym.pt"))
 
 
 def test_foreign_and_truncated_checkpoints_get_one_clear_error(envs, tmp_path):

@@ -108,9 +108,12 @@ def to_rsl_rl(config: TrainConfig) -> dict:
 
 
 def from_dict(data: dict) -> TrainConfig:
+    """The config a checkpoint saved; one saved before ``asymmetric_critic`` existed had the plain critic."""
+    saved = data["algorithm"]
+    algorithm = {"asymmetric_critic": False, **saved, "hidden_dims": tuple(saved["hidden_dims"])}
     return TrainConfig(
         variant=Variant(**data["variant"]),
-        algorithm=AlgorithmConfig(**{**data["algorithm"], "hidden_dims": tuple(data["algorithm"]["hidden_dims"])}),
+        algorithm=AlgorithmConfig(**algorithm),
         steps_per_iteration=data["steps_per_iteration"],
         save_interval=data["save_interval"],
     )

@@ -262,6 +262,10 @@ class DpgDdpg:
     def load(self, loaded: dict, load_cfg: dict | None, strict: bool) -> bool:
         if loaded.get("variant") != self.variant.name:
             raise ValueError(f"the checkpoint is of variant {loaded.get('variant')!r}, not {self.variant.name!r}")
+        saved = from_dict(loaded["train_config"]).algorithm.asymmetric_critic if "train_config" in loaded else None
+        if saved is not None and saved != bool(self.critic_groups):
+            kind = {True: "an asymmetric", False: "a plain"}
+            raise ValueError(f"the checkpoint has {kind[saved]} critic, this run {kind[bool(self.critic_groups)]} one")
         for name, m in self._named_modules():
             m.load_state_dict(loaded[f"{name}_state_dict"], strict=strict)
         self.actor_optimizer.load_state_dict(loaded["actor_optimizer_state_dict"])
