@@ -262,8 +262,8 @@ class DpgDdpg:
     def load(self, loaded: dict, load_cfg: dict | None, strict: bool) -> bool:
         if loaded.get("variant") != self.variant.name:
             raise ValueError(f"the checkpoint is of variant {loaded.get('variant')!r}, not {self.variant.name!r}")
-        saved = from_dict(loaded["train_config"]).algorithm.asymmetric_critic if "train_config" in loaded else None
-        if saved is not None and saved != bool(self.critic_groups):
+        saved = from_dict(loaded["train_config"]).algorithm.asymmetric_critic
+        if saved != bool(self.critic_groups):
             kind = {True: "an asymmetric", False: "a plain"}
             raise ValueError(f"the checkpoint has {kind[saved]} critic, this run {kind[bool(self.critic_groups)]} one")
         for name, m in self._named_modules():
@@ -325,7 +325,8 @@ class DpgDdpg:
                 terms["Policy/reward_intrinsic"] = bonus.mean()
             next_q = self.target_critic(self._critic_input(next_state, next_obs), self.target_policy.actor(next_state))
             y = reward + a.gamma * (1.0 - batch.terminated.float()) * next_q
-        critic_loss = F.mse_loss(self.critic(self._critic_input(state, obs), actions), y)
+        critic_state = self._critic_input(state, obs)
+        critic_loss = F.mse_loss(self.critic(critic_state, actions), y)
         if v.perception_modules:
             p = self.perception.losses(out, target, obs["object_id"])
         else:  # the heads only probe the features: no gradient reaches the encoders
@@ -345,7 +346,7 @@ class DpgDdpg:
                   "contrastive": p["contrastive"], "confidence": p["confidence"]}  # fmt: skip
         if self.num_updates % a.policy_delay == 0:
             s = state.detach()
-            actor_loss = -self.critic(self._critic_input(s, obs), self.actor(s)).mean()
+            actor_loss = -self.critic(critic_state.detach(), self.actor(s)).mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward()
             self._reduce_gradients(self.actor.parameters())
