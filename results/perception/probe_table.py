@@ -6,8 +6,9 @@
 import json
 import pathlib
 
-COMMITS = {"A": "5eab458", "B": "5eab458", "C": "5eab458", "D": "5eab458", "E": "1ca2cb5", "F": "74994e7"}
-"""The commit whose ``VisionEncoder`` each run trained (A–D before the relief input; E with the mean, F the median)."""
+COMMITS = {"A": "5eab458", "B": "5eab458", "C": "5eab458", "D": "5eab458", "E": "1ca2cb5", "F": "74994e7", "G": "d0d9dbf"}
+"""The commit whose ``VisionEncoder`` each run trained (A–D before the relief input; E with the mean, F the median; G
+F's encoder, 6,000 steps on frames collected again at its commit)."""
 
 here = pathlib.Path(__file__).parent
 print("| run | encoder at | input | target | coords added | steps | all | in view | in view, mean | in view, occl. < 0.2 "
