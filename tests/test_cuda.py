@@ -1,10 +1,17 @@
-"""ArmEnv on a CUDA device: the step runs as captured CUDA graphs, one per sensor pattern, with finite state and live
-sensors. Skipped where Warp sees no GPU (CI); run on the GPU machine."""
+"""ArmEnv and the learner on a CUDA device: the step runs as captured CUDA graphs, one per sensor pattern, with finite
+state and live sensors; the learner's updates of an iteration run as one captured graph, and do what the eager steps
+do. Skipped where Warp sees no GPU (CI); run on the GPU machine."""
+
+import dataclasses
 
 import numpy as np
 import pytest
+import torch
 import warp as wp
 
+from arm_warp.rl.config import AlgorithmConfig, TrainConfig, to_rsl_rl
+from arm_warp.rl.runner import DpgRunner
+from arm_warp.rl.vec_env import ArmVecEnv
 from arm_warp.sim.config import EnvConfig
 from arm_warp.sim.env import ArmEnv
 
@@ -32,3 +39,40 @@ def test_step_is_graph_captured_and_sensors_update(task):
     assert (depth > 0).any(axis=(1, 2)).mean() > 0.5 and depth.max() <= 3.0
     force = np.linalg.norm(env.force_torque.window.numpy()[:, -1, :3], axis=1)
     assert np.median(force) > 5.0  # about the gripper's weight, 9.1 N
+
+
+def test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps():
+    """Two learners from the same seed on the same stored transitions, one eager, one captured: after the warm-up
+    calls (eager) and the capture, the graph's replays move the parameters as the eager steps do."""
+    vec = ArmVecEnv(ArmEnv(EnvConfig(task="grasp", seed=3), 16, device="cuda:0"))
+    algorithm = AlgorithmConfig(batch_size=64, updates_per_iteration=4, warmup_steps=1, buffer_capacity=2048)
+    learners = []
+    for graph in (False, True):
+        config = TrainConfig(algorithm=dataclasses.replace(algorithm, cuda_graph=graph), steps_per_iteration=4)
+        torch.manual_seed(0)
+        learners.append(DpgRunner(vec, to_rsl_rl(config), log_dir=None, device="cuda:0").alg)
+    eager, captured = learners
+    assert captured.use_cuda_graph and not eager.use_cuda_graph
+    obs = vec.get_observations()
+    with torch.inference_mode():
+        for _ in range(8):  # the same transitions in both buffers
+            actions = eager.act(obs)
+            captured.transition.observations = eager.transition.observations.clone()
+            captured.transition.actions = actions
+            obs, rewards, dones, extras = vec.step(actions)
+            for learner in learners:
+                learner.process_env_step(obs, rewards, dones, extras)
+    before = [p.clone() for p in captured.policy.parameters()]
+    for iteration in range(6):  # 3 warm-up calls, the capture (and its first replay), 2 more replays
+        torch.manual_seed(100 + iteration)
+        losses_eager, _ = eager.update()
+        torch.manual_seed(100 + iteration)
+        losses_graph, _ = captured.update()
+        assert losses_graph.keys() == losses_eager.keys()
+        for key in losses_eager:
+            assert np.isfinite(losses_graph[key]), key
+            assert losses_graph[key] == pytest.approx(losses_eager[key], rel=0.05, abs=1e-3), (iteration, key)
+    assert len(captured._update_graphs) == 1 and captured.num_updates == eager.num_updates == 24
+    assert any(not torch.equal(a, b) for a, b in zip(before, captured.policy.parameters(), strict=True))
+    for a, b in zip(eager.policy.parameters(), captured.policy.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0.05, atol=1e-3)

@@ -69,6 +69,9 @@ class AlgorithmConfig:
     use_rgb: bool = False
     """Feed the colour image to f_v as well as the depth."""
     max_grad_norm: float = 10.0
+    cuda_graph: bool = True
+    """On a CUDA device (one process), capture the gradient steps of an iteration as one CUDA graph and replay it:
+    the same arithmetic without the launch of every op (on the CPU, and under ``torchrun``, the steps run eagerly)."""
     asymmetric_critic: bool = True
     """The critic (and its target) also reads the privileged target pose — its world pose and its offset from the
     TCP — which the simulator knows and the deployed policy never needs (asymmetric actor-critic, Pinto et al. 2017):

@@ -22,10 +22,11 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 
 import torch
 import torch.nn.functional as F
-from rsl_rl.utils import reduce_gradients_in_buckets
+from rsl_rl.utils import CudaGraphCallable, reduce_gradients_in_buckets
 from tensordict import TensorDict
 from torch import nn
 
@@ -160,6 +161,12 @@ class DpgDdpg:
         """Finished episodes of the worlds of all ranks at the last update: the clock of λ_t (eq. 13)."""
         self.successes = torch.zeros((), device=device)
         """Of those, the successful ones (the training curve of the evaluation reads both)."""
+        self.use_cuda_graph = a.cuda_graph and torch.device(device).type == "cuda" and self.world_size == 1
+        """Replay each iteration's gradient steps as one CUDA graph (``_run_updates``); not under ``torchrun``,
+        whose all-reduces between the steps stay eager."""
+        self._update_graphs: dict[int, CudaGraphCallable] = {}
+        """The captured graphs, one per phase of the actor's delay at an iteration's first step."""
+        self._configure_optimizers()
 
     # --- rsl_rl's algorithm contract -----------------------------------------------------------------------------
 
@@ -207,23 +214,55 @@ class DpgDdpg:
     def update(self) -> tuple[dict[str, float], dict[str, float]]:
         if self.num_env_steps < self.cfg.warmup_steps:
             return {}, {}
-        self.clock = self.episodes.clone()
+        self.clock.copy_(self.episodes)  # in place: a captured graph reads this tensor
         if self.world_size > 1:  # λ_t runs on the episodes of all ranks, so that every rank weighs R_int alike
             torch.distributed.all_reduce(self.clock)
-        sums: dict[str, torch.Tensor] = {}
-        counts: dict[str, int] = {}  # the actor's loss comes every policy_delay steps only
-        for _ in range(self.cfg.updates_per_iteration):
-            for key, value in self._update_step().items():
-                sums[key] = sums.get(key, 0.0) + value.detach()
-                counts[key] = counts.get(key, 0) + 1
-        if self.curiosity is not None:
-            sums["Curiosity/lambda_t"], counts["Curiosity/lambda_t"] = self.curiosity.weight_at(self.clock), 1
+        phase = self.num_updates % self.cfg.policy_delay
+        if self.use_cuda_graph:
+            if phase not in self._update_graphs:
+                self._update_graphs[phase] = CudaGraphCallable(functools.partial(self._run_updates, phase), self.device)
+            sums = self._update_graphs[phase]()
+        else:
+            sums = self._run_updates(phase)
+        n = self.cfg.updates_per_iteration
+        self.num_updates += n
+        # The actor's loss comes every policy_delay steps only; λ_t once an iteration.
+        counts = {"actor": sum((phase + i) % self.cfg.policy_delay == 0 for i in range(n)), "Curiosity/lambda_t": 1}
         # One read-back for all of them, not one per figure.
-        values = torch.stack([v.float() / counts[k] for k, v in sums.items()]).tolist()
+        values = torch.stack([v.float() / counts.get(k, n) for k, v in sums.items()]).tolist()
         means = dict(zip(sums, values, strict=True))
         losses = {k: v for k, v in means.items() if k.split("/")[0] not in ("Perception", "Policy", "Curiosity")}
         stats = {k: v for k, v in means.items() if k not in losses}
         return losses, stats
+
+    def _run_updates(self, phase: int) -> dict[str, torch.Tensor]:
+        """The gradient steps of one iteration, the first at ``phase`` of the actor's delay; returns the sums of their
+        losses and statistics. Every operation, the replay's sampling included, stays on the device, so that on a GPU
+        the whole of it is captured as one CUDA graph (rsl_rl's ``CudaGraphCallable``, as its SAC does): one replay
+        a iteration instead of ~950 launches per step, which bound the step at ~30 ms on an H100 whatever the batch."""
+        sums: dict[str, torch.Tensor] = {}
+        for i in range(self.cfg.updates_per_iteration):
+            for key, value in self._update_step(update_actor=(phase + i) % self.cfg.policy_delay == 0).items():
+                sums[key] = sums[key] + value.detach() if key in sums else value.detach()
+        if self.curiosity is not None:
+            sums["Curiosity/lambda_t"] = self.curiosity.weight_at(self.clock)
+        return sums
+
+    def _configure_optimizers(self) -> None:
+        """Make every optimiser capturable (its step count on the device) for a CUDA graph, or not; a loaded
+        optimiser state takes the setting of this run, not of the run that saved it. Drops graphs already captured:
+        they hold the addresses of the old state."""
+        for optimizer in self._optimizers():
+            for group in optimizer.param_groups:
+                group["capturable"] = self.use_cuda_graph
+            for state in optimizer.state.values():
+                if "step" in state:
+                    state["step"] = state["step"].to(self.device if self.use_cuda_graph else "cpu", torch.float32)
+        self._update_graphs.clear()
+
+    def _optimizers(self) -> list[torch.optim.Optimizer]:
+        curiosity = [self.curiosity.optimizer] if self.curiosity is not None else []
+        return [self.actor_optimizer, self.critic_optimizer, *curiosity]
 
     def train_mode(self) -> None:
         for m in (self.policy, self.critic):
@@ -237,7 +276,7 @@ class DpgDdpg:
         return self.policy
 
     def compile(self, mode: str | None = None) -> None:
-        """``torch.compile`` is not used (the learner's step is small next to the simulation)."""
+        """``torch.compile`` is not used: on a GPU the iteration's updates are one CUDA graph (``_run_updates``)."""
 
     def broadcast_parameters(self) -> None:
         for module in self._modules():
@@ -276,6 +315,7 @@ class DpgDdpg:
         self.num_updates = int(loaded["num_updates"])
         self.episodes.fill_(float(loaded["episodes"]))
         self.successes.fill_(float(loaded.get("successes", 0.0)))
+        self._configure_optimizers()
         return True
 
     # --- the update ----------------------------------------------------------------------------------------------
@@ -302,7 +342,7 @@ class DpgDdpg:
         target = obs["privileged"]
         return torch.cat([state, target, target[:, :3] - obs["proprio"][:, TCP_POSITION]], dim=-1)
 
-    def _update_step(self) -> dict[str, torch.Tensor]:
+    def _update_step(self, update_actor: bool) -> dict[str, torch.Tensor]:
         a, v = self.cfg, self.variant
         batch = self.storage.sample(a.batch_size)
         obs, next_obs = replay.decode(batch.observations), replay.decode(batch.next_observations)
@@ -344,7 +384,7 @@ class DpgDdpg:
 
         losses = {"critic": critic_loss, "pose": p["pose"], "pose_modality": p["pose_modality"],
                   "contrastive": p["contrastive"], "confidence": p["confidence"]}  # fmt: skip
-        if self.num_updates % a.policy_delay == 0:
+        if update_actor:
             s = state.detach()
             actor_loss = -self.critic(critic_state.detach(), self.actor(s)).mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
@@ -358,7 +398,6 @@ class DpgDdpg:
         if self.curiosity is not None:
             reduce = self._reduce_gradients if self.world_size > 1 else None
             losses["curiosity"] = self.curiosity.update(state.detach(), actions, next_state, reduce)
-        self.num_updates += 1
         with torch.no_grad():
             error_mm = 1000.0 * (out["pose"] - target).norm(dim=-1)
             stats = {
