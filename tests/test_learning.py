@@ -189,6 +189,26 @@ def test_foreign_and_truncated_checkpoints_get_one_clear_error(envs, tmp_path):
     assert not any(f.endswith(".partial") for f in os.listdir(tmp_path))
 
 
+def test_a_checkpoint_with_capturable_optimisers_trains_on_the_cpu(envs, tmp_path):
+    """A run with the CUDA graph saves capturable Adam states (step counts on the GPU); loaded on the CPU they are
+    made eager again, so that evaluating or resuming a GPU run here works."""
+    config = TrainConfig(algorithm=TINY, steps_per_iteration=2, save_interval=1)
+    runner = DpgRunner(envs["grasp"], to_rsl_rl(config), log_dir=str(tmp_path), device="cpu")
+    runner.learn(2)
+    path = tmp_path / "model_1.pt"
+    saved = torch.load(path, weights_only=True)
+    for key in ("actor", "critic", "curiosity"):
+        for group in saved[f"{key}_optimizer_state_dict"]["param_groups"]:
+            group["capturable"] = True
+    torch.save(saved, path)
+    resumed = DpgRunner(envs["grasp"], to_rsl_rl(config), log_dir=None, device="cpu")
+    resumed.load(str(path))
+    assert not any(g["capturable"] for o in resumed.alg._optimizers() for g in o.param_groups)
+    before = [p.clone() for p in resumed.alg.actor.parameters()]
+    resumed.learn(1)
+    assert any(not torch.equal(a, b) for a, b in zip(before, resumed.alg.actor.parameters(), strict=True))
+
+
 def test_train_script_smoke_run_and_resume(tmp_path):
     log_dir = tmp_path / "smoke"
     cmd = [sys.executable, "scripts/train.py", "--task", "grasp", "--num-envs", "8", "--device", "cpu",
