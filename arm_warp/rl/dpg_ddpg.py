@@ -15,7 +15,8 @@ exploration noise — on the state of eq. 1 built by the perception of §2.2–2
 
 rsl_rl's runner drives it (``construct_algorithm``, ``act``, ``process_env_step``, ``compute_returns``, ``update``,
 ``save``, ``load``, ``get_policy``, ``train_mode``, ``eval_mode``, ``learning_rate``): rollouts run under
-``torch.inference_mode()``, so every gradient step and every normaliser update happens in ``update``.
+``torch.inference_mode()``, so every gradient step and every normaliser update happens in ``update``; on a GPU the
+gradient steps of an iteration replay as one captured CUDA graph (``_run_updates``).
 """
 
 from __future__ import annotations
