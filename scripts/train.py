@@ -65,8 +65,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="gradient steps after each 8 env steps of every world (default 16)")  # fmt: skip
     parser.add_argument("--plain-critic", action="store_true",
                         help="the critic reads the state of eq. 1 only, not the true target pose")  # fmt: skip
-    parser.add_argument("--no-cuda-graph", action="store_true",
-                        help="eager gradient steps on a GPU (default: one CUDA graph an iteration)")  # fmt: skip
+    parser.add_argument("--cuda-graph", action="store_true",
+                        help="on a GPU, replay an iteration's gradient steps as one CUDA graph")  # fmt: skip
     quiet_warp()
     args = parser.parse_args(argv)
 
@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     changes = {"buffer_capacity": args.buffer_capacity, "batch_size": args.batch_size,
                "updates_per_iteration": args.updates_per_iteration,
                "asymmetric_critic": False if args.plain_critic else None,
-               "cuda_graph": False if args.no_cuda_graph else None}  # fmt: skip
+               "cuda_graph": True if args.cuda_graph else None}  # fmt: skip
     config = TrainConfig(variant=VARIANTS[args.variant]).with_algorithm(
         **{k: v for k, v in changes.items() if v is not None}
     )

@@ -69,9 +69,10 @@ class AlgorithmConfig:
     use_rgb: bool = False
     """Feed the colour image to f_v as well as the depth."""
     max_grad_norm: float = 10.0
-    cuda_graph: bool = True
+    cuda_graph: bool = False
     """On a CUDA device (one process), capture the gradient steps of an iteration as one CUDA graph and replay it:
-    the same arithmetic without the launch of every op (on the CPU, and under ``torchrun``, the steps run eagerly)."""
+    the same arithmetic without the launch of every op (on the CPU, and under ``torchrun``, the steps run eagerly).
+    Off by default until ``tests/test_cuda.py`` has passed on a GPU (no GPU came in the session that built it)."""
     asymmetric_critic: bool = True
     """The critic (and its target) also reads the privileged target pose — its world pose and its offset from the
     TCP — which the simulator knows and the deployed policy never needs (asymmetric actor-critic, Pinto et al. 2017):
