@@ -38,6 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episode-length-s", type=positive_float, default=None)
     parser.add_argument("--batch-size", type=positive_int, default=None, help="default: train.py's (256)")
     parser.add_argument("--updates-per-iteration", type=positive_int, default=None, help="default: train.py's (16)")
+    parser.add_argument("--cuda-graph", action="store_true", help="train with train.py's --cuda-graph")
     parser.add_argument("--device", type=warp_device, default=None, help="default: cuda:0 if present, else cpu")
     parser.add_argument("--jobs", type=positive_int, default=1, help="runs at once (default 1)")
     parser.add_argument(
@@ -72,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
             episode_length_s=args.episode_length_s,
             batch_size=args.batch_size,
             updates_per_iteration=args.updates_per_iteration,
+            cuda_graph=args.cuda_graph,
         )
         cells = [(t, v, s) for s in args.seeds for t in args.tasks for v in args.variants
                  if not os.path.exists(os.path.join(args.out, f"{study.run_name(t, v, s)}.json"))]  # fmt: skip

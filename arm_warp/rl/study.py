@@ -64,6 +64,8 @@ class Budget:
     """Transitions per gradient step; None: the learner's default (256)."""
     updates_per_iteration: int | None = None
     """Gradient steps per iteration; None: the learner's default (16)."""
+    cuda_graph: bool = False
+    """Train with the update as one CUDA graph (``train.py --cuda-graph``; GPU only)."""
 
 
 def run_name(task: str, variant: str, seed: int) -> str:
@@ -94,6 +96,8 @@ def run_one(task: str, variant: str, seed: int, budget: Budget, *, device: str, 
                         ("--updates-per-iteration", budget.updates_per_iteration)):  # fmt: skip
         if value:
             train += [flag, str(value)]
+    if budget.cuda_graph:
+        train.append("--cuda-graph")
     done_iterations, resume = _progress(log_dir)
     command = [*train, "--max-iterations", str(budget.iterations - done_iterations)]
     if resume:
