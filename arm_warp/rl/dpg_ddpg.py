@@ -15,8 +15,8 @@ exploration noise — on the state of eq. 1 built by the perception of §2.2–2
 
 rsl_rl's runner drives it (``construct_algorithm``, ``act``, ``process_env_step``, ``compute_returns``, ``update``,
 ``save``, ``load``, ``get_policy``, ``train_mode``, ``eval_mode``, ``learning_rate``): rollouts run under
-``torch.inference_mode()``, so every gradient step and every normaliser update happens in ``update``; on a GPU the
-gradient steps of an iteration replay as one captured CUDA graph (``_run_updates``).
+``torch.inference_mode()``, so every gradient step and every normaliser update happens in ``update``; on a GPU, with
+``cuda_graph``, the gradient steps of an iteration replay as one captured CUDA graph (``_run_updates``).
 """
 
 from __future__ import annotations
@@ -239,8 +239,9 @@ class DpgDdpg:
     def _run_updates(self, phase: int) -> dict[str, torch.Tensor]:
         """The gradient steps of one iteration, the first at ``phase`` of the actor's delay; returns the sums of their
         losses and statistics. Every operation, the replay's sampling included, stays on the device, so that on a GPU
-        the whole of it is captured as one CUDA graph (rsl_rl's ``CudaGraphCallable``, as its SAC does): one replay
-        a iteration instead of ~950 launches per step, which bound the step at ~30 ms on an H100 whatever the batch."""
+        (``cuda_graph``) the whole of it is captured as one CUDA graph (rsl_rl's ``CudaGraphCallable``, as its SAC
+        does): one replay an iteration instead of ~950 launches a step, which bound the eager step at ~30 ms on an
+        H100 whatever the batch."""
         sums: dict[str, torch.Tensor] = {}
         for i in range(self.cfg.updates_per_iteration):
             for key, value in self._update_step(update_actor=(phase + i) % self.cfg.policy_delay == 0).items():
@@ -277,7 +278,7 @@ class DpgDdpg:
         return self.policy
 
     def compile(self, mode: str | None = None) -> None:
-        """``torch.compile`` is not used: on a GPU the iteration's updates are one CUDA graph (``_run_updates``)."""
+        """``torch.compile`` is not used: on a GPU the iteration's updates can be one CUDA graph (``cuda_graph``)."""
 
     def broadcast_parameters(self) -> None:
         for module in self._modules():
