@@ -67,6 +67,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="the critic reads the state of eq. 1 only, not the true target pose")  # fmt: skip
     parser.add_argument("--cuda-graph", action="store_true",
                         help="on a GPU, replay an iteration's gradient steps as one CUDA graph")  # fmt: skip
+    parser.add_argument("--privileged-actor", action="store_true",
+                        help="diagnostic: the actor also reads the true target pose (perfect perception)")  # fmt: skip
     quiet_warp()
     args = parser.parse_args(argv)
 
@@ -117,7 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     changes = {"buffer_capacity": args.buffer_capacity, "batch_size": args.batch_size,
                "updates_per_iteration": args.updates_per_iteration,
                "asymmetric_critic": False if args.plain_critic else None,
-               "cuda_graph": True if args.cuda_graph else None}  # fmt: skip
+               "cuda_graph": True if args.cuda_graph else None,
+               "privileged_actor": True if args.privileged_actor else None}  # fmt: skip
     config = TrainConfig(variant=VARIANTS[args.variant]).with_algorithm(
         **{k: v for k, v in changes.items() if v is not None}
     )

@@ -144,7 +144,7 @@ def test_every_variant_trains_checkpoints_and_resumes_on_every_task(envs, varian
             torch.testing.assert_close(gains.sum(-1), torch.ones(vec.num_envs))
 
 
-def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_does_not(envs, tmp_path):
+def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_only_as_the_privileged_diagnostic(envs, tmp_path):
     vec = envs["grasp"]
     obs = vec.get_observations().clone()
     asym = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=TINY)), log_dir=None, device="cpu").alg
@@ -169,6 +169,17 @@ def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_does_not(env
     asym_runner.save(str(tmp_path / "asym.pt"))
     with pytest.raises(CheckpointError, match="has an asymmetric critic, this run a plain one"):
         sym.load(str(tmp_path / "asym.pt"))
+    # The diagnostic privileged actor: the same pose reaches the action, and the exported policy asks for it.
+    oracle = TrainConfig(algorithm=dataclasses.replace(TINY, privileged_actor=True))
+    priv = DpgRunner(vec, to_rsl_rl(oracle), log_dir=None, device="cpu")
+    assert priv.alg.actor.net[0].in_features == priv.alg.state_dim + 10
+    assert priv.alg.policy.input_names[-1] == "privileged"
+    with torch.no_grad():
+        assert (priv.alg.policy(moved) - priv.alg.policy(obs))[:, :6].abs().min() > 0
+    with pytest.raises(CheckpointError, match="has a plain actor, this run a privileged one"):
+        priv.load(str(tmp_path / "asym.pt"))
+    priv.learn(1)  # its updates read the stored pose for s_t and s_{t+1}
+    assert priv.alg.num_updates == TINY.updates_per_iteration
 
 
 def test_foreign_and_truncated_checkpoints_get_one_clear_error(envs, tmp_path):

@@ -78,6 +78,10 @@ class AlgorithmConfig:
     TCP — which the simulator knows and the deployed policy never needs (asymmetric actor-critic, Pinto et al. 2017):
     Q of the dense reach and lift terms then does not wait on the encoders' pose estimate. The actor reads the state
     of eq. 1 only, in every variant."""
+    privileged_actor: bool = False
+    """Diagnostic, not the method: the actor also reads the true target pose and its offset from the TCP, so that a run
+    shows what the task, the reward and the learner can reach with perfect perception — the ceiling of every variant.
+    Its policy needs the simulator's ``privileged`` group and cannot be deployed."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

@@ -8,7 +8,8 @@ exploration noise — on the state of eq. 1 built by the perception of §2.2–2
   every action); the eq. 5 term with R_modality,i the accuracy of modality i's pose head; the curiosity bonus of
   eqs. 10–13. The last two are computed when a batch is sampled, with the current heads and forward model;
 * an asymmetric critic (``asymmetric_critic``, on by default): Q also reads the true target pose, which only the
-  simulator knows; the actor, and so the exported policy, reads the state of eq. 1 alone;
+  simulator knows; the actor, and so the exported policy, reads the state of eq. 1 alone — unless
+  ``privileged_actor``, a diagnostic: it reads the true pose as well, the ceiling of what perception could give;
 * losses: the critic's TD error, the actor's −Q (every ``policy_delay`` critic steps), the perception's pose,
   contrastive (eq. 8) and confidence losses (added to the critic's step: the encoders learn from the critic and the
   auxiliary losses, the actor reads a detached state), and the forward model's MSE (eq. 12), each with Adam.
@@ -38,24 +39,35 @@ from .models import GAINS, TORQUES, Actor, Critic, soft_update
 from .perception import Perception
 
 PRIVILEGED_FEATURES = 10
-"""What the asymmetric critic reads beyond the state: the target's world pose (7) and its offset from the TCP (3)."""
+"""What the asymmetric critic (and a privileged actor) reads beyond the state: the target's world pose (7) and its
+offset from the TCP (3)."""
 TCP_POSITION = slice(12, 15)
 """The TCP position in the ``proprio`` group [m]."""
 GRADIENT_BUCKET_MB = 64.0
 """Largest packed buffer of one gradient all-reduce [MB]."""
 
 
-class Policy(nn.Module):
-    """Observations → deterministic action: the perception, the state of eq. 1, the actor."""
+def privileged_features(obs: TensorDict) -> torch.Tensor:
+    """The target's true world pose and its offset from the TCP (``PRIVILEGED_FEATURES``), from the simulator."""
+    target = obs["privileged"]
+    return torch.cat([target, target[:, :3] - obs["proprio"][:, TCP_POSITION]], dim=-1)
 
-    def __init__(self, perception: Perception, actor: Actor, use_rgb: bool, confidences: bool, example: TensorDict):
+
+class Policy(nn.Module):
+    """Observations → deterministic action: the perception, the state of eq. 1, the actor (which, with
+    ``privileged``, also reads ``privileged_features``)."""
+
+    def __init__(self, perception: Perception, actor: Actor, use_rgb: bool, confidences: bool, example: TensorDict,
+                 privileged: bool = False):  # fmt: skip
         super().__init__()
         self.perception = perception
         self.actor = actor
         self.use_rgb = use_rgb
         self.confidences = confidences
+        self.privileged = privileged
         self.input_names = ["proprio", *(["confidence"] if confidences else []), "gains", "depth",
-                            *(["rgb"] if use_rgb else []), "wrench", "lidar", "quality"]  # fmt: skip
+                            *(["rgb"] if use_rgb else []), "wrench", "lidar", "quality",
+                            *(["privileged"] if privileged else [])]  # fmt: skip
         """The observation groups the policy reads, in the order of the exported module's arguments."""
         self._example = {g: example[g][:1].detach().cpu().clone() for g in self.input_names}
 
@@ -70,9 +82,17 @@ class Policy(nn.Module):
         parts.append(out["fused"])
         return torch.cat(parts, dim=-1), out
 
+    def actor_input(self, state: torch.Tensor, obs: TensorDict) -> torch.Tensor:
+        """What the actor reads: the state, and for a privileged actor the target's true pose too."""
+        return torch.cat([state, privileged_features(obs)], dim=-1) if self.privileged else state
+
+    def act(self, obs: TensorDict) -> tuple[torch.Tensor, dict]:
+        """The deterministic action and the perception's outputs."""
+        state, out = self.encode(obs)
+        return self.actor(self.actor_input(state, obs)), out
+
     def forward(self, obs: TensorDict) -> torch.Tensor:
-        state, _ = self.encode(obs)
-        return self.actor(state)
+        return self.act(obs)[0]
 
     def as_jit(self) -> torch.jit.ScriptModule:
         """TorchScript of the policy for rsl_rl's ``export_policy_to_jit``, traced (a ``TensorDict`` argument cannot
@@ -131,11 +151,18 @@ class DpgDdpg:
                                 feature_dim=a.feature_dim, attention=self.variant.attention)  # fmt: skip
         confidences = self.variant.perception_modules
         self.state_dim = obs["proprio"].shape[1] + (3 if confidences else 0) + a.feature_dim
-        actor = Actor(self.state_dim, action_dim, hidden_dims=a.hidden_dims, fixed_gains=not self.variant.dynamic_gains)
-        self.policy = Policy(perception, actor, a.use_rgb, confidences, obs).to(device)
+        missing = [g for g in replay.CRITIC_GROUPS if g not in obs.keys()]
+        if a.privileged_actor and missing:
+            raise ValueError(f"a privileged actor needs the env's {', '.join(missing)} observation group")
+        actor_dim = self.state_dim + (PRIVILEGED_FEATURES if a.privileged_actor else 0)
+        actor = Actor(actor_dim, action_dim, hidden_dims=a.hidden_dims, fixed_gains=not self.variant.dynamic_gains)
+        self.policy = Policy(perception, actor, a.use_rgb, confidences, obs, privileged=a.privileged_actor).to(device)
         self.perception, self.actor = self.policy.perception, self.policy.actor
-        self.critic_groups = [g for g in replay.CRITIC_GROUPS if g in obs.keys()] if a.asymmetric_critic else []
-        critic_dim = self.state_dim + (PRIVILEGED_FEATURES if self.critic_groups else 0)
+        self.asymmetric = a.asymmetric_critic and not missing
+        """The critic reads ``privileged_features`` too (where the observations have them, as ``ArmEnv``'s do)."""
+        self.privileged_groups = list(replay.CRITIC_GROUPS) if self.asymmetric or a.privileged_actor else []
+        """The simulator-only groups stored in the replay, for the critic's or a privileged actor's s_t and s_{t+1}."""
+        critic_dim = self.state_dim + (PRIVILEGED_FEATURES if self.asymmetric else 0)
         self.critic = Critic(critic_dim, action_dim, hidden_dims=a.hidden_dims).to(device)
         self.target_policy = copy.deepcopy(self.policy).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
@@ -150,7 +177,7 @@ class DpgDdpg:
             self.curiosity.to(device)
         self.learning_rate = a.critic_learning_rate
         self.groups = [g for g in replay.STATE_GROUPS if g in obs.keys() and (g != "rgb" or a.use_rgb)]
-        self.groups += self.critic_groups
+        self.groups += self.privileged_groups
         self.label_groups = [g for g in replay.LABEL_GROUPS if g in obs.keys()]
         self.storage = replay.make_buffer(num_envs, a.buffer_capacity, device)
         self.transition = replay.ReplayBuffer.Transition()
@@ -184,7 +211,7 @@ class DpgDdpg:
         if self.num_env_steps < self.cfg.warmup_steps:
             actions = self.actor.uniform(self.num_envs, self.device)
         else:
-            actions = self.actor.explore(state, self.cfg.exploration_std)
+            actions = self.actor.explore(self.policy.actor_input(state, obs), self.cfg.exploration_std)
         self.transition.observations = replay.encode(obs, self.groups + self.label_groups)
         self.transition.actions = actions
         return actions
@@ -303,10 +330,14 @@ class DpgDdpg:
     def load(self, loaded: dict, load_cfg: dict | None, strict: bool) -> bool:
         if loaded.get("variant") != self.variant.name:
             raise ValueError(f"the checkpoint is of variant {loaded.get('variant')!r}, not {self.variant.name!r}")
-        saved = from_dict(loaded["train_config"]).algorithm.asymmetric_critic
-        if saved != bool(self.critic_groups):
-            kind = {True: "an asymmetric", False: "a plain"}
-            raise ValueError(f"the checkpoint has {kind[saved]} critic, this run {kind[bool(self.critic_groups)]} one")
+        saved = from_dict(loaded["train_config"]).algorithm
+        checks = (
+            ("critic", self.asymmetric, saved.asymmetric_critic, ("a plain", "an asymmetric")),
+            ("actor", self.cfg.privileged_actor, saved.privileged_actor, ("a plain", "a privileged")),
+        )
+        for part, ours, theirs, kinds in checks:
+            if ours != theirs:
+                raise ValueError(f"the checkpoint has {kinds[theirs]} {part}, this run {kinds[ours]} one")
         for name, m in self._named_modules():
             m.load_state_dict(loaded[f"{name}_state_dict"], strict=strict)
         self.actor_optimizer.load_state_dict(loaded["actor_optimizer_state_dict"])
@@ -339,10 +370,7 @@ class DpgDdpg:
 
     def _critic_input(self, state: torch.Tensor, obs: TensorDict) -> torch.Tensor:
         """The state, and for an asymmetric critic the target's privileged pose and its offset from the TCP."""
-        if not self.critic_groups:
-            return state
-        target = obs["privileged"]
-        return torch.cat([state, target, target[:, :3] - obs["proprio"][:, TCP_POSITION]], dim=-1)
+        return torch.cat([state, privileged_features(obs)], dim=-1) if self.asymmetric else state
 
     def _update_step(self, update_actor: bool) -> dict[str, torch.Tensor]:
         a, v = self.cfg, self.variant
@@ -365,7 +393,8 @@ class DpgDdpg:
                 bonus = self.curiosity.weight_at(self.clock) * self.curiosity.intrinsic(state, actions, next_state)
                 reward = reward + bonus
                 terms["Policy/reward_intrinsic"] = bonus.mean()
-            next_q = self.target_critic(self._critic_input(next_state, next_obs), self.target_policy.actor(next_state))
+            next_action = self.target_policy.actor(self.target_policy.actor_input(next_state, next_obs))
+            next_q = self.target_critic(self._critic_input(next_state, next_obs), next_action)
             y = reward + a.gamma * (1.0 - batch.terminated.float()) * next_q
         critic_state = self._critic_input(state, obs)
         critic_loss = F.mse_loss(self.critic(critic_state, actions), y)
@@ -388,7 +417,7 @@ class DpgDdpg:
                   "contrastive": p["contrastive"], "confidence": p["confidence"]}  # fmt: skip
         if update_actor:
             s = state.detach()
-            actor_loss = -self.critic(critic_state.detach(), self.actor(s)).mean()
+            actor_loss = -self.critic(critic_state.detach(), self.actor(self.policy.actor_input(s, obs))).mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward()
             self._reduce_gradients(self.actor.parameters())

@@ -141,12 +141,12 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
     success, occlusion, steps, errors, error_occlusion = [], [], [], [], []
     for _ in range(quota * env.max_episode_steps + 1):
         active = finished < quota
-        state, out = policy.encode(obs)
+        actions, out = policy.act(obs)
         obs["confidence"][:, 0] = out["c_vision"]
         counted = active & same_episode
         errors.append((out["pose"] - obs["target_camera"][:, :3]).norm(dim=-1)[counted])
         error_occlusion.append(vec_env.occlusion_torch[counted].clone())
-        obs, _, dones, extras = vec_env.step(policy.actor(state))
+        obs, _, dones, extras = vec_env.step(actions)
         length += 1
         succeeded = extras["success"].bool()
         first = torch.where(succeeded & (first == 0), length, first)
