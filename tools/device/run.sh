@@ -1,0 +1,80 @@
+#!/usr/bin/env bash
+# The GPU side of the ablation study (issue 6), in stages that fit the device tool's 10-minute calls. Each stage writes
+# what comes back under $OUT (at most 8 files). Run from the repository root on the GPU machine:
+#
+#   here, once a session:   bash ../shared/device/pack.sh pytest pluggy iniconfig packaging
+#   there, first call(s):   the chunk calls pack.sh prints; the last one ends with
+#                           `&& export ARM_WARP_COMMIT=<hash> && bash tools/device/run.sh STAGE ...`
+#   there, later calls:     source ~/.arm_warp-device/env.sh && export ARM_WARP_COMMIT=<hash> && bash tools/device/run.sh ...
+#
+# Stages (several may follow one another in one call: `run.sh check train 240 a:512 -- grid 300`):
+#   check                     the CUDA-graph test of the learner's update, called directly (the device has no scipy,
+#                             which tests/conftest.py imports); prints PASS or the failure and carries on
+#   train SECONDS SPEC ...    one train.py run per SPEC = NAME:BATCH[:FLAG,FLAG...] (e.g. graph4k:4096:--cuda-graph),
+#                             grasp, 1024 worlds, seed 42, 5 s episodes, 2·10⁵ replay, SECONDS of training each;
+#                             $OUT gets NAME_summary.json and NAME_log.txt.gz (so at most 4 SPECs a call)
+#   grid SECONDS [ARGS ...]   scripts/ablation.py over grasp × the five variants × seeds 42 123 456 at 1024 worlds
+#                             with --time-limit-s SECONDS and ARGS (e.g. --jobs 5 --cuda-graph --budget 600); the
+#                             unfinished runs' checkpoints stay in /root/runs/ablation, so the next call resumes them
+#                             while the machine is warm; $OUT/ablation.tar.gz holds results/ablation (merge it here:
+#                             `python scripts/ablation.py --merge-only --out results/ablation`)
+# A `--` ends a stage's arguments. Environment: ARM_WARP_COMMIT (recorded in every result file); DEVICE and NUM_ENVS
+# (default cuda:0 and 1024; a dry run here: `OUT=/tmp/o ARM_WARP_COMMIT=x DEVICE=cpu NUM_ENVS=4 bash tools/device/run.sh
+# train 20 a:16`); RUNS (default /root/runs: checkpoints and logs, outside the tree the tool re-sends).
+set -uo pipefail
+: "${OUT:?run on the device machine, where the tool sets OUT}"
+: "${ARM_WARP_COMMIT:?export ARM_WARP_COMMIT=<the commit that travelled> first}"
+export PYTHONPATH=$PWD:${PYTHONPATH:-} PYTHONUNBUFFERED=1 OMP_NUM_THREADS=${OMP_NUM_THREADS:-4} NCCL_NVLS_ENABLE=0
+DEVICE=${DEVICE:-cuda:0}
+NUM_ENVS=${NUM_ENVS:-1024}
+RUNS=${RUNS:-/root/runs}
+mkdir -p "$RUNS"
+nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader 2>/dev/null || echo "no nvidia-smi"
+
+check() {
+  timeout 240 python3 -c "
+import tests.test_cuda as t
+t.test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps()
+print('PASS test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps')
+" 2>&1 | tail -n 25
+}
+
+train() {
+  local seconds=$1 spec name batch flags
+  shift
+  for spec in "$@"; do
+    IFS=: read -r name batch flags <<<"$spec"
+    local dir=$RUNS/train_$name
+    rm -rf "$dir"
+    echo "== $name: batch $batch ${flags//,/ }"
+    # shellcheck disable=SC2086  # the flags split on purpose
+    python3 scripts/train.py --task grasp --num-envs "$NUM_ENVS" --device "$DEVICE" --seed 42 --max-iterations 100000 \
+      --time-limit-s "$seconds" --episode-length-s 5 --batch-size "$batch" --buffer-capacity 200000 \
+      --save-interval 100000 --log-dir "$dir" ${flags//,/ } >"$dir.log" 2>&1
+    echo "   exit $?; $(tail -n 1 "$dir.log")"
+    [[ -f $dir/summary.json ]] && cp "$dir/summary.json" "$OUT/${name}_summary.json"
+    gzip -c "$dir.log" >"$OUT/${name}_log.txt.gz"
+  done
+}
+
+grid() {
+  local seconds=$1
+  shift
+  python3 scripts/ablation.py --tasks grasp --seeds 42 123 456 --num-envs "$NUM_ENVS" --device "$DEVICE" \
+    --buffer-capacity 200000 --episode-length-s 5 --time-limit-s "$seconds" --out results/ablation \
+    --runs-dir "$RUNS/ablation" --no-merge "$@" 2>&1 | tail -n 40
+  tar -czf "$OUT/ablation.tar.gz" results/ablation
+  ls results/ablation
+}
+
+while (($#)); do
+  stage=$1
+  shift
+  args=()
+  while (($#)) && [[ $1 != -- ]]; do args+=("$1"); shift; done
+  (($#)) && shift
+  case $stage in
+    check | train | grid) "$stage" "${args[@]}" ;;
+    *) echo "run.sh: unknown stage '$stage' (check, train or grid)" >&2; exit 2 ;;
+  esac
+done
