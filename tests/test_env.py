@@ -126,6 +126,13 @@ def test_scripted_grasp_lifts_the_object_and_success_fires_then(device):
         env.step(wp.array(hold, dtype=float, device=env.device))
         assert env.success.numpy()[0] == 1 and env.reward_terms.numpy()[0, task] == 0.0
     assert env.privileged.numpy()[0, 2] - spawn_z > 0.15
+    # The reach term, worked by hand from the object's centre of mass and the TCP: coarse plus fine.
+    pose = env.privileged.numpy()[0]
+    com = pose[:3] + Rotation.from_quat(pose[3:7]).apply(env.model.body_com.numpy()[body])
+    d = float(np.linalg.norm(com - env.proprio.numpy()[0, 12:15]))
+    r = env.config.reward
+    expected = r.w_reach * (1 - math.tanh(d / r.reach_distance)) + r.w_reach_fine * (1 - math.tanh(d / 0.05))
+    assert d < 0.05 and env.reward_terms.numpy()[0, tasks.REWARD_TERMS.index("reach")] == pytest.approx(expected)
 
 
 def test_reset_restores_exactly_the_sampled_state(device):

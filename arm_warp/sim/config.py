@@ -40,6 +40,12 @@ class RewardConfig:
     """Length scale of the reach term [m]: it has fallen to 1 - tanh(1) = 0.24 of its weight at this distance, the
     TCP–object distance at the start of an episode (0.39–0.46 m, measured over 16 worlds), so that the term guides
     the arm from the first step; at 0.1 m it paid 10⁻⁴ there, nothing a critic can tell from noise."""
+    w_reach_fine: float = 0.1
+    """Per step, times 1 - tanh(d / reach_distance_fine), added to the reach term: the coarse term is flat where the
+    reflex needs precision (it gains 0.0074 a step from 5 to 2 cm; this one 0.038), as Isaac Lab's lift task pairs
+    a coarse and a fine term (std 0.3 and 0.05 m) for its goal."""
+    reach_distance_fine: float = 0.05
+    """Length scale of the fine reach term [m]."""
     w_grasped: float = 0.1
     """Per step while the object is held between the closed fingers."""
     w_lift: float = 0.5

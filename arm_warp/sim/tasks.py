@@ -20,7 +20,8 @@ is 10 mm into its slot.
 
 Reward terms, in the order of ``REWARD_TERMS`` and logged by these names: ``task`` (the sparse payments),
 ``perception`` (ω1 R_perception of eq. 3, from the confidences the caller supplies), ``energy`` (−ω2 ‖τ/τ_max‖²),
-and, when dense shaping is on, ``reach``, ``grasped``, ``lift`` and ``goal`` (see ``RewardConfig``).
+and, when dense shaping is on, ``reach`` (a coarse and a fine term), ``grasped``, ``lift`` and ``goal`` (see
+``RewardConfig``).
 """
 
 from __future__ import annotations
@@ -145,7 +146,7 @@ def evaluate_task_kernel(
     w_perception: float,
     w_energy: float,
     dense: int,
-    reach_distance: float,
+    reach: wp.vec3,  # the coarse length scale; the fine term's weight and length scale
     shape_body: wp.array[int],
     shape_transform: wp.array[wp.transform],
     body_com: wp.array[wp.vec3],
@@ -248,7 +249,7 @@ def evaluate_task_kernel(
     r_lift = float(0.0)
     r_goal = float(0.0)
     if dense == 1:
-        r_reach = shaping[0] * (1.0 - wp.tanh(d_tcp / reach_distance))
+        r_reach = shaping[0] * (1.0 - wp.tanh(d_tcp / reach[0])) + reach[1] * (1.0 - wp.tanh(d_tcp / reach[2]))
         if held:
             r_grasped = shaping[1]
             r_lift = shaping[2] * wp.clamp(lift / lift_height, 0.0, 1.0)
