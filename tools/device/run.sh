@@ -33,7 +33,9 @@ nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader 2>/de
 
 check() {
   timeout 240 python3 -c "
-import tests.test_cuda as t
+import sys
+sys.path.insert(0, 'tests')  # not 'import tests.…': a wheel's own top-level tests package would shadow ours
+import test_cuda as t
 t.test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps()
 print('PASS test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps')
 " 2>&1 | tail -n 25
