@@ -12,7 +12,8 @@
 #                             which tests/conftest.py imports); prints PASS or the failure and carries on
 #   train SECONDS SPEC ...    one train.py run per SPEC = NAME:BATCH[:FLAG,FLAG...] (e.g. graph4k:4096:--cuda-graph),
 #                             grasp, 1024 worlds, seed 42, 5 s episodes, 2·10⁵ replay, SECONDS of training each;
-#                             $OUT gets NAME_summary.json and NAME_log.txt.gz (so at most 4 SPECs a call)
+#                             $OUT gets NAME_summary.json and NAME_log.txt.gz (so at most 4 SPECs a call); with
+#                             PARALLEL=1 the runs share the GPU at once (their rates are then not solo rates)
 #   grid SECONDS [ARGS ...]   scripts/ablation.py over grasp × the five variants × seeds 42 123 456 at 1024 worlds
 #                             with --time-limit-s SECONDS and ARGS (e.g. --jobs 5 --cuda-graph --budget 600); the
 #                             unfinished runs' checkpoints stay in /root/runs/ablation, so the next call resumes them
@@ -41,22 +42,28 @@ print('PASS test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_st
 " 2>&1 | tail -n 25
 }
 
+train_one() {
+  local seconds=$1 name batch flags
+  IFS=: read -r name batch flags <<<"$2"
+  local dir=$RUNS/train_$name
+  rm -rf "$dir"
+  echo "== $name: batch $batch ${flags//,/ }"
+  # shellcheck disable=SC2086  # the flags split on purpose
+  python3 scripts/train.py --task grasp --num-envs "$NUM_ENVS" --device "$DEVICE" --seed 42 --max-iterations 100000 \
+    --time-limit-s "$seconds" --episode-length-s 5 --batch-size "$batch" --buffer-capacity 200000 \
+    --save-interval 100000 --log-dir "$dir" ${flags//,/ } >"$dir.log" 2>&1
+  echo "== $name: exit $?; $(tail -n 1 "$dir.log")"
+  [[ -f $dir/summary.json ]] && cp "$dir/summary.json" "$OUT/${name}_summary.json"
+  gzip -c "$dir.log" >"$OUT/${name}_log.txt.gz"
+}
+
 train() {
-  local seconds=$1 spec name batch flags
+  local seconds=$1 spec
   shift
   for spec in "$@"; do
-    IFS=: read -r name batch flags <<<"$spec"
-    local dir=$RUNS/train_$name
-    rm -rf "$dir"
-    echo "== $name: batch $batch ${flags//,/ }"
-    # shellcheck disable=SC2086  # the flags split on purpose
-    python3 scripts/train.py --task grasp --num-envs "$NUM_ENVS" --device "$DEVICE" --seed 42 --max-iterations 100000 \
-      --time-limit-s "$seconds" --episode-length-s 5 --batch-size "$batch" --buffer-capacity 200000 \
-      --save-interval 100000 --log-dir "$dir" ${flags//,/ } >"$dir.log" 2>&1
-    echo "   exit $?; $(tail -n 1 "$dir.log")"
-    [[ -f $dir/summary.json ]] && cp "$dir/summary.json" "$OUT/${name}_summary.json"
-    gzip -c "$dir.log" >"$OUT/${name}_log.txt.gz"
+    if [[ -n ${PARALLEL:-} ]]; then train_one "$seconds" "$spec" & else train_one "$seconds" "$spec"; fi
   done
+  wait
 }
 
 grid() {
