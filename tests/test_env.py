@@ -284,3 +284,11 @@ def test_motor_back_emf_holds_the_rated_speed_and_brakes(device):
     assert after < 0.05  # a zero command brakes every joint to rest (time constants of tens of ms)
     peak, after = _arm_speeds(device, 0.0)
     assert peak > 20.0 and after > 1.0  # pure torque: the joints run away, and coast on without a command
+
+
+def test_env_config_round_trips_and_an_older_checkpoints_config_keeps_its_reward():
+    saved = dataclasses.asdict(EnvConfig(task="place", seed=3))
+    assert EnvConfig.from_dict(saved) == EnvConfig(task="place", seed=3)
+    for key in ("w_reach_fine", "reach_distance_fine"):  # written before the fine reach term existed
+        del saved["reward"][key]
+    assert EnvConfig.from_dict(saved).reward.w_reach_fine == 0.0

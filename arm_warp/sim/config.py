@@ -120,8 +120,10 @@ class EnvConfig:
 
     @staticmethod
     def from_dict(data: dict) -> EnvConfig:
-        """The inverse of ``dataclasses.asdict`` (a checkpoint's copy of the run's env config)."""
-        reward = {**data["reward"], "perception_weights": tuple(data["reward"]["perception_weights"])}
+        """The inverse of ``dataclasses.asdict`` (a checkpoint's copy of the run's env config); one saved before the
+        fine reach term existed had none."""
+        saved = data["reward"]
+        reward = {"w_reach_fine": 0.0, **saved, "perception_weights": tuple(saved["perception_weights"])}
         return EnvConfig(**{**data, "reward": RewardConfig(**reward), "sensors": SensorConfig(**data["sensors"])})
 
     @property
