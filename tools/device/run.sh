@@ -5,9 +5,10 @@
 #   here, once a session:   bash ../shared/device/pack.sh pytest pluggy iniconfig packaging
 #   there, first call(s):   the chunk calls pack.sh prints; the last one ends with
 #                           `&& export ARM_WARP_COMMIT=<hash> && bash tools/device/run.sh STAGE ...`
-#   there, later calls:     source ~/.arm_warp-device/env.sh && export ARM_WARP_COMMIT=<hash> && bash tools/device/run.sh ...
+#   there, later calls:     source ~/.arm_warp-device/env.sh && export ARM_WARP_COMMIT=<hash> &&
+#                           bash tools/device/run.sh STAGE ...
 #
-# Stages (several may follow one another in one call: `run.sh check train 240 a:512 -- grid 300`):
+# Stages (several may follow one another in one call: `run.sh check train 240 a:512 grid 300 --jobs 5`):
 #   check                     the CUDA-graph test of the learner's update, called directly (the device has no scipy,
 #                             which tests/conftest.py imports); prints PASS or the failure and carries on
 #   train SECONDS SPEC ...    one train.py run per SPEC = NAME:BATCH[:FLAG,FLAG...] (e.g. graph4k:4096:--cuda-graph),
@@ -16,12 +17,13 @@
 #                             PARALLEL=1 the runs share the GPU at once (their rates are then not solo rates)
 #   grid SECONDS [ARGS ...]   scripts/ablation.py over grasp × the five variants × seeds 42 123 456 at 1024 worlds
 #                             with --time-limit-s SECONDS and ARGS (e.g. --jobs 5 --cuda-graph --budget 600); the
-#                             unfinished runs' checkpoints stay in /root/runs/ablation, so the next call resumes them
-#                             while the machine is warm; $OUT/ablation.tar.gz holds results/ablation (merge it here:
-#                             `python scripts/ablation.py --merge-only --out results/ablation`)
-# A `--` ends a stage's arguments. Environment: ARM_WARP_COMMIT (recorded in every result file); DEVICE and NUM_ENVS
-# (default cuda:0 and 1024; a dry run here: `OUT=/tmp/o ARM_WARP_COMMIT=x DEVICE=cpu NUM_ENVS=4 bash tools/device/run.sh
-# train 20 a:16`); RUNS (default /root/runs: checkpoints and logs, outside the tree the tool re-sends).
+#                             result files and unfinished runs' checkpoints stay in $RUNS, so the next call resumes
+#                             them while the machine is warm; $OUT/ablation.tar.gz holds results/ablation (unpack it
+#                             here and merge: `python scripts/ablation.py --merge-only --out results/ablation`)
+# A stage's arguments end at the next stage's name or at `--`. Environment: ARM_WARP_COMMIT (recorded in every result
+# file); DEVICE and NUM_ENVS (default cuda:0 and 1024; a dry run here: `OUT=/tmp/o ARM_WARP_COMMIT=x DEVICE=cpu
+# NUM_ENVS=4 bash tools/device/run.sh train 20 a:16`); RUNS (default /root/runs: checkpoints, logs and the grid's result
+# files, outside the tree the tool re-sends).
 set -uo pipefail
 : "${OUT:?run on the device machine, where the tool sets OUT}"
 : "${ARM_WARP_COMMIT:?export ARM_WARP_COMMIT=<the commit that travelled> first}"
@@ -70,18 +72,18 @@ grid() {
   local seconds=$1
   shift
   python3 scripts/ablation.py --tasks grasp --seeds 42 123 456 --num-envs "$NUM_ENVS" --device "$DEVICE" \
-    --buffer-capacity 200000 --episode-length-s 5 --time-limit-s "$seconds" --out results/ablation \
+    --buffer-capacity 200000 --episode-length-s 5 --time-limit-s "$seconds" --out "$RUNS/results/ablation" \
     --runs-dir "$RUNS/ablation" --no-merge "$@" 2>&1 | tail -n 40
-  tar -czf "$OUT/ablation.tar.gz" results/ablation
-  ls results/ablation
+  tar -czf "$OUT/ablation.tar.gz" -C "$RUNS" results/ablation
+  ls "$RUNS/results/ablation"
 }
 
 while (($#)); do
   stage=$1
   shift
   args=()
-  while (($#)) && [[ $1 != -- ]]; do args+=("$1"); shift; done
-  (($#)) && shift
+  while (($#)) && [[ ! $1 =~ ^(--|check|train|grid)$ ]]; do args+=("$1"); shift; done
+  [[ ${1:-} == -- ]] && shift
   case $stage in
     check | train | grid) "$stage" "${args[@]}" ;;
     *) echo "run.sh: unknown stage '$stage' (check, train or grid)" >&2; exit 2 ;;
