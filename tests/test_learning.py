@@ -13,7 +13,7 @@ from tensordict import TensorDict
 
 from arm_warp.rl import replay
 from arm_warp.rl.config import VARIANTS, AlgorithmConfig, TrainConfig, to_rsl_rl
-from arm_warp.rl.models import Actor, soft_update
+from arm_warp.rl.models import Actor, ExplorationNoise, soft_update
 from arm_warp.rl.runner import CheckpointError, DpgRunner
 from arm_warp.rl.vec_env import ArmVecEnv
 from arm_warp.sim.config import EnvConfig
@@ -97,6 +97,30 @@ def test_a_gain_floor_keeps_every_modality_even_where_the_softmax_saturates():
         torch.testing.assert_close(action[:, 6:9].sum(-1), torch.ones(8))
     with pytest.raises(ValueError, match="gain_floor"):
         Actor(4, 9, gain_floor=1.0 / 3.0)
+
+
+def test_exploration_noise_is_an_ou_process_with_a_std_per_world_drawn_at_each_episode_start():
+    torch.manual_seed(0)
+    noise = ExplorationNoise(4000, 9, std_min=0.1, std_max=0.3, theta=0.15, device="cpu")
+    std = noise.std.clone()
+    assert (std >= 0.1).all() and (std <= 0.3).all() and std.std() > 0.05  # drawn, not one value
+    steps = torch.stack([noise.sample().clone() for _ in range(40)])  # (40, 4000, 9)
+    unit = steps / std  # each world's noise in units of its own σ
+    # Stationary from the first step: unit variance; lag-k autocorrelation (1 − θ)^k, worked by hand: 0.85, 0.7225.
+    assert unit.var().item() == pytest.approx(1.0, abs=0.02)
+    for lag, expected in ((1, 0.85), (2, 0.7225)):
+        assert (unit[lag:] * unit[:-lag]).mean().item() == pytest.approx(expected, abs=0.02)
+    before = noise.state.clone()
+    mask = torch.zeros(4000, dtype=torch.bool)
+    mask[:10] = True
+    noise.reset(mask)  # only the masked worlds get a new σ and a new start
+    assert torch.equal(noise.std[10:], std[10:]) and torch.equal(noise.state[10:], before[10:])
+    assert not torch.equal(noise.std[:10], std[:10])
+    white = ExplorationNoise(4000, 9, std_min=0.2, std_max=0.2, theta=1.0, device="cpu")
+    a, b = white.sample().clone(), white.sample().clone()
+    assert (a * b).mean().abs().item() < 0.002 and a.std().item() == pytest.approx(0.2, abs=0.005)
+    with pytest.raises(ValueError, match="theta"):
+        ExplorationNoise(2, 9, std_min=0.1, std_max=0.2, theta=0.0, device="cpu")
 
 
 def test_soft_update_is_polyak_averaging():

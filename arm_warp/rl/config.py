@@ -57,8 +57,16 @@ class AlgorithmConfig:
     """Replay capacity [transitions] (§2.5)."""
     warmup_steps: int = 10
     """Env steps of every world with uniformly random actions before the actor acts and updates begin."""
-    exploration_std: float = 0.1
-    """Gaussian exploration noise on the torques in action space (and on the gain logits) [-]."""
+    exploration_std: float = 0.3
+    """Largest stationary std of the exploration noise on the torques in action space (and on the gain logits) [-];
+    each world draws its own, uniform in [``exploration_std_min``, this], at every episode start
+    (``models.ExplorationNoise``)."""
+    exploration_std_min: float = 0.05
+    """Least per-world std of the exploration noise [-]."""
+    noise_theta: float = 0.15
+    """Mean reversion of the exploration noise per control step (an Ornstein–Uhlenbeck process, DDPG's 0.15: its
+    correlation lasts ~7 steps, 0.13 s); 1 is white Gaussian noise, the setting of runs before 2026-12-16 (with the
+    std 0.1 in every world)."""
     w_modality: float = 0.1
     """λ of eq. 5: weight of Σ α_i c_i R_modality,i in the reward."""
     w_pose: float = 1.0
@@ -122,9 +130,11 @@ def to_rsl_rl(config: TrainConfig) -> dict:
 
 
 def from_dict(data: dict) -> TrainConfig:
-    """The config a checkpoint saved; one saved before ``asymmetric_critic`` existed had the plain critic."""
+    """The config a checkpoint saved; one saved before ``asymmetric_critic`` existed had the plain critic, one saved
+    before the correlated exploration noise existed had white noise of one std in every world."""
     saved = data["algorithm"]
-    algorithm = {"asymmetric_critic": False, **saved, "hidden_dims": tuple(saved["hidden_dims"])}
+    white = {"noise_theta": 1.0, "exploration_std_min": saved.get("exploration_std", 0.1)}
+    algorithm = {"asymmetric_critic": False, **white, **saved, "hidden_dims": tuple(saved["hidden_dims"])}
     return TrainConfig(
         variant=Variant(**data["variant"]),
         algorithm=AlgorithmConfig(**algorithm),

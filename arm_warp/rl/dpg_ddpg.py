@@ -10,6 +10,8 @@ exploration noise — on the state of eq. 1 built by the perception of §2.2–2
 * an asymmetric critic (``asymmetric_critic``, on by default): Q also reads the true target pose, which only the
   simulator knows; the actor, and so the exported policy, reads the state of eq. 1 alone — unless
   ``privileged_actor``, a diagnostic: it reads the true pose as well, the ceiling of what perception could give;
+* exploration: per-world Ornstein–Uhlenbeck noise, each world's std drawn at every episode start
+  (``models.ExplorationNoise``);
 * losses: the critic's TD error, the actor's −Q (every ``policy_delay`` critic steps), the perception's pose,
   contrastive (eq. 8) and confidence losses (added to the critic's step: the encoders learn from the critic and the
   auxiliary losses, the actor reads a detached state), and the forward model's MSE (eq. 12), each with Adam.
@@ -35,7 +37,7 @@ from torch import nn
 from . import replay
 from .config import AlgorithmConfig, TrainConfig, from_dict
 from .curiosity import ForwardCuriosity
-from .models import GAINS, TORQUES, Actor, Critic, soft_update
+from .models import GAINS, TORQUES, Actor, Critic, ExplorationNoise, soft_update
 from .perception import Perception
 
 PRIVILEGED_FEATURES = 10
@@ -180,6 +182,8 @@ class DpgDdpg:
         self.groups = [g for g in replay.STATE_GROUPS if g in obs.keys() and (g != "rgb" or a.use_rgb)]
         self.groups += self.privileged_groups
         self.label_groups = [g for g in replay.LABEL_GROUPS if g in obs.keys()]
+        self.noise = ExplorationNoise(num_envs, action_dim, std_min=a.exploration_std_min, std_max=a.exploration_std,
+                                      theta=a.noise_theta, device=device)  # fmt: skip
         self.storage = replay.make_buffer(num_envs, a.buffer_capacity, device)
         self.transition = replay.ReplayBuffer.Transition()
         self.num_env_steps = 0
@@ -212,7 +216,7 @@ class DpgDdpg:
         if self.num_env_steps < self.cfg.warmup_steps:
             actions = self.actor.uniform(self.num_envs, self.device)
         else:
-            actions = self.actor.explore(self.policy.actor_input(state, obs), self.cfg.exploration_std)
+            actions = self.actor.explore(self.policy.actor_input(state, obs), self.noise.sample())
         self.transition.observations = replay.encode(obs, self.groups + self.label_groups)
         self.transition.actions = actions
         return actions
@@ -232,6 +236,7 @@ class DpgDdpg:
         self.transition.terminated = done & ~time_out
         self.storage.add_transition(self.transition)
         self.transition.clear()
+        self.noise.reset(done)  # a new episode: its world's own std and a fresh noise process
         self.num_env_steps += 1
         self.episodes += done.sum()
         self.successes += (done & extras["success"].reshape(-1).bool()).sum()

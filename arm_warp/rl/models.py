@@ -87,13 +87,14 @@ class Actor(nn.Module):
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         return squash(self.raw(state), fixed_gains=self.fixed_gains, gripper=self.gripper, gain_floor=self.gain_floor)
 
-    def explore(self, state: torch.Tensor, std: float) -> torch.Tensor:
-        """Exploratory actions: Gaussian noise of ``std`` on the torques (and gripper) in action space, clipped to
-        [-1, 1] as in DDPG, and on the gain logits, so the gains stay on the simplex. Noise before the tanh would
-        vanish wherever the actor saturates."""
+    def explore(self, state: torch.Tensor, noise: torch.Tensor | float) -> torch.Tensor:
+        """Exploratory actions: ``noise`` (B, action_dim; a float: white Gaussian noise of that std) added to the
+        torques (and gripper) in action space, clipped to [-1, 1] as in DDPG, and to the gain logits, so the gains stay
+        on the simplex. Noise before the tanh would vanish wherever the actor saturates."""
         raw = self.raw(state)
         action = squash(raw, fixed_gains=self.fixed_gains, gripper=self.gripper, gain_floor=self.gain_floor)
-        noise = std * torch.randn_like(action)
+        if not torch.is_tensor(noise):
+            noise = noise * torch.randn_like(action)
         action = (action + noise).clamp(-1.0, 1.0)
         if not self.fixed_gains:
             logits = raw[:, TORQUES : TORQUES + GAINS] + noise[:, TORQUES : TORQUES + GAINS]
@@ -109,6 +110,49 @@ class Actor(nn.Module):
         gains = gains_of(logits, self.gain_floor) if not self.fixed_gains else 1.0 / GAINS
         action[:, TORQUES : TORQUES + GAINS] = gains
         return action
+
+
+class ExplorationNoise:
+    """Per-world exploration noise in action space: an Ornstein–Uhlenbeck process sampled at the control step, as
+    DDPG's (Lillicrap et al. 2015, §7: θ = 0.15), ``n ← (1 − θ) n + σ √(1 − (1 − θ)²) ε``, whose stationary std is σ
+    and whose lag-k autocorrelation is (1 − θ)^k; θ = 1 is white noise. Each world draws its own σ, uniform in
+    [``std_min``, ``std_max``], at every episode start, as FastTD3 does (Seo et al. 2025), so that at any time some
+    worlds explore far and some act nearly greedily, and its process starts from the stationary N(0, σ²).
+
+    Why correlated: the joint drives are damped (``EnvConfig.motor_no_load_speed``: a command sets a speed, the big
+    joints' time constant a few control steps), so white noise of std 0.1 averages out over an episode to a random walk
+    of ~0.1 rad; noise that persists for ~1/θ steps moves the arm along its correlation time instead.
+
+    Args:
+        num_envs: Worlds. action_dim: Width of the action.
+        std_min, std_max: Range of the per-world stationary std [-, action units].
+        theta: Mean-reversion rate per control step, in (0, 1].
+        device: Where the state lives.
+    """
+
+    def __init__(self, num_envs: int, action_dim: int, *, std_min: float, std_max: float, theta: float, device):
+        if not 0.0 <= std_min <= std_max:
+            raise ValueError(f"exploration std range must satisfy 0 <= min <= max, got [{std_min}, {std_max}]")
+        if not 0.0 < theta <= 1.0:
+            raise ValueError(f"noise theta must lie in (0, 1], got {theta}")
+        self.std_min, self.std_max, self.theta = std_min, std_max, theta
+        self.std = torch.empty(num_envs, 1, device=device)
+        """Each world's stationary std σ, (num_envs, 1)."""
+        self.state = torch.zeros(num_envs, action_dim, device=device)
+        self.reset(torch.ones(num_envs, dtype=torch.bool, device=device))
+
+    def reset(self, mask: torch.Tensor) -> None:
+        """New σ and a fresh stationary start for the worlds of ``mask`` (bool, (num_envs,)), as at an episode's
+        start."""
+        std = torch.empty_like(self.std).uniform_(self.std_min, self.std_max)
+        self.std = torch.where(mask.unsqueeze(-1), std, self.std)
+        self.state = torch.where(mask.unsqueeze(-1), self.std * torch.randn_like(self.state), self.state)
+
+    def sample(self) -> torch.Tensor:
+        """The noise of this step, (num_envs, action_dim)."""
+        keep = 1.0 - self.theta
+        self.state = keep * self.state + self.std * (1.0 - keep * keep) ** 0.5 * torch.randn_like(self.state)
+        return self.state
 
 
 class Critic(nn.Module):
