@@ -15,13 +15,16 @@ to ``--log-dir`` atomically, every ``save_interval`` iterations and at the end; 
 With no arguments: the full method on the grasp task on the best device present (1024 worlds on a GPU, 16 on the
 CPU), 1000 iterations, logs under ``runs/``. ``--time-limit-s T`` stops a run early, after the iteration that
 passes T seconds, with a checkpoint; ``summary.json`` then says ``"complete": false``, and ``--resume`` continues it
-(the curve and the training time so far travel in the checkpoint; the replay buffer does not, and refills).
+(the curve and the training time so far travel in the checkpoint; the replay buffer does not, and refills). SIGINT or
+SIGTERM during training does the same at the end of the iteration under way (``"stopped_by"`` names the signal), so
+that a run killed by a job limit keeps its work; a second signal stops at once.
 Under ``torchrun --nproc_per_node=K scripts/train.py ...`` each process
 steps ``--num-envs`` worlds of its own (seed + rank) on GPU ``LOCAL_RANK`` (or the CPU, over gloo), the gradients are
 averaged over the processes, and rank 0 alone writes logs, checkpoints and the summary.
 """
 
 import os
+import signal
 import sys
 import time
 
@@ -158,18 +161,32 @@ def main(argv: list[str] | None = None) -> int:
         progress["curve"].append({"iteration": iteration, "env_steps": alg.num_env_steps * num_envs,
                                   "episodes": int(alg.episodes), "successes": int(alg.successes),
                                   "wall_s": progress["train_wall_s"]})  # fmt: skip
-        if args.time_limit_s and time.perf_counter() - start > args.time_limit_s and iteration + 1 < last_iteration:
+        if args.time_limit_s and time.perf_counter() - start > args.time_limit_s:
+            stopped_by.setdefault("reason", "time limit")
+        if stopped_by and iteration + 1 < last_iteration:
             if rank == 0:
                 runner.save(os.path.join(log_dir, f"model_{iteration}.pt"))
             raise _TimeUp
 
+    stopped_by: dict[str, str] = {}
+
+    def on_signal(signum, frame):
+        if stopped_by:  # a second signal: stop now
+            raise KeyboardInterrupt
+        stopped_by["reason"] = signal.Signals(signum).name
+        print(f"{signal.Signals(signum).name}: stopping with a checkpoint at the end of this iteration", flush=True)
+
     runner.iteration_callbacks.append(record)
     last_iteration = (start_iteration + 1 if start_iteration is not None else 0) + args.max_iterations
     complete = True
+    handlers = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         runner.learn(args.max_iterations)  # the worlds' first episodes staggered (DpgRunner.learn)
     except _TimeUp:
         complete = False
+    finally:
+        for s, handler in handlers.items():
+            signal.signal(s, handler)
     wall_s = time.perf_counter() - start
     env_steps = (runner.alg.num_env_steps - start_env_steps) * num_envs * world_size
     updates = runner.alg.num_updates - start_updates
@@ -183,6 +200,7 @@ def main(argv: list[str] | None = None) -> int:
         "resumed_from_iteration": start_iteration,
         "iterations": args.max_iterations,
         "complete": complete,
+        "stopped_by": None if complete else stopped_by["reason"],
         "last_iteration": runner.current_learning_iteration,
         "train_wall_s": progress["train_wall_s"],
         "segments": progress["segments"],
@@ -203,7 +221,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     write_json(os.path.join(log_dir, "summary.json"), summary)
     if not complete:
-        print(f"stopped at iteration {runner.current_learning_iteration} after --time-limit-s {args.time_limit_s:g}; "
+        why = f"--time-limit-s {args.time_limit_s:g}" if stopped_by["reason"] == "time limit" else stopped_by["reason"]
+        print(f"stopped at iteration {runner.current_learning_iteration} after {why}; "
               f"resume with --resume {summary['checkpoint']}")  # fmt: skip
     print(f"{env_steps} env steps and {updates} gradient updates in {wall_s:.1f} s "
           f"({summary['env_steps_per_s']} env steps/s, {summary['gradient_updates_per_s']} updates/s); "
@@ -224,7 +243,7 @@ def _gain_floor(text: str) -> float:
 
 
 class _TimeUp(Exception):
-    """``--time-limit-s`` has passed: the run stops with a checkpoint to resume from."""
+    """``--time-limit-s`` has passed, or a signal came: the run stops with a checkpoint to resume from."""
 
 
 if __name__ == "__main__":

@@ -2,9 +2,12 @@
 on every task training, checkpointing and resuming with a tiny budget."""
 
 import dataclasses
+import json
 import os
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 import torch
@@ -272,9 +275,24 @@ def test_train_script_smoke_run_and_resume(tmp_path):
                             capture_output=True, text=True, check=False)  # fmt: skip
     lines = [x for x in result.stderr.splitlines() if x.strip() and "CUDA driver" not in x]
     assert result.returncode != 0 and len(lines) == 1 and "not a readable" in lines[0]
-    resume = [*cmd[:-5], "1", "--seed", "42", "--log-dir", str(log_dir), "--resume", str(log_dir / "model_2.pt")]
-    result = subprocess.run(resume, cwd=ROOT, capture_output=True, text=True, check=False)
-    assert result.returncode == 0 and "resumed from" in result.stdout and "model_3.pt" in os.listdir(log_dir)
+    # Resumed with no end in sight, then killed by a job limit (SIGTERM): it stops after the iteration under way,
+    # with a checkpoint and a summary that says why.
+    resume = [*cmd[:-5], "1000", "--seed", "42", "--log-dir", str(log_dir), "--resume", str(log_dir / "model_2.pt")]
+    out = tmp_path / "resume.txt"
+    with open(out, "w") as stdout:
+        process = subprocess.Popen(resume, cwd=ROOT, stdout=stdout, stderr=subprocess.STDOUT, text=True,
+                                   env={**os.environ, "PYTHONUNBUFFERED": "1"})  # fmt: skip
+        deadline = time.monotonic() + 300
+        while "Learning iteration 4/" not in out.read_text() and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.5)
+        process.send_signal(signal.SIGTERM)
+        returncode = process.wait(timeout=300)
+    text = out.read_text()
+    assert returncode == 0 and "resumed from" in text and "SIGTERM: stopping" in text, text[-2000:]
+    summary = json.loads((log_dir / "summary.json").read_text())
+    assert summary["complete"] is False and summary["stopped_by"] == "SIGTERM"
+    assert summary["resumed_from_iteration"] == 2 and summary["last_iteration"] >= 4
+    assert os.path.basename(summary["checkpoint"]) in os.listdir(log_dir)
 
 
 def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():

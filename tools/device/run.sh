@@ -23,7 +23,11 @@
 #                             PARALLEL=1 the runs share the GPU at once (their rates are then not solo rates); with
 #                             RESUME=1 a run of an earlier call on this warm machine goes on from its checkpoint
 #                             (train.py --resume: the replay starts empty again); BUFFER sets the replay's capacity;
-#                             a run with --cuda-graph that fails before its summary runs again without it
+#                             a run with --cuda-graph that fails before its summary runs again without it; every
+#                             run gets SIGINT at WALL_S (default 530) seconds after run.sh began, whatever its SECONDS
+#                             of training, and stops with its checkpoint and summary: on a fresh machine the import,
+#                             the build of 1024 worlds and the first iteration's kernel compile took 280 s (H200,
+#                             2026-12-16), and a call the tool cut at its limit brought nothing back
 #   grid SECONDS [ARGS ...]   scripts/ablation.py over grasp × the five variants × seeds 42 123 456 at 1024 worlds
 #                             with --time-limit-s SECONDS and ARGS (e.g. --jobs 5 --cuda-graph --budget 600); the
 #                             result files and unfinished runs' checkpoints stay in $RUNS, so the next call resumes
@@ -42,6 +46,7 @@ export PYTHONPATH=$PWD:${PYTHONPATH:-} PYTHONUNBUFFERED=1 OMP_NUM_THREADS=${OMP_
 DEVICE=${DEVICE:-cuda:0}
 NUM_ENVS=${NUM_ENVS:-1024}
 RUNS=${RUNS:-/root/runs}
+WALL_S=${WALL_S:-530}
 mkdir -p "$RUNS"
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader 2>/dev/null || echo "no nvidia-smi"
 
@@ -99,10 +104,14 @@ train_one() {
   fi
   echo "== $name: batch $batch ${flags//,/ } ${resume[*]}"
   run_train() {
+    # Bounded by the call: SIGINT at WALL_S seconds after this script began (train.py then saves a checkpoint and its
+    # summary at the end of the iteration under way, and exits with its own status), a kill 40 s later.
+    local left=$((WALL_S - SECONDS > 1 ? WALL_S - SECONDS : 1))  # (timeout 0 would mean no limit)
     # shellcheck disable=SC2086  # the flags split on purpose
-    python3 scripts/train.py --task grasp --num-envs "$NUM_ENVS" --device "$DEVICE" --seed 42 \
-      --max-iterations 100000 --time-limit-s "$1" --episode-length-s 5 --batch-size "$batch" \
-      --buffer-capacity "${BUFFER:-200000}" --save-interval 100000 --log-dir "$dir" ${flags//,/ } "${resume[@]}" \
+    timeout --preserve-status -s INT -k 40 "$left" python3 scripts/train.py --task grasp --num-envs "$NUM_ENVS" \
+      --device "$DEVICE" --seed 42 --max-iterations 100000 --time-limit-s "$1" --episode-length-s 5 \
+      --batch-size "$batch" --buffer-capacity "${BUFFER:-200000}" --save-interval 100000 --log-dir "$dir" \
+      ${flags//,/ } "${resume[@]}" \
       >>"$dir.log" 2>&1
   }
   run_train "$seconds"
