@@ -252,6 +252,26 @@ def test_watchdog_resets_a_world_made_non_finite(device):
     assert env.watchdog_resets.numpy()[0] == 1 and np.isfinite(env.proprio.numpy()).all()
 
 
+def test_the_reflex_opens_a_gripper_that_closed_on_nothing(device):
+    """Closed at home, 0.4 m from the object: the fingers travel to their limit (42.5 mm at 0.15 m/s, 14 control
+    steps of 20 ms, worked by hand) and the reflex opens the gripper again; the scripted grasp's test covers the
+    other side, a gripper closed on the object staying shut."""
+    env = ArmEnv(EnvConfig(task="grasp", seed=2), 1, device=device)
+    env.gripper_closed.assign(np.array([1], np.int32))
+    still = np.zeros((1, env.action_dim), np.float32)
+    still[:, 6:9] = 1.0 / 3.0
+    fingers = env.scene.finger_q.numpy()[0]
+    closed, finger = [], []
+    for _ in range(40):
+        env.step(wp.array(still, device=device))
+        closed.append(int(env.gripper_closed.numpy()[0]))
+        finger.append(env.state_0.joint_q.numpy()[fingers].min())
+    opened = closed.index(0)
+    assert 14 <= opened < 30, closed
+    assert finger[opened] >= 0.085 / 2 - 0.002  # it opened once both fingers were at the closed limit
+    assert closed[opened:] == [0] * (40 - opened)  # and stays open: the TCP is far from the object
+
+
 def _arm_speeds(device, no_load_speed: float) -> tuple[float, float]:
     """Peak |joint speed| [rad/s] of the arm under full positive torque on every joint for 1 s, then the largest
     |joint speed| after 0.5 s of zero torque; 2 worlds."""

@@ -16,7 +16,9 @@ perception reward of eq. 3 and the shaping of a held, lifted object) are worth m
 than the one-off payment, so a critic would learn to hold just short of it. The gripper reflex (used unless the policy
 commands the gripper): close once the object's centre is within ``reflex_radius`` of the TCP; for place, open
 again once the object is over the container's inside and within 4 cm above its floor; for assembly, once the peg
-is 10 mm into its slot.
+is 10 mm into its slot; and in every task, open again once it has closed on nothing — both fingers at their closed
+limit, the 2F-85's "no object detected" — with the TCP more than ``reflex_radius`` from the object, so that a missed
+grasp can be tried again instead of leaving the gripper shut for the rest of the episode.
 
 Reward terms, in the order of ``REWARD_TERMS`` and logged by these names: ``task`` (the sparse payments),
 ``perception`` (ω1 R_perception of eq. 3, from the confidences the caller supplies), ``energy`` (−ω2 ‖τ/τ_max‖²),
@@ -184,6 +186,7 @@ def evaluate_task_kernel(
     q_left = joint_q[finger_q[world, 0]]
     q_right = joint_q[finger_q[world, 1]]
     stalled = q_left < finger_limit - 0.002 and q_right < finger_limit - 0.002 and q_left > 0.002
+    empty = q_left >= finger_limit - 0.002 and q_right >= finger_limit - 0.002  # closed on nothing
     held = gripper_closed[world] == 1 and d_tcp < HOLD_RADIUS and stalled
     lift = wp.transform_get_translation(target)[2] - spawn_height[world]
     speed = wp.length(wp.spatial_top(body_qd[target_body[world]]))
@@ -229,7 +232,7 @@ def evaluate_task_kernel(
     if use_reflex == 1:
         if gripper_closed[world] == 0 and d_tcp < reflex_radius and release == 0:
             gripper_closed[world] = 1
-        elif release == 1:
+        elif release == 1 or (gripper_closed[world] == 1 and empty and d_tcp > reflex_radius):
             gripper_closed[world] = 0
     else:
         gripper_closed[world] = wp.where(actions[world, 9] > 0.0, 1, 0)
