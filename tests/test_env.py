@@ -261,15 +261,19 @@ def test_the_reflex_opens_a_gripper_that_closed_on_nothing(device):
     still = np.zeros((1, env.action_dim), np.float32)
     still[:, 6:9] = 1.0 / 3.0
     fingers = env.scene.finger_q.numpy()[0]
-    closed, finger = [], []
+    closed, finger, observed = [], [], []
     for _ in range(40):
         env.step(wp.array(still, device=device))
         closed.append(int(env.gripper_closed.numpy()[0]))
-        finger.append(env.state_0.joint_q.numpy()[fingers].min())
+        finger.append(env.state_0.joint_q.numpy()[fingers])
+        observed.append(env.gripper.numpy()[0].copy())
     opened = closed.index(0)
     assert 14 <= opened < 30, closed
-    assert finger[opened] >= 0.085 / 2 - 0.002  # it opened once both fingers were at the closed limit
+    assert finger[opened].min() >= 0.085 / 2 - 0.002  # it opened once both fingers were at the closed limit
     assert closed[opened:] == [0] * (40 - opened)  # and stays open: the TCP is far from the object
+    # The ``gripper`` group: the fingers' mean travel over the half stroke, and the command of the next step.
+    for step in (5, opened - 1, opened):
+        np.testing.assert_allclose(observed[step], [finger[step].mean() / (0.085 / 2), closed[step]], rtol=1e-5)
 
 
 def _arm_speeds(device, no_load_speed: float) -> tuple[float, float]:

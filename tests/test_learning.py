@@ -63,9 +63,9 @@ def test_random_episode_start_reaches_the_env_and_times_out_on_schedule(envs):
 def test_replay_memory_of_the_default_groups(envs):
     obs = envs["grasp"].get_observations()
     groups = [g for g in replay.STATE_GROUPS if g != "rgb"] + list(replay.CRITIC_GROUPS)
-    state = 25 * 4 + 4800 * 2 + 96 * 4 + 122 * 4 + 12 * 4 + 3 * 4 + 3 * 4 + 7 * 4  # depth as float16
+    state = 25 * 4 + 2 * 4 + 4800 * 2 + 96 * 4 + 122 * 4 + 12 * 4 + 3 * 4 + 3 * 4 + 7 * 4  # depth as float16
     by_hand = state + 7 * 4 + 4 + state + 9 * 4 + 4 + 2
-    assert replay.bytes_per_transition(obs, groups + list(replay.LABEL_GROUPS), groups, 9) == by_hand == 21418
+    assert replay.bytes_per_transition(obs, groups + list(replay.LABEL_GROUPS), groups, 9) == by_hand == 21434
 
 
 def test_actor_gains_sum_to_one_and_no_dpg_holds_a_third():
@@ -305,7 +305,7 @@ def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():
 
     def observation():
         return TensorDict({
-            "proprio": torch.randn(n, 25), "depth": 0.5 + 0.02 * torch.rand(n, 1, 15, 20),
+            "proprio": torch.randn(n, 25), "gripper": torch.rand(n, 2), "depth": 0.5 + 0.02 * torch.rand(n, 1, 15, 20),
             "wrench": torch.randn(n, 16, 6), "lidar": torch.rand(n, 2, 61), "quality": torch.rand(n, 3, 4),
             "gains": torch.full((n, 3), 1 / 3), "confidence": torch.rand(n, 3), "target_camera": torch.randn(n, 7),
             "object_id": torch.zeros(n, dtype=torch.int32),

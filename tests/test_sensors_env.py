@@ -148,9 +148,9 @@ def test_readings_change_on_their_rate_and_are_held_in_between(env):
 def test_groups_and_final_observation_and_fresh_readings_after_reset(env):
     groups = env.observations()
     assert {k: v.shape for k, v in groups.items()} == {
-        "proprio": (WORLDS, 25), "gains": (WORLDS, 3), "privileged": (WORLDS, 7), "depth": (WORLDS, 1, 60, 80),
-        "rgb": (WORLDS, 3, 60, 80), "wrench": (WORLDS, 16, 6), "lidar": (WORLDS, 2, 61), "quality": (WORLDS, 3, 4),
-        "confidence": (WORLDS, 3), "object_id": (WORLDS,), "target_camera": (WORLDS, 7),
+        "proprio": (WORLDS, 25), "gripper": (WORLDS, 2), "gains": (WORLDS, 3), "privileged": (WORLDS, 7),
+        "depth": (WORLDS, 1, 60, 80), "rgb": (WORLDS, 3, 60, 80), "wrench": (WORLDS, 16, 6), "lidar": (WORLDS, 2, 61),
+        "quality": (WORLDS, 3, 4), "confidence": (WORLDS, 3), "object_id": (WORLDS,), "target_camera": (WORLDS, 7),
     }  # fmt: skip
     assert groups["depth"].ptr == env.camera.depth.ptr  # views, not copies
     _settle(env, 3)

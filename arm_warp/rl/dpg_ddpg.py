@@ -67,7 +67,7 @@ class Policy(nn.Module):
         self.use_rgb = use_rgb
         self.confidences = confidences
         self.privileged = privileged
-        self.input_names = ["proprio", *(["confidence"] if confidences else []), "gains", "depth",
+        self.input_names = ["proprio", "gripper", *(["confidence"] if confidences else []), "gains", "depth",
                             *(["rgb"] if use_rgb else []), "wrench", "lidar", "quality",
                             *(["privileged"] if privileged else [])]  # fmt: skip
         """The observation groups the policy reads, in the order of the exported module's arguments."""
@@ -77,7 +77,7 @@ class Policy(nn.Module):
         """The state s_t (eq. 1) and the perception's outputs for a batch of observations."""
         image = obs["depth"] if not self.use_rgb else torch.cat([obs["depth"], obs["rgb"]], dim=1)
         out = self.perception(image, obs["wrench"], obs["lidar"], obs["quality"], obs["gains"])
-        parts = [obs["proprio"]]
+        parts = [obs["proprio"], obs["gripper"]]
         if self.confidences:
             c = torch.cat([out["c_vision"].unsqueeze(-1), obs["confidence"][:, 1:]], dim=-1)
             parts.append(c)
@@ -152,7 +152,7 @@ class DpgDdpg:
         perception = Perception(image_shape, obs["wrench"].shape[1:], obs["lidar"].shape[1:],
                                 feature_dim=a.feature_dim, attention=self.variant.attention)  # fmt: skip
         confidences = self.variant.perception_modules
-        self.state_dim = obs["proprio"].shape[1] + (3 if confidences else 0) + a.feature_dim
+        self.state_dim = obs["proprio"].shape[1] + obs["gripper"].shape[1] + (3 if confidences else 0) + a.feature_dim
         missing = [g for g in replay.CRITIC_GROUPS if g not in obs.keys()]
         if a.privileged_actor and missing:
             raise ValueError(f"a privileged actor needs the env's {', '.join(missing)} observation group")

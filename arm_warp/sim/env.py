@@ -12,6 +12,9 @@ Observation arrays (``(world_count, …)``, float32, overwritten every step):
 
 * ``proprio`` (25): joint angles θ (6) [rad], joint speeds θ̇ (6) [rad/s], TCP position (3) [m] and orientation
   (quaternion x, y, z, w), TCP twist (linear (3) [m/s], angular (3) [rad/s]) — eq. 1 without the confidences.
+* ``gripper`` (2): the fingers' closure (their mean travel as a fraction of the stroke's half, 0 open, 1 shut on
+  nothing) and the gripper command that acts in the next step (1 closed, 0 open: the reflex's or the policy's) — the
+  state of the 2F-85, which eq. 1 leaves out; without it no value function can tell a held object from a missed one.
 * ``privileged`` (7): the target object's true pose (position, quaternion x, y, z, w) in the world frame.
 * ``gains`` (3): the α of the last action.
 * ``confidence`` (3): c_vision, c_force, c_lidar of eq. 3 — c_force and c_lidar written by the signal statistics,
@@ -47,6 +50,7 @@ from .robot_spec import GRIPPER_SPEED, ROBOTIQ_STROKE
 
 PROPRIO_DIM = 25
 PRIVILEGED_DIM = 7
+GRIPPER_DIM = 2
 OCCLUSION_RAYS = (24, 18)
 """Rays of the occlusion test across the wrist camera's field of view (width, height)."""
 CAMERA_FOV = tuple(np.radians(camera_sensor.FOV_DEG))
@@ -379,6 +383,21 @@ def finish_step_kernel(
 
 
 @wp.kernel
+def observe_gripper_kernel(
+    finger_q: wp.array2d[wp.int32],
+    finger_limit: float,
+    joint_q: wp.array[float],
+    gripper_closed: wp.array[wp.int32],
+    gripper: wp.array2d[float],
+):
+    """The ``gripper`` group: the fingers' mean closure in [0, 1] and the command of the next step."""
+    world = wp.tid()
+    closure = 0.5 * (joint_q[finger_q[world, 0]] + joint_q[finger_q[world, 1]]) / finger_limit
+    gripper[world, 0] = closure
+    gripper[world, 1] = float(gripper_closed[world])
+
+
+@wp.kernel
 def keep_final_kernel(done: wp.array[wp.int32], current: wp.array2d[float], final: wp.array2d[float]):
     """Copy a finished world's observation row (one group, flattened) before its reset overwrites it."""
     world, i = wp.tid()
@@ -525,6 +544,7 @@ class ArmEnv:
         """Input: c_vision, c_force, c_lidar of eq. 3 in [0, 1], supplied by the sensors and the learner."""
         self.proprio = zeros((n, PROPRIO_DIM))
         self.privileged = zeros((n, PRIVILEGED_DIM))
+        self.gripper = zeros((n, GRIPPER_DIM))
         self.gains = zeros((n, 3))
         self.final_proprio = zeros((n, PROPRIO_DIM))
         self.final_privileged = zeros((n, PRIVILEGED_DIM))
@@ -682,6 +702,7 @@ class ArmEnv:
             outputs=[self.reward, self.reward_terms, self.terminated, self.time_out],
             device=self.device,
         )  # fmt: skip
+        self._observe_gripper()  # the command the task evaluation just set, also in a finished world's final row
         wp.launch(
             watchdog_kernel,
             dim=self.world_count,
@@ -705,8 +726,18 @@ class ArmEnv:
         self._reset_done()
         self._observe()
 
+    def _observe_gripper(self) -> None:
+        wp.launch(
+            observe_gripper_kernel,
+            dim=self.world_count,
+            inputs=[self.scene.finger_q, self._finger_limit, self.state_0.joint_q, self.gripper_closed],
+            outputs=[self.gripper],
+            device=self.device,
+        )
+
     def _observe(self) -> None:
         sc, model = self.scene, self.model
+        self._observe_gripper()
         wp.launch(
             observe_kernel,
             dim=self.world_count,
@@ -842,12 +873,14 @@ class ArmEnv:
         )
         self.shape_surface = wp.array(surface, dtype=wp.int32, device=dev)
         """Surface class of every shape for the camera's shading (``arm_warp.sensors.camera.SURFACE_*``)."""
-        self._groups = {"proprio": self.proprio, "gains": self.gains, "privileged": self.privileged,
-                        "confidence": self.confidence, "object_id": self.disturbances.variant}  # fmt: skip
+        self._groups = {"proprio": self.proprio, "gripper": self.gripper, "gains": self.gains,
+                        "privileged": self.privileged, "confidence": self.confidence,
+                        "object_id": self.disturbances.variant}  # fmt: skip
         # The gains and the object are not touched by a reset before the next step: their final value is the current.
+        final_gripper = wp.zeros_like(self.gripper)
         self._final_groups = {"proprio": self.final_proprio, "privileged": self.final_privileged, "gains": self.gains,
-                              "object_id": self.disturbances.variant}  # fmt: skip
-        self._final_rows = []
+                              "object_id": self.disturbances.variant, "gripper": final_gripper}  # fmt: skip
+        self._final_rows = [(self.gripper, final_gripper)]
         if not cfg.enabled:
             return
         physics_dt, seed = self.config.physics_dt, self.config.seed
