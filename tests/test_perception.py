@@ -63,6 +63,25 @@ def test_perception_forward_shapes_weights_and_variants():
         assert rewards.shape == (batch, 3) and ((rewards > 0) & (rewards <= 1)).all()
 
 
+def test_pose_losses_count_only_the_targets_in_the_cameras_view():
+    # 0.4 m in front (the camera looks along −z): tan(28.5°) · 0.4 = 0.217 m across, tan(21.5°) · 0.4 = 0.158 m up.
+    points = torch.tensor([[0.0, 0.0, -0.4], [0.21, 0.15, -0.4], [0.23, 0.0, -0.4], [0.0, 0.17, -0.4],
+                           [0.0, 0.0, 0.4]])  # fmt: skip
+    assert perception.in_view(points).tolist() == [True, True, False, False, False]
+    batch = 4
+    model = perception.Perception((3, 60, 80), (16, 6), (2, 61))
+    out = {"pose": torch.zeros(batch, 3), "pose_modality": torch.zeros(batch, 3, 3), "z_vision": torch.eye(batch, 32),
+           "z_force": torch.eye(batch, 32), "c_vision": torch.full((batch,), 0.5)}  # fmt: skip
+    target = torch.tensor([[0.1, 0.0, 0.0], [0.2, 0.0, 0.0], [0.3, 0.0, 0.0], [0.4, 0.0, 0.0]])
+    visible = torch.tensor([True, False, True, False])
+    losses = model.losses(out, target, None, visible)
+    # Zero predictions: each row's MSE is x² / 3; over the visible rows 0.1 and 0.3, (0.01 + 0.09) / 3 / 2.
+    assert losses["pose"].item() == pytest.approx((0.01 + 0.09) / 6)
+    assert losses["pose_modality"].item() == pytest.approx((0.01 + 0.09) / 6)
+    assert model.losses(out, target)["pose"].item() == pytest.approx((0.01 + 0.04 + 0.09 + 0.16) / 12)
+    assert model.losses(out, target, None, torch.zeros(batch, dtype=torch.bool))["pose"].item() == 0.0
+
+
 def test_intrinsic_reward_bounds_and_schedule():
     errors = torch.tensor([0.0, 1e-3, 1.0, 5.0, 10.0], dtype=torch.float64)
     r = curiosity.intrinsic_reward(errors)

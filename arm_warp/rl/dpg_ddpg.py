@@ -38,7 +38,7 @@ from . import replay
 from .config import AlgorithmConfig, TrainConfig, from_dict
 from .curiosity import ForwardCuriosity
 from .models import GAINS, TORQUES, Actor, Critic, ExplorationNoise, soft_update
-from .perception import Perception
+from .perception import Perception, in_view
 
 PRIVILEGED_FEATURES = 10
 """What the asymmetric critic (and a privileged actor) reads beyond the state: the target's world pose (7) and its
@@ -404,11 +404,12 @@ class DpgDdpg:
             y = reward + a.gamma * (1.0 - batch.terminated.float()) * next_q
         critic_state = self._critic_input(state, obs)
         critic_loss = F.mse_loss(self.critic(critic_state, actions), y)
+        visible = in_view(target)  # the pose losses count the samples whose target the camera could see
         if v.perception_modules:
-            p = self.perception.losses(out, target, obs["object_id"])
+            p = self.perception.losses(out, target, obs["object_id"], visible)
         else:  # the heads only probe the features: no gradient reaches the encoders
             heads = self.perception.heads(out["fused"].detach(), out["features"].detach())
-            p = self.perception.losses({**out, **heads}, target, None)
+            p = self.perception.losses({**out, **heads}, target, None, visible)
             p["contrastive"] = p["confidence"] = torch.zeros((), device=self.device)
         perception_loss = a.w_pose * (p["pose"] + p["pose_modality"]) + a.w_confidence * p["confidence"]
         if v.perception_modules:
@@ -439,6 +440,7 @@ class DpgDdpg:
             error_mm = 1000.0 * (out["pose"] - target).norm(dim=-1)
             stats = {
                 "Perception/pose_rmse_mm": error_mm.pow(2).mean().sqrt(),
+                "Perception/target_in_view": visible.float().mean(),
                 "Perception/c_vision": out["c_vision"].mean(),
                 **{f"Perception/beta_{m}": out["weights"][:, i].mean() for i, m in enumerate(("v", "f", "l"))},
                 **{f"Policy/alpha_{m}": actions[:, TORQUES + i].mean() for i, m in enumerate(("v", "f", "l"))},

@@ -23,7 +23,11 @@
   positives of sample i are the samples holding the same object (``object_id``), so with distinct objects it is
   the standard InfoNCE over the diagonal.
 * **Pose heads** — the target's position in the camera frame from f̂ (the learner's estimate, scored in mm) and one
-  from each modality's own feature; R_modality,i of eq. 5 is that head's accuracy, ``exp(-e_i / POSE_SCALE)``.
+  from each modality's own feature; R_modality,i of eq. 5 is that head's accuracy, ``exp(-e_i / POSE_SCALE)``. Their
+  losses count only the samples whose target lies inside the camera's field of view (``in_view``): where it lies
+  outside, no image holds the label, and those residuals (~230 mm) swamped the rest — on the offline probe
+  (``results/perception/probe_encoders.md``) the encoder reached 89 mm on frames in view trained on those alone,
+  against 112 mm trained on every frame.
 """
 
 from __future__ import annotations
@@ -34,6 +38,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ..sensors.camera import FOV_DEG
+
 MODALITIES = ("vision", "force", "lidar")
 TEMPERATURE = 0.1
 """τ of eq. 7."""
@@ -43,6 +49,22 @@ RELIEF_SCALE = 10.0
 """Depth relief is fed to f_v in units of 0.1 m [1/m]."""
 POSE_SCALE = 0.05
 """Position error at which a pose head's accuracy reward exp(-e / scale) is 1/e [m]."""
+TAN_HALF_FOV = tuple(math.tan(math.radians(f / 2)) for f in FOV_DEG)
+"""Tangents of the wrist camera's half field of view, horizontal and vertical."""
+
+
+def in_view(position: torch.Tensor) -> torch.Tensor:
+    """Whether camera-frame positions (B, 3) [m] lie in front of the wrist camera (which looks along its −z) and
+    inside its 57°×43° field of view, (B,) bool."""
+    depth = -position[:, 2]
+    inside_x = position[:, 0].abs() < TAN_HALF_FOV[0] * depth
+    return (depth > 0) & inside_x & (position[:, 1].abs() < TAN_HALF_FOV[1] * depth)
+
+
+def _masked_mse(prediction: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """The mean squared error over the rows of weight 1 ((B,) of 0 and 1; 0 if none): with every weight 1, MSE."""
+    per_row = (prediction - target).pow(2).flatten(1).mean(dim=1)
+    return (per_row * weight).sum() / weight.sum().clamp(min=1.0)
 
 
 def attention_weights(snr: torch.Tensor, gains: torch.Tensor | None = None, tau: float = TEMPERATURE) -> torch.Tensor:
@@ -219,13 +241,17 @@ class Perception(nn.Module):
             "pose_modality": torch.stack([h(features[:, i]) for i, h in enumerate(self.pose_modality)], dim=1),
         }
 
-    def losses(self, out: dict, target_position: torch.Tensor, object_id: torch.Tensor | None = None) -> dict:
-        """The perception losses of a batch: pose (fused and per modality, MSE on position [m²]), InfoNCE (eq. 8),
-        and c_vision's calibration against the vision head's accuracy."""
+    def losses(self, out: dict, target_position: torch.Tensor, object_id: torch.Tensor | None = None,
+               visible: torch.Tensor | None = None) -> dict:  # fmt: skip
+        """The perception losses of a batch: pose (fused and per modality, MSE on position [m²], over the samples of
+        ``visible`` (B,) bool, by default all), InfoNCE (eq. 8), and c_vision's calibration against the vision head's
+        accuracy (over all samples: out of view, c_vision should be low)."""
         error_v = (out["pose_modality"][:, 0] - target_position).norm(dim=-1).detach()
+        weight = torch.ones_like(error_v) if visible is None else visible.float()
+        per_modality = target_position.unsqueeze(1).expand(-1, 3, -1)
         return {
-            "pose": F.mse_loss(out["pose"], target_position),
-            "pose_modality": F.mse_loss(out["pose_modality"], target_position.unsqueeze(1).expand(-1, 3, -1)),
+            "pose": _masked_mse(out["pose"], target_position, weight),
+            "pose_modality": _masked_mse(out["pose_modality"], per_modality, weight),
             "contrastive": info_nce(out["z_vision"], out["z_force"], object_id),
             "confidence": F.binary_cross_entropy(out["c_vision"], torch.exp(-error_v / POSE_SCALE)),
         }
