@@ -3,12 +3,11 @@
 The state of eq. 1 is ``s_t = [θ, θ̇, p_ee, v_ee, c_vision, c_force, c_lidar, f̂]``: the ``proprio`` group (joint
 angles and speeds, TCP pose and twist), the three confidences and the fused perception feature; after ``proprio``
 comes the ``gripper`` group (the fingers' closure and the command), which eq. 1 leaves out but without which no
-critic can tell a held object from a missed one. The actor maps it
-to the action of eq. 2, ``a = [τ (6), α (3)]`` (plus a gripper command when the env has one): τ through tanh, in
-[-1, 1] — the env scales it to the UR5e's torque limits — and α through a softmax, so the gains are positive and
-sum to 1. With ``fixed_gains`` (the ``no_dpg`` variant) α is exactly 1/3 each; with a ``gain_floor`` φ > 0,
-``α = φ + (1 − 3φ) softmax(·)``, so that no modality's gain falls below φ. The critic is Q(s, a), an MLP on the state
-and the action.
+critic can tell a held object from a missed one. The actor maps it to the action of eq. 2, ``a = [τ (6), α (3)]``
+(plus a gripper command when the env has one): τ through tanh, in [-1, 1] — the env scales it to the UR5e's torque
+limits — and α through a softmax, so the gains are positive and sum to 1. With ``fixed_gains`` (the ``no_dpg``
+variant) α is exactly 1/3 each; with a ``gain_floor`` φ > 0, ``α = φ + (1 − 3φ) softmax(·)``, so that no modality's
+gain falls below φ. The critic is Q(s, a), an MLP on the state and the action.
 """
 
 from __future__ import annotations
