@@ -26,7 +26,7 @@
 #                             a run with --cuda-graph that fails before its summary runs again without it; every
 #                             run gets SIGINT at WALL_S (default 530) seconds after run.sh began, whatever its SECONDS
 #                             of training, and stops with its checkpoint and summary: on a fresh machine the import,
-#                             the build of 1024 worlds and the first iteration's kernel compile took 280 s (H200,
+#                             the build of 1024 worlds and the first iteration's kernel compile took ~275 s (H200,
 #                             2026-12-16), and a call the tool cut at its limit brought nothing back
 #   grid SECONDS [ARGS ...]   scripts/ablation.py over grasp × the five variants × seeds 42 123 456 at 1024 worlds
 #                             with --time-limit-s SECONDS and ARGS (e.g. --jobs 5 --cuda-graph --budget 600); the
