@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         if stopped_by and iteration + 1 < last_iteration:
             if rank == 0:
                 runner.save(os.path.join(log_dir, f"model_{iteration}.pt"))
-            raise _TimeUp
+            raise _Stop
 
     stopped_by: dict[str, str] = {}
 
@@ -182,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     handlers = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         runner.learn(args.max_iterations)  # the worlds' first episodes staggered (DpgRunner.learn)
-    except _TimeUp:
+    except _Stop:
         complete = False
     finally:
         for s, handler in handlers.items():
@@ -242,7 +242,7 @@ def _gain_floor(text: str) -> float:
     return value
 
 
-class _TimeUp(Exception):
+class _Stop(Exception):
     """``--time-limit-s`` has passed, or a signal came: the run stops with a checkpoint to resume from."""
 
 

@@ -145,15 +145,16 @@ class ExplorationNoise:
     def reset(self, mask: torch.Tensor) -> None:
         """New σ and a fresh stationary start for the worlds of ``mask`` (bool, (num_envs,)), as at an episode's
         start."""
-        std = torch.empty_like(self.std).uniform_(self.std_min, self.std_max)
-        self.std = torch.where(mask.unsqueeze(-1), std, self.std)
-        self.state = torch.where(mask.unsqueeze(-1), self.std * torch.randn_like(self.state), self.state)
+        mask = mask.unsqueeze(-1)
+        self.std.copy_(torch.where(mask, torch.empty_like(self.std).uniform_(self.std_min, self.std_max), self.std))
+        self.state.copy_(torch.where(mask, self.std * torch.randn_like(self.state), self.state))
 
     def sample(self) -> torch.Tensor:
-        """The noise of this step, (num_envs, action_dim)."""
+        """The noise of this step, (num_envs, action_dim); the process's own state, updated in place (the caller adds
+        it to the action, a new tensor, so no stored action changes with it)."""
         keep = 1.0 - self.theta
-        self.state = keep * self.state + self.std * (1.0 - keep * keep) ** 0.5 * torch.randn_like(self.state)
-        return self.state
+        innovation = torch.randn_like(self.state).mul_(self.std).mul_((1.0 - keep * keep) ** 0.5)
+        return self.state.mul_(keep).add_(innovation)
 
 
 class Critic(nn.Module):

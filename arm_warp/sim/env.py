@@ -703,6 +703,7 @@ class ArmEnv:
             device=self.device,
         )  # fmt: skip
         self._observe_gripper()  # the command the task evaluation just set, also in a finished world's final row
+        # (the reset refreshes it for the worlds it resets: ``_reset_done``)
         wp.launch(
             watchdog_kernel,
             dim=self.world_count,
@@ -737,7 +738,6 @@ class ArmEnv:
 
     def _observe(self) -> None:
         sc, model = self.scene, self.model
-        self._observe_gripper()
         wp.launch(
             observe_kernel,
             dim=self.world_count,
@@ -829,6 +829,7 @@ class ArmEnv:
         # MuJoCo's own per-world buffers (warm start, applied forces) would carry a blown-up world's NaNs into its
         # next episode; clear them without touching the state just written.
         self.solver.reset(self.state_0, world_mask=self._world_mask, flags=0)
+        self._observe_gripper()  # open and still, with the open command
         if self.sensors_enabled:
             # A new episode starts with fresh camera and lidar readings and an empty F/T window, not with the last
             # readings of the one before (those went to ``final_observations``).
