@@ -438,9 +438,12 @@ class DpgDdpg:
             losses["curiosity"] = self.curiosity.update(state.detach(), actions, next_state, reduce)
         with torch.no_grad():
             error_mm = 1000.0 * (out["pose"] - target).norm(dim=-1)
+            seen = visible.float()
             stats = {
                 "Perception/pose_rmse_mm": error_mm.pow(2).mean().sqrt(),
-                "Perception/target_in_view": visible.float().mean(),
+                # Over the samples the pose losses count: what the encoder can be asked to see.
+                "Perception/pose_rmse_in_view_mm": ((error_mm.pow(2) * seen).sum() / seen.sum().clamp(min=1)).sqrt(),
+                "Perception/target_in_view": seen.mean(),
                 "Perception/c_vision": out["c_vision"].mean(),
                 **{f"Perception/beta_{m}": out["weights"][:, i].mean() for i, m in enumerate(("v", "f", "l"))},
                 **{f"Policy/alpha_{m}": actions[:, TORQUES + i].mean() for i, m in enumerate(("v", "f", "l"))},
