@@ -255,25 +255,33 @@ def test_watchdog_resets_a_world_made_non_finite(device):
 def test_the_reflex_opens_a_gripper_that_closed_on_nothing(device):
     """Closed at home, 0.4 m from the object: the fingers travel to their limit (42.5 mm at 0.15 m/s, 14 control
     steps of 20 ms, worked by hand) and the reflex opens the gripper again; the scripted grasp's test covers the
-    other side, a gripper closed on the object staying shut."""
-    env = ArmEnv(EnvConfig(task="grasp", seed=2), 1, device=device)
-    env.gripper_closed.assign(np.array([1], np.int32))
-    still = np.zeros((1, env.action_dim), np.float32)
+    other side, a gripper closed on the object staying shut. In every one of three worlds: beyond world 0 a finger's
+    ``joint_q`` (and ``joint_target_q``) index differs from its ``joint_qd`` index, and the fingers of worlds 1 … N−1
+    once never moved because the drive wrote their targets at the ``joint_qd`` index."""
+    n = 3
+    env = ArmEnv(EnvConfig(task="grasp", seed=2), n, device=device)
+    env.gripper_closed.fill_(1)
+    still = np.zeros((n, env.action_dim), np.float32)
     still[:, 6:9] = 1.0 / 3.0
-    fingers = env.scene.finger_q.numpy()[0]
+    fingers = env.scene.finger_q.numpy()
+    assert (fingers != env.scene.finger_qd.numpy())[1:].all(), "the case of the old fault: the two layouts differ"
     closed, finger, observed = [], [], []
     for _ in range(40):
         env.step(wp.array(still, device=device))
-        closed.append(int(env.gripper_closed.numpy()[0]))
+        closed.append(env.gripper_closed.numpy().copy())
         finger.append(env.state_0.joint_q.numpy()[fingers])
-        observed.append(env.gripper.numpy()[0].copy())
-    opened = closed.index(0)
-    assert 14 <= opened < 30, closed
-    assert finger[opened].min() >= 0.085 / 2 - 0.002  # it opened once both fingers were at the closed limit
-    assert closed[opened:] == [0] * (40 - opened)  # and stays open: the TCP is far from the object
-    # The ``gripper`` group: the fingers' mean travel over the half stroke, and the command of the next step.
-    for step in (5, opened - 1, opened):
-        np.testing.assert_allclose(observed[step], [finger[step].mean() / (0.085 / 2), closed[step]], rtol=1e-5)
+        observed.append(env.gripper.numpy().copy())
+    for w in range(n):
+        shut = [int(c[w]) for c in closed]
+        assert 0 in shut, f"world {w}: the fingers never reached their limit, so the reflex never opened them"
+        opened = shut.index(0)
+        assert 14 <= opened < 30, (w, shut)
+        assert finger[opened][w].min() >= 0.085 / 2 - 0.002  # it opened once both fingers were at the closed limit
+        assert shut[opened:] == [0] * (40 - opened)  # and stays open: the TCP is far from the object
+        # The ``gripper`` group: the fingers' mean travel over the half stroke, and the command of the next step.
+        for step in (5, opened - 1, opened):
+            expected = [finger[step][w].mean() / (0.085 / 2), shut[step]]
+            np.testing.assert_allclose(observed[step][w], expected, rtol=1e-5)
 
 
 def _arm_speeds(device, no_load_speed: float) -> tuple[float, float]:

@@ -70,7 +70,7 @@ def apply_actions_kernel(
     action_dim: int,
     arm_qd_start: wp.array[wp.int32],
     torque_limit: wp.array[float],
-    finger_qd: wp.array2d[wp.int32],
+    finger_q: wp.array2d[wp.int32],
     finger_step: float,
     finger_limit: float,
     # Data in:
@@ -88,8 +88,8 @@ def apply_actions_kernel(
         gains[world, i] = actions[world, 6 + i]
     goal = wp.where(gripper_closed[world] == 1, finger_limit, 0.0)
     for i in range(2):
-        dof = finger_qd[world, i]
-        joint_target_q[dof] = wp.clamp(goal, joint_target_q[dof] - finger_step, joint_target_q[dof] + finger_step)
+        q = finger_q[world, i]  # joint_target_q has the coordinate layout of joint_q, not that of joint_qd
+        joint_target_q[q] = wp.clamp(goal, joint_target_q[q] - finger_step, joint_target_q[q] + finger_step)
 
 
 @wp.kernel
@@ -654,7 +654,7 @@ class ArmEnv:
         wp.launch(
             apply_actions_kernel,
             dim=self.world_count,
-            inputs=[self.action_dim, sc.arm_qd_start, sc.arm_torque_limit, sc.finger_qd,
+            inputs=[self.action_dim, sc.arm_qd_start, sc.arm_torque_limit, sc.finger_q,
                     GRIPPER_SPEED * cfg.control_dt, self._finger_limit, self.actions, self.gripper_closed],
             outputs=[self.torque_command, self.control.joint_target_q, self.gains],
             device=self.device,
@@ -695,7 +695,7 @@ class ArmEnv:
                     r.w_perception, r.w_energy, int(r.dense),
                     wp.vec3(r.reach_distance, r.w_reach_fine, r.reach_distance_fine), model.shape_body,
                     model.shape_transform, model.body_com, sc.site_shape["tcp"], sc.target_body, sc.prop_body,
-                    sc.finger_qd, self._finger_limit,
+                    sc.finger_q, self._finger_limit,
                     self.state_0.body_q, self.state_0.body_qd, self.state_0.joint_q, self.actions,
                     self.confidence, d.variant, self.spawn_height, self.episode_step, self.gripper_closed,
                     self.milestone, self.success],

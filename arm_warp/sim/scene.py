@@ -53,9 +53,11 @@ class Scene:
     arm_qd_start: wp.array
     """Start of the arm's six joint speeds in ``joint_qd`` (and ``joint_f``), per world."""
     finger_q: wp.array
-    """``joint_q`` index of the left and right finger, shape ``(world_count, 2)``."""
+    """``joint_q`` index (also of ``Control.joint_target_q``, which has ``joint_q``'s layout) of the left and right
+    finger, shape ``(world_count, 2)``; beyond world 0 it differs from ``finger_qd`` (each world's free joints have
+    seven coordinates and six speeds)."""
     finger_qd: wp.array
-    """``joint_qd`` index (also of ``joint_target_q``) of the left and right finger, shape ``(world_count, 2)``."""
+    """``joint_qd`` index of the left and right finger, shape ``(world_count, 2)``."""
     target_body: wp.array
     target_q_start: wp.array
     """Start of the target's free joint (7 coordinates) in ``joint_q``."""

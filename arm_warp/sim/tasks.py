@@ -105,7 +105,7 @@ def reset_worlds_kernel(
     for i in range(2):
         joint_q[finger_q[world, i]] = 0.0
         joint_qd[finger_qd[world, i]] = 0.0
-        joint_target_q[finger_qd[world, i]] = 0.0
+        joint_target_q[finger_q[world, i]] = 0.0  # the coordinate layout of joint_q
     pose = object_pose[world]
     q = _yaw_quat(pose[2])
     start = target_q_start[world]
