@@ -17,6 +17,12 @@
 #                             script's exit status is that of its last failed stage, so that a call can choose
 #                             `if bash tools/device/run.sh check; then G=--cuda-graph; fi` before training
 #   mps                       start CUDA's Multi-Process Service for runs side by side, if it passes a smoke test
+#   kcache [DIR]              unpack Warp's kernel cache that tools/device/kernel_cache.py built on the CPU machine
+#                             (carry .device/kcache; DIR holds kcache.tar.xz or its parts, default .device/kcache)
+#                             where Warp 1.19 looks (WARP_CACHE_PATH, else ~/.cache/warp), so that the runs load
+#                             those CUDA modules instead of compiling them; it prints how many it unpacked and how many
+#                             module folders the cache holds that the tar lacks, i.e. that this machine compiled itself
+#                             (run it again after a stage to count that stage's misses)
 #   train SECONDS SPEC ...    one train.py run per SPEC = NAME:BATCH[:FLAG,FLAG...] (e.g. graph4k:4096:--cuda-graph),
 #                             grasp, 1024 worlds, seed 42, 5 s episodes, 2·10⁵ replay, SECONDS of training each;
 #                             $OUT gets NAME_summary.json and NAME_log.txt.gz (so at most 4 SPECs a call); with
@@ -59,6 +65,28 @@ t.test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps()
 print('PASS test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps')
 " 2>&1 | tail -n 25
   return "${PIPESTATUS[0]}"
+}
+
+kcache() {
+  local dir=${1:-.device/kcache} base=${WARP_CACHE_PATH:-${XDG_CACHE_HOME:-$HOME/.cache}/warp}
+  local parts=("$dir"/kcache.tar.xz*)
+  if [[ ! -f ${parts[0]} ]]; then
+    echo "kcache: no kcache.tar.xz in $dir; build it there with tools/device/kernel_cache.py and carry it"
+    return 1
+  fi
+  mkdir -p "$base" && cat "${parts[@]}" | tar -xJ -C "$base" || { echo "kcache: $dir's tar does not unpack"; return 1; }
+  python3 - "$base" "$ARM_WARP_COMMIT" <<'EOF'
+import json, os, re, sys
+base, commit = sys.argv[1], sys.argv[2]
+built = json.load(open(os.path.join(base, "kcache.json")))
+root = os.path.join(base, built["versions"]["warp-lang"])
+shipped = {v["identifier"] for v in built["variants"]}
+own = sorted(d for d in os.listdir(root) if d not in shipped and not re.search(r"_p\d+_t\d+$", d))  # (not builds)
+print(f"kcache: {len(shipped)} module variants ({built['modules']} modules, sm_{built['arch']}) in {root}; "
+      f"{len(own)} compiled on this machine{': ' + ' '.join(own[:20]) if own else ''}{' …' if len(own) > 20 else ''}")
+if built["commit"] != commit:
+    print(f"kcache: built at {built['commit']}, this run is {commit}: modules whose kernels changed compile here")
+EOF
 }
 
 mps() {
@@ -175,11 +203,11 @@ while (($#)); do
   stage=$1
   shift
   args=()
-  while (($#)) && [[ ! $1 =~ ^(--|check|mps|train|grid)$ ]]; do args+=("$1"); shift; done
+  while (($#)) && [[ ! $1 =~ ^(--|check|mps|kcache|train|grid)$ ]]; do args+=("$1"); shift; done
   [[ ${1:-} == -- ]] && shift
   case $stage in
-    check | mps | train | grid) "$stage" "${args[@]}" || failed=$? ;;
-    *) echo "run.sh: unknown stage '$stage' (check, mps, train or grid)" >&2; exit 2 ;;
+    check | mps | kcache | train | grid) "$stage" "${args[@]}" || failed=$? ;;
+    *) echo "run.sh: unknown stage '$stage' (check, mps, kcache, train or grid)" >&2; exit 2 ;;
   esac
 done
 exit "$failed"
