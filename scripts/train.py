@@ -152,10 +152,18 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     wall_before = progress["train_wall_s"]
 
+    stopped_by: dict[str, str] = {}
+
+    def on_signal(signum, frame):
+        if stopped_by:  # a second signal: stop now
+            raise KeyboardInterrupt
+        stopped_by["reason"] = signal.Signals(signum).name
+        print(f"{signal.Signals(signum).name}: stopping with a checkpoint at the end of this iteration", flush=True)
+
     def record(runner, iteration, losses, stats):
         """The training curve: cumulative env steps, finished and successful episodes and training seconds after each
-        iteration (of this process's worlds; under torchrun, rank 0's); past ``--time-limit-s``, a checkpoint and a
-        stop."""
+        iteration (of this process's worlds; under torchrun, rank 0's); past ``--time-limit-s`` or after a signal
+        (``on_signal``), a checkpoint and a stop."""
         alg = runner.alg
         progress["train_wall_s"] = round(wall_before + time.perf_counter() - start, 2)
         progress["curve"].append({"iteration": iteration, "env_steps": alg.num_env_steps * num_envs,
@@ -167,14 +175,6 @@ def main(argv: list[str] | None = None) -> int:
             if rank == 0:
                 runner.save(os.path.join(log_dir, f"model_{iteration}.pt"))
             raise _Stop
-
-    stopped_by: dict[str, str] = {}
-
-    def on_signal(signum, frame):
-        if stopped_by:  # a second signal: stop now
-            raise KeyboardInterrupt
-        stopped_by["reason"] = signal.Signals(signum).name
-        print(f"{signal.Signals(signum).name}: stopping with a checkpoint at the end of this iteration", flush=True)
 
     runner.iteration_callbacks.append(record)
     last_iteration = (start_iteration + 1 if start_iteration is not None else 0) + args.max_iterations
