@@ -40,7 +40,15 @@
 #                             them while the machine is warm; $OUT/ablation.tar.gz holds results/ablation (unpack it
 #                             here and merge: `python scripts/ablation.py --merge-only --out results/ablation`); the
 #                             stage, evaluations included, is cut at GRID_WALL_S seconds (default 570); with FIT_S,
-#                             a resumed grid's --budget is the most iterations all its runs reach in FIT_S seconds
+#                             a resumed grid's --budget is the most iterations all its runs reach in FIT_S seconds;
+#                             $OUT/gridstate.tar.part* (≤ 15 MiB each) holds the last checkpoint and summary of each
+#                             run left unfinished, so that a later machine can go on with them (gridload)
+#   gridload [DIR]            what a grid on an earlier machine left: unpack DIR/gridstate.tar.part* (default
+#                             .device/gridstate; here: `mkdir -p .device/gridstate && cp FILES_AT/gridstate.tar.part*
+#                             .device/gridstate/`, then carry it, on a call after the chunk calls: one run's checkpoint
+#                             is ~8 MB) into $RUNS/ablation, and copy the finished runs' files that travelled with the
+#                             tree (results/ablation/*_seed*.json) to $RUNS/results/ablation, so that grid skips those
+#                             and resumes the others from their checkpoints (the replay starts empty again)
 # A stage's arguments end at the next stage's name or at `--`. Environment: ARM_WARP_COMMIT (recorded in every result
 # file); DEVICE and NUM_ENVS (default cuda:0 and 1024; a dry run here: `OUT=/tmp/o ARM_WARP_COMMIT=x DEVICE=cpu
 # NUM_ENVS=4 bash tools/device/run.sh train 20 a:16`); RUNS (default /root/runs: checkpoints, logs and the grid's result
@@ -196,6 +204,32 @@ EOF
     2>&1 | tail -n 40
   tar -czf "$OUT/ablation.tar.gz" -C "$RUNS" results/ablation
   ls "$RUNS/results/ablation"
+  local run last kept=()
+  for run in "$RUNS"/ablation/*/; do
+    run=$(basename "$run")
+    [[ -f $RUNS/results/ablation/$run.json ]] && continue
+    last=$(find "$RUNS/ablation/$run" -maxdepth 1 -name 'model_*.pt' -printf '%f\n' | sort -t_ -k2 -n | tail -n 1)
+    [[ -n $last ]] && kept+=("ablation/$run/$last")
+    [[ -f $RUNS/ablation/$run/summary.json ]] && kept+=("ablation/$run/summary.json")
+  done
+  if ((${#kept[@]})); then
+    tar -cf - -C "$RUNS" "${kept[@]}" | split -b 15M -d - "$OUT/gridstate.tar.part"
+    echo "gridstate: ${kept[*]} in $(find "$OUT" -name 'gridstate.tar.part*' | wc -l) part(s)"
+  fi
+}
+
+gridload() {
+  local dir=${1:-.device/gridstate}
+  local parts=("$dir"/gridstate.tar.part*)
+  mkdir -p "$RUNS/results/ablation"
+  cp results/ablation/*_seed*.json "$RUNS/results/ablation/" 2>/dev/null
+  echo "gridload: $(find "$RUNS/results/ablation" -name '*_seed*.json' | wc -l) finished run(s) in $RUNS/results/ablation"
+  if [[ ! -f ${parts[0]} ]]; then
+    echo "gridload: no gridstate.tar.part* in $dir: the unfinished runs start afresh"
+    return 0
+  fi
+  cat "${parts[@]}" | tar -x -C "$RUNS" || { echo "gridload: $dir's parts do not unpack"; return 1; }
+  echo "gridload: $(cat "${parts[@]}" | tar -t | grep -c 'model_') checkpoint(s) unpacked into $RUNS/ablation"
 }
 
 failed=0
@@ -203,11 +237,11 @@ while (($#)); do
   stage=$1
   shift
   args=()
-  while (($#)) && [[ ! $1 =~ ^(--|check|mps|kcache|train|grid)$ ]]; do args+=("$1"); shift; done
+  while (($#)) && [[ ! $1 =~ ^(--|check|mps|kcache|train|grid|gridload)$ ]]; do args+=("$1"); shift; done
   [[ ${1:-} == -- ]] && shift
   case $stage in
-    check | mps | kcache | train | grid) "$stage" "${args[@]}" || failed=$? ;;
-    *) echo "run.sh: unknown stage '$stage' (check, mps, kcache, train or grid)" >&2; exit 2 ;;
+    check | mps | kcache | train | grid | gridload) "$stage" "${args[@]}" || failed=$? ;;
+    *) echo "run.sh: unknown stage '$stage' (check, mps, kcache, train, grid or gridload)" >&2; exit 2 ;;
   esac
 done
 exit "$failed"
