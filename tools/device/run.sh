@@ -45,8 +45,8 @@
 #                             run left unfinished, so that a later machine can go on with them (gridload)
 #   gridload [DIR]            what a grid on an earlier machine left: unpack DIR/gridstate.tar.part* (default
 #                             .device/gridstate; here: `mkdir -p .device/gridstate && cp FILES_AT/gridstate.tar.part*
-#                             .device/gridstate/`, then carry it, on a call after the chunk calls: one run's checkpoint
-#                             is ~8 MB) into $RUNS/ablation, and copy the finished runs' files that travelled with the
+#                             .device/gridstate/` after pack.sh, which empties .device/; carry it on a call after the
+#                             chunk calls: one run's checkpoint is ~8 MB) into $RUNS/ablation, and copy the finished runs' files that travelled with the
 #                             tree (results/ablation/*_seed*.json) to $RUNS/results/ablation, so that grid skips those
 #                             and resumes the others from their checkpoints (the replay starts empty again)
 # A stage's arguments end at the next stage's name or at `--`. Environment: ARM_WARP_COMMIT (recorded in every result
@@ -206,6 +206,7 @@ EOF
   ls "$RUNS/results/ablation"
   local run last kept=()
   for run in "$RUNS"/ablation/*/; do
+    [[ -d $run ]] || continue
     run=$(basename "$run")
     [[ -f $RUNS/results/ablation/$run.json ]] && continue
     last=$(find "$RUNS/ablation/$run" -maxdepth 1 -name 'model_*.pt' -printf '%f\n' | sort -t_ -k2 -n | tail -n 1)
