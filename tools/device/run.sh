@@ -46,9 +46,10 @@
 #   gridload [DIR]            what a grid on an earlier machine left: unpack DIR/gridstate.tar.part* (default
 #                             .device/gridstate; here: `mkdir -p .device/gridstate && cp FILES_AT/gridstate.tar.part*
 #                             .device/gridstate/` after pack.sh, which empties .device/; carry it on a call after the
-#                             chunk calls: one run's checkpoint is ~8 MB) into $RUNS/ablation, and copy the finished runs' files that travelled with the
-#                             tree (results/ablation/*_seed*.json) to $RUNS/results/ablation, so that grid skips those
-#                             and resumes the others from their checkpoints (the replay starts empty again)
+#                             chunk calls: one run's checkpoint is ~8 MB) into $RUNS/ablation, and copy the finished
+#                             runs' files that travelled with the tree (results/ablation/*_seed*.json) to
+#                             $RUNS/results/ablation, so that grid skips those and resumes the others from their
+#                             checkpoints (the replay starts empty again)
 # A stage's arguments end at the next stage's name or at `--`. Environment: ARM_WARP_COMMIT (recorded in every result
 # file); DEVICE and NUM_ENVS (default cuda:0 and 1024; a dry run here: `OUT=/tmp/o ARM_WARP_COMMIT=x DEVICE=cpu
 # NUM_ENVS=4 bash tools/device/run.sh train 20 a:16`); RUNS (default /root/runs: checkpoints, logs and the grid's result
@@ -204,15 +205,21 @@ EOF
     2>&1 | tail -n 40
   tar -czf "$OUT/ablation.tar.gz" -C "$RUNS" results/ablation
   ls "$RUNS/results/ablation"
-  local run last kept=()
-  for run in "$RUNS"/ablation/*/; do
-    [[ -d $run ]] || continue
-    run=$(basename "$run")
-    [[ -f $RUNS/results/ablation/$run.json ]] && continue
-    last=$(find "$RUNS/ablation/$run" -maxdepth 1 -name 'model_*.pt' -printf '%f\n' | sort -t_ -k2 -n | tail -n 1)
-    [[ -n $last ]] && kept+=("ablation/$run/$last")
-    [[ -f $RUNS/ablation/$run/summary.json ]] && kept+=("ablation/$run/summary.json")
-  done
+  local kept
+  # The checkpoint each unfinished run would resume from (study's own rule), and its summary.
+  mapfile -t kept < <(python3 - "$RUNS" <<'EOF'
+import glob, os, sys
+from arm_warp.rl.study import _progress
+runs = sys.argv[1]
+for log_dir in sorted(glob.glob(os.path.join(runs, "ablation", "*", ""))):
+    name = os.path.basename(os.path.dirname(log_dir))
+    resume = _progress(log_dir)[1]
+    if resume and not os.path.isfile(os.path.join(runs, "results", "ablation", f"{name}.json")):
+        print(os.path.relpath(resume, runs))
+        if os.path.isfile(os.path.join(log_dir, "summary.json")):
+            print(os.path.join("ablation", name, "summary.json"))
+EOF
+)
   if ((${#kept[@]})); then
     tar -cf - -C "$RUNS" "${kept[@]}" | split -b 15M -d - "$OUT/gridstate.tar.part"
     echo "gridstate: ${kept[*]} in $(find "$OUT" -name 'gridstate.tar.part*' | wc -l) part(s)"
@@ -229,8 +236,9 @@ gridload() {
     echo "gridload: no gridstate.tar.part* in $dir: the unfinished runs start afresh"
     return 0
   fi
-  cat "${parts[@]}" | tar -x -C "$RUNS" || { echo "gridload: $dir's parts do not unpack"; return 1; }
-  echo "gridload: $(cat "${parts[@]}" | tar -t | grep -c 'model_') checkpoint(s) unpacked into $RUNS/ablation"
+  local unpacked
+  unpacked=$(cat "${parts[@]}" | tar -xv -C "$RUNS") || { echo "gridload: $dir's parts do not unpack"; return 1; }
+  echo "gridload: $(grep -c 'model_' <<<"$unpacked") checkpoint(s) unpacked into $RUNS/ablation"
 }
 
 failed=0
