@@ -66,12 +66,14 @@ def main() -> None:
                     f"| {points[-1]['episodes']:,} | {points[-1]['successes']:,} "
                     f"| {'n/a' if late is None else f'{late:.4f}'} ({late_episodes:,}) "
                     f"| {first_success(points) or 'none'} |")  # fmt: skip
-    together = sum(s["total_env_steps"] / s["train_wall_s"] for s in runs.values())
-    rows.append(f"\nTogether: {together:,.0f} env steps/s (the sum of the runs' rates).")
+    shared = ""
+    if len(runs) > 1:
+        together = sum(s["total_env_steps"] / s["train_wall_s"] for s in runs.values())
+        rows.append(f"\nTogether: {together:,.0f} env steps/s (the sum of the runs' rates).")
+        shared = "; the runs shared the GPU at once, so their rates are not solo rates"
     first = next(iter(runs.values()))
     header = (f"Runs of `{first['command'].split(' --log-dir')[0]}` and the like (flags below), git commit "
-              f"`{first['git_commit']}`, {first['device_name']}, {first['date']}; the runs shared the GPU at once, "
-              "so their rates are not solo rates.\n\n")  # fmt: skip
+              f"`{first['git_commit']}`, {first['device_name']}, {first['date']}{shared}.\n\n")  # fmt: skip
     with open(args.out + ".md", "w", encoding="utf-8") as f:
         f.write(header + "\n".join(rows) + "\n")
 
