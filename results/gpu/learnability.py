@@ -6,7 +6,9 @@ a Markdown table and a success-rate plot from their ``summary.json`` files.
 Writes ``PREFIX.md`` and ``PREFIX.png``. The success rate of a span is that of the training episodes that ended in it
 (``arm_warp.rl.study.curve``); "late SR" is that of the episodes of the last fifth of the run's iterations. Where the
 run's log lies beside its summary (``NAME_log.txt.gz`` for ``NAME_summary.json``, as ``tools/device/run.sh`` writes
-them), the plot's second panel shows the per-step reach reward that rsl_rl's logger printed each iteration.
+them), the plot's second panel shows the per-step reach reward that rsl_rl's logger printed each iteration. With
+``--shared`` (runs that shared one GPU at once) the table adds their summed rate and says that theirs are not solo
+rates; runs of different commits or cards get a column that names each one's.
 """
 
 import argparse
@@ -44,6 +46,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", metavar="NAME=SUMMARY.json")
     parser.add_argument("--out", required=True, help="prefix of the .md and .png written")
+    parser.add_argument("--shared", action="store_true", help="the runs shared one GPU at once")
     args = parser.parse_args()
     runs, reach = {}, {}
     for spec in args.runs:
@@ -54,9 +57,12 @@ def main() -> None:
             runs[name] = json.load(f)
         reach[name] = logged(path)
 
+    # Runs of one commit on one card are named once, in the header; otherwise each row names its own.
+    origins = {name: f"`{s['git_commit'][:7]}`, {s['device_name']}, {s['date']}" for name, s in runs.items()}
+    mixed = len(set(origins.values())) > 1
     rows = ["| run | command flags | iterations | env steps | training s | env steps/s | episodes | successes "
-            "| late SR (episodes) | first success at env step |",
-            "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+            "| late SR (episodes) | first success at env step |" + (" commit, card, date |" if mixed else ""),
+            "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if mixed else "")]  # fmt: skip
     for name, s in runs.items():
         points = s["curve"]
         flags = s["command"].split("--log-dir")[1].split(maxsplit=1)[1:] or ["—"]
@@ -65,15 +71,15 @@ def main() -> None:
                     f"| {s['train_wall_s']:.0f} | {s['total_env_steps'] / s['train_wall_s']:,.0f} "
                     f"| {points[-1]['episodes']:,} | {points[-1]['successes']:,} "
                     f"| {'n/a' if late is None else f'{late:.4f}'} ({late_episodes:,}) "
-                    f"| {first_success(points) or 'none'} |")  # fmt: skip
+                    f"| {first_success(points) or 'none'} |" + (f" {origins[name]} |" if mixed else ""))  # fmt: skip
     shared = ""
-    if len(runs) > 1:
+    if args.shared:
         together = sum(s["total_env_steps"] / s["train_wall_s"] for s in runs.values())
         rows.append(f"\nTogether: {together:,.0f} env steps/s (the sum of the runs' rates).")
         shared = "; the runs shared the GPU at once, so their rates are not solo rates"
     first = next(iter(runs.values()))
-    header = (f"Runs of `{first['command'].split(' --log-dir')[0]}` and the like (flags below), git commit "
-              f"`{first['git_commit']}`, {first['device_name']}, {first['date']}{shared}.\n\n")  # fmt: skip
+    origin = "" if mixed else f", git commit `{first['git_commit']}`, {first['device_name']}, {first['date']}"
+    header = f"Runs of `{first['command'].split(' --log-dir')[0]}` and the like (flags below){origin}{shared}.\n\n"
     with open(args.out + ".md", "w", encoding="utf-8") as f:
         f.write(header + "\n".join(rows) + "\n")
 
