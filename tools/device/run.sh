@@ -35,14 +35,15 @@
 #                             the build of 1024 worlds and the first iteration's kernel compile took ~275 s (H200,
 #                             2026-12-16), and a call the tool cut at its limit brought nothing back
 #   grid SECONDS [ARGS ...]   scripts/ablation.py over grasp × the five variants × seeds 42 123 456 at 1024 worlds
-#                             with --time-limit-s SECONDS and ARGS (e.g. --jobs 5 --cuda-graph --budget 600); the
-#                             result files and unfinished runs' checkpoints stay in $RUNS, so the next call resumes
-#                             them while the machine is warm; $OUT/ablation.tar.gz holds results/ablation (unpack it
-#                             here and merge: `python scripts/ablation.py --merge-only --out results/ablation`); the
-#                             stage, evaluations included, is cut at GRID_WALL_S seconds (default 570); with FIT_S,
-#                             a resumed grid's --budget is the most iterations all its runs reach in FIT_S seconds;
-#                             $OUT/gridstate.tar.part* (≤ 15 MiB each) holds the last checkpoint and summary of each
-#                             run left unfinished, so that a later machine can go on with them (gridload)
+#                             with --time-limit-s SECONDS, the grid's settings (GRID_SETTINGS below: every run of the
+#                             grid must share them, whichever machine and session makes it) and ARGS (e.g. --variants
+#                             dpg_ddpg --seeds 42; --jobs K); the result files and unfinished runs' checkpoints stay
+#                             in $RUNS, so the next call resumes them while the machine is warm;
+#                             $OUT/ablation.tar.gz holds results/ablation (unpack it here and merge: `python
+#                             scripts/ablation.py --merge-only --out results/ablation`); the stage, evaluations
+#                             included, is cut at GRID_WALL_S seconds (default 570); $OUT/gridstate.tar.part*
+#                             (≤ 15 MiB each) holds the last checkpoint and summary of each run left unfinished, so
+#                             that a later machine can go on with them (gridload)
 #   gridload [DIR]            what a grid on an earlier machine left: unpack DIR/gridstate.tar.part* (default
 #                             .device/gridstate; here: `mkdir -p .device/gridstate && cp FILES_AT/gridstate.tar.part*
 #                             .device/gridstate/` after pack.sh, which empties .device/; carry it on a call after the
@@ -175,33 +176,20 @@ train() {
   wait
 }
 
+# The grid's settings (issue 6), fixed on 2026-12-17 when its first run (dpg_ddpg, seed 42, on an H100) had reached
+# 738 iterations in 490 s: 800 iterations of 8 steps of 1024 worlds (6.55 M env steps), 5 s episodes, 32 updates of
+# batch 1024 an iteration as one CUDA graph, 10⁶ replay.
+GRID_SETTINGS=(--budget 800 --episode-length-s 5 --batch-size 1024 --updates-per-iteration 32
+  --buffer-capacity 1000000 --cuda-graph)
+
 grid() {
-  local seconds=$1 fit=()
+  local seconds=$1
   shift
-  if [[ -n ${FIT_S:-} && -d $RUNS/ablation ]]; then
-    # The iteration budget that the stopped runs can all reach in FIT_S more seconds of training, at the rate each
-    # had over its last segment (start-up included), and never below the furthest run's (so that none is left past
-    # the budget with no evaluation).
-    local budget
-    budget=$(python3 - "$RUNS/ablation" "$FIT_S" <<'EOF'
-import glob, json, os, sys
-reach, done = [], []
-for path in glob.glob(os.path.join(sys.argv[1], "*", "summary.json")):
-    s = json.load(open(path))
-    start = s["resumed_from_iteration"]
-    segment = s["last_iteration"] - (start if start is not None else -1)  # iterations of the last segment
-    done.append(s["last_iteration"] + 1)
-    reach.append(done[-1] + int(segment / s["wall_s"] * float(sys.argv[2])))
-print(max(min(reach), max(done)) if done else "")
-EOF
-)
-    [[ -n $budget ]] && fit=(--budget "$budget") && echo "budget fitted to FIT_S=$FIT_S s more: $budget iterations"
-  fi
   # The whole stage, evaluations included, ends by GRID_WALL_S (SIGINT to the process group: the runs keep their
   # checkpoints every 10 iterations), so that the finished runs' files come back before the call's 10 minutes are up.
   timeout -s INT "${GRID_WALL_S:-570}" python3 scripts/ablation.py --tasks grasp --seeds 42 123 456 \
-    --num-envs "$NUM_ENVS" --device "$DEVICE" --buffer-capacity 200000 --episode-length-s 5 \
-    --time-limit-s "$seconds" --out "$RUNS/results/ablation" --runs-dir "$RUNS/ablation" --no-merge "$@" "${fit[@]}" \
+    --num-envs "$NUM_ENVS" --device "$DEVICE" "${GRID_SETTINGS[@]}" \
+    --time-limit-s "$seconds" --out "$RUNS/results/ablation" --runs-dir "$RUNS/ablation" --no-merge "$@" \
     2>&1 | tail -n 40
   tar -czf "$OUT/ablation.tar.gz" -C "$RUNS" results/ablation
   ls "$RUNS/results/ablation"
