@@ -2,8 +2,9 @@
 
     python results/train/block_means.py LOG [--block N] [LABEL ...]
 
-Each LABEL is the text before a figure in the log (e.g. ``reward/reach``); a line holding it contributes the first
-number after it, once an iteration. Wrote ``h100_grasp_1024_seed42_blocks.txt`` from the log beside it.
+Each LABEL is the text before a figure in the log (e.g. ``reward/reach``); a line where it stands before the colon,
+at most one unit word between (``Pose rmse`` in ``Pose rmse mm: 276.8``, not in ``Pose rmse in view mm: 267.7``),
+contributes the number after the colon, once an iteration. Wrote ``h100_grasp_1024_seed42_blocks.txt`` from the log beside it.
 """
 
 import argparse
@@ -22,11 +23,12 @@ def main() -> None:
     parser.add_argument("labels", nargs="*", default=LABELS)
     args = parser.parse_args()
     values = {label: [] for label in args.labels}
+    patterns = {label: re.compile(rf"{re.escape(label)}(?:\s+[^\s:]+)?:\s*({NUMBER.pattern})") for label in args.labels}
     with (gzip.open if args.log.endswith(".gz") else open)(args.log, "rt", errors="replace") as f:
         for line in f:
-            for label in args.labels:
-                if label in line and (found := NUMBER.findall(line.split(label, 1)[1])):
-                    values[label].append(float(found[0]))
+            for label, pattern in patterns.items():
+                if found := pattern.search(line):
+                    values[label].append(float(found[1]))
     print(f"means over blocks of {args.block} iterations (the last block may be shorter)")
     for label, v in values.items():
         blocks = [v[i : i + args.block] for i in range(0, len(v), args.block)]
