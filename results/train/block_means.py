@@ -4,7 +4,8 @@
 
 Each LABEL is the text before a figure in the log (e.g. ``reward/reach``); a line where it stands before the colon,
 at most one unit word between (``Pose rmse`` in ``Pose rmse mm: 276.8``, not in ``Pose rmse in view mm: 267.7``),
-contributes the number after the colon, once an iteration. Wrote ``h100_grasp_1024_seed42_blocks.txt`` from the log beside it.
+contributes the number after the colon, once an iteration. Wrote ``h100_grasp_1024_seed42_blocks.txt`` from the log
+beside it.
 """
 
 import argparse
