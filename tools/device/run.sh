@@ -2,10 +2,12 @@
 # The GPU side of the ablation study (issue 6), in stages that fit the device tool's 10-minute calls. Each stage writes
 # what comes back under $OUT (at most 8 files). Run from the repository root on the GPU machine:
 #
-#   here, once a session:   bash ../shared/device/pack.sh pytest pluggy iniconfig packaging gitpython gitdb smmap \
-#                             newton-usd-schemas
+#   here, once a session:   CHUNK_MB=35 bash ../shared/device/pack.sh pytest pluggy iniconfig packaging gitpython \
+#                             gitdb smmap newton-usd-schemas
 #                           (rsl-rl-lib 6's logger imports git; Newton's USD importer needs newton-usd-schemas:
 #                           without them every train.py fails at import there, as two calls did on 2026-12-15)
+#                           (a call carries the tracked tree, ~19 MB with a committed checkpoint, besides its chunk,
+#                           within 64 MiB: pack.sh's default 48 MiB chunks no longer fit, as on 2026-12-17)
 #   there, first call(s):   the chunk calls pack.sh prints; the last one ends with
 #                           `&& export ARM_WARP_COMMIT=<hash> && bash tools/device/run.sh STAGE ...`
 #   there, later calls:     source ~/.arm_warp-device/env.sh && export ARM_WARP_COMMIT=<hash> &&
