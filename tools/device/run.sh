@@ -221,7 +221,9 @@ gridload() {
   local parts=("$dir"/gridstate.tar.part*)
   mkdir -p "$RUNS/results/ablation"
   cp results/ablation/*_seed*.json "$RUNS/results/ablation/" 2>/dev/null
-  echo "gridload: $(find "$RUNS/results/ablation" -name '*_seed*.json' | wc -l) finished run(s) in $RUNS/results/ablation"
+  local finished
+  finished=$(find "$RUNS/results/ablation" -name '*_seed*.json' | wc -l)
+  echo "gridload: $finished finished run(s) in $RUNS/results/ablation"
   if [[ ! -f ${parts[0]} ]]; then
     echo "gridload: no gridstate.tar.part* in $dir: the unfinished runs start afresh"
     return 0
