@@ -24,7 +24,7 @@ from arm_warp.cli import ArgumentParser, fail, positive_float, positive_int, qui
 
 def main(argv: list[str] | None = None) -> int:
     from arm_warp.rl.config import VARIANT_NAMES
-    from arm_warp.sim.config import TASKS
+    from arm_warp.sim.tasks import TASK_NAMES as TASKS
 
     parser = ArgumentParser(prog="ablation.py", description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", choices=TASKS, nargs="+", default=list(TASKS))
@@ -75,8 +75,13 @@ def main(argv: list[str] | None = None) -> int:
             updates_per_iteration=args.updates_per_iteration,
             cuda_graph=args.cuda_graph,
         )
-        cells = [(t, v, s) for s in args.seeds for t in args.tasks for v in args.variants
-                 if not os.path.exists(os.path.join(args.out, f"{study.run_name(t, v, s)}.json"))]  # fmt: skip
+        cells = [
+            (t, v, s)
+            for s in args.seeds
+            for t in args.tasks
+            for v in args.variants
+            if not os.path.exists(os.path.join(args.out, f"{study.run_name(t, v, s)}.json"))
+        ]
         threads = max(1, (os.cpu_count() or 1) // args.jobs) if device == "cpu" else None
         print(f"{len(cells)} runs to make ({args.jobs} at once), budget {budget}")
         start = time.perf_counter()
@@ -85,8 +90,15 @@ def main(argv: list[str] | None = None) -> int:
 
         def run(cell):
             t0 = time.perf_counter()
-            result = study.run_one(*cell, budget, device=device, out_dir=args.out, runs_dir=args.runs_dir,
-                                   torch_threads=threads, deadline=deadline)  # fmt: skip
+            result = study.run_one(
+                *cell,
+                budget,
+                device=device,
+                out_dir=args.out,
+                runs_dir=args.runs_dir,
+                torch_threads=threads,
+                deadline=deadline,
+            )
             if result is None:
                 stopped.append(cell)
                 print(f"{study.run_name(*cell)}: stopped at --time-limit-s; the next call resumes it", flush=True)

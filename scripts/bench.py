@@ -233,13 +233,15 @@ def _bench_learner(env, timer: Timer, steps: int, iterations: int, step_ms: floa
         policy_memory = _torch_memory_gb(env.device)
         if env.device.is_cuda:
             torch.cuda.reset_peak_memory_stats(str(env.device))
-        out = {"c_policy_step_ms": round(policy_ms, 3),
-               "c_torch_ms": round(policy_ms - step_ms, 3),
-               "c_env_steps_per_s": round(env.world_count / policy_ms * 1000.0, 1),
-               "c_torch_memory_gb": policy_memory,
-               **_bench_training(runner, env.device, iterations),
-               "d_torch_memory_gb": _torch_memory_gb(env.device),
-               "d_buffer_capacity": capacity}  # fmt: skip
+        out = {
+            "c_policy_step_ms": round(policy_ms, 3),
+            "c_torch_ms": round(policy_ms - step_ms, 3),
+            "c_env_steps_per_s": round(env.world_count / policy_ms * 1000.0, 1),
+            "c_torch_memory_gb": policy_memory,
+            **_bench_training(runner, env.device, iterations),
+            "d_torch_memory_gb": _torch_memory_gb(env.device),
+            "d_buffer_capacity": capacity,
+        }
     return out
 
 
@@ -252,37 +254,40 @@ def _stages(env) -> dict:
     def physics():
         for _ in range(cfg.substeps):  # an even count: the state buffers end where they began
             env.pipeline.collide(env.state_0, env.contacts)
-            env.solver.step(env.state_0, env.state_1, env.control, env.contacts, cfg.physics_dt,
-                            observables=env.observables)  # fmt: skip
+            env.solver.step(
+                env.state_0, env.state_1, env.control, env.contacts, cfg.physics_dt, observables=env.observables
+            )
             env.state_0, env.state_1 = env.state_1, env.state_0
+
+    sensing = env.sensing
+    cam, lid, ft, q = sensing.camera, sensing.lidar, sensing.force_torque, sensing.quality
 
     def camera():
         env.model.bvh_refit_shapes(st)
-        env.camera.update(st, d.lux, d.light_azimuth, d.light_elevation, d.texture, d.visual_noise)
+        cam.update(st, d.lux, d.light_azimuth, d.light_elevation, d.texture, d.visual_noise)
 
     def lidar():
         env.model.bvh_refit_shapes(st)
-        env.lidar.update(st)
+        lid.update(st)
 
     def force_torque():
-        env.force_torque.update(st, env.observables.body_parent_f, d.force_drift)
+        ft.update(st, env.observables.body_parent_f, d.force_drift)
 
-    q = env.quality
     nobody = wp.zeros(env.world_count, dtype=wp.int32, device=env.device)
 
     def reset_refresh():
-        env._sense(False, True, True, world_mask=nobody)  # what every step pays to refresh the worlds it resets
+        sensing.sense(
+            st, (False, True, True), world_mask=nobody
+        )  # what every step pays to refresh the worlds it resets
 
     return {
         "physics": physics,
         "camera": camera,
         "lidar": lidar,
         "force_torque": force_torque,
-        "vision_statistics": lambda: q.update_vision(env.camera.rgb),
-        "force_statistics": lambda: q.update_force(env.force_torque.window),
-        "lidar_statistics": lambda: q.update_lidar(
-            env.lidar.ranges, env.lidar.valid, env.lidar.beam_directions, env.lidar.beams_per_row
-        ),
+        "vision_statistics": lambda: q.update_vision(cam.rgb),
+        "force_statistics": lambda: q.update_force(ft.window),
+        "lidar_statistics": lambda: q.update_lidar(lid.ranges, lid.valid, lid.beam_directions, lid.beams_per_row),
         "reset_refresh": reset_refresh,
     }
 
@@ -302,9 +307,15 @@ def bench_world_count(
     control_hz = 1.0 / cfg.control_dt
     camera_per_step = cfg.sensors.camera_rate_hz / control_hz
     lidar_per_step = cfg.sensors.lidar_rate_hz / control_hz
-    per_step = {"camera": camera_per_step, "lidar": lidar_per_step, "force_torque": cfg.sensors.ft_rate_hz / control_hz,
-                "vision_statistics": camera_per_step, "force_statistics": 1.0, "lidar_statistics": lidar_per_step,
-                "reset_refresh": 1.0}  # fmt: skip
+    per_step = {
+        "camera": camera_per_step,
+        "lidar": lidar_per_step,
+        "force_torque": cfg.sensors.ft_rate_hz / control_hz,
+        "vision_statistics": camera_per_step,
+        "force_statistics": 1.0,
+        "lidar_statistics": lidar_per_step,
+        "reset_refresh": 1.0,
+    }
     per_update = {name: timer(stage_fns[name], inner=5) for name in per_step}
     physics_ms = timer(stage_fns["physics"], inner=3)
     step_ms = _bench_env(env, timer, steps)
@@ -343,15 +354,23 @@ def bench_world_count(
     return out
 
 
-FULL_FRAME_KEYS = ("full_frame_worlds", "b_full_frame_step_ms", "b_full_frame_env_steps_per_s", "b_full_frame_over_a",
-                   "full_frame_memory_gb")  # fmt: skip
+FULL_FRAME_KEYS = (
+    "full_frame_worlds",
+    "b_full_frame_step_ms",
+    "b_full_frame_env_steps_per_s",
+    "b_full_frame_over_a",
+    "full_frame_memory_gb",
+)
 """The (b′) figures of a result, in the order of the Markdown table's columns."""
 
 
 def _title(report: dict, what: str) -> list[str]:
     """A Markdown report's heading and the start of its first sentence: command, commit, date."""
-    return [f"# arm_warp {what} — {report['task']} on {report['device_name']}", "",
-            f"`{report['command']}` at commit `{report['git_commit']}`, {report['date']}. "]  # fmt: skip
+    return [
+        f"# arm_warp {what} — {report['task']} on {report['device_name']}",
+        "",
+        f"`{report['command']}` at commit `{report['git_commit']}`, {report['date']}. ",
+    ]
 
 
 def markdown(report: dict) -> str:
@@ -377,8 +396,11 @@ def markdown(report: dict) -> str:
         )
     for r in rows:
         if "full_frame_error" in r:
-            lines += ["", f"(b′) at {r['num_envs']} worlds: the full frames of {r['full_frame_worlds']} worlds do not "
-                      f"fit the device ({r['full_frame_error']})."]  # fmt: skip
+            lines += [
+                "",
+                f"(b′) at {r['num_envs']} worlds: the full frames of {r['full_frame_worlds']} worlds do not "
+                f"fit the device ({r['full_frame_error']}).",
+            ]
     lines += [
         "",
         "policy step (c) and training (d), ms:",
@@ -403,13 +425,31 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _scaling_run(task: str, processes: int, num_envs: int, iterations: int, warmup: int, device: str,
-                 threads: int, log_dir: str) -> dict:  # fmt: skip
+def _scaling_run(
+    task: str, processes: int, num_envs: int, iterations: int, warmup: int, device: str, threads: int, log_dir: str
+) -> dict:
     """One ``train.py`` run under torchrun with ``processes`` ranks; its steady-state throughput."""
     train = os.path.join(os.path.dirname(os.path.abspath(__file__)), "train.py")
-    command = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={processes}", train,
-               "--task", task, "--num-envs", str(num_envs), "--max-iterations", str(warmup + iterations),
-               "--device", device, "--log-dir", log_dir, "--seed", "1"]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        f"--nproc_per_node={processes}",
+        train,
+        "--task",
+        task,
+        "--num-envs",
+        str(num_envs),
+        "--max-iterations",
+        str(warmup + iterations),
+        "--device",
+        device,
+        "--log-dir",
+        log_dir,
+        "--seed",
+        "1",
+    ]
     environment = {**os.environ, "OMP_NUM_THREADS": str(threads), "NCCL_NVLS_ENABLE": "0"}
     result = subprocess.run(command, capture_output=True, text=True, env=environment, check=False)
     summary_path = os.path.join(log_dir, "summary.json")
@@ -470,30 +510,56 @@ def scaling_markdown(report: dict) -> str:
         "|---|---|---|---|---|---|",
     ]
     for r in s["runs"]:
-        lines.append(f"| {r['processes']} | {r['timed_iterations']} | {r['iteration_ms']} | {r['env_steps_per_s']:.0f} "
-                     f"| {r['updates_per_s']} | {r['sampled_transitions_per_s']:.0f} |")  # fmt: skip
-    lines += ["", f"Scaling efficiency at {s['gpus']} processes (env steps/s over {s['gpus']} × one process's): "
-              f"**{s['scaling_efficiency']}**."]  # fmt: skip
+        lines.append(
+            f"| {r['processes']} | {r['timed_iterations']} | {r['iteration_ms']} | {r['env_steps_per_s']:.0f} "
+            f"| {r['updates_per_s']} | {r['sampled_transitions_per_s']:.0f} |"
+        )
+    lines += [
+        "",
+        f"Scaling efficiency at {s['gpus']} processes (env steps/s over {s['gpus']} × one process's): "
+        f"**{s['scaling_efficiency']}**.",
+    ]
     return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
-    from arm_warp.sim.config import TASKS
+    from arm_warp.sim.tasks import TASK_NAMES as TASKS
 
     parser = ArgumentParser(prog="bench.py", description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=TASKS, default="grasp")
-    parser.add_argument("--num-envs", type=positive_int, nargs="+", default=None,
-                        help="world counts (default 256 1024 4096); --gpus: one, worlds per process")  # fmt: skip
+    parser.add_argument(
+        "--num-envs",
+        type=positive_int,
+        nargs="+",
+        default=None,
+        help="world counts (default 256 1024 4096); --gpus: one, worlds per process",
+    )
     parser.add_argument("--steps", type=positive_int, default=50, help="control steps per timing (default 50)")
     parser.add_argument("--repeats", type=positive_int, default=5, help="timings per figure (default 5)")
-    parser.add_argument("--full-frame-max", type=int, default=1024,
-                        help="most worlds with the full frame in (b′), 0 for none (default 1024)")  # fmt: skip
-    parser.add_argument("--train-iterations", type=positive_int, default=5,
-                        help="timed training iterations of (d), after the warm-up (default 5)")  # fmt: skip
-    parser.add_argument("--gpus", type=positive_int, default=None,
-                        help="measure training with 1 and with this many processes under torchrun instead")  # fmt: skip
-    parser.add_argument("--warmup-iterations", type=positive_int, default=5,
-                        help="--gpus: untimed training iterations before the timed ones (default 5)")  # fmt: skip
+    parser.add_argument(
+        "--full-frame-max",
+        type=int,
+        default=1024,
+        help="most worlds with the full frame in (b′), 0 for none (default 1024)",
+    )
+    parser.add_argument(
+        "--train-iterations",
+        type=positive_int,
+        default=5,
+        help="timed training iterations of (d), after the warm-up (default 5)",
+    )
+    parser.add_argument(
+        "--gpus",
+        type=positive_int,
+        default=None,
+        help="measure training with 1 and with this many processes under torchrun instead",
+    )
+    parser.add_argument(
+        "--warmup-iterations",
+        type=positive_int,
+        default=5,
+        help="--gpus: untimed training iterations before the timed ones (default 5)",
+    )
     parser.add_argument("--device", type=warp_device, default=None)
     parser.add_argument("--json", default=None)
     parser.add_argument("--markdown", default=None)
@@ -571,14 +637,22 @@ def _main_scaling(parser, args, device) -> int:
     if device.is_cuda and torch.cuda.device_count() < args.gpus:
         fail(parser.prog, f"--gpus {args.gpus}: this machine has {torch.cuda.device_count()} CUDA devices")
     try:
-        scaling = bench_scaling(args.task, num_envs[0], args.gpus, args.train_iterations,
-                                args.warmup_iterations, "cuda:0" if device.is_cuda else "cpu")  # fmt: skip
+        scaling = bench_scaling(
+            args.task,
+            num_envs[0],
+            args.gpus,
+            args.train_iterations,
+            args.warmup_iterations,
+            "cuda:0" if device.is_cuda else "cpu",
+        )
     except RuntimeError as exc:
         fail(parser.prog, str(exc))
     report = {**provenance(device), "cuda_devices": torch.cuda.device_count(), "task": args.task, "scaling": scaling}
     for r in scaling["runs"]:
-        print(f"{r['processes']} processes × {r['num_envs_per_process']} worlds: {r['env_steps_per_s']:.0f} env "
-              f"steps/s, {r['updates_per_s']} updates/s, {r['iteration_ms']} ms an iteration")  # fmt: skip
+        print(
+            f"{r['processes']} processes × {r['num_envs_per_process']} worlds: {r['env_steps_per_s']:.0f} env "
+            f"steps/s, {r['updates_per_s']} updates/s, {r['iteration_ms']} ms an iteration"
+        )
     print(f"scaling efficiency at {args.gpus}: {scaling['scaling_efficiency']}")
     if args.json:
         write_json(args.json, report)

@@ -1,6 +1,6 @@
 """Write the USD assets under ``assets/usd`` from the URDFs and meshes that ``airo-models`` ships.
 
-Users never need to run this: its output is committed. Run it after changing ``arm_warp/sim/robot_usd.py``:
+Users never need to run this: its output is committed. Run it after changing ``arm_warp/authoring/robot_usd.py``:
 
     python scripts/build_assets.py [--out assets/usd]
 
@@ -20,8 +20,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=os.path.join(ROOT, "assets", "usd"), help="output folder")
     args = parser.parse_args(argv)
     try:
-        from arm_warp.sim.props_usd import write_props_usd
-        from arm_warp.sim.robot_usd import write_robot_usd
+        from arm_warp.authoring.props_usd import write_props_usd
+        from arm_warp.authoring.robot_usd import write_robot_usd
     except ImportError as exc:
         print(f"build_assets: {exc}; install the project first (pip install -e .)", file=sys.stderr)
         return 2

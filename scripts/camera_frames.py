@@ -18,7 +18,7 @@ from arm_warp.cli import ArgumentParser, fail, git_commit, positive_int, quiet_w
 
 
 def main(argv: list[str] | None = None) -> int:
-    from arm_warp.sim.config import TASKS
+    from arm_warp.sim.tasks import TASK_NAMES as TASKS
 
     parser = ArgumentParser(prog="camera_frames.py", description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=TASKS, default="grasp")
@@ -61,14 +61,16 @@ def main(argv: list[str] | None = None) -> int:
     conditions = (d.lux, d.light_azimuth, d.light_elevation, d.texture, d.visual_noise)
     env.model.bvh_refit_shapes(env.state_0)
     if args.learning_view:
-        env.camera.update(env.state_0, *conditions)
-        rgb, depth = env.camera.rgb.numpy(), env.camera.depth.numpy()
+        env.sensing.camera.update(env.state_0, *conditions)
+        rgb, depth = env.sensing.camera.rgb.numpy(), env.sensing.camera.depth.numpy()
     else:
-        rgb, depth = env.camera.render_full(env.state_0, *conditions)
+        rgb, depth = env.sensing.camera.render_full(env.state_0, *conditions)
     save_frames_png(args.out, rgb, depth)
 
-    host = {k: getattr(d, k).numpy() for k in ("lux", "light_azimuth", "light_elevation", "texture", "visual_noise",
-                                               "occlusion_ratio")}  # fmt: skip
+    host = {
+        k: getattr(d, k).numpy()
+        for k in ("lux", "light_azimuth", "light_elevation", "texture", "visual_noise", "occlusion_ratio")
+    }
     occlusion = env.occlusion.numpy()
     lines = [
         f"Wrist camera of {n} worlds ({args.task}, seed {args.seed}, after {args.steps} control steps), "

@@ -30,7 +30,7 @@ def _level(text: str) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from arm_warp.sim.config import TASKS
+    from arm_warp.sim.tasks import TASK_NAMES as TASKS
 
     parser = ArgumentParser(prog="evaluate.py", description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", required=True)
@@ -81,9 +81,11 @@ def main(argv: list[str] | None = None) -> int:
 
     start = time.perf_counter()
     table3 = evaluation.summarize(evaluation.run_episodes(vec_env, policy, args.episodes))
-    print(f"Table 3 disturbances: SR {table3['sr']:.3f} over {table3['episodes']} episodes, "
-          f"SR-hard {_fmt(table3['sr_hard'])} over {table3['episodes_hard']}, "
-          f"pose RMSE {_fmt(table3['pose_rmse_mm'])} mm")  # fmt: skip
+    print(
+        f"Table 3 disturbances: SR {table3['sr']:.3f} over {table3['episodes']} episodes, "
+        f"SR-hard {_fmt(table3['sr_hard'])} over {table3['episodes_hard']}, "
+        f"pose RMSE {_fmt(table3['pose_rmse_mm'])} mm"
+    )
     sweep, decay = [], None
     if args.sweep_episodes:
         for level in args.levels:

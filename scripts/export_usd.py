@@ -15,7 +15,7 @@ from arm_warp.cli import ArgumentParser, fail, positive_int, quiet_warp, warp_de
 
 
 def main(argv: list[str] | None = None) -> int:
-    from arm_warp.sim.config import TASKS
+    from arm_warp.sim.tasks import TASK_NAMES as TASKS
 
     parser = ArgumentParser(prog="export_usd.py", description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=TASKS, default="grasp")

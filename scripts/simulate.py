@@ -19,7 +19,7 @@ from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_w
 
 
 def main(argv: list[str] | None = None) -> int:
-    from arm_warp.sim.config import TASKS
+    from arm_warp.sim.tasks import TASK_NAMES as TASKS
 
     parser = ArgumentParser(prog="simulate.py", description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=TASKS, default="grasp")

@@ -42,7 +42,7 @@ from arm_warp.cli import (
 
 def main(argv: list[str] | None = None) -> int:
     from arm_warp.rl.config import VARIANT_NAMES
-    from arm_warp.sim.config import TASKS
+    from arm_warp.sim.tasks import TASK_NAMES as TASKS
 
     parser = ArgumentParser(prog="train.py", description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=TASKS, default="grasp")
@@ -53,10 +53,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-iterations", type=positive_int, default=1000)
     parser.add_argument("--log-dir", default=None, help="default: runs/<task>_<variant>_<date-time>")
     parser.add_argument("--resume", default=None, help="checkpoint to continue from")
-    parser.add_argument("--episode-length-s", type=positive_float, default=None,
-                        help="time limit of an episode in seconds (default 8)")  # fmt: skip
-    parser.add_argument("--buffer-capacity", type=positive_int, default=None,
-                        help="replay capacity in transitions (default 10^6, §2.5)")  # fmt: skip
+    parser.add_argument(
+        "--episode-length-s", type=positive_float, default=None, help="time limit of an episode in seconds (default 8)"
+    )
+    parser.add_argument(
+        "--buffer-capacity", type=positive_int, default=None, help="replay capacity in transitions (default 10^6, §2.5)"
+    )
     parser.add_argument("--save-interval", type=positive_int, default=None, help="iterations between checkpoints (50)")
     parser.add_argument(
         "--time-limit-s",
@@ -65,16 +67,29 @@ def main(argv: list[str] | None = None) -> int:
         help="stop after the iteration that passes this many seconds, with a checkpoint to resume",
     )
     parser.add_argument("--batch-size", type=positive_int, default=None, help="transitions per gradient step (256)")
-    parser.add_argument("--updates-per-iteration", type=positive_int, default=None,
-                        help="gradient steps after each 8 env steps of every world (default 16)")  # fmt: skip
-    parser.add_argument("--plain-critic", action="store_true",
-                        help="the critic reads the state of eq. 1 only, not the true target pose")  # fmt: skip
-    parser.add_argument("--cuda-graph", action="store_true",
-                        help="on a GPU, replay an iteration's gradient steps as one CUDA graph")  # fmt: skip
-    parser.add_argument("--privileged-actor", action="store_true",
-                        help="diagnostic: the actor also reads the true target pose (perfect perception)")  # fmt: skip
-    parser.add_argument("--gain-floor", type=_gain_floor, default=None,
-                        help="least policy-chosen gain of each modality, in [0, 1/3) (default 0)")  # fmt: skip
+    parser.add_argument(
+        "--updates-per-iteration",
+        type=positive_int,
+        default=None,
+        help="gradient steps after each 8 env steps of every world (default 16)",
+    )
+    parser.add_argument(
+        "--plain-critic", action="store_true", help="the critic reads the state of eq. 1 only, not the true target pose"
+    )
+    parser.add_argument(
+        "--cuda-graph", action="store_true", help="on a GPU, replay an iteration's gradient steps as one CUDA graph"
+    )
+    parser.add_argument(
+        "--privileged-actor",
+        action="store_true",
+        help="diagnostic: the actor also reads the true target pose (perfect perception)",
+    )
+    parser.add_argument(
+        "--gain-floor",
+        type=_gain_floor,
+        default=None,
+        help="least policy-chosen gain of each modality, in [0, 1/3) (default 0)",
+    )
     quiet_warp()
     args = parser.parse_args(argv)
 
@@ -122,11 +137,15 @@ def main(argv: list[str] | None = None) -> int:
     except assets.AssetError as exc:
         fail(parser.prog, str(exc))
     vec_env = ArmVecEnv(env)
-    changes = {"buffer_capacity": args.buffer_capacity, "batch_size": args.batch_size,
-               "updates_per_iteration": args.updates_per_iteration,
-               "asymmetric_critic": False if args.plain_critic else None,
-               "cuda_graph": True if args.cuda_graph else None,
-               "privileged_actor": True if args.privileged_actor else None, "gain_floor": args.gain_floor}  # fmt: skip
+    changes = {
+        "buffer_capacity": args.buffer_capacity,
+        "batch_size": args.batch_size,
+        "updates_per_iteration": args.updates_per_iteration,
+        "asymmetric_critic": False if args.plain_critic else None,
+        "cuda_graph": True if args.cuda_graph else None,
+        "privileged_actor": True if args.privileged_actor else None,
+        "gain_floor": args.gain_floor,
+    }
     config = TrainConfig(variant=VARIANTS[args.variant]).with_algorithm(
         **{k: v for k, v in changes.items() if v is not None}
     )
@@ -135,8 +154,14 @@ def main(argv: list[str] | None = None) -> int:
     runner = DpgRunner(vec_env, to_rsl_rl(config), log_dir=log_dir, device=vec_env.device)
     # The curve and the training time so far travel in every checkpoint, so that a resumed run reports all of it.
     progress = {"curve": [], "train_wall_s": 0.0, "segments": 1}
-    runner.run_info = {"task": args.task, "num_envs": num_envs, "seed": args.seed, "world_size": world_size,
-                       "env_config": dataclasses.asdict(env.config), "progress": progress}  # fmt: skip
+    runner.run_info = {
+        "task": args.task,
+        "num_envs": num_envs,
+        "seed": args.seed,
+        "world_size": world_size,
+        "env_config": dataclasses.asdict(env.config),
+        "progress": progress,
+    }
     if args.resume:
         try:
             runner.load(args.resume)
@@ -166,9 +191,15 @@ def main(argv: list[str] | None = None) -> int:
         (``on_signal``), a checkpoint and a stop."""
         alg = runner.alg
         progress["train_wall_s"] = round(wall_before + time.perf_counter() - start, 2)
-        progress["curve"].append({"iteration": iteration, "env_steps": alg.num_env_steps * num_envs,
-                                  "episodes": int(alg.episodes), "successes": int(alg.successes),
-                                  "wall_s": progress["train_wall_s"]})  # fmt: skip
+        progress["curve"].append(
+            {
+                "iteration": iteration,
+                "env_steps": alg.num_env_steps * num_envs,
+                "episodes": int(alg.episodes),
+                "successes": int(alg.successes),
+                "wall_s": progress["train_wall_s"],
+            }
+        )
         if args.time_limit_s and time.perf_counter() - start > args.time_limit_s:
             stopped_by.setdefault("reason", "time limit")
         if stopped_by and iteration + 1 < last_iteration:
@@ -222,11 +253,15 @@ def main(argv: list[str] | None = None) -> int:
     write_json(os.path.join(log_dir, "summary.json"), summary)
     if not complete:
         why = f"--time-limit-s {args.time_limit_s:g}" if stopped_by["reason"] == "time limit" else stopped_by["reason"]
-        print(f"stopped at iteration {runner.current_learning_iteration} after {why}; "
-              f"resume with --resume {summary['checkpoint']}")  # fmt: skip
-    print(f"{env_steps} env steps and {updates} gradient updates in {wall_s:.1f} s "
-          f"({summary['env_steps_per_s']} env steps/s, {summary['gradient_updates_per_s']} updates/s); "
-          f"checkpoints, TensorBoard events and summary.json in {log_dir}")  # fmt: skip
+        print(
+            f"stopped at iteration {runner.current_learning_iteration} after {why}; "
+            f"resume with --resume {summary['checkpoint']}"
+        )
+    print(
+        f"{env_steps} env steps and {updates} gradient updates in {wall_s:.1f} s "
+        f"({summary['env_steps_per_s']} env steps/s, {summary['gradient_updates_per_s']} updates/s); "
+        f"checkpoints, TensorBoard events and summary.json in {log_dir}"
+    )
     return 0
 
 

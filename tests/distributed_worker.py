@@ -13,8 +13,9 @@ from arm_warp.rl.vec_env import ArmVecEnv
 from arm_warp.sim.config import EnvConfig
 from arm_warp.sim.env import ArmEnv
 
-TINY = AlgorithmConfig(batch_size=16, updates_per_iteration=2, warmup_steps=1, buffer_capacity=512,
-                       hidden_dims=(32, 32), feature_dim=16)  # fmt: skip
+TINY = AlgorithmConfig(
+    batch_size=16, updates_per_iteration=2, warmup_steps=1, buffer_capacity=512, hidden_dims=(32, 32), feature_dim=16
+)
 
 
 def flat_parameters(alg) -> torch.Tensor:

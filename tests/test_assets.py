@@ -245,5 +245,5 @@ def test_committed_stage_is_what_build_assets_writes(tmp_path):
 
 
 def test_sim_does_not_import_torch():
-    code = "import sys, arm_warp.sim.assets, arm_warp.sim.robot_usd; sys.exit('torch' in sys.modules)"
+    code = "import sys, arm_warp.sim.assets, arm_warp.authoring.robot_usd; sys.exit('torch' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

@@ -20,8 +20,16 @@ def _free_port() -> int:
 def test_two_gloo_ranks_hold_identical_parameters_after_every_update_and_only_rank_0_writes(tmp_path):
     log_dir, checks = tmp_path / "run", tmp_path / "checks"
     checks.mkdir()
-    command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", f"--master_port={_free_port()}",
-               "tests/distributed_worker.py", str(log_dir), str(checks)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc_per_node=2",
+        f"--master_port={_free_port()}",
+        "tests/distributed_worker.py",
+        str(log_dir),
+        str(checks),
+    ]
     environment = {**os.environ, "OMP_NUM_THREADS": "1"}
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, env=environment, check=False)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
@@ -39,9 +47,24 @@ def test_bench_scaling_times_training_with_one_and_two_ranks(tmp_path):
     """``bench.py --gpus 2`` on the CPU: train.py under torchrun with 1 and 2 gloo ranks, throughput over the timed
     iterations and the efficiency computed from them."""
     out = tmp_path / "scaling.json"
-    command = [sys.executable, "scripts/bench.py", "--gpus", "2", "--num-envs", "2", "--warmup-iterations", "2",
-               "--train-iterations", "1", "--device", "cpu", "--json", str(out),
-               "--markdown", str(tmp_path / "scaling.md")]  # fmt: skip
+    command = [
+        sys.executable,
+        "scripts/bench.py",
+        "--gpus",
+        "2",
+        "--num-envs",
+        "2",
+        "--warmup-iterations",
+        "2",
+        "--train-iterations",
+        "1",
+        "--device",
+        "cpu",
+        "--json",
+        str(out),
+        "--markdown",
+        str(tmp_path / "scaling.md"),
+    ]
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, check=False)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     scaling = json.loads(out.read_text())["scaling"]
@@ -53,6 +76,7 @@ def test_bench_scaling_times_training_with_one_and_two_ranks(tmp_path):
         assert (run["timed_env_steps"], run["timed_updates"]) == (run["processes"] * 2 * 8, 16)
         assert run["env_steps_per_s"] == pytest.approx(run["timed_env_steps"] / run["timed_s"], abs=0.051)
         assert run["updates_per_s"] == pytest.approx(run["timed_updates"] / run["timed_s"], abs=0.0051)
-    assert scaling["scaling_efficiency"] == pytest.approx(two["env_steps_per_s"] / (2 * one["env_steps_per_s"]),
-                                                          abs=1e-3)  # fmt: skip
+    assert scaling["scaling_efficiency"] == pytest.approx(
+        two["env_steps_per_s"] / (2 * one["env_steps_per_s"]), abs=1e-3
+    )
     assert "| 2 | 1 |" in (tmp_path / "scaling.md").read_text()

@@ -11,7 +11,8 @@ from scipy.spatial.transform import Rotation
 
 from arm_warp.sim import randomization, tasks
 from arm_warp.sim.config import EnvConfig
-from arm_warp.sim.env import PROPRIO_DIM, ArmEnv
+from arm_warp.sim.env import ArmEnv
+from arm_warp.sim.observations import PROPRIO_DIM
 
 
 def _random_actions(rng, env) -> wp.array:
@@ -35,7 +36,7 @@ def test_task_steps_200_control_steps_under_random_actions(task, device):
     np.testing.assert_array_equal(env.episode.numpy(), episodes)
     assert (env.episode_step.numpy() == 200).all()
     # The occluders were seen in front of the object at some point in some world.
-    assert env.occlusion_sum.numpy().max() > 0.0
+    assert env.occluders.occlusion_sum.numpy().max() > 0.0
 
 
 # --- a scripted grasp, with UR's DH model as the controller's kinematics ----------------------------------------------
@@ -156,7 +157,7 @@ def test_reset_restores_exactly_the_sampled_state(device):
     np.testing.assert_array_equal(q[p0 : p0 + 2], d["prop_pose"][1][:2])
     a0 = int(sc.arm_q_start.numpy()[1])
     assert np.abs(q[a0 : a0 + 6] - np.array(tasks.HOME_Q)).max() <= 0.05 + 1e-6
-    qd0, qd1 = env._world_qd_start.numpy()[1:3]
+    qd0, qd1 = env.watchdog.world_qd_start.numpy()[1:3]
     occluders = sc.occluder_qd_start.numpy()[1]
     moving = np.zeros(qd1 - qd0, dtype=bool)
     for o in occluders:
@@ -165,7 +166,7 @@ def test_reset_restores_exactly_the_sampled_state(device):
     assert env.episode_step.numpy()[1] == 0
     # Worlds 0 and 2 were not touched.
     for w in (0, 2):
-        lo, hi = env._world_q_start.numpy()[w : w + 2]
+        lo, hi = env.watchdog.world_q_start.numpy()[w : w + 2]
         np.testing.assert_array_equal(q[lo:hi], before[lo:hi])
     # The object's mass follows the drawn material.
     body = int(sc.target_body.numpy()[1])
@@ -183,12 +184,19 @@ def test_disturbance_draws_follow_table_3(device):
         wp.launch(
             randomization.sample_disturbances_kernel,
             dim=n,
-            inputs=[42, 25, authored, wp.array(randomization.MATERIAL_DENSITY, dtype=float, device=device),
-                    wp.array(randomization.MATERIAL_FRICTION, dtype=float, device=device),
-                    wp.full(1, level, dtype=float, device=device), ones, episodes],
+            inputs=[
+                42,
+                25,
+                authored,
+                wp.array(randomization.MATERIAL_DENSITY, dtype=float, device=device),
+                wp.array(randomization.MATERIAL_FRICTION, dtype=float, device=device),
+                wp.full(1, level, dtype=float, device=device),
+                ones,
+                episodes,
+            ],
             outputs=[out],
             device=device,
-        )  # fmt: skip
+        )
         return randomization.to_numpy(out)
 
     h = draw()

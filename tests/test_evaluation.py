@@ -67,10 +67,38 @@ def test_convergence_curve_is_the_success_share_of_each_span():
 
 def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
     out, runs = tmp_path / "results", tmp_path / "runs"
-    command = [sys.executable, "scripts/ablation.py", "--tasks", "grasp", "--variants", "dpg_ddpg", "no_im",
-               "--seeds", "1", "2", "--budget", "2", "--num-envs", "2", "--episodes", "2", "--sweep-episodes", "2",
-               "--buffer-capacity", "200", "--episode-length-s", "0.2", "--device", "cpu", "--jobs", "2",
-               "--out", str(out), "--runs-dir", str(runs)]  # fmt: skip
+    command = [
+        sys.executable,
+        "scripts/ablation.py",
+        "--tasks",
+        "grasp",
+        "--variants",
+        "dpg_ddpg",
+        "no_im",
+        "--seeds",
+        "1",
+        "2",
+        "--budget",
+        "2",
+        "--num-envs",
+        "2",
+        "--episodes",
+        "2",
+        "--sweep-episodes",
+        "2",
+        "--buffer-capacity",
+        "200",
+        "--episode-length-s",
+        "0.2",
+        "--device",
+        "cpu",
+        "--jobs",
+        "2",
+        "--out",
+        str(out),
+        "--runs-dir",
+        str(runs),
+    ]
     # A first call past its time limit stops every run after its first iteration, with a checkpoint ...
     first = subprocess.run([*command, "--time-limit-s", "0.001"], cwd=ROOT, capture_output=True, text=True, check=False)
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]

@@ -42,12 +42,7 @@ def rollout(task: str, *, sensors: bool, device: str = "cpu") -> dict[str, np.nd
         logits = rng.normal(size=(WORLDS, 3))
         actions[:, 6:9] = np.exp(logits) / np.exp(logits).sum(axis=1, keepdims=True)
         c_vision = rng.uniform(0.0, 1.0, size=WORLDS).astype(np.float32)
-        if hasattr(env, "vision_confidence"):
-            env.vision_confidence.assign(c_vision)
-        else:  # the code before the split: the learner wrote into the confidence group's column 0
-            conf = env.confidence.numpy()
-            conf[:, 0] = c_vision
-            env.confidence.assign(conf)
+        env.vision_confidence.assign(c_vision)
         env.step(wp.array(actions, dtype=float, device=env.device))
         groups = env.observations()
         for name in EXACT:

@@ -15,7 +15,7 @@ import warp as wp
 from tensordict import TensorDict
 
 from arm_warp.rl import replay
-from arm_warp.rl.config import VARIANTS, AlgorithmConfig, TrainConfig, to_rsl_rl
+from arm_warp.rl.config import VARIANTS, AlgorithmConfig, TrainConfig, observation_groups, to_rsl_rl
 from arm_warp.rl.models import Actor, ExplorationNoise, soft_update
 from arm_warp.rl.runner import CheckpointError, DpgRunner
 from arm_warp.rl.vec_env import ArmVecEnv
@@ -23,8 +23,9 @@ from arm_warp.sim.config import EnvConfig
 from arm_warp.sim.env import ArmEnv
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TINY = AlgorithmConfig(batch_size=16, updates_per_iteration=2, warmup_steps=1, buffer_capacity=512,
-                       hidden_dims=(32, 32), feature_dim=16)  # fmt: skip
+TINY = AlgorithmConfig(
+    batch_size=16, updates_per_iteration=2, warmup_steps=1, buffer_capacity=512, hidden_dims=(32, 32), feature_dim=16
+)
 
 
 @pytest.fixture(scope="module")
@@ -62,10 +63,11 @@ def test_random_episode_start_reaches_the_env_and_times_out_on_schedule(envs):
 
 def test_replay_memory_of_the_default_groups(envs):
     obs = envs["grasp"].get_observations()
-    groups = [g for g in replay.STATE_GROUPS if g != "rgb"] + list(replay.CRITIC_GROUPS)
+    sets = observation_groups(TrainConfig())
+    groups = list(dict.fromkeys(sets["actor"] + sets["critic"]))
     state = 25 * 4 + 2 * 4 + 4800 * 2 + 96 * 4 + 122 * 4 + 12 * 4 + 3 * 4 + 3 * 4 + 7 * 4  # depth as float16
     by_hand = state + 7 * 4 + 4 + state + 9 * 4 + 4 + 2
-    assert replay.bytes_per_transition(obs, groups + list(replay.LABEL_GROUPS), groups, 9) == by_hand == 21434
+    assert replay.bytes_per_transition(obs, groups + sets["perception"], groups, 9) == by_hand == 21434
 
 
 def test_actor_gains_sum_to_one_and_no_dpg_holds_a_third():
@@ -141,8 +143,14 @@ def test_replay_returns_exactly_what_was_stored():
     buffer = replay.make_buffer(envs, 100, "cpu")
     stored = []
     for t in range(steps):
-        obs = TensorDict({"proprio": torch.randn(envs, 4) + 10 * t, "depth": torch.rand(envs, 1, 6, 8),
-                          "rgb": torch.rand(envs, 3, 6, 8)}, batch_size=[envs])  # fmt: skip
+        obs = TensorDict(
+            {
+                "proprio": torch.randn(envs, 4) + 10 * t,
+                "depth": torch.rand(envs, 1, 6, 8),
+                "rgb": torch.rand(envs, 3, 6, 8),
+            },
+            batch_size=[envs],
+        )
         transition = replay.ReplayBuffer.Transition()
         transition.observations = replay.encode(obs, ["proprio", "depth", "rgb"])
         transition.next_observations = replay.encode(obs, ["proprio"])
@@ -264,15 +272,34 @@ def test_a_checkpoint_with_capturable_optimisers_trains_on_the_cpu(envs, tmp_pat
 
 def test_train_script_smoke_run_and_resume(tmp_path):
     log_dir = tmp_path / "smoke"
-    cmd = [sys.executable, "scripts/train.py", "--task", "grasp", "--num-envs", "8", "--device", "cpu",
-           "--max-iterations", "3", "--seed", "42", "--log-dir", str(log_dir)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "scripts/train.py",
+        "--task",
+        "grasp",
+        "--num-envs",
+        "8",
+        "--device",
+        "cpu",
+        "--max-iterations",
+        "3",
+        "--seed",
+        "42",
+        "--log-dir",
+        str(log_dir),
+    ]
     result = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False)
     assert result.returncode == 0, result.stderr[-2000:]
     assert {"model_0.pt", "model_2.pt"} <= set(os.listdir(log_dir))
     bad = tmp_path / "bad.pt"
     bad.write_text("not a checkpoint")
-    result = subprocess.run([*cmd[:-2], "--log-dir", str(tmp_path / "r"), "--resume", str(bad)], cwd=ROOT,
-                            capture_output=True, text=True, check=False)  # fmt: skip
+    result = subprocess.run(
+        [*cmd[:-2], "--log-dir", str(tmp_path / "r"), "--resume", str(bad)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     lines = [x for x in result.stderr.splitlines() if x.strip() and "CUDA driver" not in x]
     assert result.returncode != 0 and len(lines) == 1 and "not a readable" in lines[0]
     # Resumed with no end in sight, then killed by a job limit (SIGTERM): it stops after the iteration under way,
@@ -280,8 +307,14 @@ def test_train_script_smoke_run_and_resume(tmp_path):
     resume = [*cmd[:-5], "1000", "--seed", "42", "--log-dir", str(log_dir), "--resume", str(log_dir / "model_2.pt")]
     out = tmp_path / "resume.txt"
     with open(out, "w") as stdout:
-        process = subprocess.Popen(resume, cwd=ROOT, stdout=stdout, stderr=subprocess.STDOUT, text=True,
-                                   env={**os.environ, "PYTHONUNBUFFERED": "1"})  # fmt: skip
+        process = subprocess.Popen(
+            resume,
+            cwd=ROOT,
+            stdout=stdout,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
         deadline = time.monotonic() + 300
         while "Learning iteration 4/" not in out.read_text() and process.poll() is None and time.monotonic() < deadline:
             time.sleep(0.5)
@@ -304,15 +337,32 @@ def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():
     n = 8
 
     def observation():
-        return TensorDict({
-            "proprio": torch.randn(n, 25), "gripper": torch.rand(n, 2), "depth": 0.5 + 0.02 * torch.rand(n, 1, 15, 20),
-            "wrench": torch.randn(n, 16, 6), "lidar": torch.rand(n, 2, 61), "quality": torch.rand(n, 3, 4),
-            "gains": torch.full((n, 3), 1 / 3), "confidence": torch.rand(n, 3), "target_camera": torch.randn(n, 7),
-            "object_id": torch.zeros(n, dtype=torch.int32),
-        }, [n])  # fmt: skip
+        return TensorDict(
+            {
+                "proprio": torch.randn(n, 25),
+                "gripper": torch.rand(n, 2),
+                "depth": 0.5 + 0.02 * torch.rand(n, 1, 15, 20),
+                "wrench": torch.randn(n, 16, 6),
+                "lidar": torch.rand(n, 2, 61),
+                "quality": torch.rand(n, 3, 4),
+                "gains": torch.full((n, 3), 1 / 3),
+                "confidence": torch.rand(n, 3),
+                "target_camera": torch.randn(n, 7),
+                "object_id": torch.zeros(n, dtype=torch.int32),
+            },
+            [n],
+        )
 
-    algorithm = AlgorithmConfig(batch_size=64, updates_per_iteration=2, warmup_steps=0, hidden_dims=(64, 64),
-                                feature_dim=16, buffer_capacity=10_000, gamma=0.9)  # fmt: skip
+    algorithm = AlgorithmConfig(
+        batch_size=64,
+        updates_per_iteration=2,
+        warmup_steps=0,
+        hidden_dims=(64, 64),
+        feature_dim=16,
+        buffer_capacity=10_000,
+        gamma=0.9,
+        asymmetric_critic=False,  # the bandit's observations have no privileged pose
+    )
     from arm_warp.rl.dpg_ddpg import DpgDdpg
 
     alg = DpgDdpg(observation(), n, 9, TrainConfig(variant=VARIANTS["standard_ddpg"], algorithm=algorithm), "cpu")

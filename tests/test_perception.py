@@ -65,13 +65,17 @@ def test_perception_forward_shapes_weights_and_variants():
 
 def test_pose_losses_count_only_the_targets_in_the_cameras_view():
     # 0.4 m in front (the camera looks along −z): tan(28.5°) · 0.4 = 0.217 m across, tan(21.5°) · 0.4 = 0.158 m up.
-    points = torch.tensor([[0.0, 0.0, -0.4], [0.21, 0.15, -0.4], [0.23, 0.0, -0.4], [0.0, 0.17, -0.4],
-                           [0.0, 0.0, 0.4]])  # fmt: skip
+    points = torch.tensor([[0.0, 0.0, -0.4], [0.21, 0.15, -0.4], [0.23, 0.0, -0.4], [0.0, 0.17, -0.4], [0.0, 0.0, 0.4]])
     assert perception.in_view(points).tolist() == [True, True, False, False, False]
     batch = 4
     model = perception.Perception((3, 60, 80), (16, 6), (2, 61))
-    out = {"pose": torch.zeros(batch, 3), "pose_modality": torch.zeros(batch, 3, 3), "z_vision": torch.eye(batch, 32),
-           "z_force": torch.eye(batch, 32), "c_vision": torch.full((batch,), 0.5)}  # fmt: skip
+    out = {
+        "pose": torch.zeros(batch, 3),
+        "pose_modality": torch.zeros(batch, 3, 3),
+        "z_vision": torch.eye(batch, 32),
+        "z_force": torch.eye(batch, 32),
+        "c_vision": torch.full((batch,), 0.5),
+    }
     target = torch.tensor([[0.1, 0.0, 0.0], [0.2, 0.0, 0.0], [0.3, 0.0, 0.0], [0.4, 0.0, 0.0]])
     visible = torch.tensor([True, False, True, False])
     losses = model.losses(out, target, None, visible)

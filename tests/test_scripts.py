@@ -38,8 +38,9 @@ def test_camera_frames_writes_a_png_of_four_worlds_and_a_caption(tmp_path):
     from PIL import Image
 
     out = tmp_path / "frames.png"
-    result = _run("scripts/camera_frames.py", "--num-envs", "4", "--steps", "2", "--spread", "--learning-view",
-                  "--out", str(out))  # fmt: skip
+    result = _run(
+        "scripts/camera_frames.py", "--num-envs", "4", "--steps", "2", "--spread", "--learning-view", "--out", str(out)
+    )
     assert result.returncode == 0, result.stderr
     image = Image.open(out)
     assert image.size == (2 * 80, 4 * 60)  # colour and depth side by side, a row per world
@@ -49,9 +50,25 @@ def test_camera_frames_writes_a_png_of_four_worlds_and_a_caption(tmp_path):
 
 def test_bench_cpu_mode_times_every_stage(tmp_path):
     out = tmp_path / "bench.json"
-    result = _run("scripts/bench.py", "--num-envs", "2", "--steps", "2", "--repeats", "1", "--full-frame-max", "2",
-                  "--train-iterations", "2", "--device", "cpu", "--json", str(out),
-                  "--markdown", str(tmp_path / "bench.md"))  # fmt: skip
+    result = _run(
+        "scripts/bench.py",
+        "--num-envs",
+        "2",
+        "--steps",
+        "2",
+        "--repeats",
+        "1",
+        "--full-frame-max",
+        "2",
+        "--train-iterations",
+        "2",
+        "--device",
+        "cpu",
+        "--json",
+        str(out),
+        "--markdown",
+        str(tmp_path / "bench.md"),
+    )
     assert result.returncode == 0, result.stderr
     report = json.loads(out.read_text())
     (r,) = report["results"]
@@ -60,9 +77,16 @@ def test_bench_cpu_mode_times_every_stage(tmp_path):
     assert {"camera", "lidar", "force_torque", "vision_statistics", "reset_refresh"} <= set(r["ms_per_update"])
     assert all(v > 0 for v in r["ms_per_update"].values())
     # (c) policy inference through ArmVecEnv and (d) the training loop, with updates in every timed iteration.
-    learner = ["c_policy_step_ms", "c_env_steps_per_s", "d_iteration_ms", "d_collect_ms_per_iteration",
-               "d_update_ms_per_iteration", "d_log_ms_per_iteration", "d_train_env_steps_per_s",
-               "d_updates_per_s"]  # fmt: skip
+    learner = [
+        "c_policy_step_ms",
+        "c_env_steps_per_s",
+        "d_iteration_ms",
+        "d_collect_ms_per_iteration",
+        "d_update_ms_per_iteration",
+        "d_log_ms_per_iteration",
+        "d_train_env_steps_per_s",
+        "d_updates_per_s",
+    ]
     assert all(r[k] > 0 for k in learner), {k: r[k] for k in learner}
     # The torch side is (c) − (b), a difference of two timings: at 2 worlds it may be negative within their noise.
     assert r["c_torch_ms"] == pytest.approx(r["c_policy_step_ms"] - r["b_step_ms"], abs=2e-3)

@@ -38,8 +38,10 @@ class Scene:
         self.model = builder.finalize(device=device)
         self.state = self.model.state()
         labels = list(self.model.shape_label)
-        self.sites = {name: wp.array([i for i, lb in enumerate(labels) if lb == name], dtype=wp.int32, device=device)
-                      for name in ("camera", "lidar")}  # fmt: skip
+        self.sites = {
+            name: wp.array([i for i, lb in enumerate(labels) if lb == name], dtype=wp.int32, device=device)
+            for name in ("camera", "lidar")
+        }
         surface = np.zeros(self.model.shape_count, dtype=np.int32)
         floor_bodies = {self.bodies["floor"] + self.per_world * w for w in range(WORLDS)}
         floor_shapes = [i for i, b in enumerate(self.model.shape_body.numpy()) if b in floor_bodies]
@@ -147,8 +149,9 @@ def test_clarity_falls_under_heavier_occlusion_and_noise(scene):
     plates = [PARK, (0.0, 0.0, 0.3), (0.0, 0.0, 0.45), PARK]
     scene.place(floor=[(0.0, 0.0, FLOOR_TOP - 0.01)] * WORLDS, plate=plates)
     cam = _camera(scene)
-    cam.update(scene.state, *scene.conditions(texture=camera.TEXTURE_CHECKER, noise=[0.01, 0.01, 0.01, 0.05],
-                                              lux=1500.0))  # fmt: skip
+    cam.update(
+        scene.state, *scene.conditions(texture=camera.TEXTURE_CHECKER, noise=[0.01, 0.01, 0.01, 0.05], lux=1500.0)
+    )
     confidence = wp.zeros((WORLDS, 3), dtype=float, device=scene.device)
     q = quality.SignalQuality(WORLDS, confidence, device=scene.device)
     q.update_vision(cam.rgb)

@@ -29,8 +29,17 @@ def _gripper_bodies(env) -> np.ndarray:
     labels = list(env.model.body_label)
     world = env.model.body_world.numpy()
     names = ("/ur5e/robotiq_base", "/ur5e/left_finger", "/ur5e/right_finger")
-    return np.array([[i for i, lb in enumerate(labels) if lb == name and world[i] == w] for name in names
-                     for w in range(WORLDS)]).reshape(len(names), WORLDS).T  # fmt: skip
+    return (
+        np.array(
+            [
+                [i for i, lb in enumerate(labels) if lb == name and world[i] == w]
+                for name in names
+                for w in range(WORLDS)
+            ]
+        )
+        .reshape(len(names), WORLDS)
+        .T
+    )
 
 
 def _expected_static_wrench(env, extra_mass=None):
@@ -40,7 +49,7 @@ def _expected_static_wrench(env, extra_mass=None):
     mass = env.model.body_mass.numpy()
     com = env.model.body_com.numpy()
     body_q = env.state_0.body_q.numpy()
-    sensor = env.force_torque.mount_transform.numpy()
+    sensor = env.sensing.force_torque.mount_transform.numpy()
     out = np.zeros((WORLDS, 6))
     for w in range(WORLDS):
         frame = pose_matrix(sensor[w])
@@ -67,7 +76,7 @@ def test_still_gripper_reads_its_weight_and_a_held_mass_along_gravity(env):
     env.disturbances.force_drift.zero_()
     _settle(env)
     assert np.abs(env.proprio.numpy()[:, 6:12]).max() < 0.01  # joints at rest
-    window = env.force_torque.window.numpy().copy()
+    window = env.sensing.force_torque.window.numpy().copy()
     expected = _expected_static_wrench(env)
     # Mean of the 16-reading window: the noise averages to σ/4, quantisation adds at most half a step.
     force_bound = force_torque.FORCE_RESOLUTION / 2 + 4 * force_torque.FORCE_NOISE / 4 + 0.02
@@ -88,8 +97,8 @@ def test_still_gripper_reads_its_weight_and_a_held_mass_along_gravity(env):
     try:
         env.disturbances.force_drift.zero_()
         _settle(env, 10)
-        loaded = env.force_torque.window.numpy().mean(axis=1)
-        sensor = env.force_torque.mount_transform.numpy()
+        loaded = env.sensing.force_torque.window.numpy().mean(axis=1)
+        sensor = env.sensing.force_torque.mount_transform.numpy()
         for w in range(WORLDS):
             down = pose_matrix(sensor[w])[:3, :3].T @ np.array([0.0, 0.0, -1.0])
             gain = loaded[w, :3] - window.mean(axis=1)[w, :3]
@@ -107,7 +116,7 @@ def test_drift_shows_in_the_mean_reading_and_readings_are_quantised(env):
     drifts = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, -0.3, 0.0], [0.2, 0.2, 0.2]], dtype=np.float32)
     env.disturbances.force_drift.assign(drifts)
     _settle(env)
-    mean = env.force_torque.window.numpy().mean(axis=1)
+    mean = env.sensing.force_torque.window.numpy().mean(axis=1)
     expected = _expected_static_wrench(env)
     np.testing.assert_allclose(mean[:, :3] - expected[:, :3], drifts, atol=0.1)
     # A drawn drift follows Table 3 (0-0.5 N) and differs between worlds.
@@ -115,7 +124,7 @@ def test_drift_shows_in_the_mean_reading_and_readings_are_quantised(env):
     drawn = np.linalg.norm(env.disturbances.force_drift.numpy(), axis=1)
     assert (drawn <= 0.5 + 1e-6).all() and len(np.unique(drawn)) == WORLDS
     _settle(env, 8)
-    w = env.force_torque.window.numpy()
+    w = env.sensing.force_torque.window.numpy()
     np.testing.assert_allclose(w[..., :3] / 0.1, np.round(w[..., :3] / 0.1), atol=1e-3)
     np.testing.assert_allclose(w[..., 3:] / 0.005, np.round(w[..., 3:] / 0.005), atol=1e-3)
     assert len(np.unique(np.round(w[..., :3] / 0.1))) > 3  # noise moves readings across steps
@@ -127,14 +136,18 @@ def test_readings_change_on_their_rate_and_are_held_in_between(env):
     advances by its two 100 Hz readings every control step."""
     p0 = env._physics_step
     substeps = env.config.substeps
-    depth_before = env.camera.depth.numpy().copy()
-    lidar_before = env.lidar.ranges.numpy().copy()
-    window_before = env.force_torque.window.numpy().copy()
+    depth_before = env.sensing.camera.depth.numpy().copy()
+    lidar_before = env.sensing.lidar.ranges.numpy().copy()
+    window_before = env.sensing.force_torque.window.numpy().copy()
     camera_changed, lidar_changed = [], []
     for _ in range(10):
         env.step(_zero(env))
         assert env.done.numpy().sum() == 0
-        depth, ranges, window = env.camera.depth.numpy(), env.lidar.ranges.numpy(), env.force_torque.window.numpy()
+        depth, ranges, window = (
+            env.sensing.camera.depth.numpy(),
+            env.sensing.lidar.ranges.numpy(),
+            env.sensing.force_torque.window.numpy(),
+        )
         camera_changed.append(not np.array_equal(depth, depth_before))
         lidar_changed.append(not np.array_equal(ranges, lidar_before))
         np.testing.assert_array_equal(window[:, :-2], window_before[:, 2:])
@@ -148,20 +161,31 @@ def test_readings_change_on_their_rate_and_are_held_in_between(env):
 def test_groups_and_final_observation_and_fresh_readings_after_reset(env):
     groups = env.observations()
     assert {k: v.shape for k, v in groups.items()} == {
-        "proprio": (WORLDS, 25), "gripper": (WORLDS, 2), "gains": (WORLDS, 3), "privileged": (WORLDS, 7),
-        "depth": (WORLDS, 1, 60, 80), "rgb": (WORLDS, 3, 60, 80), "wrench": (WORLDS, 16, 6), "lidar": (WORLDS, 2, 61),
-        "quality": (WORLDS, 3, 4), "confidence": (WORLDS, 3), "object_id": (WORLDS,), "target_camera": (WORLDS, 7),
-    }  # fmt: skip
-    assert groups["depth"].ptr == env.camera.depth.ptr  # views, not copies
+        "proprio": (WORLDS, 25),
+        "gripper": (WORLDS, 2),
+        "gains": (WORLDS, 3),
+        "privileged": (WORLDS, 7),
+        "depth": (WORLDS, 1, 60, 80),
+        "rgb": (WORLDS, 3, 60, 80),
+        "wrench": (WORLDS, 16, 6),
+        "lidar": (WORLDS, 2, 61),
+        "quality": (WORLDS, 3, 4),
+        "confidence": (WORLDS, 3),
+        "object_id": (WORLDS,),
+        "target_camera": (WORLDS, 7),
+    }
+    assert groups["depth"].ptr == env.sensing.camera.depth.ptr  # views, not copies
     _settle(env, 3)
     for name in ("depth", "rgb", "wrench", "lidar", "quality", "target_camera"):
         assert np.isfinite(groups[name].numpy()).all(), name
     conf = env.confidence.numpy()
     assert ((conf[:, 1:] > 0.0) & (conf[:, 1:] <= 1.0)).all()
     # True target pose in the camera frame agrees with the world-frame pose and the camera's mount.
-    cam = pose_matrix(env.camera.mount_transform.numpy()[0])
+    cam = pose_matrix(env.sensing.camera.mount_transform.numpy()[0])
     target = pose_matrix(env.state_0.body_q.numpy()[env.scene.target_body.numpy()[0]])
-    np.testing.assert_allclose(env.camera.target_pose.numpy()[0, :3], (np.linalg.inv(cam) @ target)[:3, 3], atol=1e-4)
+    np.testing.assert_allclose(
+        env.sensing.camera.target_pose.numpy()[0, :3], (np.linalg.inv(cam) @ target)[:3, 3], atol=1e-4
+    )
 
     # Time world 1 out: its final observation keeps the last readings, its new episode starts with new ones.
     env.episode_step.assign(np.where(np.arange(WORLDS) == 1, env.max_episode_steps - 1, 5).astype(np.int32))

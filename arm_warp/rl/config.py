@@ -114,6 +114,27 @@ class TrainConfig:
         return dataclasses.replace(self, algorithm=dataclasses.replace(self.algorithm, **changes))
 
 
+def observation_groups(config: TrainConfig) -> dict[str, list[str]]:
+    """rsl_rl's ``obs_groups`` of a run: the env's observation groups that the actor reads (its inputs, in order: the
+    state of eq. 1 is built from them, and the exported policy takes them as its arguments), those the critic reads,
+    and those the perception's losses read as labels of s_t (``perception``)."""
+    a, v = config.algorithm, config.variant
+    actor = [
+        "proprio",
+        "gripper",
+        *(["confidence"] if v.perception_modules else []),
+        "gains",
+        "depth",
+        *(["rgb"] if a.use_rgb else []),
+        "wrench",
+        "lidar",
+        "quality",
+        *(["privileged"] if a.privileged_actor else []),
+    ]
+    critic = [g for g in actor if g != "privileged"] + (["privileged"] if a.asymmetric_critic else [])
+    return {"actor": actor, "critic": critic, "perception": ["target_camera", "object_id"]}
+
+
 def to_rsl_rl(config: TrainConfig) -> dict:
     """The runner dict of rsl_rl for ``config`` (the only conversion; the algorithm rebuilds the dataclasses)."""
     from .dpg_ddpg import DpgDdpg
@@ -121,7 +142,7 @@ def to_rsl_rl(config: TrainConfig) -> dict:
     return {
         "num_steps_per_env": config.steps_per_iteration,
         "save_interval": config.save_interval,
-        "obs_groups": {"actor": ["proprio"], "critic": ["proprio"]},
+        "obs_groups": observation_groups(config),
         "algorithm": {"class_name": DpgDdpg, "train_config": dataclasses.asdict(config)},
         "logger": "tensorboard",
         "check_for_nan": True,

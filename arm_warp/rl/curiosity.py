@@ -51,8 +51,18 @@ class ForwardCuriosity(nn.Module):
         eta, beta, lambda0, delta: The coefficients of eqs. 11 and 13.
     """
 
-    def __init__(self, state_dim: int, action_dim: int, *, hidden_dims=(256, 256), learning_rate: float = 1e-3,
-                 eta: float = ETA, beta: float = BETA, lambda0: float = LAMBDA0, delta: float = DELTA):  # fmt: skip
+    def __init__(
+        self,
+        state_dim: int,
+        action_dim: int,
+        *,
+        hidden_dims=(256, 256),
+        learning_rate: float = 1e-3,
+        eta: float = ETA,
+        beta: float = BETA,
+        lambda0: float = LAMBDA0,
+        delta: float = DELTA,
+    ):
         super().__init__()
         layers, width = [], state_dim + action_dim
         for h in hidden_dims:
@@ -81,8 +91,9 @@ class ForwardCuriosity(nn.Module):
         with torch.no_grad():
             return intrinsic_reward(self.error(state, action, next_state), self.eta, self.beta)
 
-    def update(self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor,
-               reduce_gradients=None) -> torch.Tensor:  # fmt: skip
+    def update(
+        self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor, reduce_gradients=None
+    ) -> torch.Tensor:
         """One step of eq. 12 on a batch (the normaliser first takes in the batch's states, reduced over the ranks by
         rsl_rl's normaliser when distributed); ``reduce_gradients(params)`` averages the gradients over the ranks
         before the step. Returns the loss."""

@@ -4,8 +4,8 @@ DDPG (Lillicrap et al. 2015) — deterministic actor, Q critic, target networks 
 exploration noise — on the state of eq. 1 built by the perception of §2.2–2.4, with:
 
 * the reward ``r = r_ext + λ Σ_i α_i c_i R_modality,i + λ_t R_int``: r_ext from the env (eq. 3, whose
-  R_perception reads the confidences, c_vision written by this learner into the env's ``confidence`` array at
-  every action); the eq. 5 term with R_modality,i the accuracy of modality i's pose head; the curiosity bonus of
+  R_perception reads the confidences, c_vision written by this learner into the env's ``vision_confidence`` input
+  at every action); the eq. 5 term with R_modality,i the accuracy of modality i's pose head; the curiosity bonus of
   eqs. 10–13. The last two are computed when a batch is sampled, with the current heads and forward model;
 * an asymmetric critic (``asymmetric_critic``, on by default): Q also reads the true target pose, which only the
   simulator knows; the actor, and so the exported policy, reads the state of eq. 1 alone — unless
@@ -34,8 +34,9 @@ from rsl_rl.utils import CudaGraphCallable, reduce_gradients_in_buckets
 from tensordict import TensorDict
 from torch import nn
 
+from ..sim.observations import PROPRIO
 from . import replay
-from .config import AlgorithmConfig, TrainConfig, from_dict
+from .config import AlgorithmConfig, TrainConfig, from_dict, observation_groups
 from .curiosity import ForwardCuriosity
 from .models import GAINS, TORQUES, Actor, Critic, ExplorationNoise, soft_update
 from .perception import Perception, in_view
@@ -43,7 +44,7 @@ from .perception import Perception, in_view
 PRIVILEGED_FEATURES = 10
 """What the asymmetric critic (and a privileged actor) reads beyond the state: the target's world pose (7) and its
 offset from the TCP (3)."""
-TCP_POSITION = slice(12, 15)
+TCP_POSITION = PROPRIO["tcp_pos"]
 """The TCP position in the ``proprio`` group [m]."""
 GRADIENT_BUCKET_MB = 64.0
 """Largest packed buffer of one gradient all-reduce [MB]."""
@@ -56,21 +57,19 @@ def privileged_features(obs: TensorDict) -> torch.Tensor:
 
 
 class Policy(nn.Module):
-    """Observations → deterministic action: the perception, the state of eq. 1, the actor (which, with
-    ``privileged``, also reads ``privileged_features``)."""
+    """Observations → deterministic action: the perception, the state of eq. 1, the actor (which, when its inputs
+    include the ``privileged`` group, also reads ``privileged_features``)."""
 
-    def __init__(self, perception: Perception, actor: Actor, use_rgb: bool, confidences: bool, example: TensorDict,
-                 privileged: bool = False):  # fmt: skip
+    def __init__(self, perception: Perception, actor: Actor, input_names: list[str], example: TensorDict):
         super().__init__()
         self.perception = perception
         self.actor = actor
-        self.use_rgb = use_rgb
-        self.confidences = confidences
-        self.privileged = privileged
-        self.input_names = ["proprio", "gripper", *(["confidence"] if confidences else []), "gains", "depth",
-                            *(["rgb"] if use_rgb else []), "wrench", "lidar", "quality",
-                            *(["privileged"] if privileged else [])]  # fmt: skip
-        """The observation groups the policy reads, in the order of the exported module's arguments."""
+        self.input_names = list(input_names)
+        """The observation groups the policy reads (rsl_rl's ``obs_groups["actor"]``), in the order of the exported
+        module's arguments."""
+        self.use_rgb = "rgb" in input_names
+        self.confidences = "confidence" in input_names
+        self.privileged = "privileged" in input_names
         self._example = {g: example[g][:1].detach().cpu().clone() for g in self.input_names}
 
     def encode(self, obs: TensorDict) -> tuple[torch.Tensor, dict]:
@@ -132,10 +131,24 @@ class DpgDdpg:
         action_dim: 9, or 10 with a gripper command.
         config: The run's configuration (variant and algorithm).
         device: Training device.
+        multi_gpu_cfg: rsl_rl's multi-GPU settings under ``torchrun`` (the world size), or None.
+        obs_groups: rsl_rl's observation sets: ``actor``, ``critic`` and ``perception`` (the labels); default
+            ``config.observation_groups(config)``.
+        vision_confidence: The env's input of c_vision, ``(num_envs,)``, which ``act`` writes (eq. 3's R_perception
+            reads it in the next step); None for an env that has none.
     """
 
-    def __init__(self, obs: TensorDict, num_envs: int, action_dim: int, config: TrainConfig, device: str,
-                 multi_gpu_cfg: dict | None = None):  # fmt: skip
+    def __init__(
+        self,
+        obs: TensorDict,
+        num_envs: int,
+        action_dim: int,
+        config: TrainConfig,
+        device: str,
+        multi_gpu_cfg: dict | None = None,
+        obs_groups: dict[str, list[str]] | None = None,
+        vision_confidence: torch.Tensor | None = None,
+    ):
         self.config = config
         self.variant = config.variant
         a: AlgorithmConfig = config.algorithm
@@ -147,43 +160,65 @@ class DpgDdpg:
         self.world_size = multi_gpu_cfg["world_size"] if multi_gpu_cfg else 1
         """Processes of a ``torchrun`` launch: each steps its own worlds and samples its own replay; gradients are
         averaged over all of them before every optimiser step, so that the parameters stay identical."""
+        groups = obs_groups or observation_groups(config)
+        self.obs_groups = {k: list(v) for k, v in groups.items()}
+        """rsl_rl's observation sets of this run (``actor``, ``critic``, ``perception``)."""
+        missing = sorted({g for names in groups.values() for g in names} - set(obs.keys()))
+        if missing:
+            raise ValueError(f"the env has no {', '.join(missing)} observation group, which this run reads")
+        self.vision_confidence = vision_confidence
         channels = obs["depth"].shape[1] + (3 if a.use_rgb else 0)
         image_shape = (channels, *obs["depth"].shape[2:])
-        perception = Perception(image_shape, obs["wrench"].shape[1:], obs["lidar"].shape[1:],
-                                feature_dim=a.feature_dim, attention=self.variant.attention)  # fmt: skip
-        confidences = self.variant.perception_modules
+        perception = Perception(
+            image_shape,
+            obs["wrench"].shape[1:],
+            obs["lidar"].shape[1:],
+            feature_dim=a.feature_dim,
+            attention=self.variant.attention,
+        )
+        confidences = "confidence" in groups["actor"]
         self.state_dim = obs["proprio"].shape[1] + obs["gripper"].shape[1] + (3 if confidences else 0) + a.feature_dim
-        missing = [g for g in replay.CRITIC_GROUPS if g not in obs.keys()]
-        if a.privileged_actor and missing:
-            raise ValueError(f"a privileged actor needs the env's {', '.join(missing)} observation group")
-        actor_dim = self.state_dim + (PRIVILEGED_FEATURES if a.privileged_actor else 0)
-        actor = Actor(actor_dim, action_dim, hidden_dims=a.hidden_dims, fixed_gains=not self.variant.dynamic_gains,
-                      gain_floor=a.gain_floor)  # fmt: skip
-        self.policy = Policy(perception, actor, a.use_rgb, confidences, obs, privileged=a.privileged_actor).to(device)
+        privileged_actor = "privileged" in groups["actor"]
+        actor_dim = self.state_dim + (PRIVILEGED_FEATURES if privileged_actor else 0)
+        actor = Actor(
+            actor_dim,
+            action_dim,
+            hidden_dims=a.hidden_dims,
+            fixed_gains=not self.variant.dynamic_gains,
+            gain_floor=a.gain_floor,
+        )
+        self.policy = Policy(perception, actor, groups["actor"], obs).to(device)
         self.perception, self.actor = self.policy.perception, self.policy.actor
-        self.asymmetric = a.asymmetric_critic and not missing
-        """The critic reads ``privileged_features`` too (where the observations have them, as ``ArmEnv``'s do)."""
-        self.privileged_groups = list(replay.CRITIC_GROUPS) if self.asymmetric or a.privileged_actor else []
-        """The simulator-only groups stored in the replay, for the critic's or a privileged actor's s_t and s_{t+1}."""
+        self.asymmetric = "privileged" in groups["critic"]
+        """The critic reads ``privileged_features`` too (the true target pose, which only the simulator knows)."""
         critic_dim = self.state_dim + (PRIVILEGED_FEATURES if self.asymmetric else 0)
         self.critic = Critic(critic_dim, action_dim, hidden_dims=a.hidden_dims).to(device)
         self.target_policy = copy.deepcopy(self.policy).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.actor_learning_rate)
-        self.critic_optimizer = torch.optim.Adam([
-            {"params": self.critic.parameters(), "lr": a.critic_learning_rate},
-            {"params": self.perception.parameters(), "lr": a.perception_learning_rate},
-        ])  # fmt: skip
+        self.critic_optimizer = torch.optim.Adam(
+            [
+                {"params": self.critic.parameters(), "lr": a.critic_learning_rate},
+                {"params": self.perception.parameters(), "lr": a.perception_learning_rate},
+            ]
+        )
         self.curiosity = None
         if self.variant.curiosity:
             self.curiosity = ForwardCuriosity(self.state_dim, action_dim, learning_rate=a.curiosity_learning_rate)
             self.curiosity.to(device)
         self.learning_rate = a.critic_learning_rate
-        self.groups = [g for g in replay.STATE_GROUPS if g in obs.keys() and (g != "rgb" or a.use_rgb)]
-        self.groups += self.privileged_groups
-        self.label_groups = [g for g in replay.LABEL_GROUPS if g in obs.keys()]
-        self.noise = ExplorationNoise(num_envs, action_dim, std_min=a.exploration_std_min, std_max=a.exploration_std,
-                                      theta=a.noise_theta, device=device)  # fmt: skip
+        self.groups = list(dict.fromkeys([*groups["actor"], *groups["critic"]]))
+        """The groups stored in the replay for s_t and s_{t+1}: what the actor and the critic read."""
+        self.label_groups = list(groups["perception"])
+        """The groups stored for s_t only: the perception's labels."""
+        self.noise = ExplorationNoise(
+            num_envs,
+            action_dim,
+            std_min=a.exploration_std_min,
+            std_max=a.exploration_std,
+            theta=a.noise_theta,
+            device=device,
+        )
         self.storage = replay.make_buffer(num_envs, a.buffer_capacity, device)
         self.transition = replay.ReplayBuffer.Transition()
         self.num_env_steps = 0
@@ -206,13 +241,23 @@ class DpgDdpg:
     @staticmethod
     def construct_algorithm(obs: TensorDict, env, cfg: dict, device: str) -> DpgDdpg:
         config = from_dict(cfg["algorithm"]["train_config"])
-        return DpgDdpg(obs, env.num_envs, env.num_actions, config, device, multi_gpu_cfg=cfg.get("multi_gpu"))
+        return DpgDdpg(
+            obs,
+            env.num_envs,
+            env.num_actions,
+            config,
+            device,
+            multi_gpu_cfg=cfg.get("multi_gpu"),
+            obs_groups=cfg["obs_groups"],
+            vision_confidence=getattr(env, "vision_confidence_torch", None),
+        )
 
     @torch.no_grad()
     def act(self, obs: TensorDict) -> torch.Tensor:
-        """Exploratory actions (uniform during warm-up); writes c_vision into the env's ``confidence`` view."""
+        """Exploratory actions (uniform during warm-up); writes c_vision into the env's ``vision_confidence`` input."""
         state, out = self.policy.encode(obs)
-        obs["confidence"][:, 0] = out["c_vision"]  # the env's own array: eq. 3 reads it in the next step
+        if self.vision_confidence is not None:
+            self.vision_confidence.copy_(out["c_vision"])
         if self.num_env_steps < self.cfg.warmup_steps:
             actions = self.actor.uniform(self.num_envs, self.device)
         else:
@@ -228,8 +273,9 @@ class DpgDdpg:
         final = extras["final_obs"]
         next_obs = TensorDict(
             {g: torch.where(done.view(-1, *[1] * (obs[g].dim() - 1)), final[g], obs[g]) for g in self.groups},
-            batch_size=obs.batch_size, device=obs.device,
-        )  # fmt: skip
+            batch_size=obs.batch_size,
+            device=obs.device,
+        )
         self.transition.rewards = rewards.reshape(-1).float()
         self.transition.next_observations = replay.encode(next_obs, self.groups, copy=False)  # torch.where made it
         self.transition.dones = done
@@ -360,8 +406,12 @@ class DpgDdpg:
     # --- the update ----------------------------------------------------------------------------------------------
 
     def _named_modules(self):
-        modules = [("policy", self.policy), ("critic", self.critic), ("target_policy", self.target_policy),
-                   ("target_critic", self.target_critic)]  # fmt: skip
+        modules = [
+            ("policy", self.policy),
+            ("critic", self.critic),
+            ("target_policy", self.target_policy),
+            ("target_critic", self.target_critic),
+        ]
         if self.curiosity is not None:
             modules.append(("curiosity", self.curiosity))
         return modules
@@ -420,8 +470,13 @@ class DpgDdpg:
         nn.utils.clip_grad_norm_([*self.critic.parameters(), *self.perception.parameters()], a.max_grad_norm)
         self.critic_optimizer.step()
 
-        losses = {"critic": critic_loss, "pose": p["pose"], "pose_modality": p["pose_modality"],
-                  "contrastive": p["contrastive"], "confidence": p["confidence"]}  # fmt: skip
+        losses = {
+            "critic": critic_loss,
+            "pose": p["pose"],
+            "pose_modality": p["pose_modality"],
+            "contrastive": p["contrastive"],
+            "confidence": p["confidence"],
+        }
         if update_actor:
             s = state.detach()
             actor_loss = -self.critic(critic_state.detach(), self.actor(self.policy.actor_input(s, obs))).mean()

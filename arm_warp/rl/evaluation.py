@@ -62,8 +62,13 @@ def error_by_occlusion(errors_m: np.ndarray, occlusion: np.ndarray) -> list[dict
     out = []
     for lo, hi in OCCLUSION_BINS:
         inside = (occlusion >= lo) & ((occlusion < hi) | (hi == OCCLUSION_BINS[-1][1]))
-        out.append({"bin": f"{round(100 * lo)}-{round(100 * hi)}%", "rmse_mm": rmse_mm(errors_m[inside]),
-                    "count": int(inside.sum())})  # fmt: skip
+        out.append(
+            {
+                "bin": f"{round(100 * lo)}-{round(100 * hi)}%",
+                "rmse_mm": rmse_mm(errors_m[inside]),
+                "count": int(inside.sum()),
+            }
+        )
     return out
 
 
@@ -142,7 +147,7 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
     for _ in range(quota * env.max_episode_steps + 1):
         active = finished < quota
         actions, out = policy.act(obs)
-        obs["confidence"][:, 0] = out["c_vision"]
+        vec_env.vision_confidence_torch.copy_(out["c_vision"])
         counted = active & same_episode
         errors.append((out["pose"] - obs["target_camera"][:, :3]).norm(dim=-1)[counted])
         error_occlusion.append(vec_env.occlusion_torch[counted].clone())
@@ -163,9 +168,16 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
     else:
         raise RuntimeError("the episodes did not end within their time limit")
     env.set_disturbance_level(None)
-    return {k: torch.cat(v).cpu().numpy() for k, v in
-            {"success": success, "occlusion": occlusion, "steps": steps, "errors_m": errors,
-             "error_occlusion": error_occlusion}.items()}  # fmt: skip
+    return {
+        k: torch.cat(v).cpu().numpy()
+        for k, v in {
+            "success": success,
+            "occlusion": occlusion,
+            "steps": steps,
+            "errors_m": errors,
+            "error_occlusion": error_occlusion,
+        }.items()
+    }
 
 
 def load_policy(loaded: dict, vec_env):

@@ -15,9 +15,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-TORQUES = 6
-GAINS = 3
-
+from ..sim.actuation import GAINS, TORQUES
 
 FINAL_INIT = 3e-3
 """Bound of the uniform initialisation of the actor's and critic's output layers (Lillicrap et al. 2015, §7)."""
@@ -69,8 +67,15 @@ class Actor(nn.Module):
         gain_floor: The least gain of each modality, in [0, 1/3) (``AlgorithmConfig.gain_floor``).
     """
 
-    def __init__(self, state_dim: int, action_dim: int, *, hidden_dims=(256, 256), fixed_gains: bool = False,
-                 gain_floor: float = 0.0):  # fmt: skip
+    def __init__(
+        self,
+        state_dim: int,
+        action_dim: int,
+        *,
+        hidden_dims=(256, 256),
+        fixed_gains: bool = False,
+        gain_floor: float = 0.0,
+    ):
         super().__init__()
         if action_dim not in (TORQUES + GAINS, TORQUES + GAINS + 1):
             raise ValueError(f"action_dim must be 9 or 10, got {action_dim}")

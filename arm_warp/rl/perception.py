@@ -94,8 +94,9 @@ def info_nce(z_a: torch.Tensor, z_b: torch.Tensor, labels: torch.Tensor | None =
 
 
 def _mlp(inputs: int, hidden: int, outputs: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(inputs, hidden), nn.ELU(), nn.Linear(hidden, hidden), nn.ELU(),
-                         nn.Linear(hidden, outputs))  # fmt: skip
+    return nn.Sequential(
+        nn.Linear(inputs, hidden), nn.ELU(), nn.Linear(hidden, hidden), nn.ELU(), nn.Linear(hidden, outputs)
+    )
 
 
 class VisionEncoder(nn.Module):
@@ -121,10 +122,13 @@ class VisionEncoder(nn.Module):
     def __init__(self, channels: int, height: int, width: int, feature_dim: int):
         super().__init__()
         self.conv = nn.Sequential(
-            nn.Conv2d(channels + 2, 32, 5, stride=2, padding=2, padding_mode="replicate"), nn.ELU(),
-            nn.Conv2d(32, 64, 3, stride=2, padding=1, padding_mode="replicate"), nn.ELU(),
-            nn.Conv2d(64, feature_dim, 3, stride=2, padding=1, padding_mode="replicate"), nn.ELU(),
-        )  # fmt: skip
+            nn.Conv2d(channels + 2, 32, 5, stride=2, padding=2, padding_mode="replicate"),
+            nn.ELU(),
+            nn.Conv2d(32, 64, 3, stride=2, padding=1, padding_mode="replicate"),
+            nn.ELU(),
+            nn.Conv2d(64, feature_dim, 3, stride=2, padding=1, padding_mode="replicate"),
+            nn.ELU(),
+        )
         self.register_buffer("pixels", _image_grid(height, width).T.reshape(1, 2, height, width), persistent=False)
         """Image position (x right, y down, in [-1, 1]) of each input pixel, (1, 2, height, width)."""
         rows, cols = height, width
@@ -174,8 +178,17 @@ class Perception(nn.Module):
         tau: Temperature of eq. 7.
     """
 
-    def __init__(self, image_shape, wrench_shape, lidar_shape, *, feature_dim: int = 64, projection_dim: int = 32,
-                 attention: bool = True, tau: float = TEMPERATURE):  # fmt: skip
+    def __init__(
+        self,
+        image_shape,
+        wrench_shape,
+        lidar_shape,
+        *,
+        feature_dim: int = 64,
+        projection_dim: int = 32,
+        attention: bool = True,
+        tau: float = TEMPERATURE,
+    ):
         super().__init__()
         self.attention = attention
         self.tau = tau
@@ -200,8 +213,9 @@ class Perception(nn.Module):
         self.pose_fused = _mlp(feature_dim, 128, 3)
         self.pose_modality = nn.ModuleList([_mlp(feature_dim, 64, 3) for _ in MODALITIES])
 
-    def forward(self, image: torch.Tensor, wrench: torch.Tensor, lidar: torch.Tensor, quality: torch.Tensor,
-                gains: torch.Tensor) -> dict[str, torch.Tensor]:  # fmt: skip
+    def forward(
+        self, image: torch.Tensor, wrench: torch.Tensor, lidar: torch.Tensor, quality: torch.Tensor, gains: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
         """Features, c_vision, SNRs, weights, f̂ and pose estimates of a batch.
 
         Args:
@@ -241,8 +255,13 @@ class Perception(nn.Module):
             "pose_modality": torch.stack([h(features[:, i]) for i, h in enumerate(self.pose_modality)], dim=1),
         }
 
-    def losses(self, out: dict, target_position: torch.Tensor, object_id: torch.Tensor | None = None,
-               visible: torch.Tensor | None = None) -> dict:  # fmt: skip
+    def losses(
+        self,
+        out: dict,
+        target_position: torch.Tensor,
+        object_id: torch.Tensor | None = None,
+        visible: torch.Tensor | None = None,
+    ) -> dict:
         """The perception losses of a batch: pose (fused and per modality, MSE on position [m²], over the samples of
         ``visible`` (B,) bool, by default all), InfoNCE (eq. 8), and c_vision's calibration against the vision head's
         accuracy (over all samples: out of view, c_vision should be low)."""

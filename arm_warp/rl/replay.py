@@ -20,13 +20,6 @@ import torch
 from rsl_rl.storage import ReplayBuffer
 from tensordict import TensorDict
 
-STATE_GROUPS = ("proprio", "gripper", "depth", "rgb", "wrench", "lidar", "quality", "gains", "confidence")
-"""Groups that make a state (eq. 1 and the perception inputs): stored for s_t and s_{t+1}."""
-CRITIC_GROUPS = ("privileged",)
-"""Groups that only the asymmetric critic or a privileged actor reads (the true target pose): stored for s_t and
-s_{t+1}."""
-LABEL_GROUPS = ("target_camera", "object_id")
-"""Groups needed only at s_t: the pose label and the contrastive positives."""
 _STORED_DTYPE = {"depth": torch.float16, "rgb": torch.uint8}
 
 

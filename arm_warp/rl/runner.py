@@ -56,11 +56,15 @@ class DpgRunner(OffPolicyRunner):
         if not self.is_distributed:
             self.cfg["multi_gpu"] = None
             return
-        self.cfg["multi_gpu"] = {"global_rank": self.gpu_global_rank, "local_rank": self.gpu_local_rank,
-                                 "world_size": self.gpu_world_size}  # fmt: skip
+        self.cfg["multi_gpu"] = {
+            "global_rank": self.gpu_global_rank,
+            "local_rank": self.gpu_local_rank,
+            "world_size": self.gpu_world_size,
+        }
         if not torch.distributed.is_initialized():
-            torch.distributed.init_process_group(backend="gloo", rank=self.gpu_global_rank,
-                                                 world_size=self.gpu_world_size)  # fmt: skip
+            torch.distributed.init_process_group(
+                backend="gloo", rank=self.gpu_global_rank, world_size=self.gpu_world_size
+            )
 
     def save(self, path: str, infos: dict | None = None) -> None:
         saved = self.alg.save()

@@ -72,8 +72,18 @@ def run_name(task: str, variant: str, seed: int) -> str:
     return f"{task}_{variant}_seed{seed}"
 
 
-def run_one(task: str, variant: str, seed: int, budget: Budget, *, device: str, out_dir: str, runs_dir: str,
-            torch_threads: int | None = None, deadline: float | None = None) -> dict | None:  # fmt: skip
+def run_one(
+    task: str,
+    variant: str,
+    seed: int,
+    budget: Budget,
+    *,
+    device: str,
+    out_dir: str,
+    runs_dir: str,
+    torch_threads: int | None = None,
+    deadline: float | None = None,
+) -> dict | None:
     """Train and evaluate one cell of the grid; write and return its result file's contents.
 
     A cell whose training stopped early (``deadline``, or a kill) resumes from its last checkpoint with the
@@ -88,12 +98,31 @@ def run_one(task: str, variant: str, seed: int, budget: Budget, *, device: str, 
     log_dir = os.path.join(runs_dir, name)
     os.makedirs(os.path.join(out_dir, "logs"), exist_ok=True)
     summary_json = os.path.join(log_dir, "summary.json")
-    train = [sys.executable, os.path.join(ROOT, "scripts", "train.py"), "--task", task, "--variant", variant,
-             "--seed", str(seed), "--num-envs", str(budget.num_envs), "--device", device,
-             "--buffer-capacity", str(budget.buffer_capacity), "--log-dir", log_dir,
-             "--save-interval", str(SAVE_INTERVAL)]  # fmt: skip
-    for flag, value in (("--episode-length-s", budget.episode_length_s), ("--batch-size", budget.batch_size),
-                        ("--updates-per-iteration", budget.updates_per_iteration)):  # fmt: skip
+    train = [
+        sys.executable,
+        os.path.join(ROOT, "scripts", "train.py"),
+        "--task",
+        task,
+        "--variant",
+        variant,
+        "--seed",
+        str(seed),
+        "--num-envs",
+        str(budget.num_envs),
+        "--device",
+        device,
+        "--buffer-capacity",
+        str(budget.buffer_capacity),
+        "--log-dir",
+        log_dir,
+        "--save-interval",
+        str(SAVE_INTERVAL),
+    ]
+    for flag, value in (
+        ("--episode-length-s", budget.episode_length_s),
+        ("--batch-size", budget.batch_size),
+        ("--updates-per-iteration", budget.updates_per_iteration),
+    ):
         if value:
             train += [flag, str(value)]
     if budget.cuda_graph:
@@ -105,8 +134,18 @@ def run_one(task: str, variant: str, seed: int, budget: Budget, *, device: str, 
     if deadline is not None:
         command += ["--time-limit-s", f"{max(1.0, deadline - time.time()):.0f}"]
     evaluate_json = os.path.join(log_dir, "evaluation.json")
-    evaluate = [sys.executable, os.path.join(ROOT, "scripts", "evaluate.py"), "--episodes", str(budget.episodes),
-                "--sweep-episodes", str(budget.sweep_episodes), "--device", device, "--out", evaluate_json]  # fmt: skip
+    evaluate = [
+        sys.executable,
+        os.path.join(ROOT, "scripts", "evaluate.py"),
+        "--episodes",
+        str(budget.episodes),
+        "--sweep-episodes",
+        str(budget.sweep_episodes),
+        "--device",
+        device,
+        "--out",
+        evaluate_json,
+    ]
     environment = {**os.environ, **({"OMP_NUM_THREADS": str(torch_threads)} if torch_threads else {})}
     with open(os.path.join(out_dir, "logs", f"{name}.log"), "a", encoding="utf-8") as log:
 
@@ -221,17 +260,27 @@ def merge(out_dir: str) -> dict:
             sr, hard = cell(task, variant, "sr"), cell(task, variant, "sr_hard")
             if not sr:
                 continue
-            decay = [r["metrics"]["decay"]["k"] for r in runs if r["task"] == task and r["variant"] == variant
-                     and r["metrics"]["decay"]]  # fmt: skip
-            sr_rows.append({
-                "task": task, "variant": variant, "seeds": len(sr),
-                "sr_mean": _mean_std(sr)[0], "sr_std": _mean_std(sr)[1],
-                "sr_hard_mean": _mean_std(hard)[0], "sr_hard_std": _mean_std(hard)[1],
-                "episodes": sum(cell(task, variant, "episodes")),
-                "episodes_hard": sum(cell(task, variant, "episodes_hard")),
-                "decay_mean": _mean_std(decay)[0], "decay_std": _mean_std(decay)[1],
-                "pose_rmse_mm_mean": _mean_std(cell(task, variant, "pose_rmse_mm"))[0],
-            })  # fmt: skip
+            decay = [
+                r["metrics"]["decay"]["k"]
+                for r in runs
+                if r["task"] == task and r["variant"] == variant and r["metrics"]["decay"]
+            ]
+            sr_rows.append(
+                {
+                    "task": task,
+                    "variant": variant,
+                    "seeds": len(sr),
+                    "sr_mean": _mean_std(sr)[0],
+                    "sr_std": _mean_std(sr)[1],
+                    "sr_hard_mean": _mean_std(hard)[0],
+                    "sr_hard_std": _mean_std(hard)[1],
+                    "episodes": sum(cell(task, variant, "episodes")),
+                    "episodes_hard": sum(cell(task, variant, "episodes_hard")),
+                    "decay_mean": _mean_std(decay)[0],
+                    "decay_std": _mean_std(decay)[1],
+                    "pose_rmse_mm_mean": _mean_std(cell(task, variant, "pose_rmse_mm"))[0],
+                }
+            )
     by = {(r["task"], r["variant"]): r for r in sr_rows}
 
     contributions = []
@@ -239,17 +288,23 @@ def merge(out_dir: str) -> dict:
         for before, after in itertools.pairwise(ORDER):
             if (task, before) in by and (task, after) in by:
                 b, a = by[task, before], by[task, after]
-                contributions.append({
-                    "task": task, "step": f"{before} -> {after}",
-                    "delta_sr": _diff(a["sr_mean"], b["sr_mean"]),
-                    "delta_sr_hard": _diff(a["sr_hard_mean"], b["sr_hard_mean"]),
-                })  # fmt: skip
+                contributions.append(
+                    {
+                        "task": task,
+                        "step": f"{before} -> {after}",
+                        "delta_sr": _diff(a["sr_mean"], b["sr_mean"]),
+                        "delta_sr_hard": _diff(a["sr_hard_mean"], b["sr_hard_mean"]),
+                    }
+                )
 
     rmse_rows = []
     for task in tasks:
         for variant in RMSE_VARIANTS:
-            cells = [r["metrics"]["table3"]["pose_rmse_by_occlusion"] for r in runs
-                     if r["task"] == task and r["variant"] == variant]  # fmt: skip
+            cells = [
+                r["metrics"]["table3"]["pose_rmse_by_occlusion"]
+                for r in runs
+                if r["task"] == task and r["variant"] == variant
+            ]
             if not cells:
                 continue
             row = {"task": task, "variant": variant}
@@ -271,11 +326,23 @@ def merge(out_dir: str) -> dict:
                 if len(full) < 2 or len(other) < 2:
                     continue
                 t = evaluation.welch_t_test(full, other)
-                tests.append({"task": task, "metric": key, "against": variant, "n_full": len(full),
-                              "n_other": len(other), **{k: t.get(k) for k in ("t", "df", "p")}})  # fmt: skip
+                tests.append(
+                    {
+                        "task": task,
+                        "metric": key,
+                        "against": variant,
+                        "n_full": len(full),
+                        "n_other": len(other),
+                        **{k: t.get(k) for k in ("t", "df", "p")},
+                    }
+                )
 
-    for name, rows in (("sr", sr_rows), ("contributions", contributions), ("rmse_by_occlusion", rmse_rows),
-                       ("t_tests", tests)):  # fmt: skip
+    for name, rows in (
+        ("sr", sr_rows),
+        ("contributions", contributions),
+        ("rmse_by_occlusion", rmse_rows),
+        ("t_tests", tests),
+    ):
         _write_csv(os.path.join(out_dir, f"{name}.csv"), rows)
     plots = [_plot_convergence(out_dir, task, [r for r in runs if r["task"] == task]) for task in tasks]
     tables = {"sr": sr_rows, "contributions": contributions, "rmse_by_occlusion": rmse_rows, "t_tests": tests}
@@ -354,27 +421,45 @@ def markdown(runs: list[dict], tables: dict, plots: list[str]) -> str:
     ]
     for r in tables["sr"]:
         rmse = "n/a" if r["pose_rmse_mm_mean"] is None else f"{r['pose_rmse_mm_mean']:.1f}"
-        lines.append(f"| {r['task']} | {r['variant']} | {r['seeds']} | {_pm(r['sr_mean'], r['sr_std'])} | "
-                     f"{_pm(r['sr_hard_mean'], r['sr_hard_std'])} | {r['episodes']} ({r['episodes_hard']}) | "
-                     f"{_pm(r['decay_mean'], r['decay_std'])} | {rmse} |")  # fmt: skip
-    lines += ["", "## Contribution of each module (difference of mean SR)", "",
-              "| task | step | ΔSR | ΔSR-hard |", "|---|---|---|---|"]  # fmt: skip
+        lines.append(
+            f"| {r['task']} | {r['variant']} | {r['seeds']} | {_pm(r['sr_mean'], r['sr_std'])} | "
+            f"{_pm(r['sr_hard_mean'], r['sr_hard_std'])} | {r['episodes']} ({r['episodes_hard']}) | "
+            f"{_pm(r['decay_mean'], r['decay_std'])} | {rmse} |"
+        )
+    lines += [
+        "",
+        "## Contribution of each module (difference of mean SR)",
+        "",
+        "| task | step | ΔSR | ΔSR-hard |",
+        "|---|---|---|---|",
+    ]
     for r in tables["contributions"]:
         lines.append(f"| {r['task']} | {r['step']} | {_pm(r['delta_sr'], None)} | {_pm(r['delta_sr_hard'], None)} |")
     if tables["rmse_by_occlusion"]:
         bins = [b for b in tables["rmse_by_occlusion"][0] if b.endswith("%") and not b.startswith("n ")]
-        lines += ["", "## Perception RMSE [mm] by realised occlusion (estimates in brackets)", "",
-                  "| task | variant | " + " | ".join(bins) + " |", "|---|---|" + "---|" * len(bins)]  # fmt: skip
+        lines += [
+            "",
+            "## Perception RMSE [mm] by realised occlusion (estimates in brackets)",
+            "",
+            "| task | variant | " + " | ".join(bins) + " |",
+            "|---|---|" + "---|" * len(bins),
+        ]
         for r in tables["rmse_by_occlusion"]:
             cells = [("n/a" if r[b] is None else f"{r[b]:.1f}") + f" ({r['n ' + b]})" for b in bins]
             lines.append(f"| {r['task']} | {r['variant']} | " + " | ".join(cells) + " |")
-    lines += ["", "## Welch t-tests, DPG-DDPG against each variant (two-tailed)", "",
-              "| task | metric | against | n | t | df | p |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [
+        "",
+        "## Welch t-tests, DPG-DDPG against each variant (two-tailed)",
+        "",
+        "| task | metric | against | n | t | df | p |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in tables["t_tests"]:
         t = "n/a" if r["t"] is None else f"{r['t']:.3f}"
         df = "n/a" if r["df"] is None else f"{r['df']:.2f}"
         p = "n/a (both constant)" if r["p"] is None else f"{r['p']:.4f}"
-        lines.append(f"| {r['task']} | {r['metric']} | {r['against']} | {r['n_full']} vs {r['n_other']} | {t} | "
-                     f"{df} | {p} |")  # fmt: skip
+        lines.append(
+            f"| {r['task']} | {r['metric']} | {r['against']} | {r['n_full']} vs {r['n_other']} | {t} | {df} | {p} |"
+        )
     lines += ["", "## Convergence", ""] + [f"![{p}]({p})" for p in plots] + [""]
     return "\n".join(lines)

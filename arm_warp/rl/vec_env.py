@@ -28,8 +28,8 @@ import warp as wp
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from ..sim import tasks
 from ..sim.env import ArmEnv
+from ..sim.tasks import REWARD_TERMS
 
 
 class ArmVecEnv(VecEnv):
@@ -51,11 +51,15 @@ class ArmVecEnv(VecEnv):
         if env.device.is_cuda:
             torch.cuda.set_stream(wp.stream_to_torch(wp.get_stream(env.device)))
 
-        self.obs_torch = TensorDict({k: wp.to_torch(v) for k, v in env.observations().items()},
-                                    batch_size=[self.num_envs], device=self.device)  # fmt: skip
+        self.obs_torch = TensorDict(
+            {k: wp.to_torch(v) for k, v in env.observations().items()}, batch_size=[self.num_envs], device=self.device
+        )
         """Every observation group as a view of its Warp array."""
-        self.final_obs_torch = TensorDict({k: wp.to_torch(v) for k, v in env.final_observations().items()},
-                                          batch_size=[self.num_envs], device=self.device)  # fmt: skip
+        self.final_obs_torch = TensorDict(
+            {k: wp.to_torch(v) for k, v in env.final_observations().items()},
+            batch_size=[self.num_envs],
+            device=self.device,
+        )
         self.actions_torch = wp.to_torch(env.actions)
         self.reward_torch = wp.to_torch(env.reward)
         self.done_torch = wp.to_torch(env.done)
@@ -67,8 +71,8 @@ class ArmVecEnv(VecEnv):
         self.occlusion_torch = wp.to_torch(env.occlusion)
         """Realised occlusion at the last step (the evaluation bins the perception error by it)."""
         self.watchdog_resets_torch = wp.to_torch(env.watchdog_resets)
-        self.confidence_torch = wp.to_torch(env.confidence)
-        """c_vision, c_force, c_lidar (eq. 3): the learner writes c_vision into column 0 before each step."""
+        self.vision_confidence_torch = wp.to_torch(env.vision_confidence)
+        """The env's input of c_vision for the next step (eq. 3's R_perception), which the learner writes."""
         self._episode_step_torch = wp.to_torch(env.episode_step)
 
     # --- rsl_rl.env.VecEnv --------------------------------------------------------------------------------------
@@ -95,9 +99,13 @@ class ArmVecEnv(VecEnv):
     def _extras(self) -> dict:
         done = self.done_torch.bool()
         finished = done.sum().clamp(min=1).float()
-        log = {f"reward/{name}": self.reward_terms_torch[:, i].mean() for i, name in enumerate(tasks.REWARD_TERMS)}
+        log = {f"reward/{name}": self.reward_terms_torch[:, i].mean() for i, name in enumerate(REWARD_TERMS)}
         log["success_rate"] = (self.success_torch.bool() & done).sum() / finished
         log["realised_occlusion"] = (self.episode_occlusion_torch * done).sum() / finished
         log["watchdog_resets"] = self.watchdog_resets_torch[0].float()
-        return {"time_outs": self.time_out_torch, "final_obs": self.final_obs_torch, "success": self.success_torch,
-                "log": log}  # fmt: skip
+        return {
+            "time_outs": self.time_out_torch,
+            "final_obs": self.final_obs_torch,
+            "success": self.success_torch,
+            "log": log,
+        }

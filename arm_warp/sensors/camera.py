@@ -218,16 +218,22 @@ class _View:
     def __init__(self, tracer: SensorCamera, world_count: int, width: int, height: int, fov_deg, rgb: bool, device):
         tan_half = wp.vec2(math.tan(math.radians(fov_deg[0]) / 2), math.tan(math.radians(fov_deg[1]) / 2))
         self.rays = wp.empty((height, width, 1, 2), dtype=wp.vec3f, device=device)
-        wp.launch(pinhole_rays_kernel, dim=(height, width), inputs=[width, height, tan_half], outputs=[self.rays],
-                  device=device)  # fmt: skip
+        wp.launch(
+            pinhole_rays_kernel,
+            dim=(height, width),
+            inputs=[width, height, tan_half],
+            outputs=[self.rays],
+            device=device,
+        )
         self.ray_depth = tracer.allocate_image_depth(world_count, width, height)
         self.forward_depth = tracer.allocate_image_depth_forward(world_count, width, height)
         self.normal = tracer.allocate_image_normal(world_count, width, height)
         self.albedo = tracer.allocate_image_albedo(world_count, width, height) if rgb else None
         self.shape_index = tracer.allocate_image_shape_index(world_count, width, height)
         self.depth = wp.zeros((world_count, height, width), dtype=float, device=device)
-        self.rgb = wp.zeros((world_count, 3, height, width) if rgb else (world_count, 3, 1, 1), dtype=float,
-                            device=device)  # fmt: skip
+        self.rgb = wp.zeros(
+            (world_count, 3, height, width) if rgb else (world_count, 3, 1, 1), dtype=float, device=device
+        )
 
 
 class WristCamera(MountedSensor):
@@ -337,8 +343,18 @@ class WristCamera(MountedSensor):
             self._trace(self._stream, state, conditions, world_mask, world_indices, True)
         self._finish(state, world_mask)
 
-    def render_full(self, state, lux, light_azimuth, light_elevation, texture, noise_std, *, width: int = WIDTH,
-                    height: int = HEIGHT) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    def render_full(
+        self,
+        state,
+        lux,
+        light_azimuth,
+        light_elevation,
+        texture,
+        noise_std,
+        *,
+        width: int = WIDTH,
+        height: int = HEIGHT,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Render the full frame (640×480 by default) of every world on demand, outside the step loop.
 
         Returns:
@@ -373,12 +389,25 @@ class WristCamera(MountedSensor):
         wp.launch(
             shade_camera_kernel,
             dim=view.depth.shape,
-            inputs=[model.shape_count, self.shape_surface, self.seed, int(rgb), view.rays, self.mount_transform,
-                    self._mask(world_mask), self.update_count, *conditions, view.ray_depth, view.forward_depth,
-                    view.normal, albedo, view.shape_index],
+            inputs=[
+                model.shape_count,
+                self.shape_surface,
+                self.seed,
+                int(rgb),
+                view.rays,
+                self.mount_transform,
+                self._mask(world_mask),
+                self.update_count,
+                *conditions,
+                view.ray_depth,
+                view.forward_depth,
+                view.normal,
+                albedo,
+                view.shape_index,
+            ],
             outputs=[view.depth, view.rgb],
             device=self.device,
-        )  # fmt: skip
+        )
 
 
 def save_frames_png(path: str, rgb: np.ndarray, depth: np.ndarray, *, max_depth: float = 1.0) -> None:

@@ -149,14 +149,29 @@ class WristForceTorque(MountedSensor):
         wp.launch(
             read_wrench_kernel,
             dim=self.world_count,
-            inputs=[self.model.body_com, self.sensor_body, self.resolution, self.noise, self.seed, state.body_q,
-                    body_parent_f, self.mount_transform, drift, self.update_count],
+            inputs=[
+                self.model.body_com,
+                self.sensor_body,
+                self.resolution,
+                self.noise,
+                self.seed,
+                state.body_q,
+                body_parent_f,
+                self.mount_transform,
+                drift,
+                self.update_count,
+            ],
             outputs=[self.wrench, self.window],
             device=self.device,
-        )  # fmt: skip
+        )
         self._finish(state, None)
 
     def clear(self, world_mask: wp.array) -> None:
         """Empty the window of the worlds where ``world_mask`` (int32) is 1, e.g. on reset."""
-        wp.launch(clear_window_kernel, dim=(self.world_count, self.window.shape[1]), inputs=[world_mask],
-                  outputs=[self.wrench, self.window], device=self.device)  # fmt: skip
+        wp.launch(
+            clear_window_kernel,
+            dim=(self.world_count, self.window.shape[1]),
+            inputs=[world_mask],
+            outputs=[self.wrench, self.window],
+            device=self.device,
+        )

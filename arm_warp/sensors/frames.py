@@ -119,9 +119,13 @@ class MountedSensor:
     def _locate(self, state) -> None:
         """Put every sensor frame where its site is in ``state``."""
         model = self.model
-        wp.launch(mount_transforms_kernel, dim=self.world_count,
-                  inputs=[model.shape_body, model.shape_transform, self.mount_site, state.body_q],
-                  outputs=[self.mount_transform], device=self.device)  # fmt: skip
+        wp.launch(
+            mount_transforms_kernel,
+            dim=self.world_count,
+            inputs=[model.shape_body, model.shape_transform, self.mount_site, state.body_q],
+            outputs=[self.mount_transform],
+            device=self.device,
+        )
 
     def _mask(self, world_mask: wp.array | None) -> wp.array:
         """The mask kernels read: ``world_mask``, or an empty array for every world."""
@@ -131,16 +135,25 @@ class MountedSensor:
         """``SensorCamera.update``'s ``world_indices`` that trace only the masked worlds (``None``: all)."""
         if world_mask is None:
             return None
-        wp.launch(preserve_unmasked_kernel, dim=self.world_count, inputs=[world_mask],
-                  outputs=[self._world_indices], device=self.device)  # fmt: skip
+        wp.launch(
+            preserve_unmasked_kernel,
+            dim=self.world_count,
+            inputs=[world_mask],
+            outputs=[self._world_indices],
+            device=self.device,
+        )
         return self._world_indices
 
     def _finish(self, state, world_mask: wp.array | None) -> None:
         """Record the target's true pose in the sensor frames and count the update."""
         if self.target_body is not None:
-            wp.launch(target_pose_kernel, dim=self.world_count,
-                      inputs=[self.target_body, state.body_q, self.mount_transform, self._mask(world_mask)],
-                      outputs=[self.target_pose], device=self.device)  # fmt: skip
+            wp.launch(
+                target_pose_kernel,
+                dim=self.world_count,
+                inputs=[self.target_body, state.body_q, self.mount_transform, self._mask(world_mask)],
+                outputs=[self.target_pose],
+                device=self.device,
+            )
         wp.launch(advance_counter_kernel, dim=1, outputs=[self.update_count], device=self.device)
 
 

@@ -153,15 +153,28 @@ class EndEffectorLidar(MountedSensor):
             world_mask: int32 ``(world_count,)``; ``None``: all worlds.
         """
         self._locate(state)
-        self.tracer.update(state, self.mount_transform, self.rays, depth_image=self._ray_depth,
-                           shape_index_image=self._shape_index, world_indices=self._views(world_mask))  # fmt: skip
+        self.tracer.update(
+            state,
+            self.mount_transform,
+            self.rays,
+            depth_image=self._ray_depth,
+            shape_index_image=self._shape_index,
+            world_indices=self._views(world_mask),
+        )
         rows, cols = self._ray_depth.shape[1:]
         wp.launch(
             read_ranges_kernel,
             dim=(self.world_count, rows, cols),
-            inputs=[self.range_limits, self.noise, self.seed, self._ray_depth, self._shape_index, self.update_count,
-                    self._mask(world_mask)],
+            inputs=[
+                self.range_limits,
+                self.noise,
+                self.seed,
+                self._ray_depth,
+                self._shape_index,
+                self.update_count,
+                self._mask(world_mask),
+            ],
             outputs=[self.ranges, self.valid],
             device=self.device,
-        )  # fmt: skip
+        )
         self._finish(state, world_mask)

@@ -269,21 +269,46 @@ class SignalQuality:
         """From a learning-view image ``(world_count, C, H, W)`` in [0, 1] (C = 3 colour, or 1), in every world or
         in those where ``world_mask`` (int32) is 1."""
         mask = world_mask if world_mask is not None else self._no_mask
-        wp.launch_tiled(vision_sums_kernel, dim=[self.world_count], inputs=[self._structure, image, mask],
-                        outputs=[self._sums, self._histogram], block_dim=BLOCK_DIM, device=self.device)  # fmt: skip
-        wp.launch(vision_stats_kernel, dim=self.world_count,
-                  inputs=[image.shape[2] * image.shape[3], self._sums, self._histogram, mask, self.stats],
-                  device=self.device)  # fmt: skip
+        wp.launch_tiled(
+            vision_sums_kernel,
+            dim=[self.world_count],
+            inputs=[self._structure, image, mask],
+            outputs=[self._sums, self._histogram],
+            block_dim=BLOCK_DIM,
+            device=self.device,
+        )
+        wp.launch(
+            vision_stats_kernel,
+            dim=self.world_count,
+            inputs=[image.shape[2] * image.shape[3], self._sums, self._histogram, mask, self.stats],
+            device=self.device,
+        )
 
     def update_force(self, window: wp.array) -> None:
         """From the F/T window ``(world_count, T, 6)``."""
-        wp.launch(force_stats_kernel, dim=self.world_count, inputs=[self.force_variance_ref, window],
-                  outputs=[self.stats, self.confidence], device=self.device)  # fmt: skip
+        wp.launch(
+            force_stats_kernel,
+            dim=self.world_count,
+            inputs=[self.force_variance_ref, window],
+            outputs=[self.stats, self.confidence],
+            device=self.device,
+        )
 
-    def update_lidar(self, ranges: wp.array, valid: wp.array, beam_directions: wp.array, beams_per_row: int, *,
-                     world_mask: wp.array | None = None) -> None:  # fmt: skip
+    def update_lidar(
+        self,
+        ranges: wp.array,
+        valid: wp.array,
+        beam_directions: wp.array,
+        beams_per_row: int,
+        *,
+        world_mask: wp.array | None = None,
+    ) -> None:
         """From a scan: ranges and validity ``(world_count, beams)`` and the beam directions ``(beams,)``."""
         mask = world_mask if world_mask is not None else self._no_mask
-        wp.launch(lidar_stats_kernel, dim=self.world_count,
-                  inputs=[beams_per_row, beam_directions, ranges, valid, mask],
-                  outputs=[self.stats, self.confidence], device=self.device)  # fmt: skip
+        wp.launch(
+            lidar_stats_kernel,
+            dim=self.world_count,
+            inputs=[beams_per_row, beam_directions, ranges, valid, mask],
+            outputs=[self.stats, self.confidence],
+            device=self.device,
+        )

@@ -7,9 +7,6 @@ import math
 
 from .robot_spec import UR5E_JOINT_SPEED_DEG
 
-TASKS = ("grasp", "place", "assembly")
-"""Task names, in the order of their integer ids."""
-
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class RewardConfig:
@@ -88,7 +85,7 @@ class EnvConfig:
     """The batched environment ``ArmEnv``."""
 
     task: str = "grasp"
-    """``grasp``, ``place`` or ``assembly``."""
+    """A registered task (``arm_warp.sim.tasks``): ``grasp``, ``place`` or ``assembly``."""
     physics_dt: float = 0.002
     """Physics step [s] (500 Hz)."""
     control_dt: float = 0.02
@@ -135,8 +132,9 @@ class EnvConfig:
         return round(self.episode_length_s / self.control_dt)
 
     def validate(self) -> None:
-        if self.task not in TASKS:
-            raise ValueError(f"unknown task {self.task!r}; choose one of {', '.join(TASKS)}")
+        from .tasks import task_class  # the tasks read this module's configs
+
+        task_class(self.task)
         n = self.control_dt / self.physics_dt
         if abs(n - round(n)) > 1e-6 or round(n) % 2:
             raise ValueError(f"control_dt / physics_dt must be a whole, even number, got {n:g}")

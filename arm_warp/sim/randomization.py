@@ -34,14 +34,17 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from ..sensors import camera as camera_sensor
 from ..sensors.camera import TEXTURES  # the background texture classes, in the order of their ids
+from .prop_spec import MATERIALS
 
-__all__ = ["TEXTURES", "Disturbances", "allocate", "sample_disturbances_kernel", "to_numpy"]
+__all__ = ["TEXTURES", "Disturbances", "Randomization", "allocate", "sample_disturbances_kernel", "to_numpy"]
 
-MATERIAL_NAMES = ("metal", "plastic", "wood")
-MATERIAL_DENSITY = (2700.0, 1050.0, 650.0)
-"""Density of each material [kg/m³] (see ``props_usd.MATERIALS``)."""
-MATERIAL_FRICTION = (0.4, 0.5, 0.6)
+MATERIAL_NAMES = tuple(MATERIALS)
+"""The object materials, in the order of their ids."""
+MATERIAL_DENSITY = tuple(density for density, _, _ in MATERIALS.values())
+"""Density of each material [kg/m³]."""
+MATERIAL_FRICTION = tuple(friction for _, friction, _ in MATERIALS.values())
 """Friction of each material against the bench [-]."""
 
 LUX_RANGE = (0.0, 10000.0)
@@ -150,7 +153,8 @@ def sample_disturbances_kernel(
         wp.static(OCCLUDER_SPEED[2]),
         wp.static(OCCLUDER_SPEED[3]),
     )
-    d.texture[world] = wp.min(wp.int32(wp.randf(state) * float(wp.static(len(TEXTURES)))), wp.static(len(TEXTURES) - 1))
+    textures = wp.static(len(TEXTURES))
+    d.texture[world] = wp.min(wp.int32(wp.randf(state) * float(textures)), textures - 1)
     d.visual_noise[world] = wp.randf(state, wp.static(NOISE_RANGE[0]), wp.static(NOISE_RANGE[1]))
     direction = wp.normalize(wp.vec3(wp.randn(state), wp.randn(state), wp.randn(state)) + wp.vec3(1.0e-9))
     drift = _clipped_normal(state, wp.static(DRIFT[0]), wp.static(DRIFT[1]), wp.static(DRIFT[2]), wp.static(DRIFT[3]))
@@ -180,6 +184,139 @@ def sample_disturbances_kernel(
         side * wp.randf(state, wp.static(PROP_Y[0]), wp.static(PROP_Y[1])),
         wp.randf(state, -0.5, 0.5),
     )
+
+
+@wp.kernel
+def select_variants_kernel(
+    # Model:
+    target_body: wp.array[wp.int32],
+    # Data in:
+    done: wp.array[wp.int32],
+    variant: wp.array[wp.int32],
+    # Data out:
+    variant_select: wp.array[wp.int32],
+    variant_body: wp.array[wp.int32],
+):
+    world = wp.tid()
+    variant_body[world] = target_body[world]
+    variant_select[world] = wp.where(done[world] == 1, variant[world], -1)
+
+
+@wp.kernel
+def randomize_physics_kernel(
+    # Model:
+    target_body: wp.array[wp.int32],
+    target_shapes: wp.array2d[wp.int32],
+    # Data in:
+    done: wp.array[wp.int32],
+    mass_scale: wp.array[float],
+    friction: wp.array[float],
+    material: wp.array[wp.int32],
+    # Data out:
+    body_mass: wp.array[float],
+    body_inv_mass: wp.array[float],
+    body_inertia: wp.array[wp.mat33],
+    body_inv_inertia: wp.array[wp.mat33],
+    shape_material_mu: wp.array[float],
+    shape_surface: wp.array[wp.int32],
+):
+    """Scale the freshly selected variant's mass and inertia by the episode's material, set its friction, and make
+    it glossy for the camera when it is metal."""
+    world = wp.tid()
+    if done[world] == 0:
+        return
+    b = target_body[world]
+    s = mass_scale[world]
+    body_mass[b] = body_mass[b] * s
+    body_inv_mass[b] = body_inv_mass[b] / s
+    body_inertia[b] = body_inertia[b] * s
+    body_inv_inertia[b] = body_inv_inertia[b] * (1.0 / s)
+    for r in range(target_shapes.shape[1]):
+        shape = target_shapes[world, r]
+        if shape >= 0:
+            shape_material_mu[shape] = friction[world]
+            shape_surface[shape] = wp.where(
+                material[world] == 0, camera_sensor.SURFACE_METAL, camera_sensor.SURFACE_DIFFUSE
+            )
+
+
+class Randomization:
+    """The draws of every world's episodes and their effect on the model.
+
+    Args:
+        scene: The worlds (the target's variants and their authored materials).
+        seed: Seed of every draw.
+    """
+
+    def __init__(self, scene, *, seed: int):
+        self.scene = scene
+        self.model = scene.model
+        self.seed = seed
+        n, dev = scene.world_count, scene.model.device
+        self.disturbances = allocate(n, dev)
+        """The current episode's draws of every world."""
+        self.level = wp.full(1, -1.0, dtype=float, device=dev)
+        """Held disturbance level in [0, 1] for the episodes that start from now on, or -1 for the draws of Table 3 (an
+        array, so that captured graphs read the current value; ``hold``)."""
+        self._variant_material = wp.array(scene.variant_material, dtype=wp.int32, device=dev)
+        self._material_density = wp.array(MATERIAL_DENSITY, dtype=float, device=dev)
+        self._material_friction = wp.array(MATERIAL_FRICTION, dtype=float, device=dev)
+        self._variant_select = wp.zeros(n, dtype=wp.int32, device=dev)
+        self._variant_body = wp.zeros(n, dtype=wp.int32, device=dev)
+
+    def hold(self, level: float | None) -> None:
+        """Hold the disturbances of the episodes that start from now on at ``level`` ∈ [0, 1] of their range, or
+        draw them from Table 3 again (``None``)."""
+        if level is not None and not 0.0 <= level <= 1.0:
+            raise ValueError(f"the disturbance level must lie in [0, 1], got {level}")
+        self.level.fill_(-1.0 if level is None else float(level))
+
+    def draw(self, done: wp.array, episode: wp.array) -> None:
+        """New draws for the worlds where ``done`` is 1, from ``(seed, world, episode)``."""
+        wp.launch(
+            sample_disturbances_kernel,
+            dim=self.scene.world_count,
+            inputs=[
+                self.seed,
+                len(self.scene.variant_names),
+                self._variant_material,
+                self._material_density,
+                self._material_friction,
+                self.level,
+                done,
+                episode,
+            ],
+            outputs=[self.disturbances],
+            device=self.model.device,
+        )
+
+    def apply(self, done: wp.array, solver, shape_surface: wp.array) -> None:
+        """Give the worlds where ``done`` is 1 their drawn object variant, mass, friction and camera surface, and tell
+        ``solver``."""
+        sc, model, d = self.scene, self.model, self.disturbances
+        wp.launch(
+            select_variants_kernel,
+            dim=sc.world_count,
+            inputs=[sc.target_body, done, d.variant],
+            outputs=[self._variant_select, self._variant_body],
+            device=model.device,
+        )
+        flags = model.select_body_variants(self._variant_select, bodies=self._variant_body)
+        wp.launch(
+            randomize_physics_kernel,
+            dim=sc.world_count,
+            inputs=[sc.target_body, sc.target_shapes, done, d.mass_scale, d.friction, d.material],
+            outputs=[
+                model.body_mass,
+                model.body_inv_mass,
+                model.body_inertia,
+                model.body_inv_inertia,
+                model.shape_material_mu,
+                shape_surface,
+            ],
+            device=model.device,
+        )
+        solver.notify_model_changed(flags)
 
 
 def to_numpy(d: Disturbances) -> dict[str, np.ndarray]:

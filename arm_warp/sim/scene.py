@@ -21,7 +21,7 @@ from newton import BodyFlags
 from pxr import Usd
 
 from . import assets
-from .config import TASKS
+from .prop_spec import MATERIALS
 
 OCCLUDER_COUNT = 2
 """Occluder panels per world."""
@@ -41,12 +41,16 @@ class Scene:
     """
 
     task: str
+    """The name of the task the worlds were built for."""
     model: newton.Model
     world_count: int
     variant_names: list[str]
     """Names of the target's variants (objects or pegs), in variant-id order."""
     variant_kind: np.ndarray
     """Per variant: 0 cube or square peg, 1 cylinder or round peg, 2 polyhedron (host array)."""
+    variant_material: np.ndarray
+    """Per variant: the material it is authored in, an index into ``prop_spec.MATERIALS`` (host array); its density
+    is the one the episode's material scales the mass from."""
     bodies_per_world: int
     arm_q_start: wp.array
     """Start of the arm's six joint coordinates in ``joint_q``, per world."""
@@ -97,10 +101,28 @@ def _builder() -> newton.ModelBuilder:
     return builder
 
 
-def _children(stage_name: str, root: str) -> list[str]:
+def _variants(stage_name: str, root: str) -> tuple[list[str], list[int]]:
+    """The bodies under ``root`` of a stage, and the material each one's colliders are bound to."""
     stage = assets.open_stage(assets.asset_path(stage_name))
     prim = stage.GetPrimAtPath(root)
-    return [c.GetName() for c in prim.GetChildren() if c.GetName() != "materials" and c.IsA(Usd.Typed)]
+    names, materials = [], []
+    for child in prim.GetChildren():
+        if child.GetName() == "materials" or not child.IsA(Usd.Typed):
+            continue
+        names.append(child.GetName())
+        bound = {
+            target.name
+            for p in Usd.PrimRange(child)
+            if p.HasRelationship("material:binding:physics")
+            for target in p.GetRelationship("material:binding:physics").GetTargets()
+        }
+        if len(bound) != 1 or not bound <= set(MATERIALS):
+            raise assets.AssetError(
+                f"{assets.asset_path(stage_name)}: {child.GetPath()} must bind its colliders to one of the materials "
+                f"{', '.join(MATERIALS)}, not {sorted(bound) or 'none'}; rebuild them with scripts/build_assets.py"
+            )
+        materials.append(list(MATERIALS).index(bound.pop()))
+    return names, materials
 
 
 def _variant_kind(name: str) -> int:
@@ -119,10 +141,9 @@ def _add_kinematic(template: newton.ModelBuilder, stage: str) -> int:
     return body
 
 
-def build_template(task: str, *, load_visual_shapes: bool = False) -> tuple[newton.ModelBuilder, dict]:
-    """The template world of ``task`` and the local indices of its parts."""
-    if task not in TASKS:
-        raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TASKS)}")
+def build_template(task, *, load_visual_shapes: bool = False) -> tuple[newton.ModelBuilder, dict]:
+    """The template world of ``task`` (a ``tasks.Task`` class: its target and prop stages) and the local indices of
+    its parts."""
     template = _builder()
     template.add_usd(assets.open_stage(assets.asset_path("workbench.usda")), load_visual_shapes=True)
     bench_shapes = list(range(template.shape_count))
@@ -135,16 +156,14 @@ def build_template(task: str, *, load_visual_shapes: bool = False) -> tuple[newt
             for bench in bench_shapes:
                 template.add_shape_collision_filter_pair(bench, shape)
 
-    stage, root = ("pegs.usda", "/pegs") if task == "assembly" else ("objects.usda", "/objects")
-    names = _children(stage, root)
+    stage, root = task.target_stage
+    names, materials = _variants(stage, root)
     variants = [_load(stage, f"{root}/{name}") for name in names]
     target = template.add_body(xform=wp.transform(wp.vec3(*PARKED), wp.quat_identity()), label="target")
     template.add_body_variants(target, variants)
-    local = {"target": target, "variant_names": names, "prop": -1}
-    if task == "place":
-        local["prop"] = _add_kinematic(template, "container.usda")
-    elif task == "assembly":
-        local["prop"] = _add_kinematic(template, "slotted_base.usda")
+    local = {"target": target, "variant_names": names, "variant_material": materials, "prop": -1}
+    if task.prop_stage is not None:
+        local["prop"] = _add_kinematic(template, task.prop_stage)
     local["occluders"] = [_add_kinematic(template, "occluder.usda") for _ in range(OCCLUDER_COUNT)]
     return template, local
 
@@ -153,8 +172,9 @@ def _make_colliders_visible(builder: newton.ModelBuilder, target_bodies: np.ndar
     """What the ray-traced sensors see: every collider (the robot is loaded without its render meshes, and the
     bench top is a collider only) and the visual-only occluders, but no site. The target keeps its variant's own
     visual shape, which the variant rows manage."""
-    visible, collide, site = (int(f) for f in (newton.ShapeFlags.VISIBLE, newton.ShapeFlags.COLLIDE_SHAPES,
-                                                newton.ShapeFlags.SITE))  # fmt: skip
+    visible, collide, site = (
+        int(f) for f in (newton.ShapeFlags.VISIBLE, newton.ShapeFlags.COLLIDE_SHAPES, newton.ShapeFlags.SITE)
+    )
     targets = {int(b) for b in target_bodies}
     for shape, flags in enumerate(builder.shape_flags):
         if builder.shape_body[shape] in targets:
@@ -165,8 +185,8 @@ def _make_colliders_visible(builder: newton.ModelBuilder, target_bodies: np.ndar
             builder.shape_flags[shape] = flags | visible
 
 
-def build_scene(task: str, world_count: int, *, device: str | None = None) -> Scene:
-    """Build ``world_count`` worlds of ``task`` on ``device``."""
+def build_scene(task, world_count: int, *, device: str | None = None) -> Scene:
+    """Build ``world_count`` worlds of ``task`` (a ``tasks.Task`` class) on ``device``."""
     if world_count < 1:
         raise ValueError(f"world_count must be at least 1, got {world_count}")
     template, local = build_template(task)
@@ -214,8 +234,10 @@ def build_scene(task: str, world_count: int, *, device: str | None = None) -> Sc
         assert len(idx) == world_count and (shape_world[idx] == worlds).all(), label
         return idx
 
-    sites = {name: arr(per_world_shape(f"/ur5e/{'wrist_3_link' if name == 'tool0' else 'robotiq_base'}/{name}"))
-             for name in assets.SITES}  # fmt: skip
+    sites = {
+        name: arr(per_world_shape(f"/ur5e/{'wrist_3_link' if name == 'tool0' else 'robotiq_base'}/{name}"))
+        for name in assets.SITES
+    }
     target_bodies = local["target"] + per_world * worlds
     flags = model.shape_flags.numpy()
     not_site = (flags & int(newton.ShapeFlags.SITE)) == 0
@@ -232,11 +254,12 @@ def build_scene(task: str, world_count: int, *, device: str | None = None) -> Sc
     art_world = model.articulation_world.numpy()
     world_arts = np.stack([np.flatnonzero(art_world == w) for w in worlds])
     return Scene(
-        task=task,
+        task=task.name,
         model=model,
         world_count=world_count,
         variant_names=local["variant_names"],
         variant_kind=np.array([_variant_kind(n) for n in local["variant_names"]], dtype=np.int32),
+        variant_material=np.array(local["variant_material"], dtype=np.int32),
         bodies_per_world=per_world,
         arm_q_start=arr(q_start[arm0]),
         arm_qd_start=arr(qd_start[arm0]),

@@ -17,9 +17,10 @@ import numpy as np
 from pxr import Gf, Usd, UsdGeom
 from scipy.spatial.transform import Rotation
 
+from ..authoring.usd_write import quat, set_stage_units
 from . import assets
-from .env import CAMERA_FOV, ArmEnv
-from .usd_write import quat, set_stage_units
+from .env import ArmEnv
+from .occluders import CAMERA_FOV
 
 CAMERA_APERTURE = 20.955
 """Horizontal aperture of the exported camera [mm] (USD's default); the focal length follows from the FOV."""

@@ -67,9 +67,28 @@ CUDA) is the only such launch of a training run."""
 PART_BYTES = 60 * 2**20
 """Largest part of the tar: a device call carries at most 64 MiB, the checkout included."""
 
-TRAIN_ARGS = ["--task", "grasp", "--device", "cpu", "--seed", "42", "--max-iterations", "2", "--episode-length-s", "5",
-              "--batch-size", "64", "--buffer-capacity", "4096", "--save-interval", "100000", "--cuda-graph",
-              "--privileged-actor", "--updates-per-iteration", "32"]  # fmt: skip
+TRAIN_ARGS = [
+    "--task",
+    "grasp",
+    "--device",
+    "cpu",
+    "--seed",
+    "42",
+    "--max-iterations",
+    "2",
+    "--episode-length-s",
+    "5",
+    "--batch-size",
+    "64",
+    "--buffer-capacity",
+    "4096",
+    "--save-interval",
+    "100000",
+    "--cuda-graph",
+    "--privileged-actor",
+    "--updates-per-iteration",
+    "32",
+]
 """``run.sh train``'s flags, at a CPU's scale (the world count is ``--num-envs``)."""
 
 
@@ -249,8 +268,9 @@ def add_split_narrow_phase(recorder: Recorder) -> Callable[[], None]:
         for kernel, block_dim in zip(kernels, (split, split, nph._REFINE_BLOCK_DIM, split), strict=True):
             if kernel.is_generic:  # the types of the unsplit kernel's launch, for the arguments of the same name
                 declared = kernel.adj.arg_types
-                kernel = kernel.add_overload([launched.adj.arg_types[n] if n == "writer_data" else t
-                                              for n, t in declared.items()])  # fmt: skip
+                kernel = kernel.add_overload(
+                    [launched.adj.arg_types[n] if n == "writer_data" else t for n, t in declared.items()]
+                )
             recorder.loaded(kernel.module, (block_dim,))  # (MPR, GJK, refinement, manifold)
 
     def build_all() -> None:
@@ -272,8 +292,11 @@ def check_versions() -> None:
         except importlib.metadata.PackageNotFoundError:
             have = "not installed"
         if have != wanted:
-            fail("kernel_cache.py", f"{name} is {have} here but {wanted} on the device: install {name}=={wanted} "
-                 "in this venv (see the docstring), or the GPU would miss every module")  # fmt: skip
+            fail(
+                "kernel_cache.py",
+                f"{name} is {have} here but {wanted} on the device: install {name}=={wanted} "
+                "in this venv (see the docstring), or the GPU would miss every module",
+            )
 
 
 def run_training(num_envs: int, work: str) -> None:
@@ -287,8 +310,20 @@ def run_training(num_envs: int, work: str) -> None:
     assert rc == 0, f"train.py exited with {rc}"
     summary = json.load(open(os.path.join(log_dir, "summary.json")))
     print(f"[kcache] training done in {time.perf_counter() - started:.0f} s", flush=True)
-    rc = evaluate.main(["--checkpoint", summary["checkpoint"], "--episodes", str(num_envs), "--sweep-episodes", "0",
-                        "--device", "cpu", "--out", os.path.join(work, "eval.json")])  # fmt: skip
+    rc = evaluate.main(
+        [
+            "--checkpoint",
+            summary["checkpoint"],
+            "--episodes",
+            str(num_envs),
+            "--sweep-episodes",
+            "0",
+            "--device",
+            "cpu",
+            "--out",
+            os.path.join(work, "eval.json"),
+        ]
+    )
     assert rc == 0, f"evaluate.py exited with {rc}"
 
 
@@ -321,10 +356,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--arch", type=positive_int, default=90, help="CUDA architecture (90: H100 and H200)")
     parser.add_argument("--format", choices=("both", "cubin", "ptx"), default="both")
     parser.add_argument("--num-envs", type=positive_int, default=4, help="worlds of the CPU run (default 4)")
-    parser.add_argument("--cpu-cache", default=os.path.join(os.path.expanduser("~"), ".cache", "arm_warp-kcache-cpu"),
-                        help="Warp's cache for the CPU run's own objects (kept between runs)")  # fmt: skip
-    parser.add_argument("--verify", action="store_true",
-                        help="unpack --out's tar and run again, looking each variant up, compiling none")  # fmt: skip
+    parser.add_argument(
+        "--cpu-cache",
+        default=os.path.join(os.path.expanduser("~"), ".cache", "arm_warp-kcache-cpu"),
+        help="Warp's cache for the CPU run's own objects (kept between runs)",
+    )
+    parser.add_argument(
+        "--verify",
+        action="store_true",
+        help="unpack --out's tar and run again, looking each variant up, compiling none",
+    )
     args = parser.parse_args(argv)
     check_versions()
     if not os.path.isdir(os.path.dirname(os.path.abspath(args.out))):
@@ -363,8 +404,10 @@ def main(argv: list[str] | None = None) -> int:
     failed = [v for v in variants if v.error]
     modules = {v.module for v in variants}
     if args.verify:
-        print(f"[kcache] verify: {len(variants) - len(failed)} of {len(variants)} variants ({len(modules)} modules) "
-              f"found under {args.out}'s tar in {seconds:.0f} s")  # fmt: skip
+        print(
+            f"[kcache] verify: {len(variants) - len(failed)} of {len(variants)} variants ({len(modules)} modules) "
+            f"found under {args.out}'s tar in {seconds:.0f} s"
+        )
         for v in failed:
             print(f"[kcache]   {v.identifier}: {v.error}")
         shutil.rmtree(work, ignore_errors=True)
@@ -388,11 +431,13 @@ def main(argv: list[str] | None = None) -> int:
     unpacked = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(recorder.cache_root) for f in fs)
     compile_s = {name: sum(v.seconds.get(name, 0.0) for v in variants) for name in ("cubin", "ptx")}
     shutil.rmtree(work, ignore_errors=True)
-    print(f"[kcache] {len(good)} variants of {manifest['modules']} modules for sm_{args.arch} "
-          f"({'+'.join('ptx' if p else 'cubin' for p in formats)}; {len(failed)} failed) in {seconds:.0f} s "
-          f"(CUDA compile: {', '.join(f'{n} {t:.0f} s' for n, t in compile_s.items() if t)}); "
-          f"{unpacked / 2**20:.1f} MiB unpacked, {size / 2**20:.1f} MiB packed: "
-          f"{', '.join(os.path.relpath(p) for p in parts)}")  # fmt: skip
+    print(
+        f"[kcache] {len(good)} variants of {manifest['modules']} modules for sm_{args.arch} "
+        f"({'+'.join('ptx' if p else 'cubin' for p in formats)}; {len(failed)} failed) in {seconds:.0f} s "
+        f"(CUDA compile: {', '.join(f'{n} {t:.0f} s' for n, t in compile_s.items() if t)}); "
+        f"{unpacked / 2**20:.1f} MiB unpacked, {size / 2**20:.1f} MiB packed: "
+        f"{', '.join(os.path.relpath(p) for p in parts)}"
+    )
     for v in failed:
         print(f"[kcache]   failed: {v.identifier} (block_dim {v.block_dim}): {v.error}")
     return 0

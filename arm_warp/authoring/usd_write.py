@@ -14,7 +14,7 @@ import trimesh
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics, UsdShade, Vt
 from scipy.spatial.transform import Rotation
 
-from .robot_spec import CONTACT_GAP
+from ..sim.robot_spec import CONTACT_GAP
 
 SITE_RADIUS = 0.005
 """Radius of the sphere that marks a site in a viewer [m]; sites never collide."""

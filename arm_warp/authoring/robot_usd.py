@@ -41,7 +41,7 @@ import trimesh
 from pxr import Sdf, Usd, UsdGeom, UsdPhysics
 from scipy.spatial.transform import Rotation
 
-from .robot_spec import (
+from ..sim.robot_spec import (
     ROBOTIQ_GRIP_FORCE,
     ROBOTIQ_MASS,
     ROBOTIQ_STROKE,

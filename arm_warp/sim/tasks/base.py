@@ -1,0 +1,437 @@
+"""What every task shares: the registry, the reset of a world, the gripper's state, the reward terms and the reflex.
+
+A task is one class registered by name (``@register_task("grasp")``) that says which stages its worlds load (the
+target's variants, a prop) and supplies an evaluation kernel. That kernel reads the step's physics through
+``grip_state``, decides the task's own success (and for the reflex, when to release), and hands both to
+``finish_evaluation``, which latches and pays the success, moves the gripper command, and writes the reward terms and
+the time-out — the same for every task.
+
+Success does not end an episode: it is latched (``success`` stays 1 from the step it is first reached to the end of
+the episode) and paid once, and every episode runs to its time limit (a time-out, not a termination; only the
+watchdog terminates). Ending on success would make success a loss to the learner: the per-step terms (the
+perception reward of eq. 3 and the shaping of a held, lifted object) are worth more over the rest of an episode
+than the one-off payment, so a critic would learn to hold just short of it.
+
+The gripper reflex (used unless the policy commands the gripper): close once the object's centre is within
+``reflex_radius`` of the TCP; open again when the task says release, and in every task once it has closed on
+nothing — both fingers at their closed limit, the 2F-85's "no object detected" — with the TCP more than
+``reflex_radius`` from the object, so that a missed grasp can be tried again.
+
+Reward terms, in the order of ``REWARD_TERMS`` and logged by these names: ``task`` (the sparse payments),
+``perception`` (ω1 R_perception of eq. 3, from the confidences the caller supplies), ``energy`` (−ω2 ‖τ/τ_max‖²),
+and, when dense shaping is on, ``reach`` (a coarse and a fine term), ``grasped``, ``lift`` and ``goal`` (see
+``RewardConfig``).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import warp as wp
+
+from ...sensors.frames import site_transform
+from ..actuation import FINGER_LIMIT, GAINS, TORQUES
+from ..config import EnvConfig
+from ..scene import Scene
+
+REWARD_TERMS = ("task", "perception", "energy", "reach", "grasped", "lift", "goal")
+"""The reward's terms, in the columns of ``reward_terms``."""
+HOME_Q = (-0.27, -1.577, 1.381, -1.375, -1.571, -0.27)
+"""Arm configuration at reset [rad]: the TCP 0.42 m above the bench centre (0.5, 0), the gripper pointing down and
+closing along y, so that the wrist camera looks down on the spawn area."""
+HOME_NOISE = wp.constant(0.05)
+"""Uniform noise added to each arm joint at reset [rad]."""
+HOLD_RADIUS = wp.constant(0.05)
+"""Largest TCP–object distance at which a closed gripper counts as holding the object [m]."""
+SPAWN_HEIGHT = wp.constant(0.0005)
+"""Height of a spawned target's frame (its bottom centre) above the bench top [m]."""
+FINGER_MARGIN = wp.constant(0.002)
+"""Travel from a finger's limit within which it counts as at the limit [m]."""
+GRIPPER_ACTION = TORQUES + GAINS
+"""Column of the gripper command in an action that has one (> 0 closes)."""
+
+
+@wp.struct
+class TaskModel:
+    """What a task's kernels read of the worlds and the env's configuration."""
+
+    shape_body: wp.array[int]
+    shape_transform: wp.array[wp.transform]
+    body_com: wp.array[wp.vec3]
+    tcp_shape: wp.array[wp.int32]
+    target_body: wp.array[wp.int32]
+    prop_body: wp.array[wp.int32]
+    finger_q: wp.array2d[wp.int32]
+    finger_limit: float
+    max_steps: int
+    lift_height: float
+    reflex_radius: float
+    use_reflex: int
+
+
+@wp.struct
+class RewardWeights:
+    """The weights of eq. 3 and of the shaping (``RewardConfig``), and this task's success payment."""
+
+    success: float
+    grasp_success: float
+    w_perception: float
+    perception: wp.vec3
+    w_energy: float
+    dense: int
+    w_reach: float
+    reach_distance: float
+    w_reach_fine: float
+    reach_distance_fine: float
+    w_grasped: float
+    w_lift: float
+    w_goal: float
+
+
+@wp.struct
+class TaskState:
+    """Per-world state of the current episode, each ``(world_count,)``."""
+
+    episode_step: wp.array[wp.int32]
+    gripper_closed: wp.array[wp.int32]
+    milestone: wp.array[wp.int32]
+    success: wp.array[wp.int32]
+    spawn_height: wp.array[float]
+
+
+@wp.struct
+class StepData:
+    """The step's physics and inputs as a task's evaluation reads them."""
+
+    body_q: wp.array[wp.transform]
+    body_qd: wp.array[wp.spatial_vector]
+    joint_q: wp.array[float]
+    actions: wp.array2d[float]
+    confidence: wp.array2d[float]
+    variant: wp.array[wp.int32]
+
+
+@wp.struct
+class TaskOutput:
+    """What an evaluation writes, each ``(world_count,)`` but ``reward_terms`` ``(world_count, len(REWARD_TERMS))``."""
+
+    reward: wp.array[float]
+    reward_terms: wp.array2d[float]
+    terminated: wp.array[wp.int32]
+    time_out: wp.array[wp.int32]
+
+
+@wp.struct
+class Grip:
+    """The gripper and the target at the end of a step, for one world."""
+
+    target_pos: wp.vec3
+    """The target's centre of mass in the world frame [m] (its body frame is its bottom centre)."""
+    d_tcp: float
+    """TCP–centre-of-mass distance [m]."""
+    held: int
+    """The gripper is closed, both fingers stalled short of their limit, the object within ``HOLD_RADIUS``."""
+    empty: int
+    """Both fingers at their closed limit: closed on nothing."""
+    lift: float
+    """Height of the target's frame above where it spawned [m]."""
+    speed: float
+    """The target's linear speed [m/s]."""
+
+
+@wp.func
+def yaw_quat(yaw: float) -> wp.quat:
+    return wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), yaw)
+
+
+@wp.func
+def grip_state(m: TaskModel, data: StepData, s: TaskState, world: int) -> Grip:
+    g = Grip()
+    tcp = site_transform(data.body_q, m.shape_body, m.shape_transform, m.tcp_shape[world])
+    target = data.body_q[m.target_body[world]]
+    g.target_pos = wp.transform_point(target, m.body_com[m.target_body[world]])
+    g.d_tcp = wp.length(g.target_pos - wp.transform_get_translation(tcp))
+    q_left = data.joint_q[m.finger_q[world, 0]]
+    q_right = data.joint_q[m.finger_q[world, 1]]
+    shut = m.finger_limit - FINGER_MARGIN
+    stalled = q_left < shut and q_right < shut and q_left > FINGER_MARGIN
+    g.empty = wp.where(q_left >= shut and q_right >= shut, 1, 0)
+    g.held = wp.where(s.gripper_closed[world] == 1 and g.d_tcp < HOLD_RADIUS and stalled, 1, 0)
+    g.lift = wp.transform_get_translation(target)[2] - s.spawn_height[world]
+    g.speed = wp.length(wp.spatial_top(data.body_qd[m.target_body[world]]))
+    return g
+
+
+@wp.func
+def finish_evaluation(
+    m: TaskModel,
+    w: RewardWeights,
+    data: StepData,
+    s: TaskState,
+    out: TaskOutput,
+    world: int,
+    g: Grip,
+    r_task: float,
+    reached: int,
+    goal_dist: float,
+    release: int,
+):
+    """Latch and pay the success, set the next gripper command, write the reward terms, count the step.
+
+    ``r_task`` is what the task has paid so far this step (a stage), ``reached`` whether its success holds now,
+    ``goal_dist`` the object–goal distance [m] for the goal term (-1: the task has no goal), ``release`` whether
+    the reflex opens the gripper now.
+    """
+    # Success is latched for the episode (the flag of its first step starts clear) and paid once, on the step it
+    # is first reached; the episode goes on to its time limit.
+    succeeded = wp.where(s.episode_step[world] == 0, 0, s.success[world])
+    paid = r_task
+    if reached == 1 and succeeded == 0:
+        paid = paid + w.success
+        succeeded = 1
+
+    if m.use_reflex == 1:
+        if s.gripper_closed[world] == 0 and g.d_tcp < m.reflex_radius and release == 0:
+            s.gripper_closed[world] = 1
+        elif release == 1 or (s.gripper_closed[world] == 1 and g.empty == 1 and g.d_tcp > m.reflex_radius):
+            s.gripper_closed[world] = 0
+    else:
+        s.gripper_closed[world] = wp.where(data.actions[world, wp.static(GRIPPER_ACTION)] > 0.0, 1, 0)
+
+    c = data.confidence
+    r_perception = w.w_perception * (
+        w.perception[0] * c[world, 0] + w.perception[1] * c[world, 1] + w.perception[2] * c[world, 2]
+    )
+    energy = float(0.0)
+    for i in range(wp.static(TORQUES)):
+        a = wp.clamp(data.actions[world, i], -1.0, 1.0)
+        energy += a * a
+    r_energy = -w.w_energy * energy
+    r_reach = float(0.0)
+    r_grasped = float(0.0)
+    r_lift = float(0.0)
+    r_goal = float(0.0)
+    if w.dense == 1:
+        r_reach = w.w_reach * (1.0 - wp.tanh(g.d_tcp / w.reach_distance)) + w.w_reach_fine * (
+            1.0 - wp.tanh(g.d_tcp / w.reach_distance_fine)
+        )
+        if g.held == 1:
+            r_grasped = w.w_grasped
+            r_lift = w.w_lift * wp.clamp(g.lift / m.lift_height, 0.0, 1.0)
+            if goal_dist >= 0.0:
+                r_goal = w.w_goal * (1.0 - wp.tanh(10.0 * goal_dist))
+    out.reward_terms[world, 0] = paid
+    out.reward_terms[world, 1] = r_perception
+    out.reward_terms[world, 2] = r_energy
+    out.reward_terms[world, 3] = r_reach
+    out.reward_terms[world, 4] = r_grasped
+    out.reward_terms[world, 5] = r_lift
+    out.reward_terms[world, 6] = r_goal
+    out.reward[world] = paid + r_perception + r_energy + r_reach + r_grasped + r_lift + r_goal
+
+    step = s.episode_step[world] + 1
+    s.episode_step[world] = step
+    s.success[world] = succeeded
+    out.terminated[world] = 0
+    out.time_out[world] = wp.where(step >= m.max_steps, 1, 0)
+
+
+@wp.kernel
+def reset_worlds_kernel(
+    # Model:
+    home_q: wp.array[float],
+    arm_q_start: wp.array[wp.int32],
+    arm_qd_start: wp.array[wp.int32],
+    finger_q: wp.array2d[wp.int32],
+    finger_qd: wp.array2d[wp.int32],
+    target_q_start: wp.array[wp.int32],
+    target_qd_start: wp.array[wp.int32],
+    prop_q_start: wp.array[wp.int32],
+    prop_qd_start: wp.array[wp.int32],
+    seed: int,
+    # Data in:
+    reset_mask: wp.array[wp.int32],
+    episode: wp.array[wp.int32],
+    object_pose: wp.array[wp.vec3],
+    prop_pose: wp.array[wp.vec3],
+    # Data out:
+    joint_q: wp.array[float],
+    joint_qd: wp.array[float],
+    joint_target_q: wp.array[float],
+    s: TaskState,
+):
+    """The arm at home (with noise), the fingers open, the target and the prop at their drawn poses, all at rest."""
+    world = wp.tid()
+    if reset_mask[world] == 0:
+        return
+    s.gripper_closed[world] = 0
+    s.milestone[world] = 0
+    state = wp.rand_init(seed + 1, world * 7919 + episode[world] * 104729)
+    for i in range(6):
+        joint_q[arm_q_start[world] + i] = home_q[i] + wp.randf(state, -HOME_NOISE, HOME_NOISE)
+        joint_qd[arm_qd_start[world] + i] = 0.0
+    for i in range(2):
+        joint_q[finger_q[world, i]] = 0.0
+        joint_qd[finger_qd[world, i]] = 0.0
+        joint_target_q[finger_q[world, i]] = 0.0  # the coordinate layout of joint_q
+    pose = object_pose[world]
+    q = yaw_quat(pose[2])
+    start = target_q_start[world]
+    joint_q[start + 0] = pose[0]
+    joint_q[start + 1] = pose[1]
+    joint_q[start + 2] = SPAWN_HEIGHT  # the variant's frame is its bottom centre: resting on the bench top
+    for i in range(4):
+        joint_q[start + 3 + i] = q[i]
+    s.spawn_height[world] = SPAWN_HEIGHT
+    for i in range(6):
+        joint_qd[target_qd_start[world] + i] = 0.0
+    if prop_q_start[world] >= 0:
+        p = prop_pose[world]
+        pq = yaw_quat(p[2])
+        ps = prop_q_start[world]
+        joint_q[ps + 0] = p[0]
+        joint_q[ps + 1] = p[1]
+        joint_q[ps + 2] = 0.0
+        for i in range(4):
+            joint_q[ps + 3 + i] = pq[i]
+        for i in range(6):
+            joint_qd[prop_qd_start[world] + i] = 0.0
+
+
+class Task:
+    """One task: what its worlds hold, how an episode starts, and how a step is judged and rewarded.
+
+    A subclass sets ``target_stage`` (and ``prop_stage``), ``evaluate_kernel`` (a kernel of the signature
+    ``(TaskModel, RewardWeights, StepData, TaskState, TaskOutput)`` over the worlds) and ``success_reward``.
+
+    Args:
+        config: The env's configuration.
+        scene: The worlds, built from this task's stages.
+        episode_step: Control steps into each world's episode (the env's; the evaluation counts them).
+        terminated: Where the evaluation marks terminal states.
+        time_out: Where the evaluation marks time-outs.
+    """
+
+    name: ClassVar[str]
+    """The name the task is registered and chosen by."""
+    target_stage: ClassVar[tuple[str, str]] = ("objects.usda", "/objects")
+    """The stage and root prim whose children are the target's variants (one per object)."""
+    prop_stage: ClassVar[str | None] = None
+    """The stage of the task's kinematic prop (a container, a slotted base), or None."""
+    evaluate_kernel: ClassVar[wp.Kernel]
+
+    def __init__(
+        self, config: EnvConfig, scene: Scene, *, episode_step: wp.array, terminated: wp.array, time_out: wp.array
+    ):
+        self.config = config
+        self.scene = scene
+        n, dev = scene.world_count, scene.model.device
+        self.world_count, self.device = n, dev
+        self.state = TaskState()
+        """The episode's gripper command (1 closed), stage reached, latched success and the target's spawn height."""
+        self.state.episode_step = episode_step
+        self.state.gripper_closed = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.state.milestone = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.state.success = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.state.spawn_height = wp.zeros(n, dtype=float, device=dev)
+        self.reward = wp.zeros(n, dtype=float, device=dev)
+        """The step's reward, the sum of the terms."""
+        self.reward_terms = wp.zeros((n, len(REWARD_TERMS)), dtype=float, device=dev)
+        """The step's reward by term, columns in the order of ``REWARD_TERMS``."""
+        self.output = TaskOutput()
+        self.output.reward, self.output.reward_terms = self.reward, self.reward_terms
+        self.output.terminated, self.output.time_out = terminated, time_out
+        model = scene.model
+        self.model = TaskModel()
+        for name in ("shape_body", "shape_transform", "body_com"):
+            setattr(self.model, name, getattr(model, name))
+        self.model.tcp_shape = scene.site_shape["tcp"]
+        self.model.target_body = scene.target_body
+        self.model.prop_body = scene.prop_body
+        self.model.finger_q = scene.finger_q
+        self.model.finger_limit = float(FINGER_LIMIT)
+        self.model.max_steps = config.max_episode_steps
+        self.model.lift_height = config.lift_height
+        self.model.reflex_radius = config.reflex_radius
+        self.model.use_reflex = 0 if config.gripper_action else 1
+        r = config.reward
+        self.weights = RewardWeights()
+        self.weights.success = self.success_reward(config)
+        self.weights.grasp_success = r.grasp_success
+        self.weights.w_perception = r.w_perception
+        self.weights.perception = wp.vec3(*r.perception_weights)
+        self.weights.w_energy = r.w_energy
+        self.weights.dense = int(r.dense)
+        for name in (
+            "w_reach",
+            "reach_distance",
+            "w_reach_fine",
+            "reach_distance_fine",
+            "w_grasped",
+            "w_lift",
+            "w_goal",
+        ):
+            setattr(self.weights, name, getattr(r, name))
+        self._home_q = wp.array(HOME_Q, dtype=float, device=dev)
+
+    @staticmethod
+    def success_reward(config: EnvConfig) -> float:
+        """What success pays (R_task of eq. 3)."""
+        raise NotImplementedError
+
+    def reset(self, state, control, done: wp.array, episode: wp.array, disturbances) -> None:
+        """Start the episodes of the worlds where ``done`` is 1: joint coordinates in ``state``, finger targets in
+        ``control``, the task's state cleared."""
+        sc, d = self.scene, disturbances
+        wp.launch(
+            reset_worlds_kernel,
+            dim=self.world_count,
+            inputs=[
+                self._home_q,
+                sc.arm_q_start,
+                sc.arm_qd_start,
+                sc.finger_q,
+                sc.finger_qd,
+                sc.target_q_start,
+                sc.target_qd_start,
+                sc.prop_q_start,
+                sc.prop_qd_start,
+                self.config.seed,
+                done,
+                episode,
+                d.object_pose,
+                d.prop_pose,
+            ],
+            outputs=[state.joint_q, state.joint_qd, control.joint_target_q, self.state],
+            device=self.device,
+        )
+
+    def evaluate(self, state, actions: wp.array, confidence: wp.array, variant: wp.array) -> None:
+        """Judge and reward the step that ended in ``state``; set the gripper command of the next one."""
+        data = StepData()
+        data.body_q, data.body_qd, data.joint_q = state.body_q, state.body_qd, state.joint_q
+        data.actions, data.confidence, data.variant = actions, confidence, variant
+        wp.launch(
+            type(self).evaluate_kernel,
+            dim=self.world_count,
+            inputs=[self.model, self.weights, data, self.state],
+            outputs=[self.output],
+            device=self.device,
+        )
+
+
+REGISTRY: dict[str, type[Task]] = {}
+"""The tasks by name, in the order they were registered."""
+
+
+def register_task(name: str):
+    """Class decorator: register a ``Task`` subclass under ``name``."""
+
+    def register(cls: type[Task]) -> type[Task]:
+        if name in REGISTRY:
+            raise ValueError(f"a task named {name!r} is registered already")
+        cls.name = name
+        REGISTRY[name] = cls
+        return cls
+
+    return register
