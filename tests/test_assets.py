@@ -12,7 +12,7 @@ import pytest
 import warp as wp
 from conftest import pose_matrix, shape_world_pose
 
-from arm_warp.sim import assets
+from arm_warp.sim import assets, scripted
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ARM_JOINT_LABELS = [f"/ur5e/joints/{name}" for name in assets.ARM_JOINTS]
@@ -61,25 +61,11 @@ def test_link_masses_are_ur5e_official(robot):
         assert np.all(np.linalg.eigvalsh(inertia) > 0)
 
 
-def _dh_flange(q: np.ndarray) -> np.ndarray:
-    """UR5e standard DH forward kinematics, base frame to flange (UR's published d and a)."""
-    d = [0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996]
-    a = [0.0, -0.425, -0.3922, 0.0, 0.0, 0.0]
-    alpha = [math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0]
-    out = np.eye(4)
-    for i in range(6):
-        ct, st, ca, sa = math.cos(q[i]), math.sin(q[i]), math.cos(alpha[i]), math.sin(alpha[i])
-        out = out @ np.array(
-            [[ct, -st * ca, st * sa, a[i] * ct], [st, ct * ca, -ct * sa, a[i] * st], [0, sa, ca, d[i]], [0, 0, 0, 1]]
-        )
-    return out
-
-
 def test_forward_kinematics_matches_dh(robot, device):
+    """The flange where UR's DH parameters put it (``scripted.tool_pose``, in the bench frame: UR's base frame turned by
+    π about z), and the TCP site where the scripted controller expects it."""
     model, _ = robot
     state = model.state()
-    # The ROS base_link faces +x; UR's base frame (DH frame 0) is it turned by pi about z.
-    base_to_ur = np.diag([-1.0, -1.0, 1.0, 1.0])
     configs = [np.zeros(6), np.array([0.5, -1.2, 1.4, -1.8, -1.57, 0.3]), np.array([-2.9, -0.3, -2.5, 1.0, 2.2, -3.0])]
     configs += list(np.random.default_rng(42).uniform(-math.pi, math.pi, size=(3, 6)))
     for q in configs:
@@ -87,9 +73,11 @@ def test_forward_kinematics_matches_dh(robot, device):
         joint_q[[_dof(model, label) for label in ARM_JOINT_LABELS]] = q
         newton.eval_fk(model, wp.array(joint_q, dtype=float, device=device), model.joint_qd, state)
         flange = shape_world_pose(model, state, "/ur5e/wrist_3_link/tool0")
-        expected = base_to_ur @ _dh_flange(q)
+        expected = scripted.tool_pose(q)
         assert np.abs(flange[:3, 3] - expected[:3, 3]).max() < 1e-3
         assert np.abs(flange[:3, :3] - expected[:3, :3]).max() < 1e-4
+        tcp = shape_world_pose(model, state, "/ur5e/robotiq_base/tcp")
+        assert np.abs(tcp[:3, 3] - scripted.tcp_position(q)).max() < 1e-3
 
 
 def _pad_gap(model, state) -> float:

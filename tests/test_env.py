@@ -6,13 +6,13 @@ import math
 import numpy as np
 import pytest
 import warp as wp
-from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from arm_warp.sim import randomization, tasks
 from arm_warp.sim.config import EnvConfig
 from arm_warp.sim.env import ArmEnv
 from arm_warp.sim.observations import PROPRIO_DIM
+from arm_warp.sim.scripted import ScriptedGrasp
 
 
 def _random_actions(rng, env) -> wp.array:
@@ -39,79 +39,22 @@ def test_task_steps_200_control_steps_under_random_actions(task, device):
     assert env.occluders.occlusion_sum.numpy().max() > 0.0
 
 
-# --- a scripted grasp, with UR's DH model as the controller's kinematics ----------------------------------------------
-
-TCP_OFFSET = 0.0139 + 0.1303  # coupling + TCP site above the gripper base [m] (robot_usd)
-
-
-def _tool_pose(q: np.ndarray) -> np.ndarray:
-    d = [0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996]
-    a = [0.0, -0.425, -0.3922, 0.0, 0.0, 0.0]
-    alpha = [math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0]
-    out = np.diag([-1.0, -1.0, 1.0, 1.0])  # the bench frame is UR's base frame turned by pi about z
-    for i in range(6):
-        ct, st, ca, sa = math.cos(q[i]), math.sin(q[i]), math.cos(alpha[i]), math.sin(alpha[i])
-        out = out @ np.array(
-            [[ct, -st * ca, st * sa, a[i] * ct], [st, ct * ca, -ct * sa, a[i] * st], [0, sa, ca, d[i]], [0, 0, 0, 1]]
-        )
-    return out
-
-
-def _ik(position: np.ndarray, yaw: float, q0: np.ndarray) -> np.ndarray:
-    """Joint angles putting the TCP at ``position``, the gripper pointing down and closing along ``yaw``."""
-    closing = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-
-    def residual(q):
-        t = _tool_pose(q)
-        tcp = t[:3, 3] + TCP_OFFSET * t[:3, 2]
-        return np.concatenate([tcp - position, 0.3 * (t[:3, 2] - [0, 0, -1]), 0.3 * (t[:3, 0] - closing)])
-
-    return least_squares(residual, q0).x
-
-
 def test_scripted_grasp_lifts_the_object_and_success_fires_then(device):
     env = ArmEnv(EnvConfig(task="grasp", seed=21), 1, device=device)
-    scene = env.scene
     variant = int(env.disturbances.variant.numpy()[0])
-    assert scene.variant_kind[variant] == 0, "seed 21 gives world 0 a cube: the controller's known case"
-    body = int(scene.target_body.numpy()[0])
-    start = env.privileged.numpy()[0].copy()
-    com_height = float(env.model.body_com.numpy()[body][2])  # the cube's frame is its bottom centre
-    yaw = Rotation.from_quat(start[3:7]).as_euler("xyz")[2]
-    yaw = (yaw + math.pi / 4) % (math.pi / 2) - math.pi / 4  # close across two faces
-    grasp_z = max(com_height, 0.022)  # keep the pads off the bench
-    grasp = np.array([start[0], start[1], grasp_z])
-    # Above the object, down to it, still while the reflex closes the gripper, then up by 0.3 m.
-    up = np.array([0.0, 0.0, 1.0])
-    waypoints = [(grasp + 0.15 * up, 50), (grasp, 40), (grasp, 25), (grasp + 0.3 * up, 80)]
-    kp = np.array([400.0, 400.0, 400.0, 60.0, 60.0, 60.0])
-    kd = np.array([60.0, 60.0, 60.0, 6.0, 6.0, 6.0])
-    limits = scene.arm_torque_limit.numpy()
-    q_goal = env.proprio.numpy()[0, :6].astype(float)
+    assert env.scene.variant_kind[variant] == 0, "seed 21 gives world 0 a cube: the controller's known case"
+    body = int(env.scene.target_body.numpy()[0])
     spawn_z = float(env.spawn_height.numpy()[0])
+    controller = ScriptedGrasp(env)
     fired_at, heights = None, []
-    step = 0
-    for target, count in waypoints:
-        begin = _tool_pose(q_goal)
-        begin = begin[:3, 3] + TCP_OFFSET * begin[:3, 2]
-        for k in range(count):
-            waypoint = begin + (target - begin) * min(1.0, (k + 1) / (0.8 * count))
-            q_goal = _ik(waypoint, yaw, q_goal)
-            obs = env.proprio.numpy()[0]
-            tau = kp * (q_goal - obs[:6]) - kd * obs[6:12]
-            action = np.zeros((1, 9), dtype=np.float32)
-            action[0, :6] = np.clip(tau / limits, -1.0, 1.0)
-            action[0, 6:] = 1.0 / 3.0
-            before = env.privileged.numpy()[0, 2] - spawn_z
-            env.step(wp.array(action, dtype=float, device=env.device))
-            step += 1
-            if env.success.numpy()[0]:
-                fired_at = step
-                lift = env.privileged.numpy()[0, 2] - spawn_z
-                break
-            heights.append(env.privileged.numpy()[0, 2] - spawn_z)
-        if fired_at is not None:
+    while not controller.finished:
+        before = env.privileged.numpy()[0, 2] - spawn_z
+        env.step(controller.act())
+        if env.success.numpy()[0]:
+            fired_at = controller.step_count
+            lift = env.privileged.numpy()[0, 2] - spawn_z
             break
+        heights.append(env.privileged.numpy()[0, 2] - spawn_z)
     assert fired_at is not None, f"no success; highest lift {max(heights):.3f} m"
     # It fired on the first step that ended with the object 0.2 m up, and not before.
     assert lift >= 0.2 and before < 0.2
@@ -120,11 +63,8 @@ def test_scripted_grasp_lifts_the_object_and_success_fires_then(device):
     assert env.reward_terms.numpy()[0, task] == pytest.approx(1.0)
     # The episode goes on: success stays latched, is paid once, and the object stays up in the closed gripper.
     assert env.terminated.numpy()[0] == 0 and env.done.numpy()[0] == 0 and env.episode.numpy()[0] == 1
-    hold = action.copy()
     for _ in range(10):
-        obs = env.proprio.numpy()[0]
-        hold[0, :6] = np.clip((kp * (q_goal - obs[:6]) - kd * obs[6:12]) / limits, -1.0, 1.0)
-        env.step(wp.array(hold, dtype=float, device=env.device))
+        env.step(controller.act(advance=False))
         assert env.success.numpy()[0] == 1 and env.reward_terms.numpy()[0, task] == 0.0
     assert env.privileged.numpy()[0, 2] - spawn_z > 0.15
     # The reach term, worked by hand from the object's centre of mass and the TCP: coarse plus fine.

@@ -1,0 +1,137 @@
+"""A scripted, perception-free grasp controller: how much of the grasp task this gripper and object set allow.
+
+UR's DH model of the UR5e and a least-squares IK give joint goals along straight TCP waypoints — 15 cm above the
+object's centre of mass, down to it (the TCP no lower than 22 mm, to keep the pads off the bench), still while the
+reflex closes the gripper, then up by 0.3 m — tracked by a joint PD whose torques, over the UR5e's limits, are the
+action. It reads the true object pose, so what it fails is the physics and geometry of the grasp, not perception.
+Two ways of turning the wrist: ``aligned`` closes the fingers along the object's yaw folded into ±45° (across two
+faces of a box); ``home`` keeps the wrist at its home yaw, what a policy gets that never learns to turn it.
+
+    controller = ScriptedGrasp(env)          # plans from the env's current episode, every world at once
+    while not controller.finished:
+        env.step(controller.act())
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from .actuation import GAINS, TORQUES
+from .observations import PROPRIO
+from .tasks import HOME_Q
+
+UR5E_DH = {
+    "d": (0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996),
+    "a": (0.0, -0.425, -0.3922, 0.0, 0.0, 0.0),
+    "alpha": (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0),
+}
+"""UR's published DH parameters of the UR5e [m, rad]."""
+TCP_OFFSET = 0.0139 + 0.1303
+"""The TCP site above the tool flange along the tool's z axis: the coupling and the 2F-85 to the pads' centre [m]."""
+KP = np.array([400.0, 400.0, 400.0, 60.0, 60.0, 60.0])
+"""Joint PD stiffness [N·m/rad]."""
+KD = np.array([60.0, 60.0, 60.0, 6.0, 6.0, 6.0])
+"""Joint PD damping [N·m·s/rad]."""
+SEGMENTS = ((0.15, 50), (0.0, 40), (0.0, 25), (0.3, 80))
+"""The waypoints as (height above the grasp point [m], control steps to get there and stay)."""
+MIN_GRASP_HEIGHT = 0.022
+"""Lowest TCP height of the grasp [m]: the pads stay off the bench."""
+
+
+def tool_pose(q: np.ndarray) -> np.ndarray:
+    """The tool flange's 4×4 pose in the bench frame (UR's base frame turned by π about z) at joint angles ``q``."""
+    out = np.diag([-1.0, -1.0, 1.0, 1.0])
+    for i in range(6):
+        ct, st = math.cos(q[i]), math.sin(q[i])
+        ca, sa = math.cos(UR5E_DH["alpha"][i]), math.sin(UR5E_DH["alpha"][i])
+        a, d = UR5E_DH["a"][i], UR5E_DH["d"][i]
+        link = [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]]
+        out = out @ np.array(link)
+    return out
+
+
+def tcp_position(q: np.ndarray) -> np.ndarray:
+    """The TCP's position in the bench frame [m] at joint angles ``q``."""
+    t = tool_pose(q)
+    return t[:3, 3] + TCP_OFFSET * t[:3, 2]
+
+
+def solve_ik(position: np.ndarray, yaw: float, q0: np.ndarray) -> np.ndarray:
+    """Joint angles near ``q0`` putting the TCP at ``position``, the gripper pointing down and closing along ``yaw``."""
+    closing = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+
+    def residual(q):
+        t = tool_pose(q)
+        tcp = t[:3, 3] + TCP_OFFSET * t[:3, 2]
+        return np.concatenate([tcp - position, 0.3 * (t[:3, 2] - [0, 0, -1]), 0.3 * (t[:3, 0] - closing)])
+
+    return least_squares(residual, q0).x
+
+
+def home_yaw() -> float:
+    """The direction the fingers close along at the home pose (the tool's x axis) [rad]."""
+    home = tool_pose(np.array(HOME_Q))
+    return math.atan2(home[1, 0], home[0, 0])
+
+
+class ScriptedGrasp:
+    """The scripted grasp of every world of ``env``'s current episodes, one control step at a time.
+
+    Args:
+        env: A grasp-task ``ArmEnv`` at the start of its episodes (its gripper closed by the reflex).
+        mode: ``aligned`` (the fingers along the object's folded yaw) or ``home`` (the wrist at its home yaw).
+    """
+
+    def __init__(self, env, *, mode: str = "aligned"):
+        if mode not in ("aligned", "home"):
+            raise ValueError(f"mode must be 'aligned' or 'home', got {mode!r}")
+        self.env = env
+        n = env.world_count
+        pose = env.privileged.numpy().astype(float)
+        rotation = Rotation.from_quat(pose[:, 3:7])
+        com_local = env.model.body_com.numpy()[env.scene.target_body.numpy()]
+        self.com = pose[:, :3] + rotation.apply(com_local)
+        """The objects' centres of mass at the start [m]."""
+        self.grasp = np.stack([self.com[:, 0], self.com[:, 1], np.maximum(self.com[:, 2], MIN_GRASP_HEIGHT)], axis=1)
+        """The TCP's grasp point of every world [m]."""
+        if mode == "aligned":
+            yaw = rotation.as_euler("xyz")[:, 2]
+            self.yaw = (yaw + math.pi / 4) % (math.pi / 2) - math.pi / 4
+        else:
+            self.yaw = np.full(n, home_yaw())
+        self.limits = env.scene.arm_torque_limit.numpy()
+        self.q_goal = env.proprio.numpy()[:, PROPRIO["joint_pos"]].astype(float)
+        self.step_count = 0
+        self.steps = sum(count for _, count in SEGMENTS)
+        """Control steps of the whole plan; after them the controller holds its last goal."""
+        self._plan = [(segment, k) for segment in range(len(SEGMENTS)) for k in range(SEGMENTS[segment][1])]
+        self._begin = None
+
+    @property
+    def finished(self) -> bool:
+        return self.step_count >= self.steps
+
+    def act(self, *, advance: bool = True) -> wp.array:
+        """The actions of the next control step: towards the plan's next goal, or with ``advance`` off (and once the
+        plan is done) towards the last one."""
+        env, n = self.env, self.env.world_count
+        if advance and not self.finished:
+            segment, k = self._plan[self.step_count]
+            height, count = SEGMENTS[segment]
+            if k == 0:
+                self._begin = np.stack([tcp_position(q) for q in self.q_goal])
+            target = self.grasp + np.array([0.0, 0.0, height])
+            waypoint = self._begin + (target - self._begin) * min(1.0, (k + 1) / (0.8 * count))
+            self.q_goal = np.stack([solve_ik(waypoint[w], self.yaw[w], self.q_goal[w]) for w in range(n)])
+            self.step_count += 1
+        obs = env.proprio.numpy()
+        tau = KP * (self.q_goal - obs[:, PROPRIO["joint_pos"]]) - KD * obs[:, PROPRIO["joint_vel"]]
+        action = np.zeros((n, env.action_dim), dtype=np.float32)
+        action[:, :TORQUES] = np.clip(tau / self.limits, -1.0, 1.0)
+        action[:, TORQUES : TORQUES + GAINS] = 1.0 / GAINS
+        return wp.array(action, dtype=float, device=env.device)

@@ -1,0 +1,118 @@
+"""How many of the grasp task's objects a scripted, perception-free controller lifts: the ceiling of the task's SR.
+
+Runs ``arm_warp.sim.scripted.ScriptedGrasp`` in ``--worlds`` worlds for ``--rounds`` episodes each (4 s episodes,
+sensors off: the controller reads none), once per wrist ``--modes`` (``aligned``: the fingers along the object's
+folded yaw; ``home``: the wrist at its home yaw). An episode succeeds when the env's own success flag (held, lifted
+0.2 m) is set at the end of the plan. Writes, per object variant, episodes and successes to ``--out``'s JSON and a
+Markdown table beside it, with the command, the commit and the device.
+
+    python scripts/scripted_grasp.py [--worlds N] [--rounds R] [--seed S] [--modes aligned home] [--device D]
+                                     [--out FILE.json]
+"""
+
+import os
+import sys
+import time
+
+from arm_warp.cli import ArgumentParser, positive_int, provenance, quiet_warp, warp_device, write_json, write_text
+
+EPISODE_S = 4.0
+"""Episode length [s]: the plan's 195 control steps and a few to spare."""
+
+
+def run(worlds: int, rounds: int, mode: str, seed: int, device: str) -> dict:
+    """Successes, highest lift and closest TCP approach per object variant over ``rounds`` episodes of each world."""
+    import numpy as np
+
+    from arm_warp.sim.config import EnvConfig, SensorConfig
+    from arm_warp.sim.env import ArmEnv
+    from arm_warp.sim.observations import PROPRIO
+    from arm_warp.sim.scripted import ScriptedGrasp
+
+    config = EnvConfig(task="grasp", seed=seed, episode_length_s=EPISODE_S, sensors=SensorConfig(enabled=False))
+    env = ArmEnv(config, worlds, device=device)
+    episodes: dict[int, list[tuple[int, float, float]]] = {}
+    for _ in range(rounds):
+        assert (env.episode_step.numpy() == 0).all(), "rounds start together"
+        variant = env.disturbances.variant.numpy().copy()
+        spawn = env.spawn_height.numpy().copy()
+        controller = ScriptedGrasp(env, mode=mode)
+        lift, closest = np.zeros(worlds), np.full(worlds, np.inf)
+        while not controller.finished:
+            env.step(controller.act())
+            lift = np.maximum(lift, env.privileged.numpy()[:, 2] - spawn)
+            tcp = env.proprio.numpy()[:, PROPRIO["tcp_pos"]]
+            closest = np.minimum(closest, np.linalg.norm(tcp - controller.com, axis=1))
+        success = env.success.numpy().copy()
+        for w in range(worlds):
+            episodes.setdefault(int(variant[w]), []).append((int(success[w]), float(lift[w]), float(closest[w])))
+        while (env.episode_step.numpy() != 0).any():  # on to the time limit: every world resets with a new draw
+            env.step(controller.act(advance=False))
+    variants = {
+        str(v): {
+            "kind": int(env.scene.variant_kind[v]),
+            "name": env.scene.variant_names[v],
+            "episodes": len(s),
+            "successes": sum(e[0] for e in s),
+            "max_lift_m": [round(e[1], 3) for e in s],
+            "closest_tcp_m": [round(e[2], 3) for e in s],
+        }
+        for v, s in sorted(episodes.items())
+    }
+    return {
+        "variants": variants,
+        "episodes": sum(len(s) for s in episodes.values()),
+        "successes": sum(e[0] for s in episodes.values() for e in s),
+    }
+
+
+def markdown(out: dict) -> str:
+    """The per-variant table of successes / episodes, one column per mode."""
+    modes = out["modes"]
+    lines = [
+        "# Scripted grasp: what a perception-free controller lifts",
+        "",
+        f"`{out['command']}` at `{out['git_commit']}`, {out['device_name']}. Success: the env's own flag (held, "
+        f"lifted 0.2 m) at the end of the controller's plan in a {EPISODE_S:g} s episode.",
+        "",
+        "| variant | kind | " + " | ".join(f"{m}: successes / episodes" for m in modes) + " |",
+        "|---|---|" + "---|" * len(modes),
+    ]
+    for v in sorted({v for m in modes.values() for v in m["variants"]}, key=int):
+        rows = [m["variants"].get(v) for m in modes.values()]
+        named = next(r for r in rows if r is not None)
+        cells = [f"{r['successes']} / {r['episodes']}" if r else "–" for r in rows]
+        lines.append(f"| {named['name']} | {named['kind']} | " + " | ".join(cells) + " |")
+    total = [
+        f"**{m['successes']} / {m['episodes']}** ({m['successes'] / max(m['episodes'], 1):.0%})" for m in modes.values()
+    ]
+    lines.append("| all | | " + " | ".join(total) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = ArgumentParser(prog="scripted_grasp.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--worlds", type=positive_int, default=50)
+    parser.add_argument("--rounds", type=positive_int, default=2)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--modes", nargs="+", default=["aligned", "home"], choices=["aligned", "home"])
+    parser.add_argument("--device", type=warp_device, default="cpu")
+    parser.add_argument("--out", default=os.path.join("results", "sim", "scripted_grasp.json"))
+    quiet_warp()
+    args = parser.parse_args(argv)
+    out = {**provenance(args.device), "modes": {}}
+    for mode in args.modes:
+        start = time.perf_counter()
+        out["modes"][mode] = run(args.worlds, args.rounds, mode, args.seed, args.device)
+        out["modes"][mode]["wall_s"] = round(time.perf_counter() - start, 1)
+        m = out["modes"][mode]
+        print(f"{mode}: {m['successes']}/{m['episodes']} in {m['wall_s']} s", flush=True)
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    write_json(args.out, out)
+    write_text(os.path.splitext(args.out)[0] + ".md", markdown(out))
+    print(markdown(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
