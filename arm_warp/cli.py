@@ -112,3 +112,131 @@ def git_commit() -> str:
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head.stdout.strip() + ("+dirty" if status.stdout.strip() else "")
+
+
+# --- command lines from the config dataclasses ------------------------------------------------------------------------
+
+
+def field_docs(cls) -> dict[str, str]:
+    """The docstring under each field of a dataclass (the house style puts one there), read from the class's source;
+    an empty string for a field without one."""
+    import ast
+    import inspect
+    import textwrap
+
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body
+    docs = {}
+    for node, after in zip(body, [*body[1:], None], strict=True):
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            value = after.value if isinstance(after, ast.Expr) else None
+            text = value.value if isinstance(value, ast.Constant) and isinstance(value.value, str) else ""
+            docs[node.target.id] = " ".join(text.split())
+    return docs
+
+
+def add_config_options(
+    parser: argparse.ArgumentParser,
+    cls,
+    *,
+    prefix: str = "",
+    skip: tuple[str, ...] = (),
+    choices: dict[str, tuple] | None = None,
+    presets: dict[str, dict] | None = None,
+    flatten: tuple[str, ...] = (),
+) -> None:
+    """One option per field of the frozen dataclass ``cls``: ``--field-name`` (``--parent.field-name`` for the
+    fields of a nested dataclass), of the field's type, with its docstring and default as help. An option left out
+    stays ``None`` in the parsed namespace, so ``config_from_options`` changes only what the command line sets.
+
+    Args:
+        parser: Where the options go.
+        cls: A dataclass whose fields are ``int``, ``float``, ``str``, ``bool``, tuples of one of those, their
+            ``| None`` forms, or nested dataclasses.
+        prefix: Prepended to the option names (``"reward."``).
+        skip: Fields that get no option.
+        choices: Allowed values of some fields.
+        presets: Fields set by name from a table (``{"variant": VARIANTS}``: ``--variant no_dpg``).
+        flatten: Nested dataclass fields whose own fields take no prefix (``--batch-size``, not
+            ``--algorithm.batch-size``).
+    """
+    import dataclasses
+    import typing
+
+    choices, presets = choices or {}, presets or {}
+    hints = typing.get_type_hints(cls)
+    docs = field_docs(cls)
+    defaults = cls()
+    for f in dataclasses.fields(cls):
+        if f.name in skip:
+            continue
+        kind = hints[f.name]
+        name = prefix + f.name
+        if f.name not in presets and dataclasses.is_dataclass(kind):
+            add_config_options(parser, kind, prefix=prefix if f.name in flatten else f"{name}.", choices=choices)
+            continue
+        default = getattr(defaults, f.name)
+        option = "--" + name.replace("_", "-")
+        kwargs = {"dest": name, "default": None}
+        if f.name in presets:
+            table = presets[f.name]
+            kwargs["choices"] = tuple(table)
+            default = next(k for k, v in table.items() if v == default)
+        else:
+            base = _base_type(kind)
+            if base is bool:
+                kwargs["action"] = argparse.BooleanOptionalAction
+            elif typing.get_origin(base) is tuple:
+                kwargs["type"], kwargs["nargs"] = typing.get_args(base)[0], "+"
+            else:
+                kwargs["type"] = base
+            if f.name in choices:
+                kwargs["choices"] = choices[f.name]
+        shown = " ".join(str(v) for v in default) if isinstance(default, tuple) else default
+        kwargs["help"] = f"{docs.get(f.name, '')} (default: {shown})".replace("``", "").strip()
+        parser.add_argument(option, **kwargs)
+
+
+def config_from_options(
+    args: argparse.Namespace,
+    config,
+    *,
+    prefix: str = "",
+    presets: dict[str, dict] | None = None,
+    flatten: tuple[str, ...] = (),
+):
+    """``config`` with the fields that ``args`` (parsed with ``add_config_options`` and the same ``prefix``,
+    ``presets`` and ``flatten``) sets replaced."""
+    import dataclasses
+
+    presets = presets or {}
+    changes = {}
+    for f in dataclasses.fields(config):
+        name = prefix + f.name
+        value = getattr(config, f.name)
+        if f.name not in presets and dataclasses.is_dataclass(value):
+            nested = config_from_options(args, value, prefix=prefix if f.name in flatten else f"{name}.")
+            if nested != value:
+                changes[f.name] = nested
+            continue
+        given = getattr(args, name, None)
+        if given is None:
+            continue
+        if f.name in presets:
+            given = presets[f.name][given]
+        elif isinstance(value, tuple):
+            given = tuple(given)
+        changes[f.name] = given
+    return dataclasses.replace(config, **changes) if changes else config
+
+
+def _base_type(kind):
+    """``X`` of ``X | None``, else ``kind``."""
+    import types
+    import typing
+
+    if typing.get_origin(kind) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(kind) if a is not type(None)]
+        assert len(args) == 1, kind
+        return args[0]
+    return kind

@@ -97,6 +97,32 @@ class AlgorithmConfig:
     within 80 iterations, and since α gates the fused feature the actor reads (``w ∝ β α``), the actor then read
     the force feature alone, which holds nothing of the object before contact; a floor keeps every modality in f̂."""
 
+    def validate(self) -> None:
+        """One ``ValueError`` sentence for a setting the learner cannot run with."""
+        counts = ("batch_size", "updates_per_iteration", "policy_delay", "buffer_capacity", "feature_dim")
+        for name in counts:
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.warmup_steps < 0:
+            raise ValueError(f"warmup_steps must be 0 or more, got {self.warmup_steps}")
+        if not self.hidden_dims or min(self.hidden_dims) < 1:
+            raise ValueError(f"hidden_dims must be one or more widths of at least 1, got {self.hidden_dims}")
+        if not 0.0 <= self.gamma <= 1.0 or not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"gamma must lie in [0, 1] and tau in (0, 1], got {self.gamma} and {self.tau}")
+        rates = ("actor_learning_rate", "critic_learning_rate", "perception_learning_rate", "curiosity_learning_rate")
+        for name in (*rates, "max_grad_norm"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be above 0, got {getattr(self, name)}")
+        if not 0.0 <= self.exploration_std_min <= self.exploration_std:
+            raise ValueError(
+                f"the exploration stds must satisfy 0 <= exploration_std_min <= exploration_std, got "
+                f"{self.exploration_std_min} and {self.exploration_std}"
+            )
+        if not 0.0 < self.noise_theta <= 1.0:
+            raise ValueError(f"noise_theta must lie in (0, 1], got {self.noise_theta}")
+        if not 0.0 <= self.gain_floor < 1.0 / 3.0:
+            raise ValueError(f"gain_floor must lie in [0, 1/3) (three gains sum to 1), got {self.gain_floor}")
+
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class TrainConfig:
@@ -108,6 +134,16 @@ class TrainConfig:
     """Env steps of every world per iteration (rsl_rl's ``num_steps_per_env``)."""
     save_interval: int = 50
     """Iterations between checkpoints (the last is always saved)."""
+    seed: int = 42
+    """Seed of Python, NumPy and torch, and (plus the process's rank under ``torchrun``) of every draw of the
+    simulation."""
+
+    def validate(self) -> None:
+        """One ``ValueError`` sentence for a setting the run cannot go with."""
+        for name in ("steps_per_iteration", "save_interval"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        self.algorithm.validate()
 
     def with_algorithm(self, **changes) -> TrainConfig:
         """This configuration with the fields ``changes`` of its ``AlgorithmConfig`` replaced."""
@@ -161,4 +197,5 @@ def from_dict(data: dict) -> TrainConfig:
         algorithm=AlgorithmConfig(**algorithm),
         steps_per_iteration=data["steps_per_iteration"],
         save_interval=data["save_interval"],
+        seed=data.get("seed", TrainConfig.seed),
     )

@@ -1,0 +1,173 @@
+"""One training run: the env, the learner, rsl_rl's loop, checkpoints that survive a stop, and the run's summary.
+
+``train`` is what ``scripts/train.py`` runs. Each iteration collects ``steps_per_iteration`` control steps of every
+world into the replay buffer, then runs the gradient steps of the algorithm box (critic, actor, perception,
+curiosity); rsl_rl's logger prints progress and writes TensorBoard events; checkpoints ``model_<it>.pt`` go to the log
+folder atomically every ``save_interval`` iterations and at the end. A run stops early, with a checkpoint, after the
+iteration that passes ``time_limit_s`` or that a SIGINT or SIGTERM arrives in (a second signal stops at once), so that a
+run killed by a job limit keeps its work; resuming from that checkpoint continues it (the training curve and the
+training time so far travel in the checkpoint; the replay buffer does not, and refills).
+
+Under ``torchrun`` each process steps its own worlds (seed + rank) on GPU ``LOCAL_RANK`` (or the CPU, over gloo), the
+gradients are averaged over the processes, and rank 0 alone writes logs, checkpoints and the summary.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import random
+import signal
+import time
+
+import numpy as np
+import torch
+
+from ..cli import provenance, write_json
+from ..sim.config import EnvConfig
+from ..sim.env import ArmEnv
+from .config import TrainConfig, to_rsl_rl
+from .runner import CheckpointError, DpgRunner, read_checkpoint
+from .vec_env import ArmVecEnv
+
+
+class _Stop(Exception):
+    """The time limit has passed, or a signal came: the run stops with a checkpoint to resume from."""
+
+
+def distributed_rank() -> tuple[int, int]:
+    """``(world_size, rank)`` of this process under ``torchrun``; ``(1, 0)`` alone."""
+    return int(os.getenv("WORLD_SIZE", "1")), int(os.getenv("RANK", "0"))
+
+
+def train(
+    config: TrainConfig,
+    env_config: EnvConfig,
+    *,
+    num_envs: int,
+    device: str,
+    max_iterations: int,
+    log_dir: str,
+    resume: str | None = None,
+    time_limit_s: float | None = None,
+) -> dict:
+    """Train ``config`` on ``num_envs`` worlds of ``env_config`` for ``max_iterations`` iterations (after the resumed
+    checkpoint's, if any); returns the run's summary, which rank 0 also writes to ``log_dir/summary.json``.
+
+    Raises:
+        CheckpointError: ``resume`` is not a checkpoint of this run's variant and settings.
+        ValueError: A setting the run cannot go with (one sentence).
+    """
+    config.validate()
+    world_size, rank = distributed_rank()
+    if world_size > 1 and device.startswith("cuda"):
+        device = f"cuda:{os.getenv('LOCAL_RANK', '0')}"
+    if time_limit_s and world_size > 1:
+        raise ValueError("a time limit is for one process: ranks that stopped at different iterations would hang")
+    if resume:
+        saved = read_checkpoint(resume, "cpu")
+        if saved.get("variant") != config.variant.name:
+            raise CheckpointError(f"{resume} is a {saved.get('variant')} checkpoint, not a {config.variant.name} one")
+    seed = config.seed + rank
+    random.seed(seed)
+    np.random.seed(seed)  # noqa: NPY002 - seeds any library that draws from the legacy global generator
+    torch.manual_seed(seed)
+    env = ArmEnv(dataclasses.replace(env_config, seed=seed), num_envs, device=device)
+    vec_env = ArmVecEnv(env)
+    runner = DpgRunner(vec_env, to_rsl_rl(config), log_dir=log_dir, device=vec_env.device)
+    # The curve and the training time so far travel in every checkpoint, so that a resumed run reports all of it.
+    progress = {"curve": [], "train_wall_s": 0.0, "segments": 1}
+    runner.run_info = {
+        "task": env_config.task,
+        "num_envs": num_envs,
+        "seed": config.seed,
+        "world_size": world_size,
+        "env_config": dataclasses.asdict(env.config),
+        "progress": progress,
+    }
+    if resume:
+        runner.load(resume)
+        previous = saved.get("run") or {}
+        if "progress" in previous:
+            progress.update(previous["progress"], segments=previous["progress"]["segments"] + 1)
+        print(f"resumed from {resume} at iteration {runner.current_learning_iteration}")
+    start_iteration = runner.current_learning_iteration
+    start_env_steps, start_updates = runner.alg.num_env_steps, runner.alg.num_updates
+    made_by = provenance(device)  # the commit this run started from, not whatever HEAD is when it ends
+    start = time.perf_counter()
+    wall_before = progress["train_wall_s"]
+    last_iteration = (start_iteration + 1 if start_iteration is not None else 0) + max_iterations
+    stopped_by: dict[str, str] = {}
+
+    def on_signal(signum, frame):
+        if stopped_by:  # a second signal: stop now
+            raise KeyboardInterrupt
+        stopped_by["reason"] = signal.Signals(signum).name
+        print(f"{signal.Signals(signum).name}: stopping with a checkpoint at the end of this iteration", flush=True)
+
+    def record(runner, iteration, losses, stats):
+        """The training curve: cumulative env steps, finished and successful episodes and training seconds after each
+        iteration (of this process's worlds; under torchrun, rank 0's); past the time limit or after a signal, a
+        checkpoint and a stop."""
+        alg = runner.alg
+        progress["train_wall_s"] = round(wall_before + time.perf_counter() - start, 2)
+        progress["curve"].append(
+            {
+                "iteration": iteration,
+                "env_steps": alg.num_env_steps * num_envs,
+                "episodes": int(alg.episodes),
+                "successes": int(alg.successes),
+                "wall_s": progress["train_wall_s"],
+            }
+        )
+        if time_limit_s and time.perf_counter() - start > time_limit_s:
+            stopped_by.setdefault("reason", "time limit")
+        if stopped_by and iteration + 1 < last_iteration:
+            if rank == 0:
+                runner.save(os.path.join(log_dir, f"model_{iteration}.pt"))
+            raise _Stop
+
+    runner.iteration_callbacks.append(record)
+    complete = True
+    handlers = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        runner.learn(max_iterations)  # the worlds' first episodes staggered (DpgRunner.learn)
+    except _Stop:
+        complete = False
+    finally:
+        for s, handler in handlers.items():
+            signal.signal(s, handler)
+    wall_s = time.perf_counter() - start
+    env_steps = (runner.alg.num_env_steps - start_env_steps) * num_envs * world_size
+    updates = runner.alg.num_updates - start_updates
+    a = config.algorithm
+    summary = {
+        **made_by,
+        "task": env_config.task,
+        "variant": config.variant.name,
+        "num_envs": num_envs,
+        "world_size": world_size,
+        "seed": config.seed,
+        "resumed_from_iteration": start_iteration,
+        "iterations": max_iterations,
+        "complete": complete,
+        "stopped_by": None if complete else stopped_by["reason"],
+        "last_iteration": runner.current_learning_iteration,
+        "train_wall_s": progress["train_wall_s"],
+        "segments": progress["segments"],
+        "wall_s": round(wall_s, 2),
+        "env_steps": env_steps,
+        "env_steps_per_s": round(env_steps / wall_s, 2),
+        "gradient_updates": updates,
+        "gradient_updates_per_s": round(updates / wall_s, 2),
+        "total_env_steps": runner.alg.num_env_steps * num_envs * world_size,
+        "total_gradient_updates": runner.alg.num_updates,
+        "buffer_capacity": a.buffer_capacity,
+        "batch_size": a.batch_size,
+        "updates_per_iteration": a.updates_per_iteration,
+        "checkpoint": os.path.join(log_dir, f"model_{runner.current_learning_iteration}.pt"),
+        "curve": progress["curve"],
+    }
+    if rank == 0:
+        write_json(os.path.join(log_dir, "summary.json"), summary)
+    return summary
