@@ -1,7 +1,7 @@
 """Compile, on this CPU machine, the CUDA binaries of every Warp module a GPU training run loads, for the GPU's cache.
 
-Why: a fresh GPU machine spends minutes compiling Warp's CUDA kernels (~111 s in the first training iteration alone,
-H200, 2026-12-16) out of a 10-minute call. Warp's NVRTC is bundled in its wheel and compiles for any architecture
+Why: a fresh GPU machine spends minutes of a 10-minute call compiling Warp's CUDA kernels (about two minutes in the
+first training iteration alone on an H200). Warp's NVRTC is bundled in its wheel and compiles for any architecture
 without a GPU (``wp.compile_aot_module(module, arch=90)``), so the compile can happen here, once per commit, and
 travel as a tar of Warp's kernel cache: the GPU run then finds each module in the cache and only loads it.
 
