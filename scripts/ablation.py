@@ -3,7 +3,7 @@
 Each run trains with ``train.py`` for ``--budget`` iterations and evaluates its last checkpoint with
 ``evaluate.py``; its result file ``<task>_<variant>_seed<seed>.json`` goes to ``--out`` (see
 ``arm_warp.rl.study``), checkpoints and TensorBoard logs to ``--runs-dir``. A run whose file exists is skipped, so a
-grid can be filled over several sessions and machines; then every file in ``--out`` is merged into ``summary.md``,
+grid can be filled over several sittings and machines; then every file in ``--out`` is merged into ``summary.md``,
 CSV tables and ``convergence_<task>.png``. ``--jobs K`` runs K cells at once (on one GPU, they share it).
 ``--time-limit-s T`` stops training T seconds after the start, each run with a checkpoint (every 10 iterations
 too, against a kill); called again, the script resumes every unfinished run with the iterations it still owes.

@@ -205,7 +205,7 @@ def test_the_reflex_opens_a_gripper_that_closed_on_nothing(device):
     steps of 20 ms, worked by hand) and the reflex opens the gripper again; the scripted grasp's test covers the
     other side, a gripper closed on the object staying shut. In every one of three worlds: beyond world 0 a finger's
     ``joint_q`` (and ``joint_target_q``) index differs from its ``joint_qd`` index, and the fingers of worlds 1 … N−1
-    once never moved because the drive wrote their targets at the ``joint_qd`` index."""
+    would never move if the drive wrote their targets at the ``joint_qd`` index."""
     n = 3
     env = ArmEnv(EnvConfig(task="grasp", seed=2), n, device=device)
     env.gripper_closed.fill_(1)

@@ -65,8 +65,7 @@ class AlgorithmConfig:
     """Least per-world std of the exploration noise [-]."""
     noise_theta: float = 0.15
     """Mean reversion of the exploration noise per control step (an Ornstein–Uhlenbeck process, DDPG's 0.15: its
-    correlation lasts ~7 steps, 0.13 s); 1 is white Gaussian noise, the setting of runs before 2026-12-16 (with the
-    std 0.1 in every world)."""
+    correlation lasts ~7 steps, 0.13 s); 1 is white Gaussian noise."""
     w_modality: float = 0.1
     """λ of eq. 5: weight of Σ α_i c_i R_modality,i in the reward."""
     w_pose: float = 1.0
@@ -79,9 +78,8 @@ class AlgorithmConfig:
     max_grad_norm: float = 10.0
     cuda_graph: bool = False
     """On a CUDA device (one process), capture the gradient steps of an iteration as one CUDA graph and replay it:
-    the same arithmetic without the launch of every op (on the CPU, and under ``torchrun``, the steps run eagerly).
-    Off by default: ``tests/test_cuda.py`` has passed on an H100 (2026-12-15), but its speed alone on a card is not
-    yet measured."""
+    the same arithmetic without the launch of every op (on the CPU, and under ``torchrun``, the steps run eagerly;
+    ``tests/test_cuda.py`` checks it against eager steps on a GPU)."""
     asymmetric_critic: bool = True
     """The critic (and its target) also reads the privileged target pose — its world pose and its offset from the
     TCP — which the simulator knows and the deployed policy never needs (asymmetric actor-critic, Pinto et al. 2017):
@@ -93,9 +91,8 @@ class AlgorithmConfig:
     Its policy needs the simulator's ``privileged`` group and cannot be deployed."""
     gain_floor: float = 0.0
     """Least policy-chosen gain α_i of each modality, in [0, 1/3): ``α = φ + (1 − 3φ) softmax(·)``. 0 is the method's
-    softmax. Not the method: on an H100 (``results/gpu/h100_side_by_side``) the softmax saturated, α_force above 0.98
-    within 80 iterations, and since α gates the fused feature the actor reads (``w ∝ β α``), the actor then read
-    the force feature alone, which holds nothing of the object before contact; a floor keeps every modality in f̂."""
+    softmax. Not the method: a floor keeps every modality in the fused feature when the softmax saturates (α gates
+    the fused feature the actor reads, ``w ∝ β α``; ``results/gpu/h100_side_by_side`` shows a saturated run)."""
 
     def validate(self) -> None:
         """One ``ValueError`` sentence for a setting the learner cannot run with."""
@@ -187,8 +184,8 @@ def to_rsl_rl(config: TrainConfig) -> dict:
 
 
 def from_dict(data: dict) -> TrainConfig:
-    """The config a checkpoint saved; one saved before ``asymmetric_critic`` existed had the plain critic, one saved
-    before the correlated exploration noise existed had white noise of one std in every world."""
+    """The config a checkpoint saved. Fields it lacks take the value that reproduces the checkpoint's learner: a plain
+    critic without ``asymmetric_critic``, white noise of one std in every world without ``noise_theta``."""
     saved = data["algorithm"]
     white = {"noise_theta": 1.0, "exploration_std_min": saved.get("exploration_std", 0.1)}
     algorithm = {"asymmetric_critic": False, **white, **saved, "hidden_dims": tuple(saved["hidden_dims"])}

@@ -319,8 +319,8 @@ class DpgDdpg:
         """The gradient steps of one iteration, the first at ``phase`` of the actor's delay; returns the sums of their
         losses and statistics. Every operation, the replay's sampling included, stays on the device, so that on a GPU
         (``cuda_graph``) the whole of it is captured as one CUDA graph (rsl_rl's ``CudaGraphCallable``, as its SAC
-        does): one replay an iteration instead of ~950 launches a step, which bound the eager step at ~30 ms on an
-        H100 whatever the batch."""
+        does): one replay an iteration instead of ~950 launches a step, which bound the eager step whatever the batch
+        (``docs/performance.md``)."""
         sums: dict[str, torch.Tensor] = {}
         for i in range(self.cfg.updates_per_iteration):
             for key, value in self._update_step(update_actor=(phase + i) % self.cfg.policy_delay == 0).items():

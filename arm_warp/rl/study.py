@@ -2,7 +2,7 @@
 
 A run is ``scripts/train.py`` with a stated budget, then ``scripts/evaluate.py`` on its last checkpoint; its result
 file ``<task>_<variant>_seed<seed>.json`` holds both commands, the git commit, the device, the budget, the wall
-times, the training curve and the evaluation's metrics. Files from several sessions and machines merge into:
+times, the training curve and the evaluation's metrics. Files made on several machines merge into:
 
 * ``sr.csv`` and the Markdown table — SR and SR-hard per task and variant, mean ± sample std over the seeds;
 * ``contributions.csv`` — the contribution of each module as the difference of mean SR (and SR-hard) between

@@ -74,8 +74,8 @@ TEXTURE_METAL, TEXTURE_GLASS, TEXTURE_WOOD, TEXTURE_FABRIC, TEXTURE_CHECKER = (w
 _MISS = wp.constant(wp.uint32(0xFFFFFFFF))
 _TILED = SensorCamera.RenderConfig(render_order=SensorCamera.RenderOrder.TILED)
 """Newton's tracer renders in tiles of 16×8 pixels of one view (``RenderOrder.TILED``), so that neighbouring threads
-trace neighbouring rays through the same world's BVH; its default order (the same pixel of every view side by side)
-was 2.6× slower for the 80×60 view and 4.7× for 640×480 at 1024 worlds on an H100 (``docs/performance.md``)."""
+trace neighbouring rays through the same world's BVH (its default order, the same pixel of every view side by side,
+is several times slower: ``docs/performance.md``)."""
 
 wp.set_module_options({"enable_backward": False})
 

@@ -117,8 +117,8 @@ class EnvConfig:
 
     @staticmethod
     def from_dict(data: dict) -> EnvConfig:
-        """The inverse of ``dataclasses.asdict`` (a checkpoint's copy of the run's env config); one saved before the
-        fine reach term existed had none."""
+        """The inverse of ``dataclasses.asdict`` (a checkpoint's copy of the run's env config); a reward without the
+        fine reach term's weight gets 0, the reward that checkpoint was trained with."""
         saved = data["reward"]
         reward = {"w_reach_fine": 0.0, **saved, "perception_weights": tuple(saved["perception_weights"])}
         return EnvConfig(**{**data, "reward": RewardConfig(**reward), "sensors": SensorConfig(**data["sensors"])})
