@@ -232,6 +232,16 @@ def test_committed_stage_is_what_build_assets_writes(tmp_path):
     assert fresh == committed
 
 
+def test_every_committed_layer_has_a_default_prim():
+    from pxr import Sdf
+
+    layers = sorted(f for f in os.listdir(assets.ASSET_DIR) if f.endswith((".usda", ".usdc")))
+    assert len(layers) == 8
+    for name in layers:
+        layer = Sdf.Layer.FindOrOpen(os.path.join(assets.ASSET_DIR, name))
+        assert layer.defaultPrim and layer.GetPrimAtPath(f"/{layer.defaultPrim}"), name
+
+
 def test_sim_does_not_import_torch():
     code = "import sys, arm_warp.sim.assets, arm_warp.authoring.robot_usd; sys.exit('torch' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

@@ -428,6 +428,7 @@ def write_robot_usd(out_dir: str, *, name: str = "ur5e_2f85") -> str:
     )
     for spec in arm_joints + gripper_joints:
         write_joint(stage, root, spec)
+    mesh_stage.SetDefaultPrim(mesh_stage.GetPrimAtPath(root))  # so that the layer can be referenced on its own too
     mesh_stage.GetRootLayer().Save()
     stage.GetRootLayer().Save()
     return stage_path
