@@ -1,83 +1,614 @@
-"""Supervised probe (with --encoder NAME from probe_encoders.py, train-step timing and the parameter
-count; writes /tmp/probe/probe_NAME.json): encoder + pose MLP (arm_warp.rl.perception) on collected depth frames -> target xyz (camera frame).
-usage: python train.py NAME --norm raw|fixed|median --target xyz|xyz_std|uvz --coord 0|1 --lr 1e-3 --steps 5000 --bs 128"""
-import os, sys, time, json, math, argparse
-os.environ["OMP_NUM_THREADS"]="1"
-import numpy as np, torch
-torch.set_num_threads(1)
+"""Offline probe of the vision encoder f_v: how well it localises the grasp target from the depth view alone.
+
+Four steps, one subcommand each:
+
+* ``collect`` steps grasp worlds (5 s episodes, no RGB) under smooth random torques — an Ornstein–Uhlenbeck process
+  (σ 0.5, τ 20 steps) plus a weak pull towards the home pose — and keeps every camera frame: the depth view, the
+  target's pose in the camera frame, the realised occlusion, the target's pixel count and pixel centroid (from the
+  camera's shape index), the world, episode and step, the label projected with the camera's pinhole and an in-view
+  flag. Writes a ``.npz`` (``/tmp/probe/frames.npz``: ~260 MB for 32 worlds and 1,250 steps, not kept in git).
+* ``train NAME`` trains an encoder (``--encoder``: ``base`` is ``arm_warp.rl.perception.VisionEncoder``, the others
+  the candidates below) and a pose MLP on the frames of worlds ``--holdout-worlds`` and up with the pose loss alone,
+  scores the held-out worlds every ``--eval-every`` steps (RMSE against predicting the training frames' mean, over
+  all frames, those in view, and those in view by occlusion) and writes ``probe_NAME.json``.
+* ``table`` prints the Markdown table of such runs (``results/perception/README.md``); ``encoders`` that of the encoder
+  comparison, with each encoder's parameters and multiply-adds a frame (``results/perception/probe_encoders.md``).
+
+    python scripts/analysis/probe.py collect [--worlds 32] [--steps 1250] [--seed 7] [--device cpu] [--out FRAMES.npz]
+    python scripts/analysis/probe.py train NAME [--data FRAMES.npz] [--encoder base] [--norm raw|median|fixed]
+        [--target xyz|xyz_std|uvz] [--coord 0|1] [--lr 1e-3] [--bs 128] [--steps 5000] [--minutes M]
+        [--train-subset all|inview] [--holdout-worlds 6] [--eval-every 300] [--threads 1] [--out FILE.json]
+    python scripts/analysis/probe.py table [NAME ...] [--dir results/perception] [--out FILE.md]
+    python scripts/analysis/probe.py encoders NAME ... [--dir results/perception] [--out FILE.md]
+
+The encoder candidates keep VisionEncoder's interface — constructor ``(channels, height, width, feature_dim)``, forward
+``image (B, C, H, W) -> (feature (B, feature_dim), tokens (B, T, d))``, the input as VisionEncoder's (depth in metres
+first, 0 where invalid, then any further channels), the tokens the last 10x8 map's, so that c_vision's attention is
+unchanged:
+
+* ``temp`` — VisionEncoder with a learnable inverse temperature per channel in the spatial softmax (Levine et al.
+  2016), started sharp (``BETA0``).
+* ``hires`` — keypoints from the 20x15 map of the second layer: a 3x3 stride-1 convolution to ``KEYPOINTS`` logit
+  maps, a spatial softmax with learnable per-map inverse temperature; the third layer's 10x8 map still gives the tokens
+  and the channel means (and its own tempered keypoints).
+* ``hires_d`` — ``hires`` plus, per high-resolution keypoint, the expected depth relief and the expected validity under
+  its softmax (what the keypoint "sees": the object's height above the scene and so its range).
+* ``hires_d_gn`` — ``hires_d`` with GroupNorm (8 groups) after the first two convolutions.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
 from torch import nn
-from arm_warp.rl.perception import _mlp
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from probe_encoders import ENCODERS
-p = argparse.ArgumentParser(); p.add_argument("name"); p.add_argument("--norm", default="raw"); p.add_argument("--target", default="xyz")
-p.add_argument("--coord", type=int, default=0); p.add_argument("--lr", type=float, default=1e-3); p.add_argument("--steps", type=int, default=5000)
-p.add_argument("--bs", type=int, default=128); p.add_argument("--train_subset", default="all"); p.add_argument("--data", default="/tmp/probe/frames.npz")
-p.add_argument("--encoder", default="base"); p.add_argument("--holdout_worlds", type=int, default=6); p.add_argument("--minutes", type=float, default=1e9)
-a = p.parse_args()
-torch.manual_seed(0); rng = np.random.default_rng(0)
-f = np.load(a.data)
-depth = torch.from_numpy(f["depth"].astype(np.float32))[:, None]  # (N,1,60,80)
-tgt = f["target"][:, :3].astype(np.float32); occ = f["occlusion"]; inview = f["inview"]; px = f["target_px"]
-test = f["world"] < a.holdout_worlds; train = ~test
-TX, TY = math.tan(math.radians(57/2)), math.tan(math.radians(43/2))
-def prep(x):
-    if a.norm == "fixed": x = torch.where(x > 0, (x - 0.4) * 10, torch.zeros_like(x))
-    elif a.norm == "median":
-        flat = x.flatten(1); med = torch.stack([r[r > 0].median() if (r > 0).any() else torch.tensor(0.4) for r in flat])
-        x = torch.where(x > 0, (x - med[:, None, None, None]) * 10, torch.zeros_like(x))
-    if a.norm != "raw": x = torch.cat([x, (x != 0).float()], 1) if False else x
-    if a.coord:
-        B, _, H, W = x.shape
-        yy, xx = torch.meshgrid(torch.linspace(-1, 1, H), torch.linspace(-1, 1, W), indexing="ij")
-        x = torch.cat([x, xx.expand(B, 1, H, W), yy.expand(B, 1, H, W)], 1)
+
+from arm_warp.cli import (
+    ArgumentParser,
+    fail,
+    positive_float,
+    positive_int,
+    provenance,
+    quiet_warp,
+    warp_device,
+    write_json,
+    write_text,
+)
+from arm_warp.rl.perception import RELIEF_SCALE, VisionEncoder, _image_grid, _mlp, _valid_median
+from arm_warp.sensors.camera import FOV_DEG
+
+TAN_HALF_FOV = tuple(math.tan(math.radians(f / 2)) for f in FOV_DEG)
+"""tan of the camera's half field of view, horizontal and vertical (57°×43°)."""
+FRAMES = os.path.join("/tmp", "probe", "frames.npz")
+"""Where ``collect`` writes the frames and ``train`` reads them by default."""
+RESULTS = os.path.join("results", "perception")
+"""Where the probe runs' JSON files live."""
+RUNS = {"A": "5eab458", "B": "5eab458", "C": "5eab458", "D": "5eab458", "E": "1ca2cb5", "F": "74994e7", "G": "d0d9dbf"}
+"""The runs of ``results/perception/README.md``'s table and the commit whose ``VisionEncoder`` each trained (A–D
+before the relief input; E with the mean, F the median; G F's encoder, 6,000 steps on frames collected again at its
+commit); those files predate the provenance fields, which give the commit of later runs."""
+FEATURE_DIM = 64
+"""Width of the encoder's feature and of the pose MLP's hidden layers."""
+BETA0 = 10.0
+"""Initial inverse temperature of the learnable spatial softmaxes."""
+KEYPOINTS = 32
+"""High-resolution keypoint maps."""
+
+
+# --- collect ----------------------------------------------------------------------------------------------------------
+
+
+def collect(worlds: int, steps: int, seed: int, episode_length_s: float, device: str) -> dict[str, np.ndarray]:
+    """The camera frames of ``steps`` control steps of ``worlds`` grasp worlds under random torques (see the module
+    docstring), as arrays with a row per frame."""
+    import warp as wp
+
+    from arm_warp.sim.actuation import GAINS, TORQUES
+    from arm_warp.sim.config import EnvConfig, SensorConfig
+    from arm_warp.sim.env import ArmEnv
+    from arm_warp.sim.observations import PROPRIO
+    from arm_warp.sim.tasks import HOME_Q
+
+    config = EnvConfig(
+        task="grasp", episode_length_s=episode_length_s, seed=seed, sensors=SensorConfig(camera_rgb=False)
+    )
+    env = ArmEnv(config, worlds, device=device)
+    sensing, substeps = env.sensing, env.config.substeps
+    shape_body = env.model.shape_body.numpy()
+    target_body = env.scene.target_body.numpy()
+    home = np.array(HOME_Q, np.float32)
+    rng = np.random.default_rng(0)
+    ou = np.zeros((worlds, TORQUES), np.float32)
+    action = np.zeros((worlds, env.action_dim), np.float32)
+    action[:, TORQUES : TORQUES + GAINS] = 1 / 3
+    kept: dict[str, list[np.ndarray]] = {k: [] for k in ("depth", "target", "occlusion", "target_px", "centroid")}
+    kept.update(world=[], episode=[], episode_step=[])
+    start = time.time()
+    for k in range(steps):
+        pattern = sensing.pattern(k * substeps, substeps)  # the env's physics clock: k steps of a fresh env
+        p = env.proprio.numpy()
+        q, qd = p[:, PROPRIO["joint_pos"]], p[:, PROPRIO["joint_vel"]]
+        # Ornstein–Uhlenbeck: τ 20 steps, stationary std 0.5.
+        ou += 0.05 * (-ou) + 0.5 * math.sqrt(2 * 0.05) * rng.normal(size=(worlds, TORQUES)).astype(np.float32)
+        action[:, :TORQUES] = np.clip(ou - 1.5 * (q - home) - 0.1 * qd, -1, 1)
+        env.step(wp.array(action, dtype=float, device=device))
+        if not any(camera_due for _, camera_due, _ in pattern):
+            continue
+        groups = env.observations()
+        shape = sensing.camera.shape_index.numpy().astype(np.int64)  # (worlds, height, width)
+        body = np.where(shape < len(shape_body), shape_body[np.clip(shape, 0, len(shape_body) - 1)], -2)
+        mask = body == target_body[:, None, None]
+        rows = np.arange(mask.shape[1])[None, :, None]
+        cols = np.arange(mask.shape[2])[None, None, :]
+        count = mask.sum((1, 2))
+        centroid = np.stack([(mask * cols).sum((1, 2)), (mask * rows).sum((1, 2))], 1) / np.maximum(count, 1)[:, None]
+        kept["depth"].append(groups["depth"].numpy()[:, 0].astype(np.float16))
+        kept["target"].append(groups["target_camera"].numpy().copy())
+        kept["occlusion"].append(env.occlusion.numpy().copy())
+        kept["target_px"].append(count)
+        kept["centroid"].append(centroid)
+        kept["world"].append(np.arange(worlds))
+        kept["episode"].append(env.episode.numpy().copy())
+        kept["episode_step"].append(env.episode_step.numpy().copy())
+        if k % 50 == 0:
+            print(
+                f"step {k}, {time.time() - start:.0f} s, target visible (px > 0) {(count > 0).mean():.2f}", flush=True
+            )
+    if not kept["depth"]:
+        raise ValueError(f"no camera frame in {steps} control steps; take more steps")
+    frames = {k: np.concatenate(v) for k, v in kept.items()}
+    height, width = frames["depth"].shape[1:]
+    x, y, z = frames["target"][:, 0], frames["target"][:, 1], frames["target"][:, 2]
+    u = x / np.maximum(-z, 1e-6) / TAN_HALF_FOV[0]
+    v = y / np.maximum(-z, 1e-6) / TAN_HALF_FOV[1]
+    frames["inview"] = (z < 0) & (np.abs(u) < 1) & (np.abs(v) < 1)
+    frames["proj"] = np.stack([(u + 1) / 2 * width - 0.5, (1 - v) / 2 * height - 0.5], 1)
+    return frames
+
+
+def run_collect(args) -> int:
+    frames = collect(args.worlds, args.steps, args.seed, args.episode_length_s, args.device)
+    frames["provenance"] = np.array(json.dumps(provenance(args.device)))
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    partial = args.out + ".partial.npz"
+    np.savez(partial, **frames)
+    os.replace(partial, args.out)
+    n, visible = len(frames["world"]), (frames["target_px"] > 0).mean()
+    print(f"saved {n} frames to {args.out}: in view {frames['inview'].mean():.2f}, visible (px > 0) {visible:.2f}")
+    return 0
+
+
+# --- encoder candidates -----------------------------------------------------------------------------------------------
+
+
+class SpatialSoftmax(nn.Module):
+    """Expected image position of each channel under ``softmax(β_c · logits_c)`` over the map; β_c = exp(log β_c)
+    learnable, started at ``beta0``. Returns keypoints (B, C, 2) and the attention maps (B, C, N)."""
+
+    def __init__(self, channels: int, rows: int, cols: int, beta0: float = BETA0):
+        super().__init__()
+        self.log_beta = nn.Parameter(torch.full((channels,), math.log(beta0)))
+        self.register_buffer("grid", _image_grid(rows, cols), persistent=False)
+
+    def forward(self, maps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        logits = maps.flatten(2) * self.log_beta.exp().view(1, -1, 1)  # (B, C, N)
+        attention = torch.softmax(logits, dim=-1)
+        return attention @ self.grid, attention
+
+
+def _relief_input(module: nn.Module, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """VisionEncoder's input: the depth as relief about its valid median, further channels, pixel positions."""
+    depth = image[:, :1]
+    valid = depth > 0
+    level = _valid_median(depth.flatten(1), valid.flatten(1))
+    relief = (depth - level.view(-1, 1, 1, 1)) * valid * RELIEF_SCALE
+    x = torch.cat([relief, image[:, 1:], module.pixels.expand(image.shape[0], -1, -1, -1)], dim=1)
+    return x, level
+
+
+def _halved(height: int, width: int, times: int) -> list[tuple[int, int]]:
+    """(rows, cols) of the maps after each of ``times`` stride-2 "same" convolutions (rounding up)."""
+    sizes, rows, cols = [], height, width
+    for _ in range(times):
+        rows, cols = (rows + 1) // 2, (cols + 1) // 2
+        sizes.append((rows, cols))
+    return sizes
+
+
+class TempEncoder(VisionEncoder):
+    """VisionEncoder with a learnable per-channel inverse temperature in its spatial softmax."""
+
+    def __init__(self, channels: int, height: int, width: int, feature_dim: int):
+        super().__init__(channels, height, width, feature_dim)
+        self.softmax = SpatialSoftmax(feature_dim, *_halved(height, width, 3)[-1])
+
+    def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x, level = _relief_input(self, image)
+        tokens = self.conv(x).flatten(2).transpose(1, 2)  # (B, tokens, d)
+        keypoints, _ = self.softmax(tokens.transpose(1, 2))
+        summary = torch.cat([keypoints.flatten(1), tokens.mean(dim=1), level.unsqueeze(-1)], dim=-1)
+        return self.out(summary), tokens
+
+
+class HiResEncoder(nn.Module):
+    """Keypoints from the second layer's 20x15 map (see the module docstring); ``readout`` adds per keypoint the
+    expected relief and validity under its softmax."""
+
+    readout = False
+    norm = False
+    """GroupNorm (8 groups) after each of the first two convolutions."""
+
+    def __init__(self, channels: int, height: int, width: int, feature_dim: int):
+        super().__init__()
+        pad = {"padding_mode": "replicate"}
+        n1, n2 = (nn.GroupNorm(8, 32), nn.GroupNorm(8, 64)) if self.norm else (nn.Identity(), nn.Identity())
+        self.stem = nn.Sequential(
+            nn.Conv2d(channels + 2, 32, 5, stride=2, padding=2, **pad),
+            n1,
+            nn.ELU(),
+            nn.Conv2d(32, 64, 3, stride=2, padding=1, **pad),
+            n2,
+            nn.ELU(),
+        )
+        self.top = nn.Sequential(nn.Conv2d(64, feature_dim, 3, stride=2, padding=1, **pad), nn.ELU())
+        self.keypoint_logits = nn.Conv2d(64, KEYPOINTS, 3, stride=1, padding=1, **pad)
+        self.register_buffer("pixels", _image_grid(height, width).T.reshape(1, 2, height, width), persistent=False)
+        sizes = _halved(height, width, 3)
+        self.hires_size = sizes[1]
+        self.softmax_hi = SpatialSoftmax(KEYPOINTS, *sizes[1])
+        self.softmax_top = SpatialSoftmax(feature_dim, *sizes[2])
+        extra = 2 * KEYPOINTS if self.readout else 0
+        self.out = nn.Linear(2 * KEYPOINTS + extra + 3 * feature_dim + 1, feature_dim)
+
+    def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x, level = _relief_input(self, image)
+        mid = self.stem(x)  # (B, 64, 15, 20)
+        top = self.top(mid)
+        tokens = top.flatten(2).transpose(1, 2)  # (B, 80, d)
+        kp_hi, attention = self.softmax_hi(self.keypoint_logits(mid))  # (B, K, 2), (B, K, 300)
+        kp_top, _ = self.softmax_top(top)
+        parts = [kp_hi.flatten(1), kp_top.flatten(1), tokens.mean(dim=1), level.unsqueeze(-1)]
+        if self.readout:
+            # relief and validity pooled to the 20x15 map (4x4 cells, "same" rounding as the convolutions)
+            relief, valid = x[:, :1], (image[:, :1] > 0).float()
+            pooled = F.adaptive_avg_pool2d(torch.cat([relief, valid], 1), self.hires_size).flatten(2)  # (B, 2, 300)
+            parts.append((attention @ pooled.transpose(1, 2)).flatten(1))  # (B, K*2)
+        return self.out(torch.cat(parts, dim=-1)), tokens
+
+
+class HiResReadoutEncoder(HiResEncoder):
+    readout = True
+
+
+class HiResReadoutNormEncoder(HiResEncoder):
+    readout = True
+    norm = True
+
+
+ENCODERS = {
+    "base": VisionEncoder,
+    "temp": TempEncoder,
+    "hires": HiResEncoder,
+    "hires_d": HiResReadoutEncoder,
+    "hires_d_gn": HiResReadoutNormEncoder,
+}
+"""The encoders ``train --encoder`` chooses from, by name."""
+
+
+# --- train ------------------------------------------------------------------------------------------------------------
+
+
+def load_frames(path: str) -> dict[str, np.ndarray]:
+    """The arrays of a ``collect`` file (one clear error if it is missing or lacks one)."""
+    with np.load(path) as f:
+        frames = {k: f[k] for k in f.files}
+    needed = {"depth", "target", "occlusion", "target_px", "world", "inview"}
+    if missing := needed - set(frames):
+        raise ValueError(f"{path} lacks {', '.join(sorted(missing))}: not a probe.py collect file")
+    return frames
+
+
+def frames_provenance(frames: dict[str, np.ndarray]) -> dict | None:
+    """What ``collect`` recorded of its making, or None for a file written before it did."""
+    return json.loads(str(frames["provenance"])) if "provenance" in frames else None
+
+
+class Labels:
+    """The target's encoding for the pose MLP (``--target``): ``xyz`` as is, ``xyz_std`` standardised, ``uvz`` image
+    coordinates and depth; standardised with the training frames' mean and std (``xyz``: mean only)."""
+
+    def __init__(self, kind: str, target: np.ndarray, fit: np.ndarray):
+        self.kind = kind
+        y = self._encode(target)
+        if kind == "uvz":
+            y = np.clip(y, -3, 3)
+        self.mean = y[fit].mean(0)
+        self.std = y[fit].std(0) if kind in ("xyz_std", "uvz") else np.ones(3, np.float32)
+        self.normalised = torch.from_numpy(((y - self.mean) / self.std).astype(np.float32))
+
+    def _encode(self, t: np.ndarray) -> np.ndarray:
+        if self.kind == "uvz":
+            z = -t[:, 2]
+            return np.stack([t[:, 0] / z / TAN_HALF_FOV[0], t[:, 1] / z / TAN_HALF_FOV[1], (z - 0.45) * 5], 1)
+        return t
+
+    def decode(self, y: np.ndarray) -> np.ndarray:
+        y = y * self.std + self.mean
+        if self.kind == "uvz":
+            z = y[:, 2] / 5 + 0.45
+            return np.stack([y[:, 0] * TAN_HALF_FOV[0] * z, y[:, 1] * TAN_HALF_FOV[1] * z, -z], 1)
+        return y
+
+
+def preprocess(x: torch.Tensor, norm: str, coord: bool) -> torch.Tensor:
+    """The encoder's input from depth in metres: ``raw`` as is, ``fixed`` (d − 0.4) · 10, ``median`` about each
+    image's valid median, · 10 (0 where invalid); with ``coord`` two channels of pixel position added."""
+    if norm == "fixed":
+        x = torch.where(x > 0, (x - 0.4) * 10, torch.zeros_like(x))
+    elif norm == "median":
+        flat = x.flatten(1)
+        level = torch.stack([r[r > 0].median() if (r > 0).any() else torch.tensor(0.4) for r in flat])
+        x = torch.where(x > 0, (x - level[:, None, None, None]) * 10, torch.zeros_like(x))
+    if coord:
+        b, _, h, w = x.shape
+        yy, xx = torch.meshgrid(torch.linspace(-1, 1, h), torch.linspace(-1, 1, w), indexing="ij")
+        x = torch.cat([x, xx.expand(b, 1, h, w), yy.expand(b, 1, h, w)], 1)
     return x
-# label encoding
-def encode(t):
-    if a.target == "uvz":
-        z = -t[:, 2]; return np.stack([t[:, 0] / z / TX, t[:, 1] / z / TY, (z - 0.45) * 5], 1)
-    return t
-def decode(y):
-    if a.target == "uvz":
-        z = y[:, 2] / 5 + 0.45; return np.stack([y[:, 0] * TX * z, y[:, 1] * TY * z, -z], 1)
-    return y
-sel = train & (inview if a.train_subset == "inview" else True)
-Y = encode(tgt)
-if a.target == "uvz": Y = np.clip(Y, -3, 3)
-mu = Y[sel].mean(0); sd = Y[sel].std(0) if a.target in ("xyz_std", "uvz") else np.ones(3, np.float32)
-Yn = torch.from_numpy(((Y - mu) / sd).astype(np.float32))
-tr_idx = np.flatnonzero(sel); te_idx = np.flatnonzero(test)
-cin = 1 + 2 * a.coord
-enc = ENCODERS[a.encoder](cin, 60, 80, 64); head = _mlp(64, 64, 3)
-model = nn.Sequential(); params = list(enc.parameters()) + list(head.parameters())
-opt = torch.optim.Adam(params, lr=a.lr)
-def predict(idx):
-    out = []
-    with torch.no_grad():
-        for i in range(0, len(idx), 512):
-            j = idx[i:i + 512]; out.append(head(enc(prep(depth[j]))[0]).numpy())
-    return decode(np.concatenate(out) * sd + mu)
-def evaluate():
-    pred = predict(te_idx); t = tgt[te_idx]; res = {}
-    subsets = {"all": np.ones(len(te_idx), bool), "inview": inview[te_idx], "inview_occ<0.2": inview[te_idx] & (occ[te_idx] < 0.2),
-               "inview_occ>=0.2": inview[te_idx] & (occ[te_idx] >= 0.2), "inview_px>=30_occ<0.2": inview[te_idx] & (occ[te_idx] < 0.2) & (px[te_idx] >= 30)}
-    trm = {"all": train, "inview": train & inview, "inview_occ<0.2": train & inview & (occ < 0.2), "inview_occ>=0.2": train & inview & (occ >= 0.2),
-           "inview_px>=30_occ<0.2": train & inview & (occ < 0.2) & (px >= 30)}
-    for k, m in subsets.items():
-        e = pred[m] - t[m]; base = tgt[trm[k]].mean(0) - t[m]
-        res[k] = dict(n=int(m.sum()), rmse_mm=float(1000 * np.sqrt((e ** 2).sum(1).mean())), axis_mm=[float(v) for v in 1000 * np.sqrt((e ** 2).mean(0))],
-                      mean_mm=float(1000 * np.sqrt((base ** 2).sum(1).mean())), mean_axis_mm=[float(v) for v in 1000 * np.sqrt((base ** 2).mean(0))])
+
+
+def subsets(frames: dict[str, np.ndarray], rows) -> dict[str, np.ndarray]:
+    """The frames ``rows`` (a mask) split as the scores are: all, in view, in view by occlusion and pixel count."""
+    inview, occlusion, pixels = frames["inview"], frames["occlusion"], frames["target_px"]
+    return {
+        "all": rows,
+        "inview": rows & inview,
+        "inview_occ<0.2": rows & inview & (occlusion < 0.2),
+        "inview_occ>=0.2": rows & inview & (occlusion >= 0.2),
+        "inview_px>=30_occ<0.2": rows & inview & (occlusion < 0.2) & (pixels >= 30),
+    }
+
+
+def _rmse(error: np.ndarray) -> tuple[float, list[float]]:
+    """RMSE of the 3-d errors and per axis [mm] (NaN for no errors)."""
+    if not len(error):
+        return math.nan, [math.nan] * 3
+    return float(1000 * np.sqrt((error**2).sum(1).mean())), [float(v) for v in 1000 * np.sqrt((error**2).mean(0))]
+
+
+def score(prediction: np.ndarray, frames: dict[str, np.ndarray], test: np.ndarray, train: np.ndarray) -> dict:
+    """RMSE of ``prediction`` (of the ``test`` frames) and of the training frames' mean, per subset [mm]."""
+    target = frames["target"][:, :3]
+    res = {}
+    held_out = subsets(frames, test)
+    fitted = subsets(frames, train)
+    for name, rows in held_out.items():
+        pick = rows[test]
+        error = prediction[pick] - target[rows]
+        base = target[fitted[name]].mean(0) - target[rows]
+        rmse, axes = _rmse(error)
+        mean_rmse, mean_axes = _rmse(base)
+        res[name] = {
+            "n": int(rows.sum()),
+            "rmse_mm": rmse,
+            "axis_mm": axes,
+            "mean_mm": mean_rmse,
+            "mean_axis_mm": mean_axes,
+        }
     return res
-n_enc = sum(p.numel() for p in enc.parameters()); n_head = sum(p.numel() for p in head.parameters())
-print(a.name, a.encoder, 'encoder params', n_enc, 'head params', n_head, flush=True)
-t0 = time.time(); log = []; train_s = 0.0
-for step in range(1, a.steps + 1):
-    ts = time.perf_counter()
-    j = rng.choice(tr_idx, a.bs)
-    loss = ((head(enc(prep(depth[j]))[0]) - Yn[j]) ** 2).mean()
-    opt.zero_grad(); loss.backward(); opt.step()
-    train_s += time.perf_counter() - ts
-    if step % 300 == 0 or step == a.steps or time.time() - t0 > a.minutes * 60:
-        r = evaluate(); log.append(dict(step=step, t=time.time() - t0, train_s=train_s, s_per_step=train_s / step, loss=float(loss), res=r))
-        print(f"{a.name} step {step} {time.time()-t0:.0f}s {train_s/step:.3f}s/step loss {loss.item():.4f} | " + " | ".join(f"{k}: {v['rmse_mm']:.0f} (mean {v['mean_mm']:.0f}, n={v['n']}) axis {np.round(v['axis_mm']).astype(int).tolist()}" for k, v in r.items()), flush=True)
-        json.dump(dict(args=vars(a), encoder_params=n_enc, head_params=n_head, log=log), open(f"/tmp/probe/probe_{a.name}.json", "w"))
-        if time.time() - t0 > a.minutes * 60: break
+
+
+def train(args, frames: dict[str, np.ndarray]) -> dict:
+    """Train the probe (module docstring); write ``args.out`` at every evaluation; return what it wrote."""
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    depth = torch.from_numpy(frames["depth"].astype(np.float32))[:, None]  # (N, 1, H, W)
+    height, width = depth.shape[2:]
+    test = frames["world"] < args.holdout_worlds
+    train_rows = ~test
+    fit = train_rows & (frames["inview"] if args.train_subset == "inview" else True)
+    if not fit.any() or not test.any():
+        raise ValueError(f"--holdout-worlds {args.holdout_worlds} leaves no training or no held-out frames")
+    labels = Labels(args.target, frames["target"][:, :3], fit)
+    fit_idx, test_idx = np.flatnonzero(fit), np.flatnonzero(test)
+    encoder = ENCODERS[args.encoder](1 + 2 * args.coord, height, width, FEATURE_DIM)
+    head = _mlp(FEATURE_DIM, FEATURE_DIM, 3)
+    optimizer = torch.optim.Adam([*encoder.parameters(), *head.parameters()], lr=args.lr)
+
+    def predict(idx):
+        out = []
+        with torch.no_grad():
+            for i in range(0, len(idx), 512):
+                j = idx[i : i + 512]
+                out.append(head(encoder(preprocess(depth[j], args.norm, args.coord))[0]).numpy())
+        return labels.decode(np.concatenate(out))
+
+    n_encoder = sum(p.numel() for p in encoder.parameters())
+    n_head = sum(p.numel() for p in head.parameters())
+    print(args.name, args.encoder, "encoder params", n_encoder, "head params", n_head, flush=True)
+    settings = {k: v for k, v in vars(args).items() if k not in ("func", "command")}
+    out = {
+        **provenance("cpu"),
+        "frames": frames_provenance(frames),
+        "args": settings,
+        "encoder_params": n_encoder,
+        "head_params": n_head,
+        "log": [],
+    }
+    start, train_s = time.time(), 0.0
+    for step in range(1, args.steps + 1):
+        tick = time.perf_counter()
+        j = rng.choice(fit_idx, args.bs)
+        loss = ((head(encoder(preprocess(depth[j], args.norm, args.coord))[0]) - labels.normalised[j]) ** 2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        train_s += time.perf_counter() - tick
+        out_of_time = time.time() - start > args.minutes * 60
+        if step % args.eval_every == 0 or step == args.steps or out_of_time:
+            res = score(predict(test_idx), frames, test, train_rows)
+            entry = {"step": step, "t": time.time() - start, "train_s": train_s, "s_per_step": train_s / step}
+            out["log"].append({**entry, "loss": loss.item(), "res": res})
+            scores = " | ".join(
+                f"{k}: {v['rmse_mm']:.0f} (mean {v['mean_mm']:.0f}, n={v['n']}) axis "
+                f"{np.round(v['axis_mm']).astype(int).tolist()}"
+                for k, v in res.items()
+            )
+            timing = f"{entry['t']:.0f}s {entry['s_per_step']:.3f}s/step"
+            print(f"{args.name} step {step} {timing} loss {loss.item():.4f} | {scores}", flush=True)
+            write_json(args.out, out)
+            if out_of_time:
+                break
+    return out
+
+
+def run_train(args) -> int:
+    if args.out is None:
+        args.out = os.path.join(RESULTS, f"probe_{args.name}.json")
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    frames = load_frames(args.data)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(args.threads)
+    try:
+        train(args, frames)
+    finally:
+        torch.set_num_threads(threads)
+    return 0
+
+
+# --- tables -----------------------------------------------------------------------------------------------------------
+
+
+def _load_run(directory: str, name: str) -> dict:
+    with open(os.path.join(directory, f"probe_{name}.json"), encoding="utf-8") as f:
+        return json.load(f)
+
+
+def runs_table(directory: str, names: list[str]) -> str:
+    """The Markdown table of the probe runs ``names`` (``probe_NAME.json`` in ``directory``), a row per evaluation."""
+    lines = [
+        "| run | encoder at | input | target | coords added | steps | all | in view | in view, mean "
+        "| in view, occl. < 0.2 | in view x, y, z |",
+        "|---" * 11 + "|",
+    ]
+    for name in names:
+        run = _load_run(directory, name)
+        commit = run["git_commit"][:7] if "git_commit" in run else RUNS.get(name, "unknown")
+        a = run["args"]
+        for e in run["log"]:
+            r = e["res"]
+            axes = ", ".join(f"{v:.0f}" for v in r["inview"]["axis_mm"])
+            lines.append(
+                f"| {name} | `{commit}` | {a['norm']} | {a['target']} | {a['coord']} | {e['step']} | "
+                f"{r['all']['rmse_mm']:.0f} | {r['inview']['rmse_mm']:.0f} | {r['inview']['mean_mm']:.0f} | "
+                f"{r['inview_occ<0.2']['rmse_mm']:.0f} | {axes} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def multiply_adds(encoder: nn.Module, channels: int, height: int, width: int) -> int:
+    """Multiply-adds of the convolutions and linears of one forward pass of one frame (forward hooks)."""
+    total = 0
+
+    def hook(m, inputs, output):
+        nonlocal total
+        if isinstance(m, nn.Conv2d):
+            total += output.numel() * m.in_channels // m.groups * m.kernel_size[0] * m.kernel_size[1]
+        else:
+            total += output.numel() * m.in_features
+
+    hooks = [m.register_forward_hook(hook) for m in encoder.modules() if isinstance(m, (nn.Conv2d, nn.Linear))]
+    with torch.no_grad():
+        encoder(torch.rand(1, channels, height, width) * 0.3 + 0.3)
+    for h in hooks:
+        h.remove()
+    return total
+
+
+def encoders_table(directory: str, names: list[str], height: int, width: int) -> str:
+    """The Markdown table of the encoder comparison: each run's encoder, its size and cost, and its scores."""
+    lines = [
+        "| run | encoder | params (enc + head) | MMAC/frame | s/step (bs 128, 1 CPU thread) | step | all | in view "
+        "| in view, occl. < 0.2 | in view x, y, z |",
+        "|---" * 10 + "|",
+    ]
+    for name in names:
+        run = _load_run(directory, name)
+        a = run["args"]
+        kind, channels = a.get("encoder", "base"), 1 + 2 * a.get("coord", 0)
+        macs = multiply_adds(ENCODERS[kind](channels, height, width, FEATURE_DIM), channels, height, width) / 1e6
+        per_step = run["log"][-1]["s_per_step"]
+        for e in run["log"]:
+            r = e["res"]
+            ax = r["inview"]["axis_mm"]
+            lines.append(
+                f"| {name} | {kind} | {run['encoder_params']} + {run['head_params']} | {macs:.1f} | {per_step:.3f} | "
+                f"{e['step']} | {r['all']['rmse_mm']:.0f} | {r['inview']['rmse_mm']:.0f} | "
+                f"{r['inview_occ<0.2']['rmse_mm']:.0f} | {ax[0]:.0f}, {ax[1]:.0f}, {ax[2]:.0f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def _emit(text: str, out: str | None) -> int:
+    if out:
+        write_text(out, text)
+    print(text, end="")
+    return 0
+
+
+def run_table(args) -> int:
+    return _emit(runs_table(args.dir, args.names or list(RUNS)), args.out)
+
+
+def run_encoders(args) -> int:
+    return _emit(encoders_table(args.dir, args.names, args.height, args.width), args.out)
+
+
+# --- command line -----------------------------------------------------------------------------------------------------
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(prog="probe.py", description=__doc__.splitlines()[0])
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
+
+    c = commands.add_parser("collect", help="camera frames and labels from grasp worlds under random torques")
+    c.add_argument("--worlds", type=positive_int, default=32)
+    c.add_argument("--steps", type=positive_int, default=1250, help="control steps (default: 1250)")
+    c.add_argument("--seed", type=int, default=7)
+    c.add_argument("--episode-length-s", type=positive_float, default=5.0)
+    c.add_argument("--device", type=warp_device, default="cpu")
+    c.add_argument("--out", default=FRAMES, help=f"the .npz written (default: {FRAMES})")
+    c.set_defaults(func=run_collect)
+
+    t = commands.add_parser("train", help="train an encoder and a pose MLP on collected frames, score held-out worlds")
+    t.add_argument("name", help="the run's name (probe_NAME.json)")
+    t.add_argument("--data", default=FRAMES, help=f"the frames (default: {FRAMES})")
+    t.add_argument("--encoder", choices=tuple(ENCODERS), default="base")
+    t.add_argument("--norm", choices=("raw", "median", "fixed"), default="raw")
+    t.add_argument("--target", choices=("xyz", "xyz_std", "uvz"), default="xyz")
+    t.add_argument("--coord", type=int, choices=(0, 1), default=0, help="add pixel-position channels (default: 0)")
+    t.add_argument("--lr", type=positive_float, default=1e-3)
+    t.add_argument("--bs", type=positive_int, default=128, help="batch size (default: 128)")
+    t.add_argument("--steps", type=positive_int, default=5000)
+    t.add_argument("--minutes", type=positive_float, default=1e9, help="stop after the evaluation past this time")
+    t.add_argument("--train-subset", choices=("all", "inview"), default="all", help="the training frames")
+    t.add_argument("--holdout-worlds", type=positive_int, default=6, help="worlds 0 … N−1 are held out (default: 6)")
+    t.add_argument("--eval-every", type=positive_int, default=300, help="steps between evaluations (default: 300)")
+    t.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: 1)")
+    t.add_argument("--out", help=f"the JSON written (default: {RESULTS}/probe_NAME.json)")
+    t.set_defaults(func=run_train)
+
+    r = commands.add_parser("table", help="the Markdown table of probe runs")
+    r.add_argument("names", nargs="*", metavar="NAME", help=f"runs (default: {' '.join(RUNS)})")
+    r.add_argument("--dir", default=RESULTS, help=f"where probe_NAME.json lie (default: {RESULTS})")
+    r.add_argument("--out", help="also write the table to this file")
+    r.set_defaults(func=run_table)
+
+    e = commands.add_parser("encoders", help="the Markdown table of an encoder comparison")
+    e.add_argument("names", nargs="+", metavar="NAME")
+    e.add_argument("--dir", default=RESULTS, help=f"where probe_NAME.json lie (default: {RESULTS})")
+    e.add_argument("--height", type=positive_int, default=60, help="the frames' height for the MACs (default: 60)")
+    e.add_argument("--width", type=positive_int, default=80, help="the frames' width for the MACs (default: 80)")
+    e.add_argument("--out", help="also write the table to this file")
+    e.set_defaults(func=run_encoders)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    quiet_warp()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (OSError, ValueError) as exc:
+        fail(parser.prog, f"{args.command}: {exc}")
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,264 @@
+"""The analysis commands of ``scripts/analysis/``, each on a tiny input on the CPU: what they write, checked against
+figures worked out by hand from the input, or against the result files under ``results/`` that they wrote before."""
+
+import gzip
+import importlib.util
+import json
+import math
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ANALYSIS = os.path.join(ROOT, "scripts", "analysis")
+RESULTS = os.path.join(ROOT, "results")
+
+
+def _script(name: str):
+    """The module of ``scripts/analysis/NAME.py``, to call its ``main(argv)`` in this process."""
+    spec = importlib.util.spec_from_file_location(f"analysis_{name}", os.path.join(ANALYSIS, f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+# --- block_means, learnability: training logs and summaries -----------------------------------------------------------
+
+
+def test_block_means_averages_each_label_over_blocks(tmp_path, capsys):
+    block_means = _script("block_means")
+    log = tmp_path / "run_log.txt.gz"
+    iterations = [(0.1, 300.0, -0.01), (0.2, 200.0, -0.02), (0.6, 100.0, -0.03)]
+    with gzip.open(log, "wt") as f:
+        for i, (reach, rmse, actor) in enumerate(iterations):
+            f.write(f"#### Learning iteration {i}/3 ####\n")
+            f.write(f"   reward/reach: {reach:.4f}\n   Pose rmse mm: {rmse}\n   Pose rmse in view mm: {i + 1}.5\n")
+            f.write(f"   Mean actor loss: {actor:.1e}\n")
+    out = tmp_path / "run_blocks.txt"
+    labels = ["reward/reach", "Pose rmse", "Mean actor loss", "reward/lift"]
+    assert block_means.main([str(log), "--block", "2", "--out", str(out), *labels]) == 0
+    assert out.read_text().splitlines() == [
+        "means over blocks of 2 iterations (the last block may be shorter)",
+        "reward/reach (3): 0.150 0.600",
+        "Pose rmse (3): 250.000 100.000",  # "Pose rmse in view mm" is another label
+        "Mean actor loss (3): -0.015 -0.030",
+        "reward/lift (0): ",
+    ]
+    assert capsys.readouterr().out == out.read_text()
+    with pytest.raises(SystemExit) as exit_info:
+        block_means.main([str(log), "--block", "0"])
+    assert exit_info.value.code == 2
+    with pytest.raises(SystemExit) as exit_info:
+        block_means.main([str(tmp_path / "missing.txt")])
+    assert exit_info.value.code == 1
+
+
+def _summary(commit: str, seed: int) -> dict:
+    """A train.py summary of 10 iterations: 2 episodes an iteration, successes from the sixth (1, 2, … 5 in all)."""
+    curve = [
+        {"iteration": i, "env_steps": 100 * (i + 1), "episodes": 2 * (i + 1), "successes": max(0, i - 4)}
+        for i in range(10)
+    ]
+    return {
+        "command": f"python scripts/train.py --task grasp --num-envs 2 --log-dir /tmp/run --seed {seed}",
+        "git_commit": commit,
+        "device_name": "CPU",
+        "date": "2026-01-01",
+        "task": "grasp",
+        "num_envs": 2,
+        "train_wall_s": 50.0,
+        "total_env_steps": 1000,
+        "curve": curve,
+    }
+
+
+def test_learnability_tables_and_plots_runs(tmp_path):
+    from PIL import Image
+
+    learnability = _script("learnability")
+    (tmp_path / "a_summary.json").write_text(json.dumps(_summary("abcdef1234", 1)))
+    (tmp_path / "b_summary.json").write_text(json.dumps(_summary("1234567890", 2)))
+    with gzip.open(tmp_path / "a_log.txt.gz", "wt") as f:  # a's log: the plot's second panel
+        f.write("".join(f"reward/reach: {0.01 * i:.4f}\n" for i in range(10)))
+    prefix = str(tmp_path / "out" / "learnability")
+    runs = [f"a={tmp_path / 'a_summary.json'}", f"b={tmp_path / 'b_summary.json'}"]
+    assert learnability.main([*runs, "--out", prefix, "--shared"]) == 0
+    lines = (tmp_path / "out" / "learnability.md").read_text().splitlines()
+    # The last fifth: from iteration 7 (16 episodes, 3 successes) to 9 (20, 5): 2 of 4. First success at iteration 5.
+    assert "| a | `--seed 1` | 10 | 1,000 | 50 | 20 | 20 | 5 | 0.5000 (4) | 600 | `abcdef1`, CPU, 2026-01-01 |" in lines
+    assert lines[-1] == "Together: 40 env steps/s (the sum of the runs' rates)."
+    assert Image.open(prefix + ".png").size == (2 * 768, 480)  # two panels of 6.4 x 4 inches at 120 dpi
+    with pytest.raises(SystemExit) as exit_info:
+        learnability.main(["no-equals-sign", "--out", prefix])
+    assert exit_info.value.code == 2
+    # The committed table of the privileged-actor run, again from its summary.
+    run = os.path.join(RESULTS, "gpu", "h200_oracle_fixed")
+    shutil.copy(os.path.join(run, "oracle_summary.json"), tmp_path / "oracle_summary.json")
+    assert learnability.main([f"oracle={tmp_path / 'oracle_summary.json'}", "--out", str(tmp_path / "oracle")]) == 0
+    with open(os.path.join(run, "learnability.md"), encoding="utf-8") as f:
+        assert (tmp_path / "oracle.md").read_text() == f.read()
+    assert Image.open(tmp_path / "oracle.png").size == (768, 480)  # no log beside the summary: one panel
+
+
+# --- count_update_ops, profile_camera: the learner's update and the camera -------------------------------------------
+
+
+def test_count_update_ops_counts_more_ops_with_the_actor(tmp_path):
+    out = tmp_path / "ops.txt"
+    argv = ["--num-envs", "1", "--batch-size", "4", "--iterations", "1", "--steps-per-iteration", "2"]
+    assert _script("count_update_ops").main([*argv, "--warmup-updates", "1", "--out", str(out)]) == 0
+    header, *lines = out.read_text().splitlines()
+    assert header.startswith("# python ") and "git commit" in header
+    counts = {}
+    for line in lines[::2]:
+        what, n = line.removeprefix("top-level ops in one update (").split("): ")
+        counts[what] = int(n)
+    assert set(counts) == {"critic and actor", "critic only"}
+    assert counts["critic and actor"] > counts["critic only"] > 100
+    assert all(line.startswith("most frequent: ") and "aten::" in line for line in lines[1::2])
+
+
+def test_profile_camera_times_every_stage(tmp_path):
+    profile_camera = _script("profile_camera")
+    out = tmp_path / "profile.txt"
+    assert profile_camera.main(["--configs", "1:16x12", "--reps", "1", "--device", "cpu", "--out", str(out)]) == 0
+    header, line = out.read_text().splitlines()
+    assert header.startswith("# python ")
+    prefix, timings = line.split(": ", 1)
+    assert prefix == "N=1 16x12 (0.0 M rays)"
+    stages = dict(t.removesuffix(" ms").rsplit(" ", 1) for t in timings.split(", "))
+    orders = [f"{kind}_{order}" for order in ("pixel", "view", "tiled") for kind in ("tracer", "depth_only")]
+    assert list(stages) == ["refit", *orders, "camera_update", "vision_stats"]
+    assert all(float(t) > 0 for t in stages.values())
+    with pytest.raises(SystemExit) as exit_info:
+        profile_camera.main(["--configs", "16x12", "--device", "cpu"])
+    assert exit_info.value.code == 2
+
+
+# --- probe, probe_baseline: the perception probe ----------------------------------------------------------------------
+
+
+def _fake_frames(path) -> dict:
+    """16 depth views of a flat bench 0.5 m away, an 8x8-pixel box top 5 cm above it at a new place in each; labels
+    at the top's centre. Worlds 0–7, two frames each; the last frame out of view; every fourth occluded."""
+    from arm_warp.sensors.camera import FOV_DEG
+
+    tx, ty = (math.tan(math.radians(f / 2)) for f in FOV_DEG)
+    n, height, width = 16, 60, 80
+    depth = np.full((n, height, width), 0.5, np.float16)
+    target = np.zeros((n, 7), np.float32)
+    target[:, 6] = 1.0
+    centroid = np.zeros((n, 2))
+    for i in range(n):
+        c0, r0 = 10 + 4 * i, 15 + 2 * (i % 5)
+        depth[i, r0 : r0 + 8, c0 : c0 + 8] = 0.45
+        d = float(depth[i, r0, c0])
+        c, r = c0 + 3.5, r0 + 3.5
+        centroid[i] = c, r
+        target[i, :3] = [(2 * (c + 0.5) / width - 1) * tx * d, (1 - 2 * (r + 0.5) / height) * ty * d, -d]
+    frames = {
+        "depth": depth,
+        "target": target,
+        "occlusion": np.where(np.arange(n) % 4 == 0, 0.3, 0.0).astype(np.float32),
+        "target_px": np.full(n, 64),
+        "centroid": centroid,
+        "world": np.repeat(np.arange(8), 2),
+        "episode": np.zeros(n, np.int32),
+        "episode_step": np.tile([2, 4], 8).astype(np.int32),
+        "inview": np.arange(n) < n - 1,
+    }
+    np.savez(path, **frames)
+    return frames
+
+
+def _mean_rmse_mm(frames: dict, holdout: int) -> float:
+    """RMSE [mm] on the held-out frames in view of predicting the mean of the training worlds' frames in view."""
+    target, world, inview = frames["target"][:, :3].astype(np.float64), frames["world"], frames["inview"]
+    error = target[(world >= holdout) & inview].mean(0) - target[(world < holdout) & inview]
+    return 1000 * math.sqrt((error**2).sum(1).mean())
+
+
+def test_probe_collect_keeps_every_camera_frame(tmp_path):
+    out = tmp_path / "frames.npz"
+    assert _script("probe").main(["collect", "--worlds", "2", "--steps", "4", "--out", str(out)]) == 0
+    with np.load(out) as f:
+        frames = {k: f[k] for k in f.files}
+    # The camera runs at 30 Hz, the control at 50 Hz: frames after control steps 2 and 4 of both worlds.
+    assert frames["world"].tolist() == [0, 1, 0, 1]
+    assert frames["episode_step"].tolist() == [2, 2, 4, 4]
+    assert frames["depth"].shape == (4, 60, 80) and frames["depth"].dtype == np.float16
+    assert frames["target"].shape == (4, 7) and frames["proj"].shape == (4, 2)
+    assert ((frames["depth"] == 0) | (frames["depth"] > 0.05)).all()
+    u, v = frames["proj"].T
+    inside = (u > -0.5) & (u < 79.5) & (v > -0.5) & (v < 59.5) & (frames["target"][:, 2] < 0)
+    assert (frames["inview"] == inside).all()  # the in-view flag is the label projected into the image
+    seen = frames["target_px"] > 0
+    assert (frames["centroid"][seen] >= 0).all() and (frames["centroid"][seen] < [80, 60]).all()
+    assert "git_commit" in json.loads(str(frames["provenance"]))
+
+
+def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
+    probe = _script("probe")
+    frames = _fake_frames(tmp_path / "frames.npz")
+    out = tmp_path / "probe_t.json"
+    argv = ["train", "t", "--data", str(tmp_path / "frames.npz"), "--encoder", "hires_d", "--steps", "4"]
+    assert probe.main([*argv, "--eval-every", "2", "--bs", "4", "--holdout-worlds", "6", "--out", str(out)]) == 0
+    run = json.loads(out.read_text())
+    assert {"command", "git_commit", "date", "device", "args", "encoder_params", "head_params", "log"} <= set(run)
+    assert run["args"]["encoder"] == "hires_d" and run["args"]["train_subset"] == "all"
+    assert [e["step"] for e in run["log"]] == [2, 4]
+    res = run["log"][-1]["res"]
+    # Worlds 0-5: 12 frames, all in view, 3 of them occluded (frames 0, 4, 8).
+    assert [res[k]["n"] for k in ("all", "inview", "inview_occ<0.2", "inview_occ>=0.2")] == [12, 12, 9, 3]
+    assert res["inview"]["mean_mm"] == pytest.approx(_mean_rmse_mm(frames, 6), rel=1e-5)
+    assert all(math.isfinite(res[k]["rmse_mm"]) for k in res)
+    capsys.readouterr()
+
+    assert probe.main(["table", "t", "--dir", str(tmp_path)]) == 0
+    rows = capsys.readouterr().out.splitlines()[2:]
+    assert len(rows) == 2 and rows[0].startswith(f"| t | `{run['git_commit'][:7]}` | raw | xyz | 0 | 2 | ")
+    assert probe.main(["encoders", "t", "--dir", str(tmp_path)]) == 0
+    rows = capsys.readouterr().out.splitlines()[2:]
+    params = f"{run['encoder_params']} + {run['head_params']}"
+    assert len(rows) == 2 and rows[1].startswith(f"| t | hires_d | {params} | 16.9 | ")  # 16.9 M multiply-adds
+
+    # The committed tables, again from the committed runs.
+    perception = os.path.join(RESULTS, "perception")
+    with open(os.path.join(perception, "README.md"), encoding="utf-8") as f:
+        readme = f.read().splitlines()
+    assert probe.main(["table", "--dir", perception]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert len(table) == 44 and all(line in readme for line in table)
+    with open(os.path.join(perception, "probe_encoders.md"), encoding="utf-8") as f:
+        encoders_md = f.read().splitlines()
+    names = ["enc_base", "enc_temp", "enc_hires", "enc_hires_d", "enc_base_inviewtrain"]
+    assert probe.main(["encoders", *names, "--dir", perception]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert len(table) == 27 and all(line in encoders_md for line in table)
+
+    with pytest.raises(SystemExit) as exit_info:
+        probe.main(["train", "x", "--data", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "x.json")])
+    assert exit_info.value.code == 1
+
+
+def test_probe_baseline_finds_a_box_on_a_flat_bench(tmp_path):
+    frames = _fake_frames(tmp_path / "frames.npz")
+    out = tmp_path / "baseline.json"
+    assert _script("probe_baseline").main(["--data", str(tmp_path / "frames.npz"), "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert "git_commit" in report and report["holdout_worlds"] == 6
+    methods = report["methods"]
+    assert methods["mean of worlds 6-7 | held-out"]["inview"]["rmse"] == pytest.approx(_mean_rmse_mm(frames, 6))
+    assert methods["mean of worlds 6-7 | all"]["inview"]["n"] == 15
+    # Every segmentation finds the box, and the back-projected centre of its top is the label.
+    for name in ("label centroid (true mask)", "median", "plane", "ransac", "ransac+filter", "ransac+filter +bias"):
+        for split, n in (("held-out", 12), ("all", 15)):
+            scores = methods[f"{name} | {split}"]
+            assert scores["found"] == 1.0 and scores["inview"]["n"] == n
+            assert scores["inview"]["rmse"] < 1e-3  # [mm]
+            assert scores["occl_lt_0p2"]["n"] == n - (3 if split == "held-out" else 4)
+    table = (tmp_path / "baseline.md").read_text().splitlines()
+    assert len(table) == 4 + len(methods) == 24
+    assert table[4].startswith("| mean of worlds 6-7 | held-out | 1.00 | 12 | ")
