@@ -17,6 +17,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_two_gloo_ranks_hold_identical_parameters_after_every_update_and_only_rank_0_writes(tmp_path):
     log_dir, checks = tmp_path / "run", tmp_path / "checks"
     checks.mkdir()
@@ -43,6 +44,7 @@ def test_two_gloo_ranks_hold_identical_parameters_after_every_update_and_only_ra
     assert len([f for f in files if f.startswith("events.out.tfevents")]) == 1, files  # rank 0's logger alone
 
 
+@pytest.mark.slow
 def test_bench_scaling_times_training_with_one_and_two_ranks(tmp_path):
     """``bench.py --gpus 2`` on the CPU: train.py under torchrun with 1 and 2 gloo ranks, throughput over the timed
     iterations and the efficiency computed from them."""

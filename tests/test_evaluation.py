@@ -65,6 +65,7 @@ def test_convergence_curve_is_the_success_share_of_each_span():
     np.testing.assert_allclose(rate, [1 / 8, 2 / 8])  # cumulative counts: 1 success of 8 episodes, then 2 of 8
 
 
+@pytest.mark.slow
 def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
     out, runs = tmp_path / "results", tmp_path / "runs"
     command = [

@@ -270,6 +270,7 @@ def test_a_checkpoint_with_capturable_optimisers_trains_on_the_cpu(envs, tmp_pat
     assert any(not torch.equal(a, b) for a, b in zip(before, resumed.alg.actor.parameters(), strict=True))
 
 
+@pytest.mark.slow
 def test_train_script_smoke_run_and_resume(tmp_path):
     log_dir = tmp_path / "smoke"
     cmd = [
@@ -328,6 +329,7 @@ def test_train_script_smoke_run_and_resume(tmp_path):
     assert os.path.basename(summary["checkpoint"]) in os.listdir(log_dir)
 
 
+@pytest.mark.slow
 def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():
     """The algorithm box on a bandit: reward -‖τ - τ*‖² for a fixed τ* inside the box, states of random
     observations. The critic must learn the cost and the actor follow its gradient from τ ≈ 0 (its initialisation)
