@@ -1,0 +1,140 @@
+"""Write the README's results tables from the committed result files (``--check``: say whether they are current).
+
+Each table sits between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` in README.md and is made only from the
+files named below, so that no number in the README is typed by hand:
+
+* ``speed`` — ``results/bench/h100_full_frame.json`` (``scripts/bench.py`` on an H100);
+* ``training`` — the summaries of the GPU training runs (``scripts/train.py``) in ``TRAINING_RUNS``: the training
+  success rate over the last fifth of each run's episodes;
+* ``ceiling`` — ``results/sim/scripted_grasp.json`` (``scripts/scripted_grasp.py``).
+
+    python scripts/analysis/readme_tables.py [--readme README.md] [--check]
+"""
+
+import json
+import os
+import re
+import sys
+
+from arm_warp.cli import ArgumentParser, fail, write_text
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+SPEED = "results/bench/h100_full_frame.json"
+TRAINING_RUNS = (
+    ("results/gpu/h200_oracle_fixed/oracle_summary.json", "privileged actor (diagnostic: reads the true pose)"),
+    ("results/gpu/h100_dpg_ddpg_s42/dpg_ddpg_summary.json", "DPG-DDPG (the full method)"),
+)
+"""The GPU training runs the README shows, with what each is; both ran after the fingers of every world moved
+(``results/gpu/README.md`` has the earlier runs)."""
+CEILING = "results/sim/scripted_grasp.json"
+
+
+def _load(path: str) -> dict:
+    with open(os.path.join(ROOT, path), encoding="utf-8") as f:
+        return json.load(f)
+
+
+def _commit(report: dict) -> str:
+    """The commit a result file names, short; ``+dirty`` where the tree had uncommitted changes then."""
+    commit = report["git_commit"]
+    return commit[:7] + ("+dirty" if commit.endswith("+dirty") else "")
+
+
+def speed_table() -> str:
+    report = _load(SPEED)
+    lines = [
+        f"One {report['device_name']}, grasp, every sensor at its rate ([{SPEED}]({SPEED}), commit "
+        f"`{_commit(report)}`); env steps/s are worlds × control steps (50 Hz) per second.",
+        "",
+        "| worlds | (a) physics alone | (b) env step | (b′) with the 640×480 frame for | (b′) env step "
+        "| (c) with the policy | (d) training | (d) updates/s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in sorted(report["results"], key=lambda r: r["num_envs"]):
+        frame = f"{r['full_frame_worlds']} worlds" if "full_frame_worlds" in r else "—"
+        lines.append(
+            f"| {r['num_envs']} | {r['a_env_steps_per_s']:,.0f} | {r['b_env_steps_per_s']:,.0f} | {frame} | "
+            f"{r.get('b_full_frame_env_steps_per_s', 0):,.0f} | {r['c_env_steps_per_s']:,.0f} | "
+            f"{r['d_train_env_steps_per_s']:,.0f} | {r['d_updates_per_s']} |"
+        )
+    return "\n".join(lines)
+
+
+def late_success_rate(curve: list[dict]) -> tuple[int, int]:
+    """Successes and finished episodes of the last fifth of a training curve's iterations."""
+    start = curve[len(curve) - len(curve) // 5 - 1]
+    end = curve[-1]
+    return end["successes"] - start["successes"], end["episodes"] - start["episodes"]
+
+
+def training_table() -> str:
+    lines = [
+        "The grasp task; SR is the share of successful training episodes (with exploration noise), not an evaluation.",
+        "",
+        "| run | card | commit | worlds | batch × updates an iteration | iterations | env steps | training s "
+        "| successes / episodes | SR, last fifth |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for path, what in TRAINING_RUNS:
+        s = _load(path)
+        curve = s["curve"]
+        wins, episodes = late_success_rate(curve)
+        folder = os.path.dirname(path)
+        lines.append(
+            f"| [{what}]({folder}) | {s['device_name'].replace('NVIDIA ', '')} | `{_commit(s)}` | {s['num_envs']} | "
+            f"{s['batch_size']} × {s['updates_per_iteration']} | {s['last_iteration'] + 1} | "
+            f"{curve[-1]['env_steps'] / 1e6:.2f} M | {s['train_wall_s']:.0f} | "
+            f"{curve[-1]['successes']:,} / {curve[-1]['episodes']:,} | {wins / max(episodes, 1):.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def ceiling_table() -> str:
+    report = _load(CEILING)
+    lines = [
+        f"A scripted IK controller that reads the true pose ([{CEILING}]({CEILING}), {report['device_name']}, commit "
+        f"`{_commit(report)}`): the grasp task's ceiling with this gripper and object set.",
+        "",
+        "| wrist | lifted / episodes |",
+        "|---|---|",
+    ]
+    names = {"aligned": "turned to the object's yaw", "home": "at its home yaw"}
+    for mode, m in report["modes"].items():
+        lines.append(f"| {names.get(mode, mode)} | {m['successes']} / {m['episodes']} |")
+    return "\n".join(lines)
+
+
+TABLES = {"speed": speed_table, "training": training_table, "ceiling": ceiling_table}
+
+
+def render(readme: str) -> str:
+    """``readme`` with every table between its markers made afresh."""
+    for name, make in TABLES.items():
+        pattern = re.compile(rf"(<!-- table:{name} -->\n).*?(<!-- /table:{name} -->)", re.DOTALL)
+        if not pattern.search(readme):
+            raise ValueError(f"the README has no <!-- table:{name} --> … <!-- /table:{name} --> block")
+        readme = pattern.sub(lambda m, make=make: m.group(1) + make() + "\n" + m.group(2), readme)
+    return readme
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = ArgumentParser(prog="readme_tables.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--readme", default=os.path.join(ROOT, "README.md"))
+    parser.add_argument("--check", action="store_true", help="exit 1 if the README's tables are not current")
+    args = parser.parse_args(argv)
+    with open(args.readme, encoding="utf-8") as f:
+        text = f.read()
+    try:
+        fresh = render(text)
+    except ValueError as exc:
+        fail(parser.prog, str(exc))
+    if args.check:
+        if fresh != text:
+            fail(parser.prog, f"{args.readme}'s tables are not what the result files give; run {parser.prog}")
+        return 0
+    write_text(args.readme, fresh)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
