@@ -7,6 +7,7 @@ import json
 import math
 import os
 import shutil
+import sys
 
 import numpy as np
 import pytest
@@ -17,7 +18,10 @@ RESULTS = os.path.join(ROOT, "results")
 
 
 def _script(name: str):
-    """The module of ``scripts/analysis/NAME.py``, to call its ``main(argv)`` in this process."""
+    """The module of ``scripts/analysis/NAME.py``, to call its ``main(argv)`` in this process (its folder on
+    ``sys.path``, as when it runs as a script, for the modules beside it)."""
+    if ANALYSIS not in sys.path:
+        sys.path.insert(0, ANALYSIS)
     spec = importlib.util.spec_from_file_location(f"analysis_{name}", os.path.join(ANALYSIS, f"{name}.py"))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -1,0 +1,145 @@
+"""Encoder candidates for the offline probe of f_v (``probe.py train --encoder NAME``).
+
+The encoder candidates keep VisionEncoder's interface — constructor ``(channels, height, width, feature_dim)``, forward
+``image (B, C, H, W) -> (feature (B, feature_dim), tokens (B, T, d))``, the input as VisionEncoder's (depth in metres
+first, 0 where invalid, then any further channels), the tokens the last 10x8 map's, so that c_vision's attention is
+unchanged:
+
+* ``temp`` — VisionEncoder with a learnable inverse temperature per channel in the spatial softmax (Levine et al.
+  2016), started sharp (``BETA0``).
+* ``hires`` — keypoints from the 20x15 map of the second layer: a 3x3 stride-1 convolution to ``KEYPOINTS`` logit
+  maps, a spatial softmax with learnable per-map inverse temperature; the third layer's 10x8 map still gives the tokens
+  and the channel means (and its own tempered keypoints).
+* ``hires_d`` — ``hires`` plus, per high-resolution keypoint, the expected depth relief and the expected validity under
+  its softmax (what the keypoint "sees": the object's height above the scene and so its range).
+* ``hires_d_gn`` — ``hires_d`` with GroupNorm (8 groups) after the first two convolutions.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from arm_warp.rl.perception import RELIEF_SCALE, VisionEncoder, _image_grid, _valid_median
+
+BETA0 = 10.0
+"""Initial inverse temperature of the learnable spatial softmaxes."""
+KEYPOINTS = 32
+"""High-resolution keypoint maps."""
+
+
+class SpatialSoftmax(nn.Module):
+    """Expected image position of each channel under ``softmax(β_c · logits_c)`` over the map; β_c = exp(log β_c)
+    learnable, started at ``beta0``. Returns keypoints (B, C, 2) and the attention maps (B, C, N)."""
+
+    def __init__(self, channels: int, rows: int, cols: int, beta0: float = BETA0):
+        super().__init__()
+        self.log_beta = nn.Parameter(torch.full((channels,), math.log(beta0)))
+        self.register_buffer("grid", _image_grid(rows, cols), persistent=False)
+
+    def forward(self, maps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        logits = maps.flatten(2) * self.log_beta.exp().view(1, -1, 1)  # (B, C, N)
+        attention = torch.softmax(logits, dim=-1)
+        return attention @ self.grid, attention
+
+
+def _relief_input(module: nn.Module, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """VisionEncoder's input: the depth as relief about its valid median, further channels, pixel positions."""
+    depth = image[:, :1]
+    valid = depth > 0
+    level = _valid_median(depth.flatten(1), valid.flatten(1))
+    relief = (depth - level.view(-1, 1, 1, 1)) * valid * RELIEF_SCALE
+    x = torch.cat([relief, image[:, 1:], module.pixels.expand(image.shape[0], -1, -1, -1)], dim=1)
+    return x, level
+
+
+def _halved(height: int, width: int, times: int) -> list[tuple[int, int]]:
+    """(rows, cols) of the maps after each of ``times`` stride-2 "same" convolutions (rounding up)."""
+    sizes, rows, cols = [], height, width
+    for _ in range(times):
+        rows, cols = (rows + 1) // 2, (cols + 1) // 2
+        sizes.append((rows, cols))
+    return sizes
+
+
+class TempEncoder(VisionEncoder):
+    """VisionEncoder with a learnable per-channel inverse temperature in its spatial softmax."""
+
+    def __init__(self, channels: int, height: int, width: int, feature_dim: int):
+        super().__init__(channels, height, width, feature_dim)
+        self.softmax = SpatialSoftmax(feature_dim, *_halved(height, width, 3)[-1])
+
+    def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x, level = _relief_input(self, image)
+        tokens = self.conv(x).flatten(2).transpose(1, 2)  # (B, tokens, d)
+        keypoints, _ = self.softmax(tokens.transpose(1, 2))
+        summary = torch.cat([keypoints.flatten(1), tokens.mean(dim=1), level.unsqueeze(-1)], dim=-1)
+        return self.out(summary), tokens
+
+
+class HiResEncoder(nn.Module):
+    """Keypoints from the second layer's 20x15 map (see the module docstring); ``readout`` adds per keypoint the
+    expected relief and validity under its softmax."""
+
+    readout = False
+    norm = False
+    """GroupNorm (8 groups) after each of the first two convolutions."""
+
+    def __init__(self, channels: int, height: int, width: int, feature_dim: int):
+        super().__init__()
+        pad = {"padding_mode": "replicate"}
+        n1, n2 = (nn.GroupNorm(8, 32), nn.GroupNorm(8, 64)) if self.norm else (nn.Identity(), nn.Identity())
+        self.stem = nn.Sequential(
+            nn.Conv2d(channels + 2, 32, 5, stride=2, padding=2, **pad),
+            n1,
+            nn.ELU(),
+            nn.Conv2d(32, 64, 3, stride=2, padding=1, **pad),
+            n2,
+            nn.ELU(),
+        )
+        self.top = nn.Sequential(nn.Conv2d(64, feature_dim, 3, stride=2, padding=1, **pad), nn.ELU())
+        self.keypoint_logits = nn.Conv2d(64, KEYPOINTS, 3, stride=1, padding=1, **pad)
+        self.register_buffer("pixels", _image_grid(height, width).T.reshape(1, 2, height, width), persistent=False)
+        sizes = _halved(height, width, 3)
+        self.hires_size = sizes[1]
+        self.softmax_hi = SpatialSoftmax(KEYPOINTS, *sizes[1])
+        self.softmax_top = SpatialSoftmax(feature_dim, *sizes[2])
+        extra = 2 * KEYPOINTS if self.readout else 0
+        self.out = nn.Linear(2 * KEYPOINTS + extra + 3 * feature_dim + 1, feature_dim)
+
+    def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x, level = _relief_input(self, image)
+        mid = self.stem(x)  # (B, 64, 15, 20)
+        top = self.top(mid)
+        tokens = top.flatten(2).transpose(1, 2)  # (B, 80, d)
+        kp_hi, attention = self.softmax_hi(self.keypoint_logits(mid))  # (B, K, 2), (B, K, 300)
+        kp_top, _ = self.softmax_top(top)
+        parts = [kp_hi.flatten(1), kp_top.flatten(1), tokens.mean(dim=1), level.unsqueeze(-1)]
+        if self.readout:
+            # relief and validity pooled to the 20x15 map (4x4 cells, "same" rounding as the convolutions)
+            relief, valid = x[:, :1], (image[:, :1] > 0).float()
+            pooled = F.adaptive_avg_pool2d(torch.cat([relief, valid], 1), self.hires_size).flatten(2)  # (B, 2, 300)
+            parts.append((attention @ pooled.transpose(1, 2)).flatten(1))  # (B, K*2)
+        return self.out(torch.cat(parts, dim=-1)), tokens
+
+
+class HiResReadoutEncoder(HiResEncoder):
+    readout = True
+
+
+class HiResReadoutNormEncoder(HiResEncoder):
+    readout = True
+    norm = True
+
+
+ENCODERS = {
+    "base": VisionEncoder,
+    "temp": TempEncoder,
+    "hires": HiResEncoder,
+    "hires_d": HiResReadoutEncoder,
+    "hires_d_gn": HiResReadoutNormEncoder,
+}
+"""The encoders ``train --encoder`` chooses from, by name."""
