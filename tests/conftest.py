@@ -3,13 +3,14 @@
 import numpy as np
 import pytest
 import warp as wp
-from scipy.spatial.transform import Rotation
 
 wp.config.log_level = wp.LOG_WARNING
 
 
 def pose_matrix(transform) -> np.ndarray:
     """4×4 matrix of a Warp transform given as (px, py, pz, qx, qy, qz, qw)."""
+    from scipy.spatial.transform import Rotation  # here, not at the top: the GPU machine runs tests/ without scipy
+
     t = np.asarray(transform, dtype=float)
     out = np.eye(4)
     out[:3, :3] = Rotation.from_quat(t[3:7]).as_matrix()

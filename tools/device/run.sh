@@ -10,8 +10,8 @@
 #
 # Stages (several may follow one another in one call: `run.sh kcache check grid 300 --jobs 5`; a stage's arguments
 # end at the next stage's name or at `--`; the exit status is that of the last stage that failed):
-#   check                     the CUDA-graph test of the learner's update (tests/test_cuda.py, called directly: the
-#                             machine has no scipy, which tests/conftest.py imports); prints PASS or the failure
+#   check                     the CUDA-graph test of the learner's update (tests/test_cuda.py under pytest, which
+#                             pack.sh's extra wheels bring); prints the test's result
 #   mps                       start CUDA's Multi-Process Service for runs side by side, if it passes a smoke test
 #   kcache [DIR]              unpack the Warp kernel cache that tools/device/kernel_cache.py builds for sm_90 on a CPU
 #                             machine (carry .device/kcache) where Warp looks, so that the runs load their CUDA modules
@@ -48,13 +48,7 @@ mkdir -p "$RUNS"
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader 2>/dev/null || echo "no nvidia-smi"
 
 check() {
-  timeout 240 python3 -c "
-import sys
-sys.path.insert(0, 'tests')  # not 'import tests.…': a wheel's own top-level tests package would shadow ours
-import test_cuda as t
-t.test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps()
-print('PASS test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps')
-" 2>&1 | tail -n 25
+  timeout 240 python3 -m pytest -q -p no:cacheprovider tests/test_cuda.py -k learner_updates 2>&1 | tail -n 25
   return "${PIPESTATUS[0]}"
 }
 
