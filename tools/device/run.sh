@@ -12,6 +12,12 @@
 # end at the next stage's name or at `--`; the exit status is that of the last stage that failed):
 #   check                     the CUDA-graph test of the learner's update (tests/test_cuda.py under pytest, which
 #                             pack.sh's extra wheels bring); prints the test's result
+#   validate [WORLDS] [TREE]  every CUDA test (tests/test_cuda.py: the env step as captured graphs for each task, the
+#                             learner's update as one graph against eager steps), then bench.py's stages (a)–(d) at
+#                             WORLDS (default 1024) without the full frame; $OUT gets test_cuda.txt and
+#                             bench_<WORLDS>.{json,md}; with TREE (an older commit's arm_warp, scripts and assets and a
+#                             file COMMIT naming it, carried as e.g. .device/base) the bench of that tree too, as
+#                             bench_<WORLDS>_base.*, so that a change is timed against its baseline on the same card
 #   mps                       start CUDA's Multi-Process Service for runs side by side, if it passes a smoke test
 #   kcache [DIR]              unpack the Warp kernel cache that tools/device/kernel_cache.py builds for sm_90 on a CPU
 #                             machine (carry .device/kcache) where Warp looks, so that the runs load their CUDA modules
@@ -50,6 +56,24 @@ nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader 2>/de
 check() {
   timeout 240 python3 -m pytest -q -p no:cacheprovider tests/test_cuda.py -k learner_updates 2>&1 | tail -n 25
   return "${PIPESTATUS[0]}"
+}
+
+validate() {
+  local worlds=${1:-1024} tree=${2:-}
+  timeout 300 python3 -m pytest -q -p no:cacheprovider tests/test_cuda.py >"$OUT/test_cuda.txt" 2>&1
+  local rc=$?
+  tail -n 15 "$OUT/test_cuda.txt"
+  timeout 240 python3 scripts/bench.py --num-envs "$worlds" --steps 20 --repeats 3 --full-frame-max 0 \
+    --train-iterations 3 --device "$DEVICE" --json "$OUT/bench_$worlds.json" --markdown "$OUT/bench_$worlds.md" \
+    2>&1 | tail -n 4
+  ((PIPESTATUS[0])) && rc=1
+  if [[ -n $tree ]]; then
+    (cd "$tree" && export ARM_WARP_COMMIT=$(cat COMMIT 2>/dev/null || echo unknown) PYTHONPATH=$PWD:${PYTHONPATH#*:} \
+      && timeout 240 python3 scripts/bench.py --num-envs "$worlds" --steps 20 \
+      --repeats 3 --full-frame-max 0 --train-iterations 3 --device "$DEVICE" --json "$OUT/bench_${worlds}_base.json" \
+      --markdown "$OUT/bench_${worlds}_base.md" 2>&1 | tail -n 4; exit "${PIPESTATUS[0]}") || rc=1
+  fi
+  return "$rc"
 }
 
 kcache() {
@@ -210,11 +234,11 @@ while (($#)); do
   stage=$1
   shift
   args=()
-  while (($#)) && [[ ! $1 =~ ^(--|check|mps|kcache|train|grid|gridload)$ ]]; do args+=("$1"); shift; done
+  while (($#)) && [[ ! $1 =~ ^(--|check|validate|mps|kcache|train|grid|gridload)$ ]]; do args+=("$1"); shift; done
   [[ ${1:-} == -- ]] && shift
   case $stage in
-    check | mps | kcache | train | grid | gridload) "$stage" "${args[@]}" || failed=$? ;;
-    *) echo "run.sh: unknown stage '$stage' (check, mps, kcache, train, grid or gridload)" >&2; exit 2 ;;
+    check | validate | mps | kcache | train | grid | gridload) "$stage" "${args[@]}" || failed=$? ;;
+    *) echo "run.sh: unknown stage '$stage' (check, validate, mps, kcache, train, grid or gridload)" >&2; exit 2 ;;
   esac
 done
 exit "$failed"
