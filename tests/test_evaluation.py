@@ -65,6 +65,54 @@ def test_convergence_curve_is_the_success_share_of_each_span():
     np.testing.assert_allclose(rate, [1 / 8, 2 / 8])  # cumulative counts: 1 success of 8 episodes, then 2 of 8
 
 
+def _run_file(variant: str, seed: int, sr: float, sr_hard: float) -> dict:
+    """A synthetic result file of one grid cell, with what the merge reads."""
+    bins = [{"bin": b, "count": 1, "rmse_mm": 10.0} for b in ("0-20%", "20-40%", "40-60%", "60-80%", "80-100%")]
+    table3 = {
+        "sr": sr,
+        "sr_hard": sr_hard,
+        "episodes": 10,
+        "episodes_hard": 4,
+        "pose_rmse_mm": 10.0,
+        "pose_rmse_by_occlusion": bins,
+    }
+    curve = [{"env_steps": 100 * (i + 1), "episodes": 5 * (i + 1), "successes": i} for i in range(5)]
+    return {
+        "task": "grasp",
+        "variant": variant,
+        "seed": seed,
+        "device_name": "cpu",
+        "git_commit": "x",
+        "budget": {"iterations": 5},
+        "commands": ["python a", "python b"],
+        "train": {"curve": curve},
+        "metrics": {"table3": table3, "decay": None},
+    }
+
+
+def test_contributions_are_full_minus_variant_with_welch_p_and_the_chain_beside_them(tmp_path):
+    cells = {
+        "dpg_ddpg": ([0.8, 0.6], [0.5, 0.3]),
+        "no_im": ([0.5, 0.3], [0.2, 0.2]),
+        "no_dpg": ([0.7, 0.7], [0.4, 0.4]),
+    }
+    for variant, (sr, hard) in cells.items():
+        for seed, (a, b) in zip((42, 123), zip(sr, hard, strict=True), strict=True):
+            (tmp_path / f"grasp_{variant}_seed{seed}.json").write_text(json.dumps(_run_file(variant, seed, a, b)))
+    rows = study.merge(str(tmp_path))["contributions"]
+    module = {r["step"]: r for r in rows if r["kind"] == "module"}
+    assert set(module) == {"dpg_ddpg - no_dpg", "dpg_ddpg - no_im"}
+    im = module["dpg_ddpg - no_im"]
+    assert im["delta_sr"] == pytest.approx(0.7 - 0.4) and im["delta_sr_hard"] == pytest.approx(0.4 - 0.2)
+    assert im["p_sr"] == pytest.approx(stats.ttest_ind([0.8, 0.6], [0.5, 0.3], equal_var=False).pvalue)
+    assert im["lacks"] == "intrinsic motivation"
+    chain = {r["step"]: r for r in rows if r["kind"] == "chain"}
+    assert set(chain) == {"no_dpg -> dpg_ddpg"}  # no_attn is missing, so no_im -> no_attn -> no_dpg is not there
+    assert chain["no_dpg -> dpg_ddpg"]["delta_sr"] == pytest.approx(0.7 - 0.7)
+    summary = (tmp_path / "summary.md").read_text()
+    assert "SR(DPG-DDPG) − SR(variant)" in summary and "| grasp | no_im | intrinsic motivation | 0.300 |" in summary
+
+
 @pytest.mark.slow
 def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
     out, runs = tmp_path / "results", tmp_path / "runs"

@@ -5,8 +5,9 @@ file ``<task>_<variant>_seed<seed>.json`` holds both commands, the git commit, t
 times, the training curve and the evaluation's metrics. Files made on several machines merge into:
 
 * ``sr.csv`` and the Markdown table — SR and SR-hard per task and variant, mean ± sample std over the seeds;
-* ``contributions.csv`` — the contribution of each module as the difference of mean SR (and SR-hard) between
-  consecutive variants along No-IM → No-Attn → No-DPG → DPG-DDPG (the method's ordering of §2.6);
+* ``contributions.csv`` — each module's contribution, SR(DPG-DDPG) − SR(the variant that lacks it), and SR-hard's,
+  with their Welch p; beside them, labelled ``chain``, the differences of adjacent variants along No-IM → No-Attn →
+  No-DPG → DPG-DDPG (the method's ordering of §2.6, whose steps but the last change more than one module);
 * ``rmse_by_occlusion.csv`` — perception RMSE [mm] by occlusion bin for Standard-DDPG, No-DPG and DPG-DDPG,
   pooled over seeds by their estimate counts (the root of the count-weighted mean square);
 * ``t_tests.csv`` — two-tailed Welch t-tests of DPG-DDPG against each variant on the per-seed SR and SR-hard;
@@ -36,7 +37,14 @@ from . import evaluation
 from .config import VARIANT_NAMES
 
 ORDER = ("no_im", "no_attn", "no_dpg", "dpg_ddpg")
-"""The chain along which the contributions are read (§2.6)."""
+"""The method's chain of variants (§2.6), reported beside the modules' contributions."""
+LACKS = {
+    "no_dpg": "dynamic perception gains",
+    "no_attn": "SNR attention fusion",
+    "no_im": "intrinsic motivation",
+    "standard_ddpg": "all three",
+}
+"""What each variant lacks of the full method: SR(DPG-DDPG) − SR(variant) is that module's contribution."""
 RMSE_VARIANTS = ("standard_ddpg", "no_dpg", "dpg_ddpg")
 CURVE_POINTS = 20
 SAVE_INTERVAL = 10
@@ -223,6 +231,10 @@ def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
     return float(np.mean(values)), (float(np.std(values, ddof=1)) if len(values) > 1 else None)
 
 
+def _p(p) -> str:
+    return "n/a" if p is None else f"{p:.4f}"
+
+
 def _pm(mean, std) -> str:
     if mean is None:
         return "n/a"
@@ -283,20 +295,6 @@ def merge(out_dir: str) -> dict:
             )
     by = {(r["task"], r["variant"]): r for r in sr_rows}
 
-    contributions = []
-    for task in tasks:
-        for before, after in itertools.pairwise(ORDER):
-            if (task, before) in by and (task, after) in by:
-                b, a = by[task, before], by[task, after]
-                contributions.append(
-                    {
-                        "task": task,
-                        "step": f"{before} -> {after}",
-                        "delta_sr": _diff(a["sr_mean"], b["sr_mean"]),
-                        "delta_sr_hard": _diff(a["sr_hard_mean"], b["sr_hard_mean"]),
-                    }
-                )
-
     rmse_rows = []
     for task in tasks:
         for variant in RMSE_VARIANTS:
@@ -337,6 +335,8 @@ def merge(out_dir: str) -> dict:
                     }
                 )
 
+    contributions = _contributions(tasks, by, tests)
+
     for name, rows in (
         ("sr", sr_rows),
         ("contributions", contributions),
@@ -349,6 +349,50 @@ def merge(out_dir: str) -> dict:
     with open(os.path.join(out_dir, "summary.md"), "w", encoding="utf-8") as f:
         f.write(markdown(runs, tables, [os.path.basename(p) for p in plots]))
     return tables
+
+
+def _contributions(tasks: list[str], by: dict, tests: list[dict]) -> list[dict]:
+    """Each module's contribution as SR(DPG-DDPG) − SR(variant), with the Welch test of the two (``kind`` module:
+    each variant lacks the module(s) of ``LACKS``), and beside it the method's chain of adjacent variants (``kind``
+    chain: consecutive variants along ``ORDER`` lack different modules, so only its last step is one module's
+    effect)."""
+    p = {(t["task"], t["against"], t["metric"]): t["p"] for t in tests}
+    rows = []
+    for task in tasks:
+        if (task, "dpg_ddpg") not in by:
+            continue
+        full = by[task, "dpg_ddpg"]
+        for variant, lacks in LACKS.items():
+            if (task, variant) in by:
+                other = by[task, variant]
+                rows.append(
+                    {
+                        "task": task,
+                        "kind": "module",
+                        "step": f"dpg_ddpg - {variant}",
+                        "lacks": lacks,
+                        "delta_sr": _diff(full["sr_mean"], other["sr_mean"]),
+                        "delta_sr_hard": _diff(full["sr_hard_mean"], other["sr_hard_mean"]),
+                        "p_sr": p.get((task, variant, "sr")),
+                        "p_sr_hard": p.get((task, variant, "sr_hard")),
+                    }
+                )
+        for before, after in itertools.pairwise(ORDER):
+            if (task, before) in by and (task, after) in by:
+                b, a = by[task, before], by[task, after]
+                rows.append(
+                    {
+                        "task": task,
+                        "kind": "chain",
+                        "step": f"{before} -> {after}",
+                        "lacks": "",
+                        "delta_sr": _diff(a["sr_mean"], b["sr_mean"]),
+                        "delta_sr_hard": _diff(a["sr_hard_mean"], b["sr_hard_mean"]),
+                        "p_sr": None,
+                        "p_sr_hard": None,
+                    }
+                )
+    return rows
 
 
 def _diff(a, b):
@@ -428,12 +472,22 @@ def markdown(runs: list[dict], tables: dict, plots: list[str]) -> str:
         )
     lines += [
         "",
-        "## Contribution of each module (difference of mean SR)",
+        "## Contribution of each module: SR(DPG-DDPG) − SR(variant), Welch p",
+        "",
+        "| task | variant | lacks | ΔSR | p | ΔSR-hard | p |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in (r for r in tables["contributions"] if r["kind"] == "module"):
+        cells = [_pm(r["delta_sr"], None), _p(r["p_sr"]), _pm(r["delta_sr_hard"], None), _p(r["p_sr_hard"])]
+        lines.append(f"| {r['task']} | {r['step'].split(' - ')[1]} | {r['lacks']} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "The method's chain of adjacent variants (§2.6; each step changes more than one module but the last):",
         "",
         "| task | step | ΔSR | ΔSR-hard |",
         "|---|---|---|---|",
     ]
-    for r in tables["contributions"]:
+    for r in (r for r in tables["contributions"] if r["kind"] == "chain"):
         lines.append(f"| {r['task']} | {r['step']} | {_pm(r['delta_sr'], None)} | {_pm(r['delta_sr_hard'], None)} |")
     if tables["rmse_by_occlusion"]:
         bins = [b for b in tables["rmse_by_occlusion"][0] if b.endswith("%") and not b.startswith("n ")]
