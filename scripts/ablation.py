@@ -4,15 +4,16 @@ Each run trains with ``train.py`` for ``--budget`` iterations and evaluates its 
 ``evaluate.py``; its result file ``<task>_<variant>_seed<seed>.json`` goes to ``--out`` (see
 ``arm_warp.rl.study``), checkpoints and TensorBoard logs to ``--runs-dir``. A run whose file exists is skipped, so a
 grid can be filled over several sittings and machines; then every file in ``--out`` is merged into ``summary.md``,
-CSV tables and ``convergence_<task>.png``. ``--jobs K`` runs K cells at once (on one GPU, they share it).
+CSV tables and ``convergence_<task>_<reward arm>.png``, per task and reward arm (``--reward``: ``paper``, eq. 3 as
+written, by default; ``shaped`` with the staged shaping). ``--jobs K`` runs K cells at once (on one GPU, they share it).
 ``--time-limit-s T`` stops training T seconds after the start, each run with a checkpoint (every 10 iterations
 too, against a kill); called again, the script resumes every unfinished run with the iterations it still owes.
 
     python scripts/ablation.py [--tasks T ...] [--variants V ...] [--seeds S ...] [--budget ITERATIONS]
                                [--num-envs N] [--episodes E] [--sweep-episodes E] [--buffer-capacity C]
                                [--episode-length-s T] [--batch-size B] [--updates-per-iteration U]
-                               [--device D] [--jobs K] [--time-limit-s T] [--out DIR] [--runs-dir DIR]
-                               [--merge-only | --no-merge]
+                               [--reward paper|shaped] [--device D] [--jobs K] [--time-limit-s T] [--out DIR]
+                               [--runs-dir DIR] [--merge-only | --no-merge]
 """
 
 import os
@@ -24,6 +25,7 @@ from arm_warp.cli import ArgumentParser, fail, positive_float, positive_int, qui
 
 def main(argv: list[str] | None = None) -> int:
     from arm_warp.rl.config import VARIANT_NAMES
+    from arm_warp.sim.config import REWARD_ARMS
     from arm_warp.sim.tasks import TASK_NAMES as TASKS
 
     parser = ArgumentParser(prog="ablation.py", description=__doc__.splitlines()[0])
@@ -39,6 +41,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch-size", type=positive_int, default=None, help="default: train.py's (256)")
     parser.add_argument("--updates-per-iteration", type=positive_int, default=None, help="default: train.py's (16)")
     parser.add_argument("--cuda-graph", action="store_true", help="train with train.py's --cuda-graph")
+    parser.add_argument(
+        "--reward",
+        choices=REWARD_ARMS,
+        default="paper",
+        help="reward arm: paper (eq. 3 as written, the default) or shaped (with the staged shaping)",
+    )
     parser.add_argument("--device", type=warp_device, default=None, help="default: cuda:0 if present, else cpu")
     parser.add_argument("--jobs", type=positive_int, default=1, help="runs at once (default 1)")
     parser.add_argument(
@@ -74,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
             batch_size=args.batch_size,
             updates_per_iteration=args.updates_per_iteration,
             cuda_graph=args.cuda_graph,
+            reward_arm=args.reward,
         )
         cells = [
             (t, v, s)

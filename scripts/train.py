@@ -1,10 +1,10 @@
 """Train DPG-DDPG (or an ablation variant) on a task: rsl_rl's runner over ArmEnv's worlds (``arm_warp.rl.training``).
 
 Every field of the env's and the learner's configs is an option (``--help`` lists them with their units and
-defaults): ``EnvConfig``'s (``--task``, ``--episode-length-s``, ``--reward.dense`` …), ``TrainConfig``'s (``--variant``,
-``--seed``, ``--save-interval`` …) and its ``AlgorithmConfig``'s (``--batch-size``, ``--buffer-capacity``,
-``--cuda-graph``, ``--no-asymmetric-critic`` …). With no arguments: the full method on the grasp task on the best
-device present (1024 worlds on a GPU, 16 on the CPU), 1000 iterations, logs under ``runs/``.
+defaults): ``EnvConfig``'s (``--task``, ``--episode-length-s``, ``--reward.arm paper`` …), ``TrainConfig``'s
+(``--variant``, ``--seed``, ``--save-interval`` …) and its ``AlgorithmConfig``'s (``--batch-size``,
+``--buffer-capacity``, ``--cuda-graph``, ``--no-asymmetric-critic`` …). With no arguments: the full method on the grasp
+task on the best device present (1024 worlds on a GPU, 16 on the CPU), 1000 iterations, logs under ``runs/``.
 
     python scripts/train.py [--task grasp|place|assembly] [--variant dpg_ddpg|no_dpg|no_attn|no_im|standard_ddpg]
                             [--num-envs N] [--device cpu|cuda:0] [--seed S] [--max-iterations K] [--log-dir DIR]
@@ -27,10 +27,10 @@ from arm_warp.cli import (
     warp_device,
 )
 from arm_warp.rl.config import VARIANTS, TrainConfig
-from arm_warp.sim.config import EnvConfig
+from arm_warp.sim.config import REWARD_ARMS, EnvConfig
 from arm_warp.sim.tasks import TASK_NAMES
 
-ENV = {"skip": ("seed",), "choices": {"task": TASK_NAMES}}
+ENV = {"skip": ("seed",), "choices": {"task": TASK_NAMES, "arm": REWARD_ARMS}}
 """The env's options: its seed is the run's (``--seed``, plus the rank under torchrun)."""
 TRAIN = {"presets": {"variant": VARIANTS}, "flatten": ("algorithm",)}
 

@@ -9,7 +9,7 @@ import warp as wp
 from scipy.spatial.transform import Rotation
 
 from arm_warp.sim import randomization, tasks
-from arm_warp.sim.config import EnvConfig
+from arm_warp.sim.config import EnvConfig, RewardConfig, SensorConfig
 from arm_warp.sim.env import ArmEnv
 from arm_warp.sim.observations import PROPRIO_DIM
 from arm_warp.sim.scripted import ScriptedGrasp
@@ -272,3 +272,29 @@ def test_env_config_round_trips_and_an_older_checkpoints_config_keeps_its_reward
     for key in ("w_reach_fine", "reach_distance_fine"):  # written before the fine reach term existed
         del saved["reward"][key]
     assert EnvConfig.from_dict(saved).reward.w_reach_fine == 0.0
+    del saved["reward"]["arm"]
+    for dense, arm in ((True, "shaped"), (False, "paper")):  # written when the arm was a switch of the shaping
+        assert EnvConfig.from_dict({**saved, "reward": {**saved["reward"], "dense": dense}}).reward.arm == arm
+
+
+def test_the_paper_reward_arm_is_eq_3_alone_and_the_shaped_arm_adds_the_staging():
+    """Under ``paper`` the reward is R_task + ω1 R_perception − ω2 ‖τ/τ_max‖², the shaping columns stay 0; ``shaped``
+    pays the reach term from the first step (the TCP is 0.4 m from the object at the start)."""
+    rewards = {}
+    for arm in ("paper", "shaped"):
+        config = EnvConfig(task="grasp", seed=4, reward=RewardConfig(arm=arm), sensors=SensorConfig(enabled=False))
+        env = ArmEnv(config, 2, device="cpu")
+        env.vision_confidence.fill_(0.5)
+        env.step(_random_actions(np.random.default_rng(0), env))
+        terms, reward = env.reward_terms.numpy(), env.reward.numpy()
+        np.testing.assert_allclose(reward, terms.sum(axis=1), rtol=1e-6)
+        rewards[arm] = terms
+    paper, shaped = rewards["paper"], rewards["shaped"]
+    reach = tasks.REWARD_TERMS.index("reach")
+    assert (paper[:, reach:] == 0.0).all() and (shaped[:, reach] > 0.0).all()
+    np.testing.assert_allclose(paper[:, :reach], shaped[:, :reach], rtol=1e-6)  # eq. 3's own terms alike
+    perception = paper[:, tasks.REWARD_TERMS.index("perception")]
+    c = env.confidence.numpy()
+    np.testing.assert_allclose(perception, 0.1 * (0.5 * 0.5 + 0.3 * c[:, 1] + 0.2 * c[:, 2]), rtol=1e-5)
+    with pytest.raises(ValueError, match="unknown reward arm"):
+        EnvConfig(reward=RewardConfig(arm="sparse")).validate()

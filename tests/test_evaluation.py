@@ -110,7 +110,10 @@ def test_contributions_are_full_minus_variant_with_welch_p_and_the_chain_beside_
     assert set(chain) == {"no_dpg -> dpg_ddpg"}  # no_attn is missing, so no_im -> no_attn -> no_dpg is not there
     assert chain["no_dpg -> dpg_ddpg"]["delta_sr"] == pytest.approx(0.7 - 0.7)
     summary = (tmp_path / "summary.md").read_text()
-    assert "SR(DPG-DDPG) − SR(variant)" in summary and "| grasp | no_im | intrinsic motivation | 0.300 |" in summary
+    assert (
+        "SR(DPG-DDPG) − SR(variant)" in summary
+        and "| grasp, shaped reward | no_im | intrinsic motivation | 0.300 |" in summary
+    )
 
 
 @pytest.mark.slow
@@ -164,13 +167,14 @@ def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
             assert run["metrics"]["table3"]["episodes"] == 2 and run["train"]["env_steps"] == 2 * 2 * 8
             assert run["train"]["curve"][-1]["env_steps"] == 2 * 2 * 8
             assert run["commands"][0].startswith("python scripts/train.py --task grasp")
+            assert run["reward_arm"] == "paper" and "--reward.arm paper" in run["commands"][0]
             assert len(run["metrics"]["sweep"]) == 5 and "k" in run["metrics"]["decay"]
     rows = (out / "sr.csv").read_text().splitlines()
     assert len(rows) == 3 and rows[0].startswith("task,variant,seeds,sr_mean")
     assert (out / "t_tests.csv").exists() and (out / "rmse_by_occlusion.csv").exists()
     summary = (out / "summary.md").read_text()
-    assert "| grasp | dpg_ddpg | 2 |" in summary and "convergence_grasp.png" in summary
-    assert (out / "convergence_grasp.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| grasp, paper reward | dpg_ddpg | 2 |" in summary and "convergence_grasp_paper.png" in summary
+    assert (out / "convergence_grasp_paper.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # A second call finds every file and only merges.
     again = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, check=False)
     assert again.returncode == 0 and "0 runs to make" in again.stdout

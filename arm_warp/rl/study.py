@@ -2,7 +2,9 @@
 
 A run is ``scripts/train.py`` with a stated budget, then ``scripts/evaluate.py`` on its last checkpoint; its result
 file ``<task>_<variant>_seed<seed>.json`` holds both commands, the git commit, the device, the budget, the wall
-times, the training curve and the evaluation's metrics. Files made on several machines merge into:
+times, the training curve and the evaluation's metrics, and the reward arm it trained under (``paper``: eq. 3 as
+written; ``shaped``: with the staged shaping). Files made on several machines merge into tables per task and reward
+arm:
 
 * ``sr.csv`` and the Markdown table — SR and SR-hard per task and variant, mean ± sample std over the seeds;
 * ``contributions.csv`` — each module's contribution, SR(DPG-DDPG) − SR(the variant that lacks it), and SR-hard's,
@@ -11,8 +13,8 @@ times, the training curve and the evaluation's metrics. Files made on several ma
 * ``rmse_by_occlusion.csv`` — perception RMSE [mm] by occlusion bin for Standard-DDPG, No-DPG and DPG-DDPG,
   pooled over seeds by their estimate counts (the root of the count-weighted mean square);
 * ``t_tests.csv`` — two-tailed Welch t-tests of DPG-DDPG against each variant on the per-seed SR and SR-hard;
-* ``convergence_<task>.png`` — training success rate over environment steps, mean and min–max band over the seeds,
-  one line per variant: the share of successful episodes among those that ended in each of ``CURVE_POINTS``
+* ``convergence_<task>_<reward arm>.png`` — training success rate over environment steps, mean and min–max band over
+  the seeds, one line per variant: the share of successful episodes among those that ended in each of ``CURVE_POINTS``
   equal spans of the run.
 """
 
@@ -74,6 +76,8 @@ class Budget:
     """Gradient steps per iteration; None: the learner's default (16)."""
     cuda_graph: bool = False
     """Train with the update as one CUDA graph (``train.py --cuda-graph``; GPU only)."""
+    reward_arm: str = "paper"
+    """``paper`` (eq. 3 as written) or ``shaped`` (with the staged shaping; ``RewardConfig.arm``)."""
 
 
 def run_name(task: str, variant: str, seed: int) -> str:
@@ -125,6 +129,8 @@ def run_one(
         log_dir,
         "--save-interval",
         str(SAVE_INTERVAL),
+        "--reward.arm",
+        budget.reward_arm,
     ]
     for flag, value in (
         ("--episode-length-s", budget.episode_length_s),
@@ -182,6 +188,7 @@ def run_one(
         "task": task,
         "variant": variant,
         "seed": seed,
+        "reward_arm": budget.reward_arm,
         "commands": [_command([*train, "--max-iterations", str(budget.iterations)]), _command(evaluate)],
         "git_commit": git_commit(),
         "device": device,
@@ -260,11 +267,13 @@ def merge(out_dir: str) -> dict:
     runs = load_runs(out_dir)
     if not runs:
         raise FileNotFoundError(f"there are no run files (*_seed*.json) in {out_dir}")
-    tasks = sorted({r["task"] for r in runs})
+    for r in runs:  # the tables are per task and reward arm: runs of different arms answer different questions
+        r["setting"] = f"{r['task']}, {reward_arm(r)} reward"
+    tasks = sorted({r["setting"] for r in runs})
     variants = [v for v in VARIANT_NAMES if any(r["variant"] == v for r in runs)]
 
     def cell(task, variant, key):
-        return [r["metrics"]["table3"][key] for r in runs if r["task"] == task and r["variant"] == variant]
+        return [r["metrics"]["table3"][key] for r in runs if r["setting"] == task and r["variant"] == variant]
 
     sr_rows = []
     for task in tasks:
@@ -275,7 +284,7 @@ def merge(out_dir: str) -> dict:
             decay = [
                 r["metrics"]["decay"]["k"]
                 for r in runs
-                if r["task"] == task and r["variant"] == variant and r["metrics"]["decay"]
+                if r["setting"] == task and r["variant"] == variant and r["metrics"]["decay"]
             ]
             sr_rows.append(
                 {
@@ -301,7 +310,7 @@ def merge(out_dir: str) -> dict:
             cells = [
                 r["metrics"]["table3"]["pose_rmse_by_occlusion"]
                 for r in runs
-                if r["task"] == task and r["variant"] == variant
+                if r["setting"] == task and r["variant"] == variant
             ]
             if not cells:
                 continue
@@ -344,7 +353,7 @@ def merge(out_dir: str) -> dict:
         ("t_tests", tests),
     ):
         _write_csv(os.path.join(out_dir, f"{name}.csv"), rows)
-    plots = [_plot_convergence(out_dir, task, [r for r in runs if r["task"] == task]) for task in tasks]
+    plots = [_plot_convergence(out_dir, task, [r for r in runs if r["setting"] == task]) for task in tasks]
     tables = {"sr": sr_rows, "contributions": contributions, "rmse_by_occlusion": rmse_rows, "t_tests": tests}
     with open(os.path.join(out_dir, "summary.md"), "w", encoding="utf-8") as f:
         f.write(markdown(runs, tables, [os.path.basename(p) for p in plots]))
@@ -417,6 +426,11 @@ def style_axes(ax, ylabel: str, title: str) -> None:
     ax.grid(alpha=0.3)
 
 
+def reward_arm(run: dict) -> str:
+    """The reward arm a result file was trained under (files written before the setting existed: ``shaped``)."""
+    return run.get("reward_arm", run["budget"].get("reward_arm", "shaped"))
+
+
 def _plot_convergence(out_dir: str, task: str, runs: list[dict]) -> str:
     import matplotlib
 
@@ -437,7 +451,7 @@ def _plot_convergence(out_dir: str, task: str, runs: list[dict]) -> str:
         (line,) = ax.plot(x, mean, label=f"{variant} ({len(curves)} seeds)")
         ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
     style_axes(ax, "success rate of training episodes", f"{task}: mean and min–max over seeds")
-    path = os.path.join(out_dir, f"convergence_{task}.png")
+    path = os.path.join(out_dir, f"convergence_{task.split(',')[0]}_{reward_arm(runs[0])}.png")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

@@ -7,14 +7,17 @@ import math
 
 from .robot_spec import UR5E_JOINT_SPEED_DEG
 
+REWARD_ARMS = ("paper", "shaped")
+"""The reward arms (``RewardConfig.arm``)."""
+
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class RewardConfig:
-    """The reward of eq. 3 of the method, plus switchable dense shaping.
+    """The reward of eq. 3 of the method, and the staged shaping of the ``shaped`` arm.
 
     ``R = R_task + w_perception * (0.5 c_vision + 0.3 c_force + 0.2 c_lidar) - w_energy * ||tau / tau_max||^2``
-    (+ shaping when ``dense``). The energy term uses torques normalised by the UR5e limits, so that it is
-    dimensionless and of the same order as the other terms; with raw N·m the 150 N·m joints would dominate.
+    (+ the shaping terms in the ``shaped`` arm). The energy term uses torques normalised by the UR5e limits, so that it
+    is dimensionless and of the same order as the other terms; with raw N·m the 150 N·m joints would dominate.
     """
 
     grasp_success: float = 1.0
@@ -29,8 +32,9 @@ class RewardConfig:
     """Weights of c_vision, c_force, c_lidar in R_perception (eq. 3) [-]."""
     w_energy: float = 0.01
     """ω2 of eq. 3 [-]."""
-    dense: bool = True
-    """Add the staged shaping terms below (the same for every variant of an experiment)."""
+    arm: str = "shaped"
+    """``paper``: eq. 3 as written, its task term sparse; ``shaped``: eq. 3 plus the staged shaping terms below (reach,
+    grasped, lift, goal). The same for every variant of an experiment; every result file records it."""
     w_reach: float = 0.1
     """Per step, times 1 - tanh(d / reach_distance), d the TCP–object distance [m]."""
     reach_distance: float = 0.4
@@ -118,8 +122,11 @@ class EnvConfig:
     @staticmethod
     def from_dict(data: dict) -> EnvConfig:
         """The inverse of ``dataclasses.asdict`` (a checkpoint's copy of the run's env config); a reward without the
-        fine reach term's weight gets 0, the reward that checkpoint was trained with."""
-        saved = data["reward"]
+        fine reach term's weight gets 0, and one with the shaping switch ``dense`` the arm it selected: the reward
+        that checkpoint was trained with."""
+        saved = dict(data["reward"])
+        if "dense" in saved:  # the reward arm was a switch of the shaping
+            saved["arm"] = "shaped" if saved.pop("dense") else "paper"
         reward = {"w_reach_fine": 0.0, **saved, "perception_weights": tuple(saved["perception_weights"])}
         return EnvConfig(**{**data, "reward": RewardConfig(**reward), "sensors": SensorConfig(**data["sensors"])})
 
@@ -135,6 +142,8 @@ class EnvConfig:
         from .tasks import task_class  # the tasks read this module's configs
 
         task_class(self.task)
+        if self.reward.arm not in REWARD_ARMS:
+            raise ValueError(f"unknown reward arm {self.reward.arm!r}; choose one of {', '.join(REWARD_ARMS)}")
         n = self.control_dt / self.physics_dt
         if abs(n - round(n)) > 1e-6 or round(n) % 2:
             raise ValueError(f"control_dt / physics_dt must be a whole, even number, got {n:g}")

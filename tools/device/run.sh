@@ -178,7 +178,7 @@ train() {
 # The grid's settings, the same for every run of it whichever machine makes it: 800 iterations of 8 steps of 1024
 # worlds (6.55 M env steps), 5 s episodes, 32 updates of batch 1024 an iteration as one CUDA graph, 10⁶ replay.
 GRID_SETTINGS=(--budget 800 --episode-length-s 5 --batch-size 1024 --updates-per-iteration 32
-  --buffer-capacity 1000000 --cuda-graph)
+  --buffer-capacity 1000000 --cuda-graph --reward shaped)
 
 grid() {
   local seconds=$1

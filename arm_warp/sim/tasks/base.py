@@ -19,7 +19,7 @@ nothing — both fingers at their closed limit, the 2F-85's "no object detected"
 
 Reward terms, in the order of ``REWARD_TERMS`` and logged by these names: ``task`` (the sparse payments),
 ``perception`` (ω1 R_perception of eq. 3, from the confidences the caller supplies), ``energy`` (−ω2 ‖τ/τ_max‖²),
-and, when dense shaping is on, ``reach`` (a coarse and a fine term), ``grasped``, ``lift`` and ``goal`` (see
+and, in the ``shaped`` reward arm, ``reach`` (a coarse and a fine term), ``grasped``, ``lift`` and ``goal`` (see
 ``RewardConfig``).
 """
 
@@ -361,7 +361,7 @@ class Task:
         self.weights.w_perception = r.w_perception
         self.weights.perception = wp.vec3(*r.perception_weights)
         self.weights.w_energy = r.w_energy
-        self.weights.dense = int(r.dense)
+        self.weights.dense = int(r.arm == "shaped")
         for name in (
             "w_reach",
             "reach_distance",
