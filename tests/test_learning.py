@@ -65,9 +65,9 @@ def test_replay_memory_of_the_default_groups(envs):
     obs = envs["grasp"].get_observations()
     sets = observation_groups(TrainConfig())
     groups = list(dict.fromkeys(sets["actor"] + sets["critic"]))
-    state = 25 * 4 + 2 * 4 + 4800 * 2 + 96 * 4 + 122 * 4 + 12 * 4 + 3 * 4 + 3 * 4 + 7 * 4  # depth as float16
+    state = 25 * 4 + 2 * 4 + 4800 * 2 + 96 * 4 + 122 * 4 + 12 * 4 + 3 * 4 + 7 * 4  # depth as float16; no gains (eq. 9)
     by_hand = state + 7 * 4 + 4 + state + 9 * 4 + 4 + 2
-    assert replay.bytes_per_transition(obs, groups + sets["perception"], groups, 9) == by_hand == 21434
+    assert replay.bytes_per_transition(obs, groups + sets["perception"], groups, 9) == by_hand == 21410
 
 
 def test_actor_gains_sum_to_one_and_no_dpg_holds_a_third():

@@ -63,6 +63,26 @@ def test_perception_forward_shapes_weights_and_variants():
         assert rewards.shape == (batch, 3) and ((rewards > 0) & (rewards <= 1)).all()
 
 
+def test_the_fused_feature_is_eq_9_unless_the_gains_modulate_it():
+    """f̂ = Σ β_i f_i (eq. 9) whatever the previous gains; with ``gain_fusion`` the gains reweigh it, β α / Σ β α."""
+    torch.manual_seed(1)
+    batch = 3
+    inputs = (torch.rand(batch, 1, 12, 16), torch.randn(batch, 4, 6), torch.rand(batch, 2, 9), torch.rand(batch, 3, 4))
+    one_hot = torch.tensor([[1.0, 0.0, 0.0]]).expand(batch, 3)
+    for attention in (True, False):
+        model = perception.Perception((1, 12, 16), (4, 6), (2, 9), feature_dim=8, attention=attention)
+        plain, gated = model(*inputs, torch.full((batch, 3), 1 / 3)), model(*inputs, one_hot)
+        torch.testing.assert_close(plain["fused"], gated["fused"])
+        if attention:
+            beta = torch.softmax(plain["snr"] / perception.TEMPERATURE, dim=-1)
+            torch.testing.assert_close(plain["fused"], (beta.unsqueeze(-1) * plain["features"]).sum(1))
+        model.gain_fusion = True
+        gated = model(*inputs, one_hot)
+        if attention:  # all weight on vision: f̂ is f_v
+            torch.testing.assert_close(gated["fused"], gated["features"][:, 0])
+        assert not torch.allclose(gated["fused"], plain["fused"])
+
+
 def test_pose_losses_count_only_the_targets_in_the_cameras_view():
     # 0.4 m in front (the camera looks along −z): tan(28.5°) · 0.4 = 0.217 m across, tan(21.5°) · 0.4 = 0.158 m up.
     points = torch.tensor([[0.0, 0.0, -0.4], [0.21, 0.15, -0.4], [0.23, 0.0, -0.4], [0.0, 0.17, -0.4], [0.0, 0.0, 0.4]])

@@ -89,6 +89,11 @@ class AlgorithmConfig:
     """Diagnostic, not the method: the actor also reads the true target pose and its offset from the TCP, so that a run
     shows what the task, the reward and the learner can reach with perfect perception — the ceiling of every variant.
     Its policy needs the simulator's ``privileged`` group and cannot be deployed."""
+    gain_fusion: bool = False
+    """The previous gains α also modulate the fusion weights, ``w ∝ β α`` (Figure 1's "the gain parameters feedback
+    adjust the modal fusion weights at the next moment"). Off, the method's eq. 9: ``f̂ = Σ β_i f_i``, and α acts
+    through eq. 5's reward term and the action (eq. 2); on, a saturated α hides every modality but one from the
+    actor."""
     gain_floor: float = 0.0
     """Least policy-chosen gain α_i of each modality, in [0, 1/3): ``α = φ + (1 − 3φ) softmax(·)``. 0 is the method's
     softmax. Not the method: a floor keeps every modality in the fused feature when the softmax saturates (α gates
@@ -156,7 +161,7 @@ def observation_groups(config: TrainConfig) -> dict[str, list[str]]:
         "proprio",
         "gripper",
         *(["confidence"] if v.perception_modules else []),
-        "gains",
+        *(["gains"] if a.gain_fusion else []),
         "depth",
         *(["rgb"] if a.use_rgb else []),
         "wrench",
@@ -185,10 +190,12 @@ def to_rsl_rl(config: TrainConfig) -> dict:
 
 def from_dict(data: dict) -> TrainConfig:
     """The config a checkpoint saved. Fields it lacks take the value that reproduces the checkpoint's learner: a plain
-    critic without ``asymmetric_critic``, white noise of one std in every world without ``noise_theta``."""
+    critic without ``asymmetric_critic``, white noise of one std in every world without ``noise_theta``, gains that
+    modulate the fusion without ``gain_fusion``."""
     saved = data["algorithm"]
     white = {"noise_theta": 1.0, "exploration_std_min": saved.get("exploration_std", 0.1)}
-    algorithm = {"asymmetric_critic": False, **white, **saved, "hidden_dims": tuple(saved["hidden_dims"])}
+    older = {"asymmetric_critic": False, "gain_fusion": True, **white}
+    algorithm = {**older, **saved, "hidden_dims": tuple(saved["hidden_dims"])}
     return TrainConfig(
         variant=Variant(**data["variant"]),
         algorithm=AlgorithmConfig(**algorithm),

@@ -75,7 +75,8 @@ class Policy(nn.Module):
     def encode(self, obs: TensorDict) -> tuple[torch.Tensor, dict]:
         """The state s_t (eq. 1) and the perception's outputs for a batch of observations."""
         image = obs["depth"] if not self.use_rgb else torch.cat([obs["depth"], obs["rgb"]], dim=1)
-        out = self.perception(image, obs["wrench"], obs["lidar"], obs["quality"], obs["gains"])
+        gains = obs["gains"] if "gains" in self.input_names else None
+        out = self.perception(image, obs["wrench"], obs["lidar"], obs["quality"], gains)
         parts = [obs["proprio"], obs["gripper"]]
         if self.confidences:
             c = torch.cat([out["c_vision"].unsqueeze(-1), obs["confidence"][:, 1:]], dim=-1)
@@ -175,6 +176,7 @@ class DpgDdpg:
             obs["lidar"].shape[1:],
             feature_dim=a.feature_dim,
             attention=self.variant.attention,
+            gain_fusion=a.gain_fusion,
         )
         confidences = "confidence" in groups["actor"]
         self.state_dim = obs["proprio"].shape[1] + obs["gripper"].shape[1] + (3 if confidences else 0) + a.feature_dim
@@ -446,7 +448,9 @@ class DpgDdpg:
                 reward = reward + a.w_modality * modality
                 terms["Policy/reward_modality"] = a.w_modality * modality.mean()
             if self.curiosity is not None:
-                bonus = self.curiosity.weight_at(self.clock) * self.curiosity.intrinsic(state, actions, next_state)
+                # f_φ predicts s_{t+1} in the space of the s_t it reads: both from the online encoders.
+                curiosity_next, _ = self.policy.encode(next_obs)
+                bonus = self.curiosity.weight_at(self.clock) * self.curiosity.intrinsic(state, actions, curiosity_next)
                 reward = reward + bonus
                 terms["Policy/reward_intrinsic"] = bonus.mean()
             next_action = self.target_policy.actor(self.target_policy.actor_input(next_state, next_obs))
@@ -490,7 +494,7 @@ class DpgDdpg:
             soft_update(self.target_critic, self.critic, a.tau)
         if self.curiosity is not None:
             reduce = self._reduce_gradients if self.world_size > 1 else None
-            losses["curiosity"] = self.curiosity.update(state.detach(), actions, next_state, reduce)
+            losses["curiosity"] = self.curiosity.update(state.detach(), actions, curiosity_next, reduce)
         with torch.no_grad():
             error_mm = 1000.0 * (out["pose"] - target).norm(dim=-1)
             seen = visible.float()

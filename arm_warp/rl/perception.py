@@ -1,5 +1,5 @@
 """Perception of the method (§2.2–2.4): encoders, c_vision (eq. 4), g_SNR and attention (eqs. 6–7), the fusion
-(eq. 9) modulated by the policy's gains, the cross-modal InfoNCE loss (eq. 8) and the pose heads.
+(eq. 9), the cross-modal InfoNCE loss (eq. 8) and the pose heads.
 
 * **Encoders** — f_v: a small CNN on the learning view (depth as relief about the view's median depth, optionally
   RGB as three more channels, and the pixel coordinates) whose last feature map is a set of tokens, summarised per
@@ -14,11 +14,11 @@
 * **g_SNR (eq. 6) and β (eq. 7)** — per modality an MLP over its four statistics ``[μ, σ², H, q]`` (the
   ``quality`` group, with σ² log-compressed) gives SNR_i; ``β = softmax(SNR / τ)``, τ = 0.1. The MLPs' output layers
   start at zero, so β starts at 1/3 for every modality.
-* **Gains (§2.1)** — the policy's gains α of the previous step (the ``gains`` group) modulate the attention
-  multiplicatively: ``w_i = β_i α_i / Σ_j β_j α_j``. With α fixed to 1/3 (``no_dpg``) w = β; with attention off
-  (``no_attn``) the features are concatenated and projected instead (simple splicing), and α scales each modality's
-  block, so the gains still act.
-* **Fusion (eq. 9)** — ``f̂ = Σ_i w_i f_i``.
+* **Fusion (eq. 9)** — ``f̂ = Σ_i β_i f_i``; with attention off (``no_attn``) the features are concatenated and
+  projected instead (simple splicing). The policy's gains α act through the reward (eq. 5) and the action (eq. 2).
+  With ``gain_fusion`` (Figure 1's "the gain parameters feedback adjust the modal fusion weights at the next
+  moment", not eq. 9) the previous gains (the ``gains`` group) modulate the weights, ``w_i = β_i α_i / Σ_j β_j α_j``,
+  or scale each block of the concatenation.
 * **InfoNCE (eq. 8)** — projections z_v, z_f (unit norm) of f_v and f_f; logits ``z_v z_fᵀ / κ``, κ = 0.07; the
   positives of sample i are the samples holding the same object (``object_id``), so with distinct objects it is
   the standard InfoNCE over the diagonal.
@@ -175,6 +175,7 @@ class Perception(nn.Module):
         feature_dim: Width of every modality's feature and of f̂.
         projection_dim: Width of the InfoNCE projections.
         attention: Fuse with SNR attention (eqs. 6, 7, 9); off: concatenate (``no_attn``).
+        gain_fusion: The previous gains modulate the fusion (module docstring); off: eq. 9.
         tau: Temperature of eq. 7.
     """
 
@@ -187,10 +188,12 @@ class Perception(nn.Module):
         feature_dim: int = 64,
         projection_dim: int = 32,
         attention: bool = True,
+        gain_fusion: bool = False,
         tau: float = TEMPERATURE,
     ):
         super().__init__()
         self.attention = attention
+        self.gain_fusion = gain_fusion
         self.tau = tau
         self.feature_dim = feature_dim
         self.f_v = VisionEncoder(*image_shape, feature_dim)
@@ -214,13 +217,19 @@ class Perception(nn.Module):
         self.pose_modality = nn.ModuleList([_mlp(feature_dim, 64, 3) for _ in MODALITIES])
 
     def forward(
-        self, image: torch.Tensor, wrench: torch.Tensor, lidar: torch.Tensor, quality: torch.Tensor, gains: torch.Tensor
+        self,
+        image: torch.Tensor,
+        wrench: torch.Tensor,
+        lidar: torch.Tensor,
+        quality: torch.Tensor,
+        gains: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Features, c_vision, SNRs, weights, f̂ and pose estimates of a batch.
 
         Args:
             image: (B, C, H, W). wrench: (B, T, 6). lidar: (B, 2, beams).
-            quality: (B, 3, 4) statistics ``[μ, σ², H, q]`` per modality. gains: (B, 3) the previous α.
+            quality: (B, 3, 4) statistics ``[μ, σ², H, q]`` per modality.
+            gains: (B, 3) the previous α, read with ``gain_fusion`` only.
         """
         f_v, tokens = self.f_v(image)
         f_f = self.f_f(wrench.flatten(1))
@@ -231,12 +240,14 @@ class Perception(nn.Module):
         stats = torch.cat([quality[..., :1], torch.log1p(quality[..., 1:2].clamp(min=0.0)), quality[..., 2:]], -1)
         snr = torch.cat([g(stats[:, i]) for i, g in enumerate(self.g_snr)], dim=-1)
         features = torch.stack([f_v, f_f, f_l], dim=1)  # (B, 3, d)
+        modulation = gains if self.gain_fusion else None
         if self.attention:
-            weights = attention_weights(snr, gains, self.tau)
+            weights = attention_weights(snr, modulation, self.tau)
             fused = (weights.unsqueeze(-1) * features).sum(dim=1)
         else:
-            weights = gains
-            fused = self.splice((gains.unsqueeze(-1) * features).flatten(1))
+            blocks = features if modulation is None else modulation.unsqueeze(-1) * features
+            weights = torch.full_like(snr, 1.0 / len(MODALITIES)) if modulation is None else modulation
+            fused = self.splice(blocks.flatten(1))
         return {
             "features": features,
             "c_vision": c_vision,
