@@ -194,6 +194,39 @@ def test_every_variant_trains_checkpoints_and_resumes_on_every_task(envs, varian
             torch.testing.assert_close(gains.sum(-1), torch.ones(vec.num_envs))
 
 
+VARIANT_TABLE = {
+    # variant: (confidences in the state, policy-chosen gains, attention fusion, contrastive loss, intrinsic reward)
+    "dpg_ddpg": (True, True, True, True, True),
+    "no_dpg": (True, False, True, True, True),
+    "no_attn": (True, True, False, True, True),
+    "no_im": (True, True, True, True, False),
+    "standard_ddpg": (False, False, False, False, False),
+}
+"""docs/study.md's table of what each variant has."""
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_each_variant_lacks_its_modules_and_keeps_the_rest(envs, variant):
+    """The learner each config builds has the modules of the docs' table, and in every variant the pose and c_vision
+    losses train the encoders and c_vision's head."""
+    state, gains, attention, contrastive, curiosity = VARIANT_TABLE[variant]
+    vec = envs["grasp"]
+    alg = DpgRunner(vec, to_rsl_rl(TrainConfig(variant=VARIANTS[variant], algorithm=TINY)), log_dir=None).alg
+    assert ("confidence" in alg.policy.input_names) == state and alg.state_dim == 25 + 2 + 3 * state + 16
+    assert alg.actor.fixed_gains == (not gains) and alg.perception.attention == attention
+    assert alg.variant.contrastive == contrastive and (alg.curiosity is not None) == curiosity
+    obs = vec.get_observations()
+    for _ in range(3):  # past the warm-up step, so that the buffer holds transitions to sample
+        obs, rewards, dones, extras = vec.step(alg.act(obs))
+        alg.process_env_step(obs, rewards, dones, extras)
+    encoder = [p.clone() for p in alg.perception.f_v.parameters()]
+    head = alg.perception.w_v.weight.clone()
+    losses = alg._update_step(update_actor=False)
+    assert losses["pose"] > 0 and losses["confidence"] > 0
+    assert any(not torch.equal(a, b) for a, b in zip(encoder, alg.perception.f_v.parameters(), strict=True))
+    assert not torch.equal(head, alg.perception.w_v.weight)
+
+
 def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_only_as_the_privileged_diagnostic(envs, tmp_path):
     vec = envs["grasp"]
     obs = vec.get_observations().clone()

@@ -10,7 +10,10 @@ VARIANT_NAMES = ("dpg_ddpg", "no_dpg", "no_attn", "no_im", "standard_ddpg")
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class Variant:
-    """Which of the method's modules are on (§2.6)."""
+    """Which of the method's modules are on (§2.6). Everything else is the same in every variant: the encoders, the
+    pose and c_vision losses that train them, the asymmetric critic, the reward of eq. 3 (R_perception included) and
+    eq. 5's term λ Σ α_i c_i R_modality,i (with α = 1/3 where the policy does not choose it); ``docs/study.md`` has
+    the table."""
 
     name: str
     dynamic_gains: bool = True
@@ -19,9 +22,10 @@ class Variant:
     """SNR-aware attention fusion (eqs. 6, 7, 9); off: the features are concatenated (``no_attn``)."""
     curiosity: bool = True
     """The intrinsic reward of eqs. 10–13; off: extrinsic reward only (``no_im``)."""
-    perception_modules: bool = True
-    """Confidences in the state (eq. 1), the eq. 5 term, the contrastive loss (eq. 8) and pose losses that shape the
-    encoders; off (``standard_ddpg``), the pose heads only probe detached features, to measure perception error."""
+    confidence_state: bool = True
+    """The confidences c_vision, c_force, c_lidar in the state (eq. 1)."""
+    contrastive: bool = True
+    """The cross-modal contrastive loss of the fusion module (eq. 8)."""
 
 
 VARIANTS = {
@@ -30,9 +34,15 @@ VARIANTS = {
     "no_attn": Variant(name="no_attn", attention=False),
     "no_im": Variant(name="no_im", curiosity=False),
     "standard_ddpg": Variant(
-        name="standard_ddpg", dynamic_gains=False, attention=False, curiosity=False, perception_modules=False
+        name="standard_ddpg",
+        dynamic_gains=False,
+        attention=False,
+        curiosity=False,
+        confidence_state=False,
+        contrastive=False,
     ),
 }
+"""The ablation arms of §2.6: the full method and the four that lack one module or (``standard_ddpg``) all of them."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -155,12 +165,13 @@ class TrainConfig:
 def observation_groups(config: TrainConfig) -> dict[str, list[str]]:
     """rsl_rl's ``obs_groups`` of a run: the env's observation groups that the actor reads (its inputs, in order: the
     state of eq. 1 is built from them, and the exported policy takes them as its arguments), those the critic reads,
-    and those the perception's losses read as labels of s_t (``perception``)."""
+    and those the perception's losses and eq. 5's term read of s_t (``perception``: the pose label, the object for the
+    contrastive positives, the confidences)."""
     a, v = config.algorithm, config.variant
     actor = [
         "proprio",
         "gripper",
-        *(["confidence"] if v.perception_modules else []),
+        *(["confidence"] if v.confidence_state else []),
         *(["gains"] if a.gain_fusion else []),
         "depth",
         *(["rgb"] if a.use_rgb else []),
@@ -170,7 +181,7 @@ def observation_groups(config: TrainConfig) -> dict[str, list[str]]:
         *(["privileged"] if a.privileged_actor else []),
     ]
     critic = [g for g in actor if g != "privileged"] + (["privileged"] if a.asymmetric_critic else [])
-    return {"actor": actor, "critic": critic, "perception": ["target_camera", "object_id"]}
+    return {"actor": actor, "critic": critic, "perception": ["target_camera", "object_id", "confidence"]}
 
 
 def to_rsl_rl(config: TrainConfig) -> dict:
@@ -196,8 +207,11 @@ def from_dict(data: dict) -> TrainConfig:
     white = {"noise_theta": 1.0, "exploration_std_min": saved.get("exploration_std", 0.1)}
     older = {"asymmetric_critic": False, "gain_fusion": True, **white}
     algorithm = {**older, **saved, "hidden_dims": tuple(saved["hidden_dims"])}
+    variant = dict(data["variant"])
+    if "perception_modules" in variant:  # one switch for the confidences in the state and the contrastive loss
+        variant["confidence_state"] = variant["contrastive"] = variant.pop("perception_modules")
     return TrainConfig(
-        variant=Variant(**data["variant"]),
+        variant=Variant(**variant),
         algorithm=AlgorithmConfig(**algorithm),
         steps_per_iteration=data["steps_per_iteration"],
         save_interval=data["save_interval"],

@@ -211,8 +211,8 @@ class DpgDdpg:
         self.learning_rate = a.critic_learning_rate
         self.groups = list(dict.fromkeys([*groups["actor"], *groups["critic"]]))
         """The groups stored in the replay for s_t and s_{t+1}: what the actor and the critic read."""
-        self.label_groups = list(groups["perception"])
-        """The groups stored for s_t only: the perception's labels."""
+        self.label_groups = [g for g in groups["perception"] if g not in self.groups]
+        """The groups stored for s_t only: the perception's labels and what eq. 5's term reads."""
         self.noise = ExplorationNoise(
             num_envs,
             action_dim,
@@ -441,12 +441,11 @@ class DpgDdpg:
             next_state, _ = self.target_policy.encode(next_obs)
             reward = batch.rewards[:, 0]
             terms = {"Policy/reward_extrinsic": reward.mean()}
-            if v.perception_modules:
-                c = torch.cat([out["c_vision"].unsqueeze(-1), obs["confidence"][:, 1:]], dim=-1)
-                gains = actions[:, TORQUES : TORQUES + GAINS]
-                modality = (gains * c * Perception.modality_rewards(out, target)).sum(-1)
-                reward = reward + a.w_modality * modality
-                terms["Policy/reward_modality"] = a.w_modality * modality.mean()
+            c = torch.cat([out["c_vision"].unsqueeze(-1), obs["confidence"][:, 1:]], dim=-1)
+            gains = actions[:, TORQUES : TORQUES + GAINS]  # 1/3 each where the policy does not choose them
+            modality = (gains * c * Perception.modality_rewards(out, target)).sum(-1)
+            reward = reward + a.w_modality * modality
+            terms["Policy/reward_modality"] = a.w_modality * modality.mean()
             if self.curiosity is not None:
                 # f_φ predicts s_{t+1} in the space of the s_t it reads: both from the online encoders.
                 curiosity_next, _ = self.policy.encode(next_obs)
@@ -459,14 +458,9 @@ class DpgDdpg:
         critic_state = self._critic_input(state, obs)
         critic_loss = F.mse_loss(self.critic(critic_state, actions), y)
         visible = in_view(target)  # the pose losses count the samples whose target the camera could see
-        if v.perception_modules:
-            p = self.perception.losses(out, target, obs["object_id"], visible)
-        else:  # the heads only probe the features: no gradient reaches the encoders
-            heads = self.perception.heads(out["fused"].detach(), out["features"].detach())
-            p = self.perception.losses({**out, **heads}, target, None, visible)
-            p["contrastive"] = p["confidence"] = torch.zeros((), device=self.device)
+        p = self.perception.losses(out, target, obs["object_id"], visible)
         perception_loss = a.w_pose * (p["pose"] + p["pose_modality"]) + a.w_confidence * p["confidence"]
-        if v.perception_modules:
+        if v.contrastive:
             perception_loss = perception_loss + a.w_contrastive * p["contrastive"]
         self.critic_optimizer.zero_grad(set_to_none=True)
         (critic_loss + perception_loss).backward()

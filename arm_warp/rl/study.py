@@ -44,7 +44,7 @@ LACKS = {
     "no_dpg": "dynamic perception gains",
     "no_attn": "SNR attention fusion",
     "no_im": "intrinsic motivation",
-    "standard_ddpg": "all three",
+    "standard_ddpg": "all of them (and the confidences in the state, the contrastive loss)",
 }
 """What each variant lacks of the full method: SR(DPG-DDPG) − SR(variant) is that module's contribution."""
 RMSE_VARIANTS = ("standard_ddpg", "no_dpg", "dpg_ddpg")
