@@ -185,6 +185,21 @@ def test_same_seed_gives_identical_trajectories(device):
     np.testing.assert_array_equal(_rollout(21, device), _rollout(21, device))
 
 
+def test_an_episode_whose_object_falls_off_the_bench_terminates_as_a_failure(device):
+    """World 1's object is put 0.3 m below the bench top, beyond its edge: that step is a termination (not a time-out,
+    no success), the world resets; world 0's object on the bench goes on."""
+    config = EnvConfig(task="grasp", seed=6, sensors=SensorConfig(enabled=False))
+    env = ArmEnv(config, 2, device=device)
+    q = env.state_0.joint_q.numpy()
+    start = int(env.scene.target_q_start.numpy()[1])
+    q[start : start + 3] = [1.2, 0.0, -0.3]
+    env.state_0.joint_q.assign(q)
+    env.step(_random_actions(np.random.default_rng(2), env))
+    assert env.terminated.numpy().tolist() == [0, 1] and env.time_out.numpy().tolist() == [0, 0]
+    assert env.done.numpy().tolist() == [0, 1] and env.success.numpy().tolist()[1] == 0
+    np.testing.assert_array_equal(env.episode.numpy(), [1, 2])
+
+
 def test_watchdog_resets_a_world_made_non_finite(device):
     env = ArmEnv(EnvConfig(task="grasp", seed=2), 2, device=device)
     qd = env.state_0.joint_qd.numpy()

@@ -7,10 +7,11 @@ target's variants, a prop) and supplies an evaluation kernel. That kernel reads 
 the time-out — the same for every task.
 
 Success does not end an episode: it is latched (``success`` stays 1 from the step it is first reached to the end of
-the episode) and paid once, and every episode runs to its time limit (a time-out, not a termination; only the
-watchdog terminates). Ending on success would make success a loss to the learner: the per-step terms (the
-perception reward of eq. 3 and the shaping of a held, lifted object) are worth more over the rest of an episode
-than the one-off payment, so a critic would learn to hold just short of it.
+the episode) and paid once, and the episode runs on to its time limit (a time-out). Ending on success would make
+success a loss to the learner: the per-step terms (the perception reward of eq. 3 and the shaping of a held, lifted
+object) are worth more over the rest of an episode than the one-off payment, so a critic would learn to hold just
+short of it. An episode whose target has left the bench ends as a failure (a termination: nothing can be reached
+from the floor).
 
 The gripper reflex (used unless the policy commands the gripper): close once the object's centre is within
 ``reflex_radius`` of the TCP; open again when the task says release, and in every task once it has closed on
@@ -47,6 +48,8 @@ SPAWN_HEIGHT = wp.constant(0.0005)
 """Height of a spawned target's frame (its bottom centre) above the bench top [m]."""
 FINGER_MARGIN = wp.constant(0.002)
 """Travel from a finger's limit within which it counts as at the limit [m]."""
+OFF_BENCH_HEIGHT = wp.constant(-0.05)
+"""Height of the target's frame (its bottom centre) below the bench top at which it has left the bench [m]."""
 GRIPPER_ACTION = TORQUES + GAINS
 """Column of the gripper command in an action that has one (> 0 closes)."""
 
@@ -232,7 +235,8 @@ def finish_evaluation(
     step = s.episode_step[world] + 1
     s.episode_step[world] = step
     s.success[world] = succeeded
-    out.terminated[world] = 0
+    off_bench = wp.transform_get_translation(data.body_q[m.target_body[world]])[2] < OFF_BENCH_HEIGHT
+    out.terminated[world] = wp.where(off_bench, 1, 0)
     out.time_out[world] = wp.where(step >= m.max_steps, 1, 0)
 
 
