@@ -13,7 +13,7 @@ import warp as wp
 
 from ..sensors import camera as camera_sensor
 from ..sensors.frames import site_transform
-from .raycast import ray_hit
+from .raycast import RayScene, ray_hit, ray_scene
 from .scene import OCCLUDER_COUNT, PARKED
 
 OCCLUSION_RAYS = (24, 18)
@@ -90,17 +90,12 @@ def move_occluders_kernel(
 @wp.kernel
 def measure_occlusion_kernel(
     # Model:
-    shape_body: wp.array[int],
-    shape_transform: wp.array[wp.transform],
-    shape_type: wp.array[int],
-    shape_scale: wp.array[wp.vec3],
-    shape_source_ptr: wp.array[wp.uint64],
     camera_shape: wp.array[wp.int32],
     target_shapes: wp.array2d[wp.int32],
     occluder_shapes: wp.array2d[wp.int32],
     tan_half_fov: wp.vec2,
     # Data in:
-    body_q: wp.array[wp.transform],
+    scene: RayScene,
     # Data out:
     visible_count: wp.array[wp.int32],
     hidden_count: wp.array[wp.int32],
@@ -109,41 +104,21 @@ def measure_occlusion_kernel(
     world, ix, iy = wp.tid()
     width = float(wp.static(OCCLUSION_RAYS[0]))
     height = float(wp.static(OCCLUSION_RAYS[1]))
-    camera = site_transform(body_q, shape_body, shape_transform, camera_shape[world])
+    camera = site_transform(scene.body_q, scene.shape_body, scene.shape_transform, camera_shape[world])
     x = (2.0 * (float(ix) + 0.5) / width - 1.0) * tan_half_fov[0]
     y = (1.0 - 2.0 * (float(iy) + 0.5) / height) * tan_half_fov[1]
     direction = wp.normalize(wp.transform_vector(camera, wp.vec3(x, y, -1.0)))  # cameras look along -Z
     origin = wp.transform_get_translation(camera)
     t_target = float(-1.0)
     for r in range(target_shapes.shape[1]):
-        t = ray_hit(
-            target_shapes[world, r],
-            origin,
-            direction,
-            body_q,
-            shape_body,
-            shape_transform,
-            shape_type,
-            shape_scale,
-            shape_source_ptr,
-        )
+        t = ray_hit(scene, target_shapes[world, r], origin, direction)
         if t >= 0.0 and (t_target < 0.0 or t < t_target):
             t_target = t
     if t_target < 0.0:
         return
     wp.atomic_add(visible_count, world, 1)
     for k in range(occluder_shapes.shape[1]):
-        t = ray_hit(
-            occluder_shapes[world, k],
-            origin,
-            direction,
-            body_q,
-            shape_body,
-            shape_transform,
-            shape_type,
-            shape_scale,
-            shape_source_ptr,
-        )
+        t = ray_hit(scene, occluder_shapes[world, k], origin, direction)
         if t >= 0.0 and t < t_target:
             wp.atomic_add(hidden_count, world, 1)
             return
@@ -250,21 +225,16 @@ class Occluders:
     def measure(self, state) -> None:
         """The realised occlusion of ``state`` into ``occlusion``, and into the episode's sums where the target is
         in view."""
-        sc, model = self.scene, self.model
+        sc = self.scene
         wp.launch(
             measure_occlusion_kernel,
             dim=(self.world_count, *OCCLUSION_RAYS),
             inputs=[
-                model.shape_body,
-                model.shape_transform,
-                model.shape_type,
-                model.shape_scale,
-                model.shape_source_ptr,
                 sc.site_shape["wrist_camera"],
                 sc.target_shapes,
                 self.occluder_shapes,
                 self.tan_half_fov,
-                state.body_q,
+                ray_scene(self.model, state),
             ],
             outputs=[self._visible_count, self._hidden_count],
             device=self.device,

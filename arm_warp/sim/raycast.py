@@ -19,29 +19,39 @@ MESH_MAX_DISTANCE = 10.0
 """Farthest mesh hit reported [m]."""
 
 
+@wp.struct
+class RayScene:
+    """The model's shapes as a ray sees them, and the bodies' poses of the state to cast in."""
+
+    body_q: wp.array[wp.transform]
+    shape_body: wp.array[int]
+    shape_transform: wp.array[wp.transform]
+    shape_type: wp.array[int]
+    shape_scale: wp.array[wp.vec3]
+    shape_source_ptr: wp.array[wp.uint64]
+
+
+def ray_scene(model, state) -> RayScene:
+    """The ``RayScene`` of ``model``'s shapes in ``state``."""
+    scene = RayScene()
+    scene.body_q = state.body_q
+    for name in ("shape_body", "shape_transform", "shape_type", "shape_scale", "shape_source_ptr"):
+        setattr(scene, name, getattr(model, name))
+    return scene
+
+
 @wp.func
-def ray_hit(
-    shape: int,
-    origin: wp.vec3,
-    direction: wp.vec3,
-    body_q: wp.array[wp.transform],
-    shape_body: wp.array[int],
-    shape_transform: wp.array[wp.transform],
-    shape_type: wp.array[int],
-    shape_scale: wp.array[wp.vec3],
-    shape_source_ptr: wp.array[wp.uint64],
-) -> float:
+def ray_hit(scene: RayScene, shape: int, origin: wp.vec3, direction: wp.vec3) -> float:
     """Distance along a unit ray to a shape (primitive or mesh), or -1 for a miss (or for ``shape`` -1)."""
     if shape < 0:
         return -1.0
-    pose = site_transform(body_q, shape_body, shape_transform, shape)
-    kind = shape_type[shape]
+    pose = site_transform(scene.body_q, scene.shape_body, scene.shape_transform, shape)
+    kind = scene.shape_type[shape]
+    scale = scene.shape_scale[shape]
     if kind == newton.GeoType.MESH or kind == newton.GeoType.CONVEX_MESH:
         local_o, local_d = map_ray_to_local(pose, origin, direction)
-        mesh = shape_source_ptr[shape]
-        t, _n, _u, _v, _f = ray_intersect_mesh(
-            local_o, local_d, shape_scale[shape], mesh, False, wp.static(MESH_MAX_DISTANCE)
-        )
+        mesh = scene.shape_source_ptr[shape]
+        t, _n, _u, _v, _f = ray_intersect_mesh(local_o, local_d, scale, mesh, False, wp.static(MESH_MAX_DISTANCE))
         return t
-    t, _n = ray_intersect_shape(pose, shape_scale[shape], kind, origin, direction, False)
+    t, _n = ray_intersect_shape(pose, scale, kind, origin, direction, False)
     return t

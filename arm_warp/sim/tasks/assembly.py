@@ -18,17 +18,8 @@ import warp as wp
 
 from ..config import EnvConfig
 from ..prop_spec import BASE_SIZE, PEGS, SLOT_OFFSETS
-from .base import (
-    RewardWeights,
-    StepData,
-    Task,
-    TaskModel,
-    TaskOutput,
-    TaskState,
-    finish_evaluation,
-    grip_state,
-    register_task,
-)
+from . import base
+from .base import finish_evaluation, grip_state, register_task
 
 assert list(PEGS) == ["square", "round"], "the slot of variant 0 is the square one"
 SLOT_TOP = wp.constant(BASE_SIZE[2])
@@ -41,7 +32,9 @@ SLOT_TOLERANCE = wp.constant(0.004)
 
 
 @wp.kernel
-def evaluate_assembly_kernel(m: TaskModel, w: RewardWeights, data: StepData, s: TaskState, out: TaskOutput):
+def evaluate_assembly_kernel(
+    m: base.TaskModel, w: base.RewardWeights, data: base.StepData, s: base.TaskState, out: base.TaskOutput
+):
     world = wp.tid()
     g = grip_state(m, data, s, world)
     prop = data.body_q[m.prop_body[world]]
@@ -57,7 +50,7 @@ def evaluate_assembly_kernel(m: TaskModel, w: RewardWeights, data: StepData, s: 
 
 
 @register_task("assembly")
-class Assembly(Task):
+class Assembly(base.Task):
     target_stage = ("pegs.usda", "/pegs")
     prop_stage = "slotted_base.usda"
     evaluate_kernel = evaluate_assembly_kernel

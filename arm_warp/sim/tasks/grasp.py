@@ -17,21 +17,14 @@ from __future__ import annotations
 import warp as wp
 
 from ..config import EnvConfig
-from .base import (
-    RewardWeights,
-    StepData,
-    Task,
-    TaskModel,
-    TaskOutput,
-    TaskState,
-    finish_evaluation,
-    grip_state,
-    register_task,
-)
+from . import base
+from .base import finish_evaluation, grip_state, register_task
 
 
 @wp.kernel
-def evaluate_grasp_kernel(m: TaskModel, w: RewardWeights, data: StepData, s: TaskState, out: TaskOutput):
+def evaluate_grasp_kernel(
+    m: base.TaskModel, w: base.RewardWeights, data: base.StepData, s: base.TaskState, out: base.TaskOutput
+):
     world = wp.tid()
     g = grip_state(m, data, s, world)
     reached = wp.where(g.held == 1 and g.lift >= m.lift_height, 1, 0)
@@ -39,7 +32,7 @@ def evaluate_grasp_kernel(m: TaskModel, w: RewardWeights, data: StepData, s: Tas
 
 
 @register_task("grasp")
-class Grasp(Task):
+class Grasp(base.Task):
     evaluate_kernel = evaluate_grasp_kernel
 
     @staticmethod

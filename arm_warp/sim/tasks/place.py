@@ -19,17 +19,8 @@ import warp as wp
 
 from ..config import EnvConfig
 from ..prop_spec import CONTAINER_INNER, CONTAINER_WALL
-from .base import (
-    RewardWeights,
-    StepData,
-    Task,
-    TaskModel,
-    TaskOutput,
-    TaskState,
-    finish_evaluation,
-    grip_state,
-    register_task,
-)
+from . import base
+from .base import finish_evaluation, grip_state, register_task
 
 CONTAINER_HALF_INNER = wp.constant(CONTAINER_INNER[0] / 2)
 CONTAINER_FLOOR = wp.constant(CONTAINER_WALL)
@@ -39,7 +30,9 @@ STAGE_LIFT = wp.constant(0.05)
 
 
 @wp.kernel
-def evaluate_place_kernel(m: TaskModel, w: RewardWeights, data: StepData, s: TaskState, out: TaskOutput):
+def evaluate_place_kernel(
+    m: base.TaskModel, w: base.RewardWeights, data: base.StepData, s: base.TaskState, out: base.TaskOutput
+):
     world = wp.tid()
     g = grip_state(m, data, s, world)
     prop = data.body_q[m.prop_body[world]]
@@ -58,7 +51,7 @@ def evaluate_place_kernel(m: TaskModel, w: RewardWeights, data: StepData, s: Tas
 
 
 @register_task("place")
-class Place(Task):
+class Place(base.Task):
     prop_stage = "container.usda"
     evaluate_kernel = evaluate_place_kernel
 
