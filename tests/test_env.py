@@ -208,7 +208,14 @@ def test_watchdog_resets_a_world_made_non_finite(device):
     rng = np.random.default_rng(3)
     env.step(_random_actions(rng, env))
     assert env.watchdog_resets.numpy()[0] == 1
-    assert env.unstable.numpy().tolist() == [0, 1]
+    assert env.unstable.numpy().tolist() == [0, 1] and env.done.numpy().tolist() == [0, 1]
+    # Cut short by the simulator: neither a termination nor a time-out, no reward, and a finite final observation
+    # (the new episode's first), so that a learner can drop the step.
+    assert env.terminated.numpy()[1] == 0 and env.time_out.numpy()[1] == 0
+    assert env.reward.numpy()[1] == 0.0 and (env.reward_terms.numpy()[1] == 0.0).all()
+    for name, final in env.final_observations().items():
+        assert np.isfinite(final.numpy()).all(), name
+    np.testing.assert_array_equal(env.final_observations()["proprio"].numpy()[1], env.proprio.numpy()[1])
     np.testing.assert_array_equal(env.episode.numpy(), [1, 2])
     assert np.isfinite(env.state_0.joint_q.numpy()).all() and np.isfinite(env.state_0.joint_qd.numpy()).all()
     env.step(_random_actions(rng, env))

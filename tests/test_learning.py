@@ -66,8 +66,8 @@ def test_replay_memory_of_the_default_groups(envs):
     sets = observation_groups(TrainConfig())
     groups = list(dict.fromkeys(sets["actor"] + sets["critic"]))
     state = 25 * 4 + 2 * 4 + 4800 * 2 + 96 * 4 + 122 * 4 + 12 * 4 + 3 * 4 + 7 * 4  # depth as float16; no gains (eq. 9)
-    by_hand = state + 7 * 4 + 4 + state + 9 * 4 + 4 + 2
-    assert replay.bytes_per_transition(obs, groups + sets["perception"], groups, 9) == by_hand == 21410
+    by_hand = state + 7 * 4 + 4 + state + 9 * 4 + 4 + 3
+    assert replay.bytes_per_transition(obs, groups + sets["perception"], groups, 9) == by_hand == 21411
 
 
 def test_actor_gains_sum_to_one_and_no_dpg_holds_a_third():
@@ -225,6 +225,22 @@ def test_each_variant_lacks_its_modules_and_keeps_the_rest(envs, variant):
     assert losses["pose"] > 0 and losses["confidence"] > 0
     assert any(not torch.equal(a, b) for a, b in zip(encoder, alg.perception.f_v.parameters(), strict=True))
     assert not torch.equal(head, alg.perception.w_v.weight)
+
+
+def test_a_step_the_watchdog_cut_short_is_stored_but_weighs_nothing(envs):
+    """The transition of an unstable world is kept with valid = 0; with every stored sample invalid the critic's loss
+    is 0 whatever the targets."""
+    vec = envs["grasp"]
+    alg = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=TINY)), log_dir=None).alg
+    obs = vec.get_observations()
+    for step in range(3):
+        obs, rewards, dones, extras = vec.step(alg.act(obs))
+        extras = {**extras, "unstable": torch.ones_like(extras["unstable"]) if step else extras["unstable"]}
+        alg.process_env_step(obs, rewards, dones, extras)
+    valid = alg.storage.observations["valid"]  # (slots, worlds), the first step valid, the next two not
+    assert valid[:3].tolist() == [[True, True], [False, False], [False, False]]
+    alg.storage.observations["valid"][:3] = False
+    assert alg._update_step(update_actor=False)["critic"] == 0.0
 
 
 def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_only_as_the_privileged_diagnostic(envs, tmp_path):

@@ -92,13 +92,20 @@ class ForwardCuriosity(nn.Module):
             return intrinsic_reward(self.error(state, action, next_state), self.eta, self.beta)
 
     def update(
-        self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor, reduce_gradients=None
+        self,
+        state: torch.Tensor,
+        action: torch.Tensor,
+        next_state: torch.Tensor,
+        reduce_gradients=None,
+        *,
+        weight: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """One step of eq. 12 on a batch (the normaliser first takes in the batch's states, reduced over the ranks by
         rsl_rl's normaliser when distributed); ``reduce_gradients(params)`` averages the gradients over the ranks
-        before the step. Returns the loss."""
+        before the step; ``weight`` (B,) of 0 and 1 leaves samples out. Returns the loss."""
         self.normalizer.update(state)
-        loss = self.error(state, action, next_state).mean()
+        error = self.error(state, action, next_state)
+        loss = error.mean() if weight is None else (error * weight).sum() / weight.sum().clamp(min=1.0)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if reduce_gradients is not None:

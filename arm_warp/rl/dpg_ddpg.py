@@ -29,7 +29,6 @@ import dataclasses
 import functools
 
 import torch
-import torch.nn.functional as F
 from rsl_rl.utils import CudaGraphCallable, reduce_gradients_in_buckets
 from tensordict import TensorDict
 from torch import nn
@@ -279,6 +278,9 @@ class DpgDdpg:
             device=obs.device,
         )
         self.transition.rewards = rewards.reshape(-1).float()
+        # A step the watchdog cut short is stored but weighs nothing in the losses (``valid``).
+        unstable = extras["unstable"].reshape(-1).bool() if "unstable" in extras else torch.zeros_like(done)
+        self.transition.observations["valid"] = ~unstable
         self.transition.next_observations = replay.encode(next_obs, self.groups, copy=False)  # torch.where made it
         self.transition.dones = done
         self.transition.terminated = done & ~time_out
@@ -456,8 +458,10 @@ class DpgDdpg:
             next_q = self.target_critic(self._critic_input(next_state, next_obs), next_action)
             y = reward + a.gamma * (1.0 - batch.terminated.float()) * next_q
         critic_state = self._critic_input(state, obs)
-        critic_loss = F.mse_loss(self.critic(critic_state, actions), y)
-        visible = in_view(target)  # the pose losses count the samples whose target the camera could see
+        valid = obs["valid"].float()
+        critic_loss = ((self.critic(critic_state, actions) - y).pow(2) * valid).sum() / valid.sum().clamp(min=1.0)
+        # The pose losses count the samples whose target the camera could see (of the valid ones).
+        visible = in_view(target) & (valid > 0)
         p = self.perception.losses(out, target, obs["object_id"], visible)
         perception_loss = a.w_pose * (p["pose"] + p["pose_modality"]) + a.w_confidence * p["confidence"]
         if v.contrastive:
@@ -488,7 +492,7 @@ class DpgDdpg:
             soft_update(self.target_critic, self.critic, a.tau)
         if self.curiosity is not None:
             reduce = self._reduce_gradients if self.world_size > 1 else None
-            losses["curiosity"] = self.curiosity.update(state.detach(), actions, curiosity_next, reduce)
+            losses["curiosity"] = self.curiosity.update(state.detach(), actions, curiosity_next, reduce, weight=valid)
         with torch.no_grad():
             error_mm = 1000.0 * (out["pose"] - target).norm(dim=-1)
             seen = visible.float()

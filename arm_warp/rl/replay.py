@@ -8,10 +8,11 @@ they are computed when a batch is sampled, with the current curiosity model and 
 ``rsl_rl.storage.ReplayBuffer`` does the ring (capacity rounded down to whole env steps, overwriting the oldest);
 this file says what goes in and how: depth as float16 (millimetre steps fit exactly up to 2 m; above, to 2 mm), colour
 as uint8, the rest as float32. ``bytes_per_transition`` gives the memory: for the default groups (80×60 depth, no
-RGB, the asymmetric critic's privileged pose) 21,410 bytes — s_t 10,700 (proprio 100, gripper 8, depth 9,600, wrench
+RGB, the asymmetric critic's privileged pose) 21,411 bytes — s_t 10,700 (proprio 100, gripper 8, depth 9,600, wrench
 384, lidar 488, quality 48, confidence 12, privileged pose 28, pose label 28, object 4), s_{t+1} 10,668, action 36,
-reward 4, flags 2 — so the default 10^6 transitions take 21.4 GB whatever the world count (at 1024 worlds, 976 steps of
-each world); with RGB, 50,210 bytes and 50.2 GB.
+reward 4, flags 3 (done, terminated, valid: a step the watchdog cut short weighs nothing) — so the default 10^6
+transitions take 21.4 GB whatever the world count (at 1024 worlds, 976 steps of each world); with RGB, 50,211 bytes and
+50.2 GB.
 """
 
 from __future__ import annotations
@@ -52,11 +53,12 @@ def decode(obs: TensorDict) -> TensorDict:
 
 
 def bytes_per_transition(obs: TensorDict, groups, next_groups, action_dim: int) -> int:
-    """Memory one stored transition takes: the groups of s_t and s_{t+1}, the action, the reward and two flags."""
+    """Memory one stored transition takes: the groups of s_t and s_{t+1}, the action, the reward and three flags (done,
+    terminated, valid)."""
     one = obs[:1]
     size = sum(v.element_size() * v.numel() for v in encode(one, groups).values())
     size += sum(v.element_size() * v.numel() for v in encode(one, next_groups).values())
-    return size + 4 * action_dim + 4 + 2
+    return size + 4 * action_dim + 4 + 3
 
 
 def make_buffer(num_envs: int, capacity: int, device: str) -> ReplayBuffer:

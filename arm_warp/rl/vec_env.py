@@ -14,6 +14,8 @@ rsl_rl's contract (``rsl_rl/env/vec_env.py``): ``step(actions)`` returns ``(obs,
   next state of a TD target, since the returned ``obs`` of a finished world already belongs to its new episode;
 * ``success`` — 1 where the world's episode has succeeded at some step so far (latched until the episode ends, so
   where ``dones`` is 1 it says whether the finished episode succeeded);
+* ``unstable`` — 1 where the watchdog cut the episode short: a transition to drop (its reward is 0 and its final
+  observation the new episode's first);
 * ``log`` — device tensors the runner's logger averages: the mean of each reward term, the success rate and the
   mean realised occlusion of the episodes that finished in this step (NaN-free: 0 when none did), and the
   watchdog's reset count.
@@ -65,6 +67,8 @@ class ArmVecEnv(VecEnv):
         self.done_torch = wp.to_torch(env.done)
         self.time_out_torch = wp.to_torch(env.time_out)
         self.success_torch = wp.to_torch(env.success)
+        self.unstable_torch = wp.to_torch(env.unstable)
+        """1 where the watchdog cut the world's episode short (neither a termination nor a time-out)."""
         self.reward_terms_torch = wp.to_torch(env.reward_terms)
         self.episode_occlusion_torch = wp.to_torch(env.episode_occlusion)
         """Mean realised occlusion of each world's last finished episode."""
@@ -107,5 +111,6 @@ class ArmVecEnv(VecEnv):
             "time_outs": self.time_out_torch,
             "final_obs": self.final_obs_torch,
             "success": self.success_torch,
+            "unstable": self.unstable_torch,
             "log": log,
         }

@@ -235,11 +235,14 @@ class ArmEnv:
         self.task.evaluate(self.state_0, self.actions, self.confidence, self.disturbances.variant)
         self._observe_gripper()  # the command the evaluation just set, also in a finished world's final row
         self.watchdog.check(self.state_0, self.observables.overflow, self.episodes)
+        self.task.void(self.unstable)
         self.episodes.finish()
         self.occluders.finish(self.done)
         self._final.keep(self.done)
         self._reset_done()
         self._observe()
+        # A blown-up world's last observation may hold anything: its final observation is the new episode's first.
+        self._final.keep(self.unstable)
 
     def _observe_gripper(self) -> None:
         wp.launch(

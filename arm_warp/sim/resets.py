@@ -3,9 +3,12 @@
 ``Episodes`` keeps each world's episode count and step and, after a step, its done flag: a termination (the task's), a
 time-out (the time limit; rsl_rl's ``time_outs``, bootstrapped in TD targets) or an unstable world (the watchdog).
 ``Watchdog`` marks a world whose joint state is non-finite or faster than ``max_joint_speed``, or whose MuJoCo contact
-or constraint buffers overflowed (Newton can drop contacts when a gripper closes, newton-physics/newton #3702), so that
-it is reset at the end of the step instead of crashing the run. ``restart_physics`` brings the reset worlds' body
-poses in line with their new joint coordinates and clears MuJoCo's per-world buffers.
+or constraint buffers overflowed (Newton can drop contacts when a gripper closes, newton-physics/newton #3702), so
+that it is reset at the end of the step instead of crashing the run. Such an episode is cut short by the simulator,
+not ended by the task: neither a termination nor a time-out, it is flagged ``unstable``, its step's reward is 0 and
+its final observation is the new episode's first (``ArmEnv``), so that a learner can drop the transition.
+``restart_physics`` brings the reset worlds' body poses in line with their new joint coordinates and clears MuJoCo's
+per-world buffers.
 """
 
 from __future__ import annotations
@@ -54,7 +57,6 @@ def watchdog_kernel(
     joint_qd: wp.array[float],
     overflow: wp.array[wp.int32],
     # Data out:
-    terminated: wp.array[wp.int32],
     unstable: wp.array[wp.int32],
     watchdog_resets: wp.array[wp.int32],
 ):
@@ -71,7 +73,6 @@ def watchdog_kernel(
         bad = 1
     unstable[world] = bad
     if bad == 1:
-        terminated[world] = 1
         wp.atomic_add(watchdog_resets, 0, 1)
 
 
@@ -157,8 +158,7 @@ class Watchdog:
         """Worlds marked unstable since construction."""
 
     def check(self, state, overflow: wp.array, episodes: Episodes) -> None:
-        """Mark the worlds of ``state`` that blew up (``overflow``: MuJoCo's per-world flag) as unstable and
-        terminated."""
+        """Mark the worlds of ``state`` that blew up (``overflow``: MuJoCo's per-world flag) as unstable."""
         wp.launch(
             watchdog_kernel,
             dim=self.world_count,
@@ -170,7 +170,7 @@ class Watchdog:
                 state.joint_qd,
                 overflow,
             ],
-            outputs=[episodes.terminated, episodes.unstable, self.resets],
+            outputs=[episodes.unstable, self.resets],
             device=self.device,
         )
 

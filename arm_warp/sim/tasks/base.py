@@ -410,6 +410,15 @@ class Task:
             device=self.device,
         )
 
+    def void(self, mask: wp.array) -> None:
+        """Pay nothing for the step in the worlds where ``mask`` is 1."""
+        wp.launch(
+            void_rewards_kernel,
+            dim=self.world_count,
+            inputs=[mask, self.reward, self.reward_terms],
+            device=self.device,
+        )
+
     def evaluate(self, state, actions: wp.array, confidence: wp.array, variant: wp.array) -> None:
         """Judge and reward the step that ended in ``state``; set the gripper command of the next one."""
         data = StepData()
@@ -422,6 +431,16 @@ class Task:
             outputs=[self.output],
             device=self.device,
         )
+
+
+@wp.kernel
+def void_rewards_kernel(mask: wp.array[wp.int32], reward: wp.array[float], reward_terms: wp.array2d[float]):
+    """No reward in the worlds where ``mask`` is 1 (a step the watchdog cut short)."""
+    world = wp.tid()
+    if mask[world] == 1:
+        reward[world] = 0.0
+        for i in range(reward_terms.shape[1]):
+            reward_terms[world, i] = 0.0
 
 
 REGISTRY: dict[str, type[Task]] = {}
