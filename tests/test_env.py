@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 import warp as wp
+from conftest import shape_world_pose
 from scipy.spatial.transform import Rotation
 
 from arm_warp.sim import randomization, tasks
@@ -198,6 +199,35 @@ def test_an_episode_whose_object_falls_off_the_bench_terminates_as_a_failure(dev
     assert env.terminated.numpy().tolist() == [0, 1] and env.time_out.numpy().tolist() == [0, 0]
     assert env.done.numpy().tolist() == [0, 1] and env.success.numpy().tolist()[1] == 0
     np.testing.assert_array_equal(env.episode.numpy(), [1, 2])
+
+
+def test_visibility_counts_the_rays_that_reach_the_target_and_the_share_an_occluder_stops(device):
+    """The target 0.3 m along the wrist camera's axis, the occluders away: in view, not occluded; an occluder panel
+    halfway between them: in view, all of it occluded; the target under the bench top: out of view."""
+    env = ArmEnv(EnvConfig(task="grasp", seed=8, sensors=SensorConfig(enabled=False)), 1, device=device)
+    camera = shape_world_pose(env.model, env.state_0, "/ur5e/robotiq_base/wrist_camera")
+    axis = -camera[:3, 2]  # cameras look along their −z
+    body_q = env.state_0.body_q.numpy()
+    target = int(env.scene.target_body.numpy()[0])
+    occluders = env.scene.occluder_body.numpy()[0]
+
+    def measure(target_at, occluder_at) -> np.ndarray:
+        q = body_q.copy()
+        q[target, :3] = target_at
+        q[occluders, :3] = [0.0, 3.0, -5.0]
+        q[occluders[0], :3] = occluder_at
+        env.state_0.body_q.assign(q)
+        env.occluders.measure(env.state_0)
+        return env.observations()["visibility"].numpy()[0]
+
+    far = [0.0, 3.0, -5.0]
+    share, occlusion = measure(camera[:3, 3] + 0.3 * axis, far)
+    assert share > 0.0 and occlusion == 0.0
+    share_hidden, occlusion = measure(camera[:3, 3] + 0.3 * axis, camera[:3, 3] + 0.15 * axis)
+    assert share_hidden == share and occlusion == 1.0  # behind an occluder is still in view
+    below = camera[:3, 3] + 0.3 * axis
+    below[2] = -0.2  # under the bench top, straight below
+    assert measure(below, far)[0] == 0.0
 
 
 def test_watchdog_resets_a_world_made_non_finite(device):

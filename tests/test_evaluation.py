@@ -20,11 +20,16 @@ def test_rmse_in_millimetres():
     assert evaluation.rmse_mm(np.array([])) is None
 
 
-def test_sr_hard_counts_only_episodes_above_half_occlusion():
-    rates = evaluation.success_rates(np.array([1, 0, 1, 0], bool), np.array([0.6, 0.7, 0.2, 0.55]))
-    assert rates == {"sr": 0.5, "episodes": 4, "sr_hard": pytest.approx(1 / 3), "episodes_hard": 3}
+def test_sr_hard_counts_the_episodes_drawn_above_half_occlusion_and_reports_the_realised_beside():
+    success = np.array([1, 0, 1, 0], bool)
+    drawn, realised = np.array([0.6, 0.7, 0.2, 0.55]), np.array([0.3, 0.7, 0.6, 0.1])
+    rates = evaluation.success_rates(success, drawn, realised)
+    assert rates["sr"] == 0.5 and rates["episodes"] == 4
+    assert rates["sr_hard"] == pytest.approx(1 / 3) and rates["episodes_hard"] == 3  # drawn 0.6, 0.7, 0.55
+    assert rates["realised_occlusion_hard"] == pytest.approx((0.3 + 0.7 + 0.1) / 3)
+    assert rates["sr_hard_realised"] == 0.5 and rates["episodes_hard_realised"] == 2  # realised 0.7, 0.6
     # Exactly 50 % is not "above 50 %"; no hard episode gives no SR-hard rather than a made-up 0.
-    assert evaluation.success_rates(np.array([True]), np.array([0.5]))["sr_hard"] is None
+    assert evaluation.success_rates(np.array([True]), np.array([0.5]), np.array([0.9]))["sr_hard"] is None
 
 
 def test_error_bins_by_occlusion():

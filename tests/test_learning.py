@@ -66,8 +66,9 @@ def test_replay_memory_of_the_default_groups(envs):
     sets = observation_groups(TrainConfig())
     groups = list(dict.fromkeys(sets["actor"] + sets["critic"]))
     state = 25 * 4 + 2 * 4 + 4800 * 2 + 96 * 4 + 122 * 4 + 12 * 4 + 3 * 4 + 7 * 4  # depth as float16; no gains (eq. 9)
-    by_hand = state + 7 * 4 + 4 + state + 9 * 4 + 4 + 3
-    assert replay.bytes_per_transition(obs, groups + sets["perception"], groups, 9) == by_hand == 21411
+    labels = 7 * 4 + 2 * 4 + 4  # the pose label, the visibility, the object
+    by_hand = state + labels + state + 9 * 4 + 4 + 3
+    assert replay.bytes_per_transition(obs, groups + sets["perception"], groups, 9) == by_hand == 21419
 
 
 def test_actor_gains_sum_to_one_and_no_dpg_holds_a_third():
@@ -399,6 +400,7 @@ def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():
                 "gains": torch.full((n, 3), 1 / 3),
                 "confidence": torch.rand(n, 3),
                 "target_camera": torch.randn(n, 7),
+                "visibility": torch.rand(n, 2),
                 "object_id": torch.zeros(n, dtype=torch.int32),
             },
             [n],

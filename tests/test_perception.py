@@ -84,9 +84,9 @@ def test_the_fused_feature_is_eq_9_unless_the_gains_modulate_it():
 
 
 def test_pose_losses_count_only_the_targets_in_the_cameras_view():
-    # 0.4 m in front (the camera looks along −z): tan(28.5°) · 0.4 = 0.217 m across, tan(21.5°) · 0.4 = 0.158 m up.
-    points = torch.tensor([[0.0, 0.0, -0.4], [0.21, 0.15, -0.4], [0.23, 0.0, -0.4], [0.0, 0.17, -0.4], [0.0, 0.0, 0.4]])
-    assert perception.in_view(points).tolist() == [True, True, False, False, False]
+    # The env's visibility group: the share of the camera's rays that reach the target, and the realised occlusion.
+    visibility = torch.tensor([[0.02, 0.0], [0.0, 0.0], [0.01, 1.0], [0.0, 0.0]])
+    assert perception.visible(visibility).tolist() == [True, False, True, False]  # behind an occluder is in view
     batch = 4
     model = perception.Perception((3, 60, 80), (16, 6), (2, 61))
     out = {

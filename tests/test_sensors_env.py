@@ -172,6 +172,7 @@ def test_groups_and_final_observation_and_fresh_readings_after_reset(env):
         "quality": (WORLDS, 3, 4),
         "confidence": (WORLDS, 3),
         "object_id": (WORLDS,),
+        "visibility": (WORLDS, 2),
         "target_camera": (WORLDS, 7),
     }
     assert groups["depth"].ptr == env.sensing.camera.depth.ptr  # views, not copies

@@ -165,8 +165,8 @@ class TrainConfig:
 def observation_groups(config: TrainConfig) -> dict[str, list[str]]:
     """rsl_rl's ``obs_groups`` of a run: the env's observation groups that the actor reads (its inputs, in order: the
     state of eq. 1 is built from them, and the exported policy takes them as its arguments), those the critic reads,
-    and those the perception's losses and eq. 5's term read of s_t (``perception``: the pose label, the object for the
-    contrastive positives, the confidences)."""
+    and those the perception's losses and eq. 5's term read of s_t (``perception``: the pose label, the target's
+    visibility that masks it, the object for the contrastive positives, the confidences)."""
     a, v = config.algorithm, config.variant
     actor = [
         "proprio",
@@ -181,7 +181,7 @@ def observation_groups(config: TrainConfig) -> dict[str, list[str]]:
         *(["privileged"] if a.privileged_actor else []),
     ]
     critic = [g for g in actor if g != "privileged"] + (["privileged"] if a.asymmetric_critic else [])
-    return {"actor": actor, "critic": critic, "perception": ["target_camera", "object_id", "confidence"]}
+    return {"actor": actor, "critic": critic, "perception": ["target_camera", "visibility", "object_id", "confidence"]}
 
 
 def to_rsl_rl(config: TrainConfig) -> dict:

@@ -38,7 +38,7 @@ from . import replay
 from .config import AlgorithmConfig, TrainConfig, from_dict, observation_groups
 from .curiosity import ForwardCuriosity
 from .models import GAINS, TORQUES, Actor, Critic, ExplorationNoise, soft_update
-from .perception import Perception, in_view
+from .perception import Perception, visible
 
 PRIVILEGED_FEATURES = 10
 """What the asymmetric critic (and a privileged actor) reads beyond the state: the target's world pose (7) and its
@@ -461,8 +461,8 @@ class DpgDdpg:
         valid = obs["valid"].float()
         critic_loss = ((self.critic(critic_state, actions) - y).pow(2) * valid).sum() / valid.sum().clamp(min=1.0)
         # The pose losses count the samples whose target the camera could see (of the valid ones).
-        visible = in_view(target) & (valid > 0)
-        p = self.perception.losses(out, target, obs["object_id"], visible)
+        seen_mask = visible(obs["visibility"]) & (valid > 0)
+        p = self.perception.losses(out, target, obs["object_id"], seen_mask)
         perception_loss = a.w_pose * (p["pose"] + p["pose_modality"]) + a.w_confidence * p["confidence"]
         if v.contrastive:
             perception_loss = perception_loss + a.w_contrastive * p["contrastive"]
@@ -495,7 +495,7 @@ class DpgDdpg:
             losses["curiosity"] = self.curiosity.update(state.detach(), actions, curiosity_next, reduce, weight=valid)
         with torch.no_grad():
             error_mm = 1000.0 * (out["pose"] - target).norm(dim=-1)
-            seen = visible.float()
+            seen = seen_mask.float()
             stats = {
                 "Perception/pose_rmse_mm": error_mm.pow(2).mean().sqrt(),
                 # Over the samples the pose losses count: what the encoder can be asked to see.

@@ -3,13 +3,15 @@
 Metrics (each reported with the number of episodes or estimates it rests on):
 
 * **SR** — the share of episodes that succeed (at any step: success is latched and the episode runs on);
-* **SR-hard** — the same over the episodes whose realised occlusion (the mean over the episode of the share of the
-  camera's rays to the object that an occluder stops) exceeds 50 %;
+* **SR-hard** — the same over the episodes whose drawn occlusion ratio (Table 3) exceeds 50 %, as §2.6 words it;
+  beside it the SR of the episodes whose realised occlusion (the mean over the episode of the share of the camera's
+  rays to the object that an occluder stops) exceeds 50 %, and the mean realised occlusion of the hard episodes;
 * **perception error** — the RMSE [mm] of the learner's fused estimate of the target's position (in the camera
-  frame) against the true position, over every control step of every counted episode, overall and binned by the
-  realised occlusion of that step: 0–20 %, 20–40 %, 40–60 %, 60–80 % (and 80–100 %, which the occluders can
-  reach for a moment). A step's estimate is counted only when its observation belongs to the same episode as its
-  occlusion measurement: not the first observation after a reset;
+  frame) against the true position, over the control steps whose target the camera's rays reach (the ``visibility``
+  group; behind an occluder counts), overall and binned by the realised occlusion of the target at that step:
+  0–20 %, 20–40 %, 40–60 %, 60–80 % (and 80–100 %); the share of steps with the target out of view is reported
+  beside it. A step's estimate is counted only when its observation belongs to the episode being run: not the first
+  observation after a reset;
 * **steps to success** — the mean number of control steps to the first success, over the successful episodes;
 * **robustness decay coefficient** — with the disturbances held at intensity levels x_1 … x_m ∈ [0, 1] (see
   ``arm_warp.sim.randomization``: occlusion 0.7 x, occluder speed 0.3 x m/s, visual noise 0.01 + 0.04 x, force
@@ -44,15 +46,21 @@ def rmse_mm(errors_m: np.ndarray) -> float | None:
     return float(1000.0 * math.sqrt(np.mean(errors_m**2)))
 
 
-def success_rates(success: np.ndarray, occlusion: np.ndarray) -> dict:
-    """SR and SR-hard of episodes with flags ``success`` and realised occlusion ``occlusion`` [0, 1]."""
+def success_rates(success: np.ndarray, drawn: np.ndarray, realised: np.ndarray) -> dict:
+    """SR and SR-hard of episodes with flags ``success``, drawn occlusion ratios ``drawn`` and realised occlusion
+    ``realised`` [0, 1]: SR-hard by the drawn ratio, and beside it by the realised one."""
     success = np.asarray(success, dtype=bool)
-    hard = np.asarray(occlusion) > HARD_OCCLUSION
+    drawn, realised = np.asarray(drawn, dtype=np.float64), np.asarray(realised, dtype=np.float64)
+    hard = drawn > HARD_OCCLUSION
+    hard_realised = realised > HARD_OCCLUSION
     return {
         "sr": float(success.mean()) if success.size else None,
         "episodes": int(success.size),
         "sr_hard": float(success[hard].mean()) if hard.any() else None,
         "episodes_hard": int(hard.sum()),
+        "realised_occlusion_hard": float(realised[hard].mean()) if hard.any() else None,
+        "sr_hard_realised": float(success[hard_realised].mean()) if hard_realised.any() else None,
+        "episodes_hard_realised": int(hard_realised.sum()),
     }
 
 
@@ -104,10 +112,12 @@ def summarize(episodes: dict) -> dict:
     """The metrics of one set of episodes (the output of ``run_episodes``)."""
     success = episodes["success"]
     steps = episodes["steps"][success]
+    frames = int(episodes["frames"])
     return {
-        **success_rates(success, episodes["occlusion"]),
+        **success_rates(success, episodes["drawn_occlusion"], episodes["occlusion"]),
         "pose_rmse_mm": rmse_mm(episodes["errors_m"]),
         "pose_estimates": int(episodes["errors_m"].size),
+        "out_of_view_share": 1.0 - episodes["errors_m"].size / frames if frames else None,
         "pose_rmse_by_occlusion": error_by_occlusion(episodes["errors_m"], episodes["error_occlusion"]),
         "steps_to_success": float(steps.mean()) if steps.size else None,
         "successful_episodes": int(steps.size),
@@ -128,9 +138,10 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
         level: Hold the disturbances at this intensity in [0, 1]; None draws them from Table 3.
 
     Returns:
-        ``success`` (bool), ``occlusion`` (realised, per episode) and ``steps`` (to the first success; the length
-        where there was none) of each episode, and
-        ``errors_m`` (position error of the fused estimate [m]) with ``error_occlusion`` of each counted step.
+        ``success`` (bool), ``drawn_occlusion`` (the ratio drawn for it), ``occlusion`` (realised, its mean) and
+        ``steps`` (to the first success; the length where there was none) of each episode, ``errors_m`` (position
+        error of the fused estimate [m]) with ``error_occlusion`` of each counted step with the target in view, and
+        ``frames``, the counted steps in all.
     """
     env = vec_env.env
     n = vec_env.num_envs
@@ -143,20 +154,25 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
     length = torch.zeros(n, dtype=torch.long, device=device)
     first = torch.zeros(n, dtype=torch.long, device=device)  # the step of the episode's first success, 0: none yet
     same_episode = torch.zeros(n, dtype=torch.bool, device=device)
-    success, occlusion, steps, errors, error_occlusion = [], [], [], [], []
+    success, drawn, occlusion, steps, errors, error_occlusion = [], [], [], [], [], []
+    frames = 0
     for _ in range(quota * env.max_episode_steps + 1):
         active = finished < quota
         actions, out = policy.act(obs)
         vec_env.vision_confidence_torch.copy_(out["c_vision"])
         counted = active & same_episode
-        errors.append((out["pose"] - obs["target_camera"][:, :3]).norm(dim=-1)[counted])
-        error_occlusion.append(vec_env.occlusion_torch[counted].clone())
+        frames += int(counted.sum())
+        seen = counted & (obs["visibility"][:, 0] > 0.0)
+        errors.append((out["pose"] - obs["target_camera"][:, :3]).norm(dim=-1)[seen])
+        error_occlusion.append(obs["visibility"][seen, 1].clone())
+        ratio = vec_env.occlusion_ratio_torch.clone()  # the running episode's draw; the step's resets draw anew
         obs, _, dones, extras = vec_env.step(actions)
         length += 1
         succeeded = extras["success"].bool()
         first = torch.where(succeeded & (first == 0), length, first)
         ended = dones.bool() & active
         success.append(succeeded[ended])
+        drawn.append(ratio[ended])
         occlusion.append(vec_env.episode_occlusion_torch[ended].clone())
         steps.append(torch.where(first > 0, first, length)[ended])
         finished += ended.long()
@@ -168,16 +184,18 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
     else:
         raise RuntimeError("the episodes did not end within their time limit")
     env.set_disturbance_level(None)
-    return {
+    out = {
         k: torch.cat(v).cpu().numpy()
         for k, v in {
             "success": success,
+            "drawn_occlusion": drawn,
             "occlusion": occlusion,
             "steps": steps,
             "errors_m": errors,
             "error_occlusion": error_occlusion,
         }.items()
     }
+    return {**out, "frames": frames}
 
 
 def load_policy(loaded: dict, vec_env):

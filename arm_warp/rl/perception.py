@@ -24,10 +24,10 @@
   the standard InfoNCE over the diagonal.
 * **Pose heads** — the target's position in the camera frame from f̂ (the learner's estimate, scored in mm) and one
   from each modality's own feature; R_modality,i of eq. 5 is that head's accuracy, ``exp(-e_i / POSE_SCALE)``. Their
-  losses count only the samples whose target lies inside the camera's field of view (``in_view``): where it lies
-  outside, no image holds the label, and those residuals (~230 mm) swamped the rest — on the offline probe
-  (``results/perception/probe_encoders.md``) the encoder reached 89 mm on frames in view trained on those alone,
-  against 112 mm trained on every frame.
+  losses count only the samples whose target the camera's rays reach (the env's ``visibility`` group; behind an
+  occluder still counts): where none do, no image holds the label, and those residuals swamp the rest — on the
+  offline probe (``results/perception/probe_encoders.md``) the encoder reached 89 mm on frames in view trained on
+  those alone, against 112 mm trained on every frame.
 """
 
 from __future__ import annotations
@@ -38,8 +38,6 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ..sensors.camera import FOV_DEG
-
 MODALITIES = ("vision", "force", "lidar")
 TEMPERATURE = 0.1
 """τ of eq. 7."""
@@ -49,16 +47,11 @@ RELIEF_SCALE = 10.0
 """Depth relief is fed to f_v in units of 0.1 m [1/m]."""
 POSE_SCALE = 0.05
 """Position error at which a pose head's accuracy reward exp(-e / scale) is 1/e [m]."""
-TAN_HALF_FOV = tuple(math.tan(math.radians(f / 2)) for f in FOV_DEG)
-"""Tangents of the wrist camera's half field of view, horizontal and vertical."""
 
 
-def in_view(position: torch.Tensor) -> torch.Tensor:
-    """Whether camera-frame positions (B, 3) [m] lie in front of the wrist camera (which looks along its −z) and
-    inside its 57°×43° field of view, (B,) bool."""
-    depth = -position[:, 2]
-    inside_x = position[:, 0].abs() < TAN_HALF_FOV[0] * depth
-    return (depth > 0) & inside_x & (position[:, 1].abs() < TAN_HALF_FOV[1] * depth)
+def visible(visibility: torch.Tensor) -> torch.Tensor:
+    """Whether the camera's rays reach the target, from the env's ``visibility`` group (B, 2), (B,) bool."""
+    return visibility[:, 0] > 0.0
 
 
 def _masked_mse(prediction: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:

@@ -73,7 +73,9 @@ class ArmVecEnv(VecEnv):
         self.episode_occlusion_torch = wp.to_torch(env.episode_occlusion)
         """Mean realised occlusion of each world's last finished episode."""
         self.occlusion_torch = wp.to_torch(env.occlusion)
-        """Realised occlusion at the last step (the evaluation bins the perception error by it)."""
+        """Realised occlusion at the last step."""
+        self.occlusion_ratio_torch = wp.to_torch(env.disturbances.occlusion_ratio)
+        """The occlusion ratio drawn for each world's current episode (Table 3; SR-hard counts by it)."""
         self.watchdog_resets_torch = wp.to_torch(env.watchdog_resets)
         self.vision_confidence_torch = wp.to_torch(env.vision_confidence)
         """The env's input of c_vision for the next step (eq. 3's R_perception), which the learner writes."""

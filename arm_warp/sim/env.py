@@ -26,6 +26,8 @@ Observation groups (``observations()``, each ``(world_count, …)``, float32, th
 * ``privileged`` (7): the target's true world pose (for pose losses and an asymmetric critic);
 * ``gains`` (3): the α of the last action; ``confidence`` (3): c_vision (as supplied), c_force, c_lidar;
 * ``object_id``: the episode's variant (object or peg) of each world, int32 (for the contrastive positives);
+* ``visibility`` (2): the share of the wrist camera's rays that reach the target and the realised occlusion
+  (``occluders``): the pose losses' mask and the evaluation's bins;
 * with the sensors: ``depth``, ``rgb``, ``wrench``, ``lidar``, ``quality``, ``target_camera`` (``sensing``).
 """
 
@@ -126,6 +128,7 @@ class ArmEnv:
             "privileged": self.privileged,
             "confidence": self.confidence,
             "object_id": self.disturbances.variant,
+            "visibility": self.occluders.visibility,
         }
         if config.sensors.enabled:
             self.sensing = Sensing(

@@ -2,8 +2,11 @@
 
 Each world has ``scene.OCCLUDER_COUNT`` kinematic panels (visible to the ray-traced sensors, colliding with nothing).
 ``Occluders.move`` sets their poses and velocities for the coming control step from the episode's occlusion ratio and
-occluder speed; ``Occluders.measure`` casts a grid of the wrist camera's rays and records the share of those reaching
-the target that an occluder stops first — the realised occlusion, averaged over each episode for SR-hard.
+occluder speed; ``Occluders.measure`` casts a grid of the wrist camera's rays and records the target's visibility: the
+share of the rays that reach it — in the camera's field of view and not behind the bench or the floor; an occluder in
+front still counts as in view — and the share of those an occluder stops first, the realised occlusion (averaged over
+each episode too). The ``visibility`` observation group holds both; it masks the pose losses and bins the evaluation's
+perception error.
 """
 
 from __future__ import annotations
@@ -14,10 +17,10 @@ import warp as wp
 from ..sensors import camera as camera_sensor
 from ..sensors.frames import site_transform
 from .raycast import RayScene, ray_hit, ray_scene
-from .scene import OCCLUDER_COUNT, PARKED
+from .scene import BACKGROUND_SHAPES, OCCLUDER_COUNT, PARKED
 
 OCCLUSION_RAYS = (24, 18)
-"""Rays of the occlusion test across the wrist camera's field of view (width, height)."""
+"""Rays of the visibility and occlusion test across the wrist camera's field of view (width, height)."""
 CAMERA_FOV = tuple(np.radians(camera_sensor.FOV_DEG))
 """Horizontal and vertical field of view of the wrist camera [rad] (the camera sensor's, Table 2)."""
 OCCLUDER_HEIGHT = (0.12, 0.16)
@@ -93,6 +96,7 @@ def measure_occlusion_kernel(
     camera_shape: wp.array[wp.int32],
     target_shapes: wp.array2d[wp.int32],
     occluder_shapes: wp.array2d[wp.int32],
+    blocker_shapes: wp.array2d[wp.int32],
     tan_half_fov: wp.vec2,
     # Data in:
     scene: RayScene,
@@ -100,7 +104,8 @@ def measure_occlusion_kernel(
     visible_count: wp.array[wp.int32],
     hidden_count: wp.array[wp.int32],
 ):
-    """Cast a grid of camera rays; count those that reach the object and those an occluder stops first."""
+    """Cast a grid of camera rays; count those that reach the object before the bench or the floor, and of those the
+    ones an occluder stops first."""
     world, ix, iy = wp.tid()
     width = float(wp.static(OCCLUSION_RAYS[0]))
     height = float(wp.static(OCCLUSION_RAYS[1]))
@@ -116,6 +121,10 @@ def measure_occlusion_kernel(
             t_target = t
     if t_target < 0.0:
         return
+    for k in range(blocker_shapes.shape[1]):
+        t = ray_hit(scene, blocker_shapes[world, k], origin, direction)
+        if t >= 0.0 and t < t_target:
+            return  # the target is behind the bench or below the floor: out of view
     wp.atomic_add(visible_count, world, 1)
     for k in range(occluder_shapes.shape[1]):
         t = ray_hit(scene, occluder_shapes[world, k], origin, direction)
@@ -133,11 +142,14 @@ def accumulate_occlusion_kernel(
     occlusion: wp.array[float],
     occlusion_sum: wp.array[float],
     occlusion_steps: wp.array[wp.int32],
+    visibility: wp.array2d[float],
 ):
     world = wp.tid()
     seen = visible_count[world]
     value = wp.where(seen > 0, float(hidden_count[world]) / float(wp.max(seen, 1)), 0.0)
     occlusion[world] = value
+    visibility[world, 0] = float(seen) / float(wp.static(OCCLUSION_RAYS[0] * OCCLUSION_RAYS[1]))
+    visibility[world, 1] = value
     if seen > 0:
         occlusion_sum[world] += value
         occlusion_steps[world] += 1
@@ -189,6 +201,11 @@ class Occluders:
         self.seed = seed
         self.occluder_shapes = wp.array(_occluder_shape_table(scene), dtype=wp.int32, device=dev)
         """The panel shape of each world's occluders, shape ``(world_count, OCCLUDER_COUNT)``."""
+        self.blocker_shapes = wp.array(_blocker_shape_table(scene), dtype=wp.int32, device=dev)
+        """The shapes behind which the target is out of view (the bench top, the floor), ``(world_count, 2)``."""
+        self.visibility = wp.zeros((n, 2), dtype=float, device=dev)
+        """The ``visibility`` group: the share of the camera's rays that reach the target (0: out of view) and the
+        realised occlusion at the last step [-], ``(world_count, 2)``."""
         self.tan_half_fov = wp.vec2(float(np.tan(CAMERA_FOV[0] / 2)), float(np.tan(CAMERA_FOV[1] / 2)))
         self.occlusion = wp.zeros(n, dtype=float, device=dev)
         """Realised occlusion at the last step: share of the object's camera rays an occluder stops [-]."""
@@ -233,6 +250,7 @@ class Occluders:
                 sc.site_shape["wrist_camera"],
                 sc.target_shapes,
                 self.occluder_shapes,
+                self.blocker_shapes,
                 self.tan_half_fov,
                 ray_scene(self.model, state),
             ],
@@ -243,7 +261,7 @@ class Occluders:
             accumulate_occlusion_kernel,
             dim=self.world_count,
             inputs=[self._visible_count, self._hidden_count],
-            outputs=[self.occlusion, self.occlusion_sum, self.occlusion_steps],
+            outputs=[self.occlusion, self.occlusion_sum, self.occlusion_steps, self.visibility],
             device=self.device,
         )
 
@@ -265,6 +283,20 @@ class Occluders:
             inputs=[done, self.occlusion_sum, self.occlusion_steps],
             device=self.device,
         )
+
+
+def _blocker_shape_table(scene) -> np.ndarray:
+    """Per world, its bench top and the floor (one shape shared by every world)."""
+    labels = list(scene.model.shape_label)
+    shape_world = scene.model.shape_world.numpy()
+    out = np.full((scene.world_count, len(BACKGROUND_SHAPES)), -1, dtype=np.int32)
+    for k, label in enumerate(BACKGROUND_SHAPES):
+        for shape in (i for i, name in enumerate(labels) if name == label):
+            worlds = range(scene.world_count) if shape_world[shape] < 0 else [shape_world[shape]]
+            for w in worlds:
+                out[w, k] = shape
+    assert (out >= 0).all(), "every world has a bench top and the floor"
+    return out
 
 
 def _occluder_shape_table(scene) -> np.ndarray:
