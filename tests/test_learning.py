@@ -65,10 +65,11 @@ def test_replay_memory_of_the_default_groups(envs):
     obs = envs["grasp"].get_observations()
     sets = observation_groups(TrainConfig())
     groups = list(dict.fromkeys(sets["actor"] + sets["critic"]))
-    state = 25 * 4 + 2 * 4 + 4800 * 2 + 96 * 4 + 122 * 4 + 12 * 4 + 3 * 4 + 7 * 4  # depth as float16; no gains (eq. 9)
+    # Depth as float16, colour as uint8; no gains (eq. 9).
+    state = 25 * 4 + 2 * 4 + 4800 * 2 + 3 * 4800 + 96 * 4 + 122 * 4 + 12 * 4 + 3 * 4 + 7 * 4
     labels = 7 * 4 + 2 * 4 + 4  # the pose label, the visibility, the object
     by_hand = state + labels + state + 9 * 4 + 4 + 3
-    assert replay.bytes_per_transition(obs, groups + sets["perception"], groups, 9) == by_hand == 21419
+    assert replay.bytes_per_transition(obs, groups + sets["perception"], groups, 9) == by_hand == 50219
 
 
 def test_actor_gains_sum_to_one_and_no_dpg_holds_a_third():
@@ -242,6 +243,44 @@ def test_a_step_the_watchdog_cut_short_is_stored_but_weighs_nothing(envs):
     assert valid[:3].tolist() == [[True, True], [False, False], [False, False]]
     alg.storage.observations["valid"][:3] = False
     assert alg._update_step(update_actor=False)["critic"] == 0.0
+
+
+def test_light_noise_and_texture_reach_the_image_f_v_reads_and_move_c_vision(envs):
+    """f_v reads RGB-D: at 10,000 lux the image is brighter, at σ 0.05 noisier, with another background different,
+    and each moves c_vision. Every frame draws the same noise (the camera's frame counter set back), so that a
+    second frame of the same conditions is the same image and any change is the disturbance's."""
+    vec = envs["grasp"]
+    env, alg = vec.env, DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=TINY)), log_dir=None).alg
+    assert "rgb" in alg.policy.input_names
+    d = env.disturbances
+    saved = {k: getattr(d, k).numpy().copy() for k in ("lux", "visual_noise", "texture")}
+
+    def frame(lux=3000.0, noise=0.01, texture=2):
+        d.lux.fill_(lux)
+        d.visual_noise.fill_(noise)
+        d.texture.fill_(texture)
+        env.sensing.camera.update_count.fill_(7)
+        env.sensing.sense(env.state_0, (False, True, False))
+        obs = vec.get_observations()
+        image = torch.cat([obs["depth"], obs["rgb"]], dim=1).clone()
+        with torch.no_grad():
+            return image, alg.policy.encode(obs)[1]["c_vision"].clone()
+
+    try:
+        base, c_base = frame()
+        again, c_again = frame()
+        bright, c_bright = frame(lux=10000.0)
+        noisy, c_noisy = frame(noise=0.05)
+        metal, c_metal = frame(texture=0)
+    finally:
+        for k, v in saved.items():
+            getattr(d, k).assign(v)
+    assert torch.equal(again, base) and torch.equal(c_again, c_base)
+    assert bright[:, 1:].mean() > base[:, 1:].mean() + 0.05
+    assert (noisy[:, 1:] - base[:, 1:]).std() > 0.01
+    assert (metal - base).abs().mean() > 0.01
+    for moved in (c_bright, c_noisy, c_metal):
+        assert (moved - c_base).abs().min() > 0.0
 
 
 def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_only_as_the_privileged_diagnostic(envs, tmp_path):

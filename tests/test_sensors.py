@@ -79,9 +79,10 @@ def _camera(scene, **kw):
 def test_depth_of_a_plane_at_half_a_metre_reads_half_a_metre_over_the_whole_image(scene):
     scene.place(floor=[(0.0, 0.0, FLOOR_TOP - 0.01)] * WORLDS)
     cam = _camera(scene)
-    cam.update(scene.state, *scene.conditions())
+    lux = 1000.0  # below the light that starts dropping depth out
+    cam.update(scene.state, *scene.conditions(lux=lux))
     depth = cam.depth.numpy()
-    sigma = camera.DEPTH_NOISE[0] + camera.DEPTH_NOISE[1] * CAMERA_HEIGHT**2
+    sigma = (camera.DEPTH_NOISE[0] + camera.DEPTH_NOISE[1] * CAMERA_HEIGHT**2) * (1 + lux / camera.SUNLIGHT_NOISE_LUX)
     assert depth.shape == (WORLDS, 60, 80)
     assert np.abs(depth - CAMERA_HEIGHT).max() <= 6.0 * sigma + camera.DEPTH_UNIT
     assert abs(depth.mean() - CAMERA_HEIGHT) < 2e-4
@@ -90,10 +91,33 @@ def test_depth_of_a_plane_at_half_a_metre_reads_half_a_metre_over_the_whole_imag
     np.testing.assert_allclose(depth * 1000.0, np.round(depth * 1000.0), atol=1e-3)
     # A second frame draws new noise; glass drops out most depth pixels.
     before = depth.copy()
-    cam.update(scene.state, *scene.conditions(texture=camera.TEXTURE_GLASS))
+    cam.update(scene.state, *scene.conditions(lux=lux, texture=camera.TEXTURE_GLASS))
     assert not np.array_equal(cam.depth.numpy(), before)
     dropped = (cam.depth.numpy() == 0.0).mean()
     assert abs(dropped - camera.GLASS_DROPOUT) < 0.03
+
+
+def test_strong_light_and_glossy_surfaces_degrade_the_depth_of_an_active_sensor(scene):
+    """On a matte plane at 0.5 m: no dropout up to 2,000 lux, then a share rising to 0.3 at 10,000 lux, and noise that
+    grows as σ (1 + lux / 5,000); a metal background seen head-on loses half its pixels."""
+    scene.place(floor=[(0.0, 0.0, FLOOR_TOP - 0.01)] * WORLDS)
+    cam = _camera(scene)
+    lux = np.array([0.0, 2000.0, 6000.0, 10000.0])
+    cam.update(scene.state, *scene.conditions(lux=lux, texture=camera.TEXTURE_WOOD))
+    depth = cam.depth.numpy().reshape(WORLDS, -1)
+    dropped = (depth == 0.0).mean(axis=1)
+    np.testing.assert_allclose(dropped, [0.0, 0.0, 0.15, 0.3], atol=0.03)
+    sigma = (camera.DEPTH_NOISE[0] + camera.DEPTH_NOISE[1] * CAMERA_HEIGHT**2) * (1 + lux / camera.SUNLIGHT_NOISE_LUX)
+    spread = np.array([row[row > 0].std() for row in depth])
+    np.testing.assert_allclose(spread, sigma, rtol=0.15)  # 1 mm steps on a σ of 1.5–4.5 mm
+    cam.update(scene.state, *scene.conditions(lux=0.0, texture=camera.TEXTURE_METAL))
+    # Head-on: the pixels whose ray is within 20° of the plane's normal, by the pinhole of the 80×60 view.
+    tx, ty = (math.tan(math.radians(f / 2)) for f in camera.FOV_DEG)
+    x = (2 * (np.arange(80) + 0.5) / 80 - 1) * tx
+    y = (2 * (np.arange(60) + 0.5) / 60 - 1) * ty
+    cos = 1 / np.sqrt(1 + x[None, :] ** 2 + y[:, None] ** 2)
+    head_on = (cos > camera.SPECULAR_DROPOUT[0]).mean()
+    assert abs((cam.depth.numpy() == 0.0).mean() - camera.SPECULAR_DROPOUT[1] * head_on) < 0.03
 
 
 def test_full_frame_has_the_table_2_resolution_and_the_same_intrinsics(scene):
@@ -103,7 +127,7 @@ def test_full_frame_has_the_table_2_resolution_and_the_same_intrinsics(scene):
     assert rgb.shape == (WORLDS, 480, 640, 3) and depth.shape == (WORLDS, 480, 640)
     # A plate 0.1 m wide at 0.25 m below the camera spans 0.1 / (2·0.25·tan(28.5°)) of the image width.
     scene.place(floor=[(0.0, 0.0, -0.01)] * WORLDS, plate=[(0.0, 0.0, CAMERA_HEIGHT - 0.25 - 0.005)] * WORLDS)
-    rgb, depth = cam.render_full(scene.state, *scene.conditions(noise=0.0))
+    rgb, depth = cam.render_full(scene.state, *scene.conditions(lux=1000.0, noise=0.0))
     row = depth[0, 240]
     covered = np.mean(np.abs(row - 0.25) < 0.01)
     assert abs(covered - 0.1 / (0.5 * math.tan(math.radians(28.5)))) < 0.01
@@ -114,7 +138,7 @@ def test_full_frame_stream_renders_the_first_worlds_each_its_own_and_keeps_maske
     heights = [0.25, 0.3, 0.25, 0.25]
     scene.place(floor=[(0.0, 0.0, -0.01)] * WORLDS, plate=[(0.0, 0.0, CAMERA_HEIGHT - h - 0.005) for h in heights])
     cam = _camera(scene, full_frame_views=2)
-    cam.update(scene.state, *scene.conditions())
+    cam.update(scene.state, *scene.conditions(lux=1000.0))  # below the light that drops depth out
     depth = cam.frame_depth.numpy()
     assert depth.shape == (2, 480, 640) and cam.frame_rgb.shape == (2, 3, 480, 640)
     for w in range(2):
@@ -124,7 +148,8 @@ def test_full_frame_stream_renders_the_first_worlds_each_its_own_and_keeps_maske
     np.testing.assert_allclose(depth[:, 240, 320], cam.depth.numpy()[:2, 30, 40], atol=0.01)
     # An update restricted to world 0 leaves world 1's frame as it was.
     scene.place(floor=[(0.0, 0.0, -0.01)] * WORLDS)
-    cam.update(scene.state, *scene.conditions(), world_mask=wp.array([1, 0, 0, 0], dtype=wp.int32, device=scene.device))
+    mask = wp.array([1, 0, 0, 0], dtype=wp.int32, device=scene.device)
+    cam.update(scene.state, *scene.conditions(lux=1000.0), world_mask=mask)
     after = cam.frame_depth.numpy()
     assert np.abs(after[0] - CAMERA_HEIGHT).max() < 0.01
     np.testing.assert_array_equal(after[1], depth[1])

@@ -83,8 +83,9 @@ class AlgorithmConfig:
     w_confidence: float = 0.1
     feature_dim: int = 64
     hidden_dims: tuple[int, ...] = (256, 256)
-    use_rgb: bool = False
-    """Feed the colour image to f_v as well as the depth."""
+    use_rgb: bool = True
+    """f_v reads the RGB-D image, colour and depth (the camera of Table 2), so that light, visual noise and texture
+    reach the learner; off, the depth alone. Colour is stored as uint8 in the replay."""
     max_grad_norm: float = 10.0
     cuda_graph: bool = False
     """On a CUDA device (one process), capture the gradient steps of an iteration as one CUDA graph and replay it:

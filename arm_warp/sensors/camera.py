@@ -19,9 +19,11 @@ shape index) for every world's view; ``shade_camera_kernel`` then makes the two 
   reflective parts. Occluders are whatever the scene holds between the camera and the target. Gaussian noise of the
   world's σ is added in display space (after the sRGB curve), then the image is clipped to [0, 1].
 * **Depth** (``depth``, ``(world_count, H, W)`` [m], 0 where invalid, as RGB-D cameras report it): z-depth along
-  the optical axis with noise growing with range (σ = a + b z², a structured-light/stereo model), quantised to
-  1 mm, invalid outside 0.07–3 m, dropping out at grazing angles (incidence beyond 70°, certainly beyond 85°) and
-  on most glass pixels.
+  the optical axis with noise growing with range (σ = a + b z², a structured-light/stereo model) and with the light
+  (× (1 + lux / ``SUNLIGHT_NOISE_LUX``): ambient light drowns an active sensor's pattern), quantised to 1 mm, invalid
+  outside 0.07–3 m, dropping out at grazing angles (incidence beyond 70°, certainly beyond 85°), on most glass
+  pixels, on glossy surfaces seen head-on (``SPECULAR_DROPOUT``) and more often in strong light
+  (``SUNLIGHT_DROPOUT``).
 
 Randomness is counter-based (seed, frame, world, pixel) with the frame counter on the device, so a captured CUDA
 graph draws new noise every replay. The caller refits the model's BVH (``model.bvh_refit_shapes``) before an update
@@ -61,6 +63,15 @@ GRAZING_COS = (math.cos(math.radians(70.0)), math.cos(math.radians(85.0)))
 """Depth drops out with a probability rising from 0 to 1 as the incidence cosine falls between these [-]."""
 GLASS_DROPOUT = 0.6
 """Share of depth pixels lost on glass [-]."""
+SUNLIGHT_NOISE_LUX = 5000.0
+"""Illuminance at which the depth noise has doubled [lux]: ambient light drowns an active depth sensor's own
+pattern, so its noise grows as σ (1 + lux / this)."""
+SUNLIGHT_DROPOUT = (2000.0, 10000.0, 0.3)
+"""Depth dropout from strong light: rising linearly from 0 at the first illuminance to the share (third) at the
+second [lux, lux, -]."""
+SPECULAR_DROPOUT = (math.cos(math.radians(20.0)), 0.5)
+"""Depth dropout on glossy surfaces (metal, glass) seen within this incidence cosine of their normal, where the
+projector's light comes straight back and saturates the sensor: the share lost there [-, -]."""
 
 SURFACE_DIFFUSE = wp.constant(0)
 """Surface class (``shape_surface``) of a matte shape: its albedo, no gloss."""
@@ -168,14 +179,26 @@ def shade_camera_kernel(
 
     # --- depth ---
     z = forward_depth[world, y, x]
-    sigma = wp.static(DEPTH_NOISE[0]) + wp.static(DEPTH_NOISE[1]) * z * z
+    light = lux[world]
+    sigma = (wp.static(DEPTH_NOISE[0]) + wp.static(DEPTH_NOISE[1]) * z * z) * (
+        1.0 + light / wp.static(SUNLIGHT_NOISE_LUX)
+    )
     z_noisy = wp.round((z + sigma * wp.randn(state)) / wp.static(DEPTH_UNIT)) * wp.static(DEPTH_UNIT)
     # The range limits apply to what the camera measures, noise included.
     valid = hit and z_noisy >= wp.static(DEPTH_RANGE[0]) and z_noisy <= wp.static(DEPTH_RANGE[1])
     incidence = wp.abs(wp.dot(n, d_world))
     p_drop = wp.clamp((wp.static(GRAZING_COS[0]) - incidence) / wp.static(GRAZING_COS[0] - GRAZING_COS[1]), 0.0, 1.0)
+    glossy = surface == SURFACE_METAL or (
+        surface == SURFACE_BACKGROUND and (tex == TEXTURE_GLASS or tex == TEXTURE_METAL)
+    )
     if surface == SURFACE_BACKGROUND and tex == TEXTURE_GLASS:
         p_drop = wp.max(p_drop, wp.static(GLASS_DROPOUT))
+    if glossy and incidence > wp.static(SPECULAR_DROPOUT[0]):
+        p_drop = wp.max(p_drop, wp.static(SPECULAR_DROPOUT[1]))
+    strong = wp.clamp(
+        (light - wp.static(SUNLIGHT_DROPOUT[0])) / wp.static(SUNLIGHT_DROPOUT[1] - SUNLIGHT_DROPOUT[0]), 0.0, 1.0
+    )
+    p_drop = 1.0 - (1.0 - p_drop) * (1.0 - wp.static(SUNLIGHT_DROPOUT[2]) * strong)
     drop = wp.randf(state) < p_drop
     depth[world, y, x] = wp.where(valid and not drop, z_noisy, 0.0)
 
