@@ -27,10 +27,10 @@ from arm_warp.cli import (
     warp_device,
 )
 from arm_warp.rl.config import VARIANTS, TrainConfig
-from arm_warp.sim.config import REWARD_ARMS, EnvConfig
+from arm_warp.sim.config import GRIPPER_MODES, REWARD_ARMS, EnvConfig
 from arm_warp.sim.tasks import TASK_NAMES
 
-ENV = {"skip": ("seed",), "choices": {"task": TASK_NAMES, "arm": REWARD_ARMS}}
+ENV = {"skip": ("seed",), "choices": {"task": TASK_NAMES, "arm": REWARD_ARMS, "gripper": GRIPPER_MODES}}
 """The env's options: its seed is the run's (``--seed``, plus the rank under torchrun)."""
 TRAIN = {"presets": {"variant": VARIANTS}, "flatten": ("algorithm",)}
 

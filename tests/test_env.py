@@ -259,7 +259,7 @@ def test_the_reflex_opens_a_gripper_that_closed_on_nothing(device):
     ``joint_q`` (and ``joint_target_q``) index differs from its ``joint_qd`` index, and the fingers of worlds 1 … N−1
     would never move if the drive wrote their targets at the ``joint_qd`` index."""
     n = 3
-    env = ArmEnv(EnvConfig(task="grasp", seed=2), n, device=device)
+    env = ArmEnv(EnvConfig(task="grasp", seed=2, gripper="true_reflex"), n, device=device)
     env.gripper_closed.fill_(1)
     still = np.zeros((n, env.action_dim), np.float32)
     still[:, 6:9] = 1.0 / 3.0

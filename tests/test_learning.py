@@ -288,7 +288,7 @@ def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_only_as_the_
     obs = vec.get_observations().clone()
     asym = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=TINY)), log_dir=None, device="cpu").alg
     assert "privileged" in asym.groups  # stored for s_t and s_{t+1}: the TD target's critic reads it too
-    assert asym.critic.net[0].in_features == asym.state_dim + 10 + 9
+    assert asym.critic.net[0].in_features == asym.state_dim + 10 + vec.num_actions
     with torch.no_grad():
         state, _ = asym.policy.encode(obs)
         x = asym._critic_input(state, obs)
@@ -303,7 +303,9 @@ def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_only_as_the_
         assert (q - q_moved).abs().min() > 0
     plain = TrainConfig(algorithm=dataclasses.replace(TINY, asymmetric_critic=False))
     sym = DpgRunner(vec, to_rsl_rl(plain), log_dir=None, device="cpu")
-    assert "privileged" not in sym.alg.groups and sym.alg.critic.net[0].in_features == sym.alg.state_dim + 9
+    assert (
+        "privileged" not in sym.alg.groups and sym.alg.critic.net[0].in_features == sym.alg.state_dim + vec.num_actions
+    )
     asym_runner = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=TINY)), log_dir=None, device="cpu")
     asym_runner.save(str(tmp_path / "asym.pt"))
     with pytest.raises(CheckpointError, match="has an asymmetric critic, this run a plain one"):

@@ -9,6 +9,8 @@ from .robot_spec import UR5E_JOINT_SPEED_DEG
 
 REWARD_ARMS = ("paper", "shaped")
 """The reward arms (``RewardConfig.arm``)."""
+GRIPPER_MODES = ("policy", "true_reflex")
+"""Who commands the gripper (``EnvConfig.gripper``)."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -99,8 +101,10 @@ class EnvConfig:
     gravity_compensation: bool = True
     """Compensate gravity on the robot's bodies (MuJoCo ``gravcomp``), as the UR controller does under torque
     control; the policy's torques then act on top of it."""
-    gripper_action: bool = False
-    """Add a tenth action, the gripper command (> 0 closes). Off: the gripper reflex decides (see ``tasks``)."""
+    gripper: str = "policy"
+    """``policy``: a tenth action is the gripper command (> 0 closes). ``true_reflex``, a diagnostic, not the method:
+    the gripper closes once the object's true centre is within ``reflex_radius`` of the TCP and opens when the task
+    releases it or it closed on nothing (``tasks.base``) — it reads the simulator's pose, which no sensor gives."""
     reflex_radius: float = 0.02
     """The reflex closes the gripper once the object's centre is this close to the TCP [m]."""
     lift_height: float = 0.2
@@ -123,7 +127,10 @@ class EnvConfig:
     def from_dict(data: dict) -> EnvConfig:
         """The inverse of ``dataclasses.asdict`` (a checkpoint's copy of the run's env config); a reward without the
         fine reach term's weight gets 0, and one with the shaping switch ``dense`` the arm it selected: the reward
-        that checkpoint was trained with."""
+        that checkpoint was trained with; one with ``gripper_action`` the gripper mode it selected."""
+        data = dict(data)
+        if "gripper_action" in data:  # the gripper was the reflex's unless a tenth action commanded it
+            data["gripper"] = "policy" if data.pop("gripper_action") else "true_reflex"
         saved = dict(data["reward"])
         if "dense" in saved:  # the reward arm was a switch of the shaping
             saved["arm"] = "shaped" if saved.pop("dense") else "paper"
@@ -142,6 +149,8 @@ class EnvConfig:
         from .tasks import task_class  # the tasks read this module's configs
 
         task_class(self.task)
+        if self.gripper not in GRIPPER_MODES:
+            raise ValueError(f"unknown gripper mode {self.gripper!r}; choose one of {', '.join(GRIPPER_MODES)}")
         if self.reward.arm not in REWARD_ARMS:
             raise ValueError(f"unknown reward arm {self.reward.arm!r}; choose one of {', '.join(REWARD_ARMS)}")
         n = self.control_dt / self.physics_dt

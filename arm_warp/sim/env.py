@@ -76,8 +76,8 @@ class ArmEnv:
         self.scene = sc = scene.build_scene(task_class(config.task), world_count, device=device)
         self.model = model = sc.model
         self.device = dev = model.device
-        self.action_dim = TORQUES + GAINS + (1 if config.gripper_action else 0)
-        """Action width: 6 torques, 3 gains (eq. 2), and the gripper command if ``gripper_action``."""
+        self.action_dim = TORQUES + GAINS + (1 if config.gripper == "policy" else 0)
+        """Action width: 6 torques, 3 gains (eq. 2), and the gripper command (> 0 closes) unless a reflex has it."""
         self.max_episode_steps = config.max_episode_steps
 
         if config.gravity_compensation:

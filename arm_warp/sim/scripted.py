@@ -2,10 +2,11 @@
 
 UR's DH model of the UR5e and a least-squares IK give joint goals along straight TCP waypoints — 15 cm above the
 object's centre of mass, down to it (the TCP no lower than 22 mm, to keep the pads off the bench), still while the
-reflex closes the gripper, then up by 0.3 m — tracked by a joint PD whose torques, over the UR5e's limits, are the
-action. It reads the true object pose, so what it fails is the physics and geometry of the grasp, not perception.
-Two ways of turning the wrist: ``aligned`` closes the fingers along the object's yaw folded into ±45° (across two
-faces of a box); ``home`` keeps the wrist at its home yaw, what a policy gets that never learns to turn it.
+gripper closes (the controller commands it from there on, or the env's true reflex does), then up by 0.3 m — tracked
+by a joint PD whose torques, over the UR5e's limits, are the action. It reads the true object pose, so what it fails
+is the physics and geometry of the grasp, not perception. Two ways of turning the wrist: ``aligned`` closes the
+fingers along the object's yaw folded into ±45° (across two faces of a box); ``home`` keeps the wrist at its home yaw,
+what a policy gets that never learns to turn it.
 
     controller = ScriptedGrasp(env)          # plans from the env's current episode, every world at once
     while not controller.finished:
@@ -39,6 +40,8 @@ KD = np.array([60.0, 60.0, 60.0, 6.0, 6.0, 6.0])
 """Joint PD damping [N·m·s/rad]."""
 SEGMENTS = ((0.15, 50), (0.0, 40), (0.0, 25), (0.3, 80))
 """The waypoints as (height above the grasp point [m], control steps to get there and stay)."""
+CLOSE_SEGMENT = 2
+"""The segment from which the controller commands the gripper shut (the still one at the grasp point)."""
 MIN_GRASP_HEIGHT = 0.022
 """Lowest TCP height of the grasp [m]: the pads stay off the bench."""
 
@@ -83,7 +86,7 @@ class ScriptedGrasp:
     """The scripted grasp of every world of ``env``'s current episodes, one control step at a time.
 
     Args:
-        env: A grasp-task ``ArmEnv`` at the start of its episodes (its gripper closed by the reflex).
+        env: A grasp-task ``ArmEnv`` at the start of its episodes.
         mode: ``aligned`` (the fingers along the object's folded yaw) or ``home`` (the wrist at its home yaw).
     """
 
@@ -111,6 +114,7 @@ class ScriptedGrasp:
         """Control steps of the whole plan; after them the controller holds its last goal."""
         self._plan = [(segment, k) for segment in range(len(SEGMENTS)) for k in range(SEGMENTS[segment][1])]
         self._begin = None
+        self._close = False
 
     @property
     def finished(self) -> bool:
@@ -122,6 +126,7 @@ class ScriptedGrasp:
         env, n = self.env, self.env.world_count
         if advance and not self.finished:
             segment, k = self._plan[self.step_count]
+            self._close = segment >= CLOSE_SEGMENT
             height, count = SEGMENTS[segment]
             if k == 0:
                 self._begin = np.stack([tcp_position(q) for q in self.q_goal])
@@ -134,4 +139,6 @@ class ScriptedGrasp:
         action = np.zeros((n, env.action_dim), dtype=np.float32)
         action[:, :TORQUES] = np.clip(tau / self.limits, -1.0, 1.0)
         action[:, TORQUES : TORQUES + GAINS] = 1.0 / GAINS
+        if env.action_dim > TORQUES + GAINS:  # the gripper command
+            action[:, TORQUES + GAINS] = 1.0 if self._close else -1.0
         return wp.array(action, dtype=float, device=env.device)

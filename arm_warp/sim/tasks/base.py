@@ -13,7 +13,8 @@ object) are worth more over the rest of an episode than the one-off payment, so 
 short of it. An episode whose target has left the bench ends as a failure (a termination: nothing can be reached
 from the floor).
 
-The gripper reflex (used unless the policy commands the gripper): close once the object's centre is within
+The policy commands the gripper (the action's tenth entry). The true reflex, a diagnostic (``EnvConfig.gripper``):
+close once the object's true centre is within
 ``reflex_radius`` of the TCP; open again when the task says release, and in every task once it has closed on
 nothing — both fingers at their closed limit, the 2F-85's "no object detected" — with the TCP more than
 ``reflex_radius`` from the object, so that a missed grasp can be tried again.
@@ -357,7 +358,7 @@ class Task:
         self.model.max_steps = config.max_episode_steps
         self.model.lift_height = config.lift_height
         self.model.reflex_radius = config.reflex_radius
-        self.model.use_reflex = 0 if config.gripper_action else 1
+        self.model.use_reflex = 1 if config.gripper == "true_reflex" else 0
         r = config.reward
         self.weights = RewardWeights()
         self.weights.success = self.success_reward(config)
