@@ -4,7 +4,8 @@ Runs ``arm_warp.sim.scripted.ScriptedGrasp`` in ``--worlds`` worlds for ``--roun
 sensors off: the controller reads none), once per wrist ``--modes`` (``aligned``: the fingers along the object's
 folded yaw; ``home``: the wrist at its home yaw). An episode succeeds when the env's own success flag (held, lifted
 0.2 m) is set at the end of the plan. Writes, per object variant, episodes and successes to ``--out``'s JSON and a
-Markdown table beside it, with the command, the commit and the device.
+Markdown table beside it, with the command, the commit and the device, and the share of the approach's steps (from
+the start to the gripper's closing) in which the wrist camera's rays reach the target (the env's ``visibility``).
 
     python scripts/scripted_grasp.py [--worlds N] [--rounds R] [--seed S] [--modes aligned home] [--device D]
                                      [--out FILE.json]
@@ -27,27 +28,29 @@ def run(worlds: int, rounds: int, mode: str, seed: int, device: str) -> dict:
     from arm_warp.sim.config import EnvConfig, SensorConfig
     from arm_warp.sim.env import ArmEnv
     from arm_warp.sim.observations import PROPRIO
-    from arm_warp.sim.scripted import ScriptedGrasp
+    from arm_warp.sim.scripted import CLOSE_SEGMENT, SEGMENTS, ScriptedGrasp
 
     config = EnvConfig(task="grasp", seed=seed, episode_length_s=EPISODE_S, sensors=SensorConfig(enabled=False))
     env = ArmEnv(config, worlds, device=device)
     episodes: dict[int, list[tuple[int, float, float]]] = {}
+    approach = sum(count for _, count in SEGMENTS[:CLOSE_SEGMENT])
+    in_view = []
     for _ in range(rounds):
-        assert (env.episode_step.numpy() == 0).all(), "rounds start together"
         variant = env.disturbances.variant.numpy().copy()
         spawn = env.spawn_height.numpy().copy()
         controller = ScriptedGrasp(env, mode=mode)
         lift, closest = np.zeros(worlds), np.full(worlds, np.inf)
         while not controller.finished:
             env.step(controller.act())
+            if controller.step_count <= approach:
+                in_view.append(env.observations()["visibility"].numpy()[:, 0] > 0.0)
             lift = np.maximum(lift, env.privileged.numpy()[:, 2] - spawn)
             tcp = env.proprio.numpy()[:, PROPRIO["tcp_pos"]]
             closest = np.minimum(closest, np.linalg.norm(tcp - controller.com, axis=1))
         success = env.success.numpy().copy()
         for w in range(worlds):
             episodes.setdefault(int(variant[w]), []).append((int(success[w]), float(lift[w]), float(closest[w])))
-        while (env.episode_step.numpy() != 0).any():  # on to the time limit: every world resets with a new draw
-            env.step(controller.act(advance=False))
+        env.reset()  # every world at once, with new draws (an episode whose object fell off has reset on its own)
     variants = {
         str(v): {
             "kind": int(env.scene.variant_kind[v]),
@@ -63,6 +66,8 @@ def run(worlds: int, rounds: int, mode: str, seed: int, device: str) -> dict:
         "variants": variants,
         "episodes": sum(len(s) for s in episodes.values()),
         "successes": sum(e[0] for s in episodes.values() for e in s),
+        "approach_steps": approach,
+        "approach_in_view_share": round(float(np.mean(in_view)), 4),
     }
 
 
@@ -87,6 +92,14 @@ def markdown(out: dict) -> str:
         f"**{m['successes']} / {m['episodes']}** ({m['successes'] / max(m['episodes'], 1):.0%})" for m in modes.values()
     ]
     lines.append("| all | | " + " | ".join(total) + " |")
+    seen = ", ".join(
+        f"{m}: {r['approach_in_view_share']:.1%}" for m, r in modes.items() if "approach_in_view_share" in r
+    )
+    if seen:
+        lines += [
+            "",
+            f"Target in view (the camera's rays reach it) over the approach's steps, until the gripper closes: {seen}.",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -106,7 +119,11 @@ def main(argv: list[str] | None = None) -> int:
         out["modes"][mode] = run(args.worlds, args.rounds, mode, args.seed, args.device)
         out["modes"][mode]["wall_s"] = round(time.perf_counter() - start, 1)
         m = out["modes"][mode]
-        print(f"{mode}: {m['successes']}/{m['episodes']} in {m['wall_s']} s", flush=True)
+        print(
+            f"{mode}: {m['successes']}/{m['episodes']}, target in view in {m['approach_in_view_share']:.0%} of the "
+            f"approach's steps, in {m['wall_s']} s",
+            flush=True,
+        )
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     write_json(args.out, out)
     write_text(os.path.splitext(args.out)[0] + ".md", markdown(out))

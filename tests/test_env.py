@@ -13,7 +13,7 @@ from arm_warp.sim import randomization, tasks
 from arm_warp.sim.config import EnvConfig, RewardConfig, SensorConfig
 from arm_warp.sim.env import ArmEnv
 from arm_warp.sim.observations import PROPRIO_DIM
-from arm_warp.sim.scripted import ScriptedGrasp
+from arm_warp.sim.scripted import CLOSE_SEGMENT, SEGMENTS, ScriptedGrasp
 
 
 def _random_actions(rng, env) -> wp.array:
@@ -75,6 +75,19 @@ def test_scripted_grasp_lifts_the_object_and_success_fires_then(device):
     r = env.config.reward
     expected = r.w_reach * (1 - math.tanh(d / r.reach_distance)) + r.w_reach_fine * (1 - math.tanh(d / 0.05))
     assert d < 0.05 and env.reward_terms.numpy()[0, tasks.REWARD_TERMS.index("reach")] == pytest.approx(expected)
+
+
+def test_the_target_stays_in_the_cameras_view_along_a_scripted_approach(device):
+    """From the start pose down to the grasp, until the gripper closes, the wrist camera's rays reach the target (or
+    an occluder in front of it) in at least 90 % of the steps: the camera is mounted and aimed to see what it grasps."""
+    config = EnvConfig(task="grasp", seed=11, sensors=SensorConfig(enabled=False))
+    env = ArmEnv(config, 4, device=device)
+    controller = ScriptedGrasp(env)
+    seen = []
+    for _ in range(sum(count for _, count in SEGMENTS[:CLOSE_SEGMENT])):
+        env.step(controller.act())
+        seen.append(env.observations()["visibility"].numpy()[:, 0] > 0.0)
+    assert np.mean(seen) >= 0.9, np.mean(seen, axis=0)
 
 
 def test_reset_restores_exactly_the_sampled_state(device):

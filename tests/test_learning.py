@@ -456,6 +456,7 @@ def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():
         buffer_capacity=10_000,
         gamma=0.9,
         asymmetric_critic=False,  # the bandit's observations have no privileged pose
+        use_rgb=False,  # and depth views alone
     )
     from arm_warp.rl.dpg_ddpg import DpgDdpg
 

@@ -95,12 +95,13 @@ def ceiling_table() -> str:
         f"A scripted IK controller that reads the true pose ([{CEILING}]({CEILING}), {report['device_name']}, commit "
         f"`{_commit(report)}`): the grasp task's ceiling with this gripper and object set.",
         "",
-        "| wrist | lifted / episodes |",
-        "|---|---|",
+        "| wrist | lifted / episodes | target in the camera's view along the approach |",
+        "|---|---|---|",
     ]
     names = {"aligned": "turned to the object's yaw", "home": "at its home yaw"}
     for mode, m in report["modes"].items():
-        lines.append(f"| {names.get(mode, mode)} | {m['successes']} / {m['episodes']} |")
+        seen = f"{m['approach_in_view_share']:.1%}" if "approach_in_view_share" in m else "—"
+        lines.append(f"| {names.get(mode, mode)} | {m['successes']} / {m['episodes']} | {seen} |")
     return "\n".join(lines)
 
 
