@@ -1,4 +1,4 @@
-"""What every task shares: the registry, the reset of a world, the gripper's state, the reward terms and the reflex.
+"""What every task shares: the registry, the reset of a world, the gripper's state, the reward terms, the gripper.
 
 A task is one class registered by name (``@register_task("grasp")``) that says which stages its worlds load (the
 target's variants, a prop) and supplies an evaluation kernel. That kernel reads the step's physics through
@@ -14,10 +14,9 @@ short of it. An episode whose target has left the bench ends as a failure (a ter
 from the floor).
 
 The policy commands the gripper (the action's tenth entry). The true reflex, a diagnostic (``EnvConfig.gripper``):
-close once the object's true centre is within
-``reflex_radius`` of the TCP; open again when the task says release, and in every task once it has closed on
-nothing — both fingers at their closed limit, the 2F-85's "no object detected" — with the TCP more than
-``reflex_radius`` from the object, so that a missed grasp can be tried again.
+close once the object's true centre is within ``reflex_radius`` of the TCP; open again when the task says release, and
+in every task once it has closed on nothing — both fingers at their closed limit, the 2F-85's "no object detected" —
+with the TCP more than ``reflex_radius`` from the object, so that a missed grasp can be tried again.
 
 Reward terms, in the order of ``REWARD_TERMS`` and logged by these names: ``task`` (the sparse payments),
 ``perception`` (ω1 R_perception of eq. 3, from the confidences the caller supplies), ``energy`` (−ω2 ‖τ/τ_max‖²),
