@@ -46,5 +46,5 @@ SLOT_OFFSETS = {"square": -0.05, "round": 0.05}
 CONTAINER_INNER = (0.16, 0.16, 0.06)
 """Container inside extents [m]; walls and floor are ``CONTAINER_WALL`` thick."""
 CONTAINER_WALL = 0.008
-OCCLUDER_SIZE = (0.07, 0.07, 0.004)
+OCCLUDER_SIZE = (0.24, 0.24, 0.004)
 """Occluder panel extents [m]."""
