@@ -6,7 +6,6 @@ import math
 import numpy as np
 import pytest
 import warp as wp
-from conftest import shape_world_pose
 from scipy.spatial.transform import Rotation
 
 from arm_warp.sim import randomization, tasks
@@ -36,7 +35,7 @@ def test_task_steps_200_control_steps_under_random_actions(task, device):
     # 200 steps of 20 ms are 4 s, half the 8 s limit: no world has timed out, none was reset behind our back.
     np.testing.assert_array_equal(env.episode.numpy(), episodes)
     assert (env.episode_step.numpy() == 200).all()
-    # The occluders were seen in front of the object at some point in some world.
+    # The occluder was seen in front of the object at some point in some world.
     assert env.occluders.occlusion_sum.numpy().max() > 0.0
 
 
@@ -112,10 +111,9 @@ def test_reset_restores_exactly_the_sampled_state(device):
     a0 = int(sc.arm_q_start.numpy()[1])
     assert np.abs(q[a0 : a0 + 6] - np.array(tasks.HOME_Q)).max() <= 0.05 + 1e-6
     qd0, qd1 = env.watchdog.world_qd_start.numpy()[1:3]
-    occluders = sc.occluder_qd_start.numpy()[1]
+    occluder = int(sc.occluder_qd_start.numpy()[1])
     moving = np.zeros(qd1 - qd0, dtype=bool)
-    for o in occluders:
-        moving[o - qd0 : o - qd0 + 3] = True  # the occluders move from the start
+    moving[occluder - qd0 : occluder - qd0 + 3] = True  # the occluder moves with the camera
     assert (qd[qd0:qd1][~moving] == 0.0).all()
     assert env.episode_step.numpy()[1] == 0
     # Worlds 0 and 2 were not touched.
@@ -212,35 +210,6 @@ def test_an_episode_whose_object_falls_off_the_bench_terminates_as_a_failure(dev
     assert env.terminated.numpy().tolist() == [0, 1] and env.time_out.numpy().tolist() == [0, 0]
     assert env.done.numpy().tolist() == [0, 1] and env.success.numpy().tolist()[1] == 0
     np.testing.assert_array_equal(env.episode.numpy(), [1, 2])
-
-
-def test_visibility_counts_the_rays_that_reach_the_target_and_the_share_an_occluder_stops(device):
-    """The target 0.3 m along the wrist camera's axis, the occluders away: in view, not occluded; an occluder panel
-    halfway between them: in view, all of it occluded; the target under the bench top: out of view."""
-    env = ArmEnv(EnvConfig(task="grasp", seed=8, sensors=SensorConfig(enabled=False)), 1, device=device)
-    camera = shape_world_pose(env.model, env.state_0, "/ur5e/robotiq_base/wrist_camera")
-    axis = -camera[:3, 2]  # cameras look along their −z
-    body_q = env.state_0.body_q.numpy()
-    target = int(env.scene.target_body.numpy()[0])
-    occluders = env.scene.occluder_body.numpy()[0]
-
-    def measure(target_at, occluder_at) -> np.ndarray:
-        q = body_q.copy()
-        q[target, :3] = target_at
-        q[occluders, :3] = [0.0, 3.0, -5.0]
-        q[occluders[0], :3] = occluder_at
-        env.state_0.body_q.assign(q)
-        env.occluders.measure(env.state_0)
-        return env.observations()["visibility"].numpy()[0]
-
-    far = [0.0, 3.0, -5.0]
-    share, occlusion = measure(camera[:3, 3] + 0.3 * axis, far)
-    assert share > 0.0 and occlusion == 0.0
-    share_hidden, occlusion = measure(camera[:3, 3] + 0.3 * axis, camera[:3, 3] + 0.15 * axis)
-    assert share_hidden == share and occlusion == 1.0  # behind an occluder is still in view
-    below = camera[:3, 3] + 0.3 * axis
-    below[2] = -0.2  # under the bench top, straight below
-    assert measure(below, far)[0] == 0.0
 
 
 def test_watchdog_resets_a_world_made_non_finite(device):

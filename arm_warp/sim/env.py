@@ -4,7 +4,7 @@ The env orchestrates the stages of a control step, each a module with its own ke
 
 1. ``actuation`` — the action (eq. 2: six joint torques in [-1, 1] of the UR5e's limits, three perception gains α that
    pass through to the learner, and the gripper command if the policy has one) drives the motors and fingers;
-2. ``occluders`` — the occluder panels move;
+2. ``occluders`` — the occluder panel moves across the camera's line of sight to the target;
 3. ``substeps`` physics steps of SolverMuJoCo with Newton's collision pipeline, the sensors that are due after each
    (``sensing``: camera 30 Hz, F/T 100 Hz, lidar 20 Hz on the 500 Hz clock);
 4. ``observations`` and the realised occlusion; the task (``tasks``) judges and rewards the step and sets the next
@@ -26,7 +26,7 @@ Observation groups (``observations()``, each ``(world_count, …)``, float32, th
 * ``privileged`` (7): the target's true world pose (for pose losses and an asymmetric critic);
 * ``gains`` (3): the α of the last action; ``confidence`` (3): c_vision (as supplied), c_force, c_lidar;
 * ``object_id``: the episode's variant (object or peg) of each world, int32 (for the contrastive positives);
-* ``visibility`` (2): the share of the wrist camera's rays that reach the target and the realised occlusion
+* ``visibility`` (2): the share of the wrist camera's rays across the target that see it and the realised occlusion
   (``occluders``): the pose losses' mask and the evaluation's bins;
 * with the sensors: ``depth``, ``rgb``, ``wrench``, ``lidar``, ``quality``, ``target_camera`` (``sensing``).
 """
@@ -277,7 +277,7 @@ class ArmEnv:
             outputs=[self.proprio, self.privileged],
             device=self.device,
         )
-        self.occluders.measure(self.state_0)
+        self.occluders.measure(self.state_0, self.disturbances, self.episode, self.episode_step)
 
     def _reset_done(self) -> None:
         """Reset every world whose ``done`` is 1: new draws, new object, new poses, zero velocities."""
@@ -287,8 +287,8 @@ class ArmEnv:
         self.randomization.draw(done, self.episode)
         self.randomization.apply(done, self.solver, self.shape_surface)
         self.task.reset(self.state_0, self.control, done, self.episode, self.disturbances)
-        self.occluders.move(self.state_0, self.disturbances, self.episode, self.episode_step)
         self.physics_restart.restart(self.state_0, done)
+        self.occluders.move(self.state_0, self.disturbances, self.episode, self.episode_step, reset=done)
         self._observe_gripper()  # open and still, with the open command
         if self.sensing is not None:
             self.sensing.restart(self.state_0, done)

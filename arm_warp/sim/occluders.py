@@ -1,11 +1,19 @@
-"""Occluders: the moving panels of Table 3's occlusion, and the occlusion they realise in the wrist camera's view.
+"""The occluder: Table 3's moving obstruction of the target, and the occlusion it realises in the wrist camera's view.
 
-Each world has ``scene.OCCLUDER_COUNT`` kinematic panels (visible to the ray-traced sensors, colliding with nothing).
-``Occluders.move`` sets their poses and velocities for the coming control step from the episode's occlusion ratio and
-occluder speed; ``Occluders.measure`` casts a grid of the wrist camera's rays and records the target's visibility: the
-share of the rays that reach it — in the camera's field of view and not behind the bench or the floor; an occluder in
-front still counts as in view — and the share of those an occluder stops first, the realised occlusion (averaged over
-each episode too). The ``visibility`` observation group holds both; it masks the pose losses and bins the evaluation's
+Each world has one kinematic panel (visible to the ray-traced sensors, colliding with nothing). It stands across the
+line of sight from the wrist camera to the target, ``OCCLUDER_GAP`` in front of the target's bounding sphere (never
+nearer the camera than ``OCCLUDER_NEAREST``, inside the depth camera's range), and its straight edge cuts the target's
+view so that the episode's drawn occlusion ratio of the target's visible area lies behind it. The edge turns about the
+line of sight at the drawn occluder speed (its crossing of the target's rim moves at that speed, in a direction and
+from a phase drawn per episode), so what it hides keeps changing while how much it hides does not.
+
+``Occluders.measure`` casts ``OCCLUSION_RAYS``² rays from the camera across the target's bounding disc and records the
+target's visibility: a ray sees the target if it lies in the camera's field of view and reaches the target before the
+bench top or the floor (an occluder in front still counts as in view); the realised occlusion is the share of those an
+occluder stops first. The same rays, binned by their position across the edge, place the panel for the next step
+(``Occluders.move``): the edge goes where the drawn share of the visible rays lies beyond it. During the step the panel
+moves with the camera by the share of the camera's velocity that keeps it at the same place along the line of sight.
+The ``visibility`` observation group holds both numbers; it masks the pose losses and bins the evaluation's
 perception error.
 """
 
@@ -16,71 +24,158 @@ import warp as wp
 
 from ..sensors import camera as camera_sensor
 from ..sensors.frames import site_transform
+from .prop_spec import OCCLUDER_SIZE
 from .raycast import RayScene, ray_hit, ray_scene
-from .scene import BACKGROUND_SHAPES, OCCLUDER_COUNT, PARKED
+from .scene import BACKGROUND_SHAPES, PARKED
 
-OCCLUSION_RAYS = (24, 18)
-"""Rays of the visibility and occlusion test across the wrist camera's field of view (width, height)."""
+OCCLUSION_RAYS = 24
+"""Rays of the visibility and occlusion test along each side of the square that holds the target's bounding disc."""
+DISC_RAYS = int(
+    sum(
+        (2 * (i + 0.5) / OCCLUSION_RAYS - 1) ** 2 + (2 * (j + 0.5) / OCCLUSION_RAYS - 1) ** 2 <= 1
+        for i in range(OCCLUSION_RAYS)
+        for j in range(OCCLUSION_RAYS)
+    )
+)
+"""Of those, the rays inside the disc: the rays cast at each target."""
+EDGE_BINS = 64
+"""Bins of the rays' position across the occluder's edge, which places it."""
 CAMERA_FOV = tuple(np.radians(camera_sensor.FOV_DEG))
 """Horizontal and vertical field of view of the wrist camera [rad] (the camera sensor's, Table 2)."""
-OCCLUDER_HEIGHT = (0.12, 0.16)
-"""Height of each occluder's path above the object's spawn point [m]."""
-OCCLUDER_HALF_PATH = 0.12
-"""Half-length of an occluder's back-and-forth path [m]."""
+OCCLUDER_GAP = 0.03
+"""Distance of the panel in front of the target's bounding sphere along the line of sight [m]."""
+OCCLUDER_NEAREST = 0.09
+"""Nearest the panel comes to the camera [m]: beyond the depth camera's near limit, so that the camera measures it."""
+RIM_MIN = 0.02
+"""Smallest radius at which the edge's speed is reckoned, bounding its turn rate to the speed over 2 cm [m]."""
+TAN_MAX = 2.0
+"""Tangent of the largest half-angle of the ray disc (when the camera is inside the target's bounding sphere)."""
 
 
 @wp.func
-def _triangle(x: float) -> float:
-    """Triangle wave of period 4 and amplitude 1."""
-    m = x - 4.0 * wp.floor(x / 4.0)
-    return wp.where(m < 2.0, m - 1.0, 3.0 - m)
+def _line_of_sight(camera: wp.vec3, center: wp.vec3, radius: float):
+    """From the camera to the target's bounding sphere: the unit axis, two unit vectors across it, the distance [m],
+    and the tangent of the half-angle under which the sphere is seen."""
+    line = center - camera
+    distance = wp.length(line)
+    axis = line / wp.max(distance, 1.0e-6)
+    up = wp.where(wp.abs(axis[2]) < 0.9, wp.vec3(0.0, 0.0, 1.0), wp.vec3(1.0, 0.0, 0.0))
+    across = wp.normalize(wp.cross(up, axis))
+    across_2 = wp.cross(axis, across)
+    clearance = wp.max(distance * distance - radius * radius, 1.0e-12)
+    tan_half = wp.where(distance > radius, wp.min(radius / wp.sqrt(clearance), wp.static(TAN_MAX)), wp.static(TAN_MAX))
+    return axis, across, across_2, distance, tan_half
+
+
+@wp.func
+def _edge_angle(seed: int, world: int, episode: int, step: int, speed: float, radius: float, control_dt: float):
+    """Direction of the occluder edge's normal about the line of sight [rad] at ``step`` of the episode."""
+    state = wp.rand_init(seed + 2, world * 7919 + episode * 104729)
+    phase = wp.randf(state, 0.0, 2.0 * wp.pi)
+    turn = wp.where(wp.randf(state) < 0.5, -1.0, 1.0)
+    return phase + turn * speed / wp.max(radius, wp.static(RIM_MIN)) * float(step) * control_dt
+
+
+@wp.func
+def _disc_edge(ratio: float) -> float:
+    """Where a straight edge leaves ``ratio`` of a unit disc's area beyond it, as its distance from the centre."""
+    lo = float(-1.0)
+    hi = float(1.0)
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        beyond = (wp.acos(mid) - mid * wp.sqrt(1.0 - mid * mid)) / wp.pi
+        if beyond > ratio:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+@wp.func
+def _target_center(
+    body_q: wp.array[wp.transform],
+    target_body: wp.array[wp.int32],
+    variant_center: wp.array[wp.vec3],
+    variant: wp.array[wp.int32],
+    world: int,
+) -> wp.vec3:
+    return wp.transform_point(body_q[target_body[world]], variant_center[variant[world]])
 
 
 @wp.kernel
-def move_occluders_kernel(
+def move_occluder_kernel(
     # Model:
     control_dt: float,
     seed: int,
-    occluder_q_start: wp.array2d[wp.int32],
-    occluder_qd_start: wp.array2d[wp.int32],
+    at_reset: int,
+    camera_shape: wp.array[wp.int32],
+    target_body: wp.array[wp.int32],
+    variant_center: wp.array[wp.vec3],
+    variant_radius: wp.array[float],
+    occluder_body: wp.array[wp.int32],
+    occluder_q_start: wp.array[wp.int32],
+    occluder_qd_start: wp.array[wp.int32],
+    body_com: wp.array[wp.vec3],
     # Data in:
-    object_pose: wp.array[wp.vec3],
+    scene: RayScene,
+    body_qd: wp.array[wp.spatial_vector],
+    done: wp.array[wp.int32],
+    variant: wp.array[wp.int32],
     ratio: wp.array[float],
     speed: wp.array[float],
     episode: wp.array[wp.int32],
     episode_step: wp.array[wp.int32],
+    edge_histogram: wp.array2d[wp.int32],
     # Data out:
     joint_q: wp.array[float],
     joint_qd: wp.array[float],
+    body_q: wp.array[wp.transform],
 ):
-    """Each occluder sweeps back and forth through the line between the object and the camera above it.
-
-    The path crosses the vertical through the object at a lateral offset that shrinks as the episode's occlusion
-    ratio grows (0.1 m at 0 %, through the object's axis at 70 %); the second occluder is used above a 35 % ratio.
-    """
-    world, k = wp.tid()
-    state = wp.rand_init(seed + 2, world * 7919 + episode[world] * 104729 + k)
-    heading = wp.randf(state, 0.0, wp.pi) + float(k) * 0.5 * wp.pi
-    phase = wp.randf(state, 0.0, 4.0)
-    direction = wp.vec3(wp.cos(heading), wp.sin(heading), 0.0)
-    side = wp.vec3(-direction[1], direction[0], 0.0)
-    pose = object_pose[world]
-    height = wp.where(k == 0, wp.static(OCCLUDER_HEIGHT[0]), wp.static(OCCLUDER_HEIGHT[1]))
-    offset = 0.1 * (1.0 - wp.clamp(ratio[world] / 0.7, 0.0, 1.0))
-    center = wp.vec3(pose[0], pose[1], height) + offset * side
-    active = k == 0 or ratio[world] > 0.35
-    t = float(episode_step[world]) * control_dt
-    half = wp.static(OCCLUDER_HALF_PATH)
-    s0 = half * _triangle(phase + speed[world] * t / half)
-    s1 = half * _triangle(phase + speed[world] * (t + control_dt) / half)
-    p = center + s0 * direction
-    v = (s1 - s0) / control_dt * direction
-    if not active:
-        p = wp.vec3(wp.static(PARKED[0]), wp.static(PARKED[1]) + float(k), wp.static(PARKED[2]))  # out of view
+    """Place each world's panel for the coming control step (at a reset, only the reset worlds', with the edge where
+    it would leave the drawn share of the target's bounding disc beyond it, as no rays of the new scene were cast)."""
+    world = wp.tid()
+    if at_reset == 1 and done[world] == 0:
+        return
+    shape = camera_shape[world]
+    camera = site_transform(scene.body_q, scene.shape_body, scene.shape_transform, shape)
+    eye = wp.transform_get_translation(camera)
+    radius = variant_radius[variant[world]]
+    center = _target_center(scene.body_q, target_body, variant_center, variant, world)
+    axis, across, across_2, distance, tan_half = _line_of_sight(eye, center, radius)
+    angle = _edge_angle(seed, world, episode[world], episode_step[world], speed[world], radius, control_dt)
+    normal = wp.cos(angle) * across + wp.sin(angle) * across_2
+    total = int(0)
+    for b in range(wp.static(EDGE_BINS)):
+        total += edge_histogram[world, b]
+    edge = _disc_edge(ratio[world])
+    if at_reset == 0 and total > 0:
+        # From the far side of the target inwards, to the bin where the drawn share of its visible rays is reached.
+        wanted = ratio[world] * float(total)
+        passed = float(0.0)
+        width = 2.0 / float(wp.static(EDGE_BINS))
+        for k in range(wp.static(EDGE_BINS)):
+            b = wp.static(EDGE_BINS) - 1 - k
+            count = float(edge_histogram[world, b])
+            if passed + count >= wanted and count > 0.0:
+                edge = -1.0 + width * (float(b) + 1.0 - (wanted - passed) / count)
+                break
+            passed += count
+    plane = wp.max(distance - radius - wp.static(OCCLUDER_GAP), wp.static(OCCLUDER_NEAREST))
+    half_width = wp.static(0.5 * OCCLUDER_SIZE[0])
+    p = eye + plane * axis + (plane * tan_half * edge + half_width) * normal
+    q = wp.quat_from_matrix(wp.matrix_from_cols(normal, wp.cross(axis, normal), axis))
+    # Moving with the camera by the share that keeps the panel at its place along the line of sight.
+    body = scene.shape_body[shape]
+    twist = body_qd[body]
+    com = wp.transform_point(scene.body_q[body], body_com[body])
+    camera_velocity = wp.spatial_top(twist) + wp.cross(wp.spatial_bottom(twist), eye - com)
+    v = (1.0 - plane / wp.max(distance, plane)) * camera_velocity
+    if ratio[world] <= 0.0:
+        p = wp.vec3(wp.static(PARKED[0]), wp.static(PARKED[1]), wp.static(PARKED[2]))  # out of view
+        q = wp.quat_identity()
         v = wp.vec3(0.0)
-    qs = occluder_q_start[world, k]
-    vs = occluder_qd_start[world, k]
-    q = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), heading)
+    qs = occluder_q_start[world]
+    vs = occluder_qd_start[world]
     for i in range(3):
         joint_q[qs + i] = p[i]
     for i in range(4):
@@ -88,32 +183,50 @@ def move_occluders_kernel(
     for i in range(3):
         joint_qd[vs + i] = v[i]
         joint_qd[vs + 3 + i] = 0.0
+    body_q[occluder_body[world]] = wp.transform(p, q)  # what the sensors see before the next physics step
 
 
 @wp.kernel
 def measure_occlusion_kernel(
     # Model:
+    control_dt: float,
+    seed: int,
     camera_shape: wp.array[wp.int32],
+    target_body: wp.array[wp.int32],
     target_shapes: wp.array2d[wp.int32],
-    occluder_shapes: wp.array2d[wp.int32],
+    occluder_shape: wp.array[wp.int32],
     blocker_shapes: wp.array2d[wp.int32],
+    variant_center: wp.array[wp.vec3],
+    variant_radius: wp.array[float],
     tan_half_fov: wp.vec2,
     # Data in:
     scene: RayScene,
+    variant: wp.array[wp.int32],
+    speed: wp.array[float],
+    episode: wp.array[wp.int32],
+    episode_step: wp.array[wp.int32],
     # Data out:
     visible_count: wp.array[wp.int32],
     hidden_count: wp.array[wp.int32],
+    edge_histogram: wp.array2d[wp.int32],
 ):
-    """Cast a grid of camera rays; count those that reach the object before the bench or the floor, and of those the
-    ones an occluder stops first."""
+    """Cast the rays across the target's bounding disc; count those in the field of view that reach the target before
+    the bench or the floor, bin them across the occluder's edge of the coming step, and count the ones an occluder
+    stops first."""
     world, ix, iy = wp.tid()
-    width = float(wp.static(OCCLUSION_RAYS[0]))
-    height = float(wp.static(OCCLUSION_RAYS[1]))
+    u = 2.0 * (float(ix) + 0.5) / float(wp.static(OCCLUSION_RAYS)) - 1.0
+    v = 2.0 * (float(iy) + 0.5) / float(wp.static(OCCLUSION_RAYS)) - 1.0
+    if u * u + v * v > 1.0:
+        return
     camera = site_transform(scene.body_q, scene.shape_body, scene.shape_transform, camera_shape[world])
-    x = (2.0 * (float(ix) + 0.5) / width - 1.0) * tan_half_fov[0]
-    y = (1.0 - 2.0 * (float(iy) + 0.5) / height) * tan_half_fov[1]
-    direction = wp.normalize(wp.transform_vector(camera, wp.vec3(x, y, -1.0)))  # cameras look along -Z
     origin = wp.transform_get_translation(camera)
+    radius = variant_radius[variant[world]]
+    center = _target_center(scene.body_q, target_body, variant_center, variant, world)
+    axis, across, across_2, _distance, tan_half = _line_of_sight(origin, center, radius)
+    direction = wp.normalize(axis + tan_half * (u * across + v * across_2))
+    seen = wp.transform_vector(wp.transform_inverse(camera), direction)  # cameras look along -Z
+    if seen[2] >= 0.0 or wp.abs(seen[0]) > -seen[2] * tan_half_fov[0] or wp.abs(seen[1]) > -seen[2] * tan_half_fov[1]:
+        return
     t_target = float(-1.0)
     for r in range(target_shapes.shape[1]):
         t = ray_hit(scene, target_shapes[world, r], origin, direction)
@@ -126,11 +239,13 @@ def measure_occlusion_kernel(
         if t >= 0.0 and t < t_target:
             return  # the target is behind the bench or below the floor: out of view
     wp.atomic_add(visible_count, world, 1)
-    for k in range(occluder_shapes.shape[1]):
-        t = ray_hit(scene, occluder_shapes[world, k], origin, direction)
-        if t >= 0.0 and t < t_target:
-            wp.atomic_add(hidden_count, world, 1)
-            return
+    angle = _edge_angle(seed, world, episode[world], episode_step[world], speed[world], radius, control_dt)
+    across_edge = u * wp.cos(angle) + v * wp.sin(angle)
+    b = wp.clamp(int((across_edge + 1.0) * 0.5 * float(wp.static(EDGE_BINS))), 0, wp.static(EDGE_BINS) - 1)
+    wp.atomic_add(edge_histogram, world, b, 1)
+    t = ray_hit(scene, occluder_shape[world], origin, direction)
+    if t >= 0.0 and t < t_target:
+        wp.atomic_add(hidden_count, world, 1)
 
 
 @wp.kernel
@@ -148,7 +263,7 @@ def accumulate_occlusion_kernel(
     seen = visible_count[world]
     value = wp.where(seen > 0, float(hidden_count[world]) / float(wp.max(seen, 1)), 0.0)
     occlusion[world] = value
-    visibility[world, 0] = float(seen) / float(wp.static(OCCLUSION_RAYS[0] * OCCLUSION_RAYS[1]))
+    visibility[world, 0] = float(seen) / float(wp.static(DISC_RAYS))
     visibility[world, 1] = value
     if seen > 0:
         occlusion_sum[world] += value
@@ -184,12 +299,12 @@ def clear_occlusion_kernel(
 
 
 class Occluders:
-    """The occluder panels of every world and the realised occlusion of the target.
+    """The occluder panel of every world and the realised occlusion of the target.
 
     Args:
-        scene: The worlds (occluder joints and shapes, the camera site, the target's shapes).
+        scene: The worlds (occluder joints and shapes, the camera site, the target's shapes and bounding spheres).
         control_dt: Control period [s].
-        seed: Seed of the panels' headings and phases, drawn per world and episode.
+        seed: Seed of the edges' phases and turning directions, drawn per world and episode.
     """
 
     def __init__(self, scene, *, control_dt: float, seed: int):
@@ -199,62 +314,88 @@ class Occluders:
         self.device = dev = scene.model.device
         self.control_dt = control_dt
         self.seed = seed
-        self.occluder_shapes = wp.array(_occluder_shape_table(scene), dtype=wp.int32, device=dev)
-        """The panel shape of each world's occluders, shape ``(world_count, OCCLUDER_COUNT)``."""
+        self.occluder_shape = wp.array(_occluder_shape_table(scene), dtype=wp.int32, device=dev)
+        """The panel shape of each world, ``(world_count,)``."""
         self.blocker_shapes = wp.array(_blocker_shape_table(scene), dtype=wp.int32, device=dev)
         """The shapes behind which the target is out of view (the bench top, the floor), ``(world_count, 2)``."""
         self.visibility = wp.zeros((n, 2), dtype=float, device=dev)
-        """The ``visibility`` group: the share of the camera's rays that reach the target (0: out of view) and the
-        realised occlusion at the last step [-], ``(world_count, 2)``."""
+        """The ``visibility`` group: the share of the rays across the target's bounding disc that see it (0: out of
+        view) and the realised occlusion at the last step [-], ``(world_count, 2)``."""
         self.tan_half_fov = wp.vec2(float(np.tan(CAMERA_FOV[0] / 2)), float(np.tan(CAMERA_FOV[1] / 2)))
         self.occlusion = wp.zeros(n, dtype=float, device=dev)
-        """Realised occlusion at the last step: share of the object's camera rays an occluder stops [-]."""
+        """Realised occlusion at the last step: share of the target's visible camera rays an occluder stops [-]."""
         self.episode_occlusion = wp.zeros(n, dtype=float, device=dev)
         """Mean realised occlusion of each world's last finished episode, over the steps the target was in view [-]."""
         self.occlusion_sum = wp.zeros(n, dtype=float, device=dev)
         """Sum of the realised occlusion over the steps of the current episode with the target in view [-]."""
         self.occlusion_steps = wp.zeros(n, dtype=wp.int32, device=dev)
         """Steps of the current episode with the target in view."""
+        self.edge_histogram = wp.zeros((n, EDGE_BINS), dtype=wp.int32, device=dev)
+        """The last measurement's visible rays binned by their position across the coming step's edge, from the
+        edge's far side (bin 0) to the side the panel covers (``(world_count, EDGE_BINS)``)."""
         self._visible_count = wp.zeros(n, dtype=wp.int32, device=dev)
         self._hidden_count = wp.zeros(n, dtype=wp.int32, device=dev)
 
-    def move(self, state, disturbances, episode: wp.array, episode_step: wp.array) -> None:
-        """Place every panel for the coming control step (its coordinates and velocities in ``state``)."""
+    def move(self, state, disturbances, episode: wp.array, episode_step: wp.array, *, reset: wp.array | None = None):
+        """Place every panel for the coming control step (its coordinates and velocities in ``state``) from the last
+        ``measure``; with ``reset`` (int32, 1 where a world was just reset), only those worlds', before any measure of
+        their new scene (after their forward kinematics)."""
         sc, d = self.scene, disturbances
         wp.launch(
-            move_occluders_kernel,
-            dim=(self.world_count, OCCLUDER_COUNT),
+            move_occluder_kernel,
+            dim=self.world_count,
             inputs=[
                 self.control_dt,
                 self.seed,
+                int(reset is not None),
+                sc.site_shape["wrist_camera"],
+                sc.target_body,
+                sc.variant_center,
+                sc.variant_radius,
+                sc.occluder_body,
                 sc.occluder_q_start,
                 sc.occluder_qd_start,
-                d.object_pose,
+                self.model.body_com,
+                ray_scene(self.model, state),
+                state.body_qd,
+                reset if reset is not None else self._visible_count,
+                d.variant,
                 d.occlusion_ratio,
                 d.occluder_speed,
                 episode,
                 episode_step,
+                self.edge_histogram,
             ],
-            outputs=[state.joint_q, state.joint_qd],
+            outputs=[state.joint_q, state.joint_qd, state.body_q],
             device=self.device,
         )
 
-    def measure(self, state) -> None:
-        """The realised occlusion of ``state`` into ``occlusion``, and into the episode's sums where the target is
-        in view."""
-        sc = self.scene
+    def measure(self, state, disturbances, episode: wp.array, episode_step: wp.array) -> None:
+        """The visibility and realised occlusion of ``state`` into ``visibility`` and ``occlusion``, into the
+        episode's sums where the target is in view, and the rays that place the next step's panels."""
+        sc, d = self.scene, disturbances
+        self.edge_histogram.zero_()
         wp.launch(
             measure_occlusion_kernel,
-            dim=(self.world_count, *OCCLUSION_RAYS),
+            dim=(self.world_count, OCCLUSION_RAYS, OCCLUSION_RAYS),
             inputs=[
+                self.control_dt,
+                self.seed,
                 sc.site_shape["wrist_camera"],
+                sc.target_body,
                 sc.target_shapes,
-                self.occluder_shapes,
+                self.occluder_shape,
                 self.blocker_shapes,
+                sc.variant_center,
+                sc.variant_radius,
                 self.tan_half_fov,
                 ray_scene(self.model, state),
+                d.variant,
+                d.occluder_speed,
+                episode,
+                episode_step,
             ],
-            outputs=[self._visible_count, self._hidden_count],
+            outputs=[self._visible_count, self._hidden_count, self.edge_histogram],
             device=self.device,
         )
         wp.launch(
@@ -301,9 +442,4 @@ def _blocker_shape_table(scene) -> np.ndarray:
 
 def _occluder_shape_table(scene) -> np.ndarray:
     shape_body = scene.model.shape_body.numpy()
-    bodies = scene.occluder_body.numpy()
-    out = np.full(bodies.shape, -1, dtype=np.int32)
-    for w in range(bodies.shape[0]):
-        for k in range(bodies.shape[1]):
-            out[w, k] = np.flatnonzero(shape_body == bodies[w, k])[0]
-    return out
+    return np.array([np.flatnonzero(shape_body == b)[0] for b in scene.occluder_body.numpy()], dtype=np.int32)

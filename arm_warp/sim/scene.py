@@ -3,7 +3,7 @@
 A world holds: the workbench (static), the UR5e + 2F-85 (fixed base at the world origin), one *target* body whose
 geometry is a Newton body variant (the 25-object library for grasp and place, the two pegs for assembly, selected
 per world on every reset), the task's kinematic prop (the container for place, the slotted base for assembly) and
-``OCCLUDER_COUNT`` kinematic occluder panels, which the camera sees and nothing collides with. A floor catches
+a kinematic occluder panel, which the camera sees and nothing collides with. A floor catches
 what falls off the bench.
 
 All worlds share one origin (separate worlds never interact), so a pose means the same in every world; the USD
@@ -23,8 +23,6 @@ from pxr import Usd
 from . import assets
 from .prop_spec import MATERIALS
 
-OCCLUDER_COUNT = 2
-"""Occluder panels per world."""
 FLOOR_HEIGHT = -0.75
 """Height of the floor below the bench top [m]."""
 BACKGROUND_SHAPES = ("/workbench/top", "ground_plane")
@@ -51,6 +49,10 @@ class Scene:
     variant_material: np.ndarray
     """Per variant: the material it is authored in, an index into ``prop_spec.MATERIALS`` (host array); its density
     is the one the episode's material scales the mass from."""
+    variant_center: wp.array
+    """Per variant: the centre of its bounding sphere in the target body's frame [m], ``(variant_count,)`` vec3."""
+    variant_radius: wp.array
+    """Per variant: the radius of its bounding sphere about ``variant_center`` [m], ``(variant_count,)``."""
     bodies_per_world: int
     arm_q_start: wp.array
     """Start of the arm's six joint coordinates in ``joint_q``, per world."""
@@ -71,7 +73,7 @@ class Scene:
     prop_q_start: wp.array
     prop_qd_start: wp.array
     occluder_body: wp.array
-    """Shape ``(world_count, OCCLUDER_COUNT)``."""
+    """The occluder panel."""
     occluder_q_start: wp.array
     occluder_qd_start: wp.array
     gripper_body: wp.array
@@ -125,6 +127,33 @@ def _variants(stage_name: str, root: str) -> tuple[list[str], list[int]]:
     return names, materials
 
 
+def _bounding_sphere(builder: newton.ModelBuilder) -> tuple[np.ndarray, float]:
+    """Centre (body frame) and radius [m] of a sphere around a single-body builder's colliders (boxes, cylinders,
+    meshes): the centre of their bounding box and the farthest point from it."""
+    points = []
+    for s in range(builder.shape_count):
+        if builder.shape_flags[s] & int(newton.ShapeFlags.SITE):
+            continue
+        pose = np.array(builder.shape_transform[s], dtype=np.float64)
+        scale = np.array(builder.shape_scale[s], dtype=np.float64)
+        kind = builder.shape_type[s]
+        if kind == newton.GeoType.BOX:
+            corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * scale
+        elif kind == newton.GeoType.CYLINDER:
+            angle = np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False)
+            ring = np.stack([scale[0] * np.cos(angle), scale[0] * np.sin(angle)], axis=1)
+            corners = np.concatenate([np.c_[ring, np.full(64, z)] for z in (-scale[1], scale[1])])
+        elif kind in (newton.GeoType.MESH, newton.GeoType.CONVEX_MESH):
+            corners = np.asarray(builder.shape_source[s].vertices, dtype=np.float64) * scale
+        else:
+            raise assets.AssetError(f"a target variant has a collider of type {kind}, which the occlusion cannot bound")
+        rotation = wp.quat(*pose[3:])
+        points.append(np.array([wp.quat_rotate(rotation, wp.vec3(*c)) for c in corners]) + pose[:3])
+    points = np.concatenate(points)
+    center = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    return center, float(np.linalg.norm(points - center, axis=1).max())
+
+
 def _variant_kind(name: str) -> int:
     if name.startswith(("cube", "peg_square")):
         return 0
@@ -161,10 +190,18 @@ def build_template(task, *, load_visual_shapes: bool = False) -> tuple[newton.Mo
     variants = [_load(stage, f"{root}/{name}") for name in names]
     target = template.add_body(xform=wp.transform(wp.vec3(*PARKED), wp.quat_identity()), label="target")
     template.add_body_variants(target, variants)
-    local = {"target": target, "variant_names": names, "variant_material": materials, "prop": -1}
+    bounds = [_bounding_sphere(v) for v in variants]
+    local = {
+        "target": target,
+        "variant_names": names,
+        "variant_material": materials,
+        "variant_center": np.array([c for c, _ in bounds], dtype=np.float32),
+        "variant_radius": np.array([r for _, r in bounds], dtype=np.float32),
+        "prop": -1,
+    }
     if task.prop_stage is not None:
         local["prop"] = _add_kinematic(template, task.prop_stage)
-    local["occluders"] = [_add_kinematic(template, "occluder.usda") for _ in range(OCCLUDER_COUNT)]
+    local["occluder"] = _add_kinematic(template, "occluder.usda")
     return template, local
 
 
@@ -223,7 +260,7 @@ def build_scene(task, world_count: int, *, device: str | None = None) -> Scene:
     target_joint = joint_of_body(local["target"])
     worlds = np.arange(world_count)
     prop_joint = joint_of_body(local["prop"]) if local["prop"] >= 0 else None
-    occ_joints = np.stack([joint_of_body(b) for b in local["occluders"]], axis=1)
+    occluder_joint = joint_of_body(local["occluder"])
 
     shape_labels = list(model.shape_label)
     shape_world = model.shape_world.numpy()
@@ -260,6 +297,8 @@ def build_scene(task, world_count: int, *, device: str | None = None) -> Scene:
         variant_names=local["variant_names"],
         variant_kind=np.array([_variant_kind(n) for n in local["variant_names"]], dtype=np.int32),
         variant_material=np.array(local["variant_material"], dtype=np.int32),
+        variant_center=wp.array(local["variant_center"], dtype=wp.vec3, device=model.device),
+        variant_radius=wp.array(local["variant_radius"], dtype=float, device=model.device),
         bodies_per_world=per_world,
         arm_q_start=arr(q_start[arm0]),
         arm_qd_start=arr(qd_start[arm0]),
@@ -271,9 +310,9 @@ def build_scene(task, world_count: int, *, device: str | None = None) -> Scene:
         prop_body=arr(local["prop"] + per_world * worlds if prop_joint is not None else np.full(world_count, -1)),
         prop_q_start=arr(q_start[prop_joint] if prop_joint is not None else np.full(world_count, -1)),
         prop_qd_start=arr(qd_start[prop_joint] if prop_joint is not None else np.full(world_count, -1)),
-        occluder_body=arr(np.stack([b + per_world * worlds for b in local["occluders"]], axis=1)),
-        occluder_q_start=arr(q_start[occ_joints]),
-        occluder_qd_start=arr(qd_start[occ_joints]),
+        occluder_body=arr(local["occluder"] + per_world * worlds),
+        occluder_q_start=arr(q_start[occluder_joint]),
+        occluder_qd_start=arr(qd_start[occluder_joint]),
         gripper_body=arr(template.body_label.index("/ur5e/robotiq_base") + per_world * worlds),
         site_shape=sites,
         target_shapes=arr(target_shapes),

@@ -1,0 +1,82 @@
+"""The occluder and the realised occlusion: visibility by rays, the drawn ratio realised along a scripted approach."""
+
+import numpy as np
+import pytest
+from conftest import shape_world_pose
+from scipy.spatial.transform import Rotation
+
+from arm_warp.sim.config import EnvConfig, SensorConfig
+from arm_warp.sim.env import ArmEnv
+from arm_warp.sim.scripted import CLOSE_SEGMENT, SEGMENTS, ScriptedGrasp
+
+
+def test_visibility_counts_the_rays_that_reach_the_target_and_the_share_an_occluder_stops(device):
+    """The target 0.3 m along the wrist camera's axis, the panel away: in view, not occluded; the panel face-on halfway
+    between them: in view, all of it occluded; the target under the bench top: out of view."""
+    env = ArmEnv(EnvConfig(task="grasp", seed=8, sensors=SensorConfig(enabled=False)), 1, device=device)
+    camera = shape_world_pose(env.model, env.state_0, "/ur5e/robotiq_base/wrist_camera")
+    axis = -camera[:3, 2]  # cameras look along their −z
+    body_q = env.state_0.body_q.numpy()
+    target = int(env.scene.target_body.numpy()[0])
+    occluder = int(env.scene.occluder_body.numpy()[0])
+    face_on = Rotation.from_matrix(camera[:3, :3]).as_quat()  # the panel's thin axis along the camera's
+
+    def measure(target_at, occluder_at) -> np.ndarray:
+        q = body_q.copy()
+        q[target, :3] = target_at
+        q[occluder, :3] = occluder_at
+        q[occluder, 3:] = face_on
+        env.state_0.body_q.assign(q)
+        env.occluders.measure(env.state_0, env.disturbances, env.episode, env.episode_step)
+        return env.observations()["visibility"].numpy()[0].copy()
+
+    far = [0.0, 3.0, -5.0]
+    share, occlusion = measure(camera[:3, 3] + 0.3 * axis, far)
+    assert share > 0.0 and occlusion == 0.0
+    share_hidden, occlusion = measure(camera[:3, 3] + 0.3 * axis, camera[:3, 3] + 0.15 * axis)
+    assert share_hidden == share and occlusion == 1.0  # behind an occluder is still in view
+    below = camera[:3, 3] + 0.3 * axis
+    below[2] = -0.2  # under the bench top, straight below
+    assert measure(below, far)[0] == 0.0
+
+
+def _approach(env: ArmEnv) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Drawn ratio, mean realised occlusion over the steps with the target in view, and the in-view share of each
+    world's episode, along a scripted approach from the start pose until the gripper closes."""
+    drawn = env.disturbances.occlusion_ratio.numpy().copy()
+    controller = ScriptedGrasp(env)
+    occlusion, seen = [], []
+    for _ in range(sum(count for _, count in SEGMENTS[:CLOSE_SEGMENT])):
+        env.step(controller.act())
+        visibility = env.observations()["visibility"].numpy()
+        occlusion.append(visibility[:, 1].copy())
+        seen.append(visibility[:, 0] > 0.0)
+    occlusion, seen = np.array(occlusion), np.array(seen)
+    realised = (occlusion * seen).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)
+    return drawn, realised, seen.mean(axis=0)
+
+
+def test_the_occluder_realises_the_held_ratio(device):
+    """With the disturbances held at their maximum (70 % occlusion) and at none, the panel hides 70 % of the target's
+    visible rays at every step of the approach, or nothing."""
+    env = ArmEnv(EnvConfig(task="grasp", seed=4, sensors=SensorConfig(enabled=False)), 4, device=device)
+    for level, expected in ((1.0, 0.7), (0.0, 0.0)):
+        env.set_disturbance_level(level)
+        env.reset()
+        drawn, realised, in_view = _approach(env)
+        np.testing.assert_allclose(drawn, expected, atol=1e-6)
+        np.testing.assert_allclose(realised, expected, atol=0.05)
+        assert in_view.min() >= 0.9
+
+
+@pytest.mark.slow
+def test_the_realised_occlusion_follows_the_drawn_ratio_decile_by_decile(device):
+    """Over 256 episodes of a scripted approach under Table 3's draws, the mean realised occlusion of the episodes in
+    each decile of the drawn ratio is within ±0.07 of their mean drawn ratio."""
+    env = ArmEnv(EnvConfig(task="grasp", seed=17, sensors=SensorConfig(enabled=False)), 256, device=device)
+    drawn, realised, _ = _approach(env)
+    decile = np.minimum((drawn * 10).astype(int), 6)
+    for k in range(7):
+        members = decile == k
+        assert members.sum() >= 10, (k, members.sum())
+        assert abs(realised[members].mean() - drawn[members].mean()) <= 0.07, (k, drawn[members], realised[members])
