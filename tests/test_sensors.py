@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from arm_warp.sensors import camera, lidar, quality
+from arm_warp.sensors import camera, force_torque, lidar, quality
 from arm_warp.sensors.frames import SensorRate
 
 WORLDS = 4
@@ -226,7 +226,7 @@ def test_lidar_reads_a_box_at_1_2_m_and_flags_one_beyond_2_m(scene):
     confidence = wp.zeros((WORLDS, 3), dtype=float, device=scene.device)
     q = quality.SignalQuality(WORLDS, confidence, device=scene.device)
     q.update_lidar(sensor.ranges, sensor.valid, sensor.beam_directions, sensor.beams_per_row)
-    np.testing.assert_allclose(confidence.numpy()[:, 2], [1.0, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(confidence.numpy()[:, 2], [1.0, 0.0, 0.0, 0.0], atol=0.04)  # a 3σ test on 59 triples
     stats = q.stats.numpy()[:, quality.LIDAR]
     np.testing.assert_allclose(stats[0, 0], ranges[0].mean(), rtol=1e-5)
     assert 0.5 < stats[0, 3] <= 1.0  # points spread evenly along a flat wall
@@ -250,14 +250,118 @@ def test_force_statistics_of_hand_made_windows():
     windows[1, :, 2] = -9.0 + 2.0 * np.sin(2 * np.pi * 6 * t / taps)  # chatter at 6/16 of the sample rate
     windows[2, :, 2] = -9.0 + 2.0 * np.sin(2 * np.pi * 1 * t / taps)  # a slow swing
     windows[3, :, 0] = np.where(t % 2 == 0, 1.0, -1.0)  # alternating at the Nyquist rate
-    confidence = wp.zeros((4, 3), dtype=float, device="cpu")
-    q = quality.SignalQuality(4, confidence, device="cpu")
-    q.update_force(wp.array(windows, dtype=float, device="cpu"))
+    q, _ = _force_quality(windows, np.zeros((4, taps, 3)), taps)
     stats = q.stats.numpy()[:, quality.FORCE]
     np.testing.assert_allclose(stats[:, 0], [9.0, 9.0, 9.0, 0.0], atol=1e-5)
     np.testing.assert_allclose(stats[:, 1], [0.0, 2.0, 2.0, 1.0], atol=1e-5)  # variance of A sin is A²/2
     np.testing.assert_allclose(stats[:, 3], [1.0, 0.0, 1.0, 0.0], atol=1e-5)
-    np.testing.assert_allclose(confidence.numpy()[:, 1], 1.0 / (1.0 + stats[:, 1] / quality.FORCE_VARIANCE_REF))
+
+
+def _force_quality(windows, loads, counts, q=None):
+    """``SignalQuality`` after one force update of hand-made windows ``(n, T, 6)``, tool loads ``(n, T, 3)`` and
+    reading counts; returns it and c_force."""
+    n = windows.shape[0]
+    if q is None:
+        q = quality.SignalQuality(n, wp.zeros((n, 3), dtype=float, device="cpu"), device="cpu")
+    counts = np.broadcast_to(np.asarray(counts, dtype=np.int32), (n,)).copy()
+    q.update_force(
+        wp.array(windows.astype(np.float32), dtype=float, device="cpu"),
+        wp.array(loads.astype(np.float32), dtype=float, device="cpu"),
+        wp.array(counts, dtype=wp.int32, device="cpu"),
+    )
+    return q, q.confidence.numpy()[:, 1]
+
+
+def _sensor_reading(load, rng, noise):
+    """A window of F/T readings of a tool load ``(n, T, 3)``: white noise of σ ``noise`` [N], the 0.1 N steps."""
+    window = np.zeros((*load.shape[:2], 6))
+    window[..., :3] = load + noise * rng.standard_normal(load.shape)
+    return np.round(window / force_torque.FORCE_RESOLUTION) * force_torque.FORCE_RESOLUTION
+
+
+def test_force_confidence_has_known_answers_for_noise_and_drift():
+    """At rest (a constant tool load): a reading alternating by ±a about it has second differences of 4a, a per-channel
+    noise variance of 8a²/9 and no bias; a constant offset b is a bias of b and no noise. Before the episode's first
+    reading c_force is 1."""
+    taps = 16
+    t = np.arange(taps)
+    load = np.zeros((4, taps, 3))
+    load[..., 2] = -9.0
+    windows = np.zeros((4, taps, 6))
+    windows[..., :3] = load
+    windows[1, :, 0] += np.where(t % 2 == 0, 0.1, -0.1)
+    windows[2, :, 0] += 0.3
+    windows[3] = 0.0  # an empty window at the start of an episode
+    q, c_force = _force_quality(windows, load, [taps, taps, taps, 0])
+    noise_ref2, bias_ref2 = quality.FORCE_NOISE_REF**2, quality.FORCE_BIAS_REF**2
+    expected = [1.0, 1.0 / (1.0 + 8.0 * 0.1**2 / 9.0 / noise_ref2), 1.0 / (1.0 + 0.3**2 / bias_ref2), 1.0]
+    np.testing.assert_allclose(c_force, expected, rtol=1e-4)
+    np.testing.assert_allclose(q.force_bias.numpy(), [[0, 0, 0], [0, 0, 0], [0.3, 0, 0], [0, 0, 0]], atol=1e-5)
+
+
+def test_force_confidence_reads_noise_and_drift_not_the_arm_moving():
+    """Hand-made windows of a moving arm: the tool load swings by 20 N (the tool's weight turning and its inertia). The
+    clean sensor scores high; white noise of 0.5 N (Table 3's largest force disturbance) or a drift of 0.5 N scores
+    low. After the tare, a held object (a payload riding with the tool) leaves the confidence as it was."""
+    taps, n = 16, 8
+    rng = np.random.default_rng(3)
+    t = np.arange(taps)[None, :, None]
+    phase = rng.uniform(0.0, 2.0 * np.pi, size=(n, 1, 3))
+    load = 10.0 * np.sin(2 * np.pi * 2.0 * t / force_torque.RATE_HZ + phase) + np.array([0.0, 0.0, -9.0])
+    clean = _sensor_reading(load, rng, force_torque.FORCE_NOISE)
+    noisy = _sensor_reading(load, rng, 0.5)
+    direction = rng.standard_normal((n, 1, 3))
+    drift = 0.5 * direction / np.linalg.norm(direction, axis=2, keepdims=True)
+    drifting = _sensor_reading(load + drift, rng, force_torque.FORCE_NOISE)
+    windows = np.concatenate([clean, noisy, drifting])
+    _, c_force = _force_quality(windows, np.concatenate([load] * 3), taps)
+    c_clean, c_noisy, c_drifting = c_force.reshape(3, n)
+    assert np.median(c_clean) > 0.85 and c_clean.min() > 0.75, c_clean
+    assert np.median(c_noisy) < 0.2 and c_noisy.max() < 0.35, c_noisy
+    assert np.median(c_drifting) < 0.25 and c_drifting.max() < 0.35, c_drifting
+    # The arm's motion alone: the same clean readings of a still arm score alike.
+    still = np.broadcast_to(load[:, :1], load.shape)
+    _, c_still = _force_quality(_sensor_reading(still, rng, force_torque.FORCE_NOISE), still, taps)
+    assert abs(np.median(c_still) - np.median(c_clean)) < 0.05, (c_still, c_clean)
+    # Tared clean, then holding an object of 0.3 the tool's mass: the load it adds rides with the tool's own.
+    q, _ = _force_quality(clean, load, taps)
+    _, c_holding = _force_quality(_sensor_reading(1.3 * load, rng, force_torque.FORCE_NOISE), load, 40, q)
+    assert np.median(c_holding) > 0.85 and c_holding.min() > 0.75, c_holding
+
+
+def test_lidar_confidence_falls_with_dropout_and_range_noise_not_with_the_scene():
+    """Hand-made scans of the 61-beam fan: the clean nominal noise on a wall, on a tilted wall with a box in front of
+    it (two edges) scores high; five times the nominal noise, or 30 % of the beams dropped, scores low; c_lidar is
+    the valid share times the share of consistent triples."""
+    directions = lidar.fan_directions(lidar.HORIZONTAL_FOV_DEG, 0.0, lidar.RESOLUTION_DEG).reshape(-1, 3)
+    angles = np.arcsin(directions[:, 0])
+    rng = np.random.default_rng(4)
+    wall = 0.4 / np.cos(angles)
+    tilted = 0.6 / np.cos(angles - 0.4) * np.cos(0.4)
+    boxed = np.where(np.abs(angles) < np.radians(8.0), 0.3 / np.cos(angles), tilted)
+    a, b = lidar.RANGE_NOISE
+    truth = np.stack([wall, boxed, wall, wall])
+    ranges = truth + np.array([1.0, 1.0, 5.0, 1.0])[:, None] * (a + b * truth) * rng.standard_normal(truth.shape)
+    valid = np.ones_like(ranges)
+    valid[3, rng.permutation(61)[:18]] = 0.0
+    ranges = ranges * valid
+    confidence = wp.zeros((4, 3), dtype=float, device="cpu")
+    q = quality.SignalQuality(4, confidence, device="cpu")
+    q.update_lidar(
+        wp.array(ranges.astype(np.float32), dtype=float, device="cpu"),
+        wp.array(valid.astype(np.float32), dtype=float, device="cpu"),
+        wp.array(directions.astype(np.float32), dtype=wp.vec3, device="cpu"),
+        61,
+    )
+    c_lidar = confidence.numpy()[:, 2]
+    assert c_lidar[0] > 0.95 and c_lidar[1] > 0.9, c_lidar
+    assert c_lidar[2] < 0.6 and c_lidar[3] < 0.75, c_lidar
+    # World 3: 43 of 61 valid, and the triples left whole are consistent.
+    triples = [i for i in range(1, 60) if valid[3, i - 1 : i + 2].all()]
+    bend = [abs(ranges[3, i - 1] - 2 * ranges[3, i] + ranges[3, i + 1]) for i in triples]
+    tolerance = [quality.LIDAR_CONSISTENCY * np.sqrt(6) * (a + b * ranges[3, i]) for i in triples]
+    consistent = sum(x <= tol for x, tol in zip(bend, tolerance, strict=True))
+    np.testing.assert_allclose(c_lidar[3], 43 / 61 * consistent / len(triples), rtol=1e-5)
 
 
 def test_sensor_rates_update_on_the_right_physics_steps():

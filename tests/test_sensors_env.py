@@ -1,5 +1,5 @@
 """The sensors inside ArmEnv (CPU device, 4 worlds with different draws): F/T of a static load, drift,
-quantisation, update rates, groups and fresh readings after a reset."""
+quantisation, update rates, groups and fresh readings after a reset, the confidences under motion and degradation."""
 
 import newton
 import numpy as np
@@ -7,7 +7,7 @@ import pytest
 import warp as wp
 from conftest import pose_matrix
 
-from arm_warp.sensors import force_torque
+from arm_warp.sensors import force_torque, lidar
 from arm_warp.sensors.frames import SensorRate
 from arm_warp.sim.config import EnvConfig
 from arm_warp.sim.env import ArmEnv
@@ -197,3 +197,49 @@ def test_groups_and_final_observation_and_fresh_readings_after_reset(env):
     np.testing.assert_array_equal(groups["wrench"].numpy()[1], 0.0)  # the new episode's window starts empty
     assert not np.array_equal(groups["depth"].numpy()[1], final["depth"].numpy()[1])  # re-rendered on reset
     assert not np.array_equal(groups["lidar"].numpy()[1], final["lidar"].numpy()[1])  # rescanned on reset
+
+
+def _confidences_under_random_torques(env, steps=30, *, drift=0.0, ft_noise=None, lidar_noise=None):
+    """c_force and c_lidar of every world and step (after the first 8, once the F/T window is full) under uniform
+    random torques of half the UR5e's limits, with the sensors' noise [N] / [m, -] as given (None: nominal) and a drift
+    of ``drift`` [N] in a different direction in each world."""
+    ft, lid = env.sensing.force_torque, env.sensing.lidar
+    ft.noise = wp.vec2(ft_noise if ft_noise is not None else force_torque.FORCE_NOISE, force_torque.TORQUE_NOISE)
+    lid.noise = wp.vec2(*(lidar_noise if lidar_noise is not None else lidar.RANGE_NOISE))
+    try:
+        env.reset()
+        directions = np.random.default_rng(8).standard_normal((env.world_count, 3))
+        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+        env.disturbances.force_drift.assign((drift * directions).astype(np.float32))
+        rng = np.random.default_rng(7)
+        kept = []
+        for k in range(steps):
+            actions = rng.uniform(-0.5, 0.5, size=(env.world_count, env.action_dim)).astype(np.float32)
+            actions[:, 6:9] = 1.0 / 3.0
+            env.step(wp.array(actions, dtype=float, device=env.device))
+            if k >= 8:
+                kept.append(env.confidence.numpy()[:, 1:].copy())
+        assert env.done.numpy().sum() == 0
+        return np.array(kept)
+    finally:
+        ft.noise = wp.vec2(force_torque.FORCE_NOISE, force_torque.TORQUE_NOISE)
+        lid.noise = wp.vec2(*lidar.RANGE_NOISE)
+
+
+def test_confidences_stay_high_on_a_moving_arm_and_fall_with_noise_and_drift(env):
+    """Under random torques the clean sensors keep c_force and c_lidar high; white F/T noise of 0.5 N, the largest
+    drift of Table 3 (0.5 N) or five times the lidar's range noise bring that sensor's confidence low and leave the
+    other's. The tared bias is the drift."""
+    clean = _confidences_under_random_torques(env)
+    assert np.median(clean[..., 0]) > 0.85 and np.median(clean[..., 1]) > 0.9, np.median(clean, axis=(0, 1))
+    assert env.proprio.numpy()[:, 6:12].std() > 0.3  # the arm does move
+    noisy = _confidences_under_random_torques(env, ft_noise=0.5)
+    assert np.median(noisy[..., 0]) < 0.25, np.median(noisy[..., 0])
+    drifting = _confidences_under_random_torques(env, drift=0.5)
+    assert np.median(drifting[..., 0]) < 0.25, np.median(drifting[..., 0])
+    np.testing.assert_allclose(env.sensing.quality.force_bias.numpy(), env.disturbances.force_drift.numpy(), atol=0.06)
+    scattered = _confidences_under_random_torques(env, lidar_noise=tuple(5.0 * x for x in lidar.RANGE_NOISE))
+    assert np.median(scattered[..., 1]) < 0.6, np.median(scattered[..., 1])
+    for degraded in (noisy, drifting):
+        np.testing.assert_allclose(np.median(degraded[..., 1]), np.median(clean[..., 1]), atol=0.05)
+    np.testing.assert_allclose(np.median(scattered[..., 0]), np.median(clean[..., 0]), atol=0.05)

@@ -285,7 +285,7 @@ def _stages(env) -> dict:
         "lidar": lidar,
         "force_torque": force_torque,
         "vision_statistics": lambda: q.update_vision(cam.rgb),
-        "force_statistics": lambda: q.update_force(ft.window),
+        "force_statistics": lambda: q.update_force(ft.window, ft.load_window, ft.reading_count),
         "lidar_statistics": lambda: q.update_lidar(lid.ranges, lid.valid, lid.beam_directions, lid.beams_per_row),
         "reset_refresh": reset_refresh,
     }

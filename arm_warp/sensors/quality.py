@@ -19,8 +19,30 @@ sensor-specific measure of §2.3, written to ``stats`` ``(world_count, 3, 4)`` a
   spacings.
 
 Confidences (§2.2), written into columns 1 and 2 of the caller's ``(world_count, 3)`` array (column 0, c_vision, is
-learned, eq. 4): ``c_force = 1 / (1 + σ²_F / FORCE_VARIANCE_REF)`` from the force variance, and ``c_lidar`` the share
-of valid returns.
+learned, eq. 4). Each reads its sensor's degradation, not the arm's motion or the scene:
+
+* **c_force** — "signal variance estimation", read as the variance of what the arm's motion does not explain. The
+  input is the compensated force ``e_t = F_t − L_t``: each reading minus the tool load ``L_t`` (the tool's own weight
+  and inertia from the joint state, ``force_torque``), over the readings of the episode in the window. Two factors:
+
+  - *noise*: the per-channel white-noise variance ``σ̂² = Σ‖Δ²e − k Δ²L‖² / (6 · 3 · (m − 2))`` from the second
+    differences ``Δ²x_t = x_{t+1} − 2x_t + x_{t−1}`` of the m readings (6σ² for white noise; a load that moves
+    smoothly with the arm barely reaches them), after the least-squares share ``k Δ²L`` that a payload riding with
+    the tool (a held object, an error in the tool's mass) explains; ``c_noise = 1 / (1 + σ̂² / FORCE_NOISE_REF²)``.
+  - *drift*: the bias ``b̂`` (``force_bias``), the mean of ``e_t`` over the episode's first full window, tared then
+    and held: every task starts with the gripper open in free space, where ``e_t`` is the drift plus noise; later,
+    contacts and held objects would read as bias. ``c_drift = 1 / (1 + ‖b̂‖² / FORCE_BIAS_REF²)``.
+
+  ``c_force = c_noise · c_drift``; 1 before the episode's first reading. The clean sensor (0.05 N noise, 0.1 N steps)
+  scores about 0.9 at rest and under random torques of half the UR5e's limits (0.8 at the full limits, where the
+  accelerations differenced over a physics step leave a few tenths of a newton of the inertia unexplained); white
+  noise of 0.5 N, or the largest drift of Table 3 (0.5 N), 0.15 or less.
+* **c_lidar** — "the proportion of effective point clouds": the share of the beams that return a point (valid) times
+  the share of the scan's local triples — three neighbouring valid beams of a scan line — whose middle range lies
+  within ``LIDAR_CONSISTENCY`` standard deviations of the line through its neighbours, ``|Δ²r| ≤ 3 √6 σ(r)`` with σ(r)
+  the lidar's nominal noise (1 with no triple). Dropout and out-of-range returns lower the first factor, range noise
+  beyond the nominal the second; a smooth surface at 1° spacing bends the ranges by well under σ, so the arm's motion
+  does not, and a surface edge costs the two triples that straddle it.
 """
 
 from __future__ import annotations
@@ -31,6 +53,7 @@ import numpy as np
 import warp as wp
 
 from .frames import masked_out
+from .lidar import RANGE_NOISE
 
 wp.set_module_options({"enable_backward": False})
 
@@ -39,8 +62,12 @@ VISION, FORCE, LIDAR = 0, 1, 2
 STAT_COUNT = 4
 """μ, σ², H, q."""
 HISTOGRAM_BINS = wp.constant(16)
-FORCE_VARIANCE_REF = 1.0
-"""Force variance at which c_force is 1/2 [N²]."""
+FORCE_NOISE_REF = 0.2
+"""Per-channel force noise σ at which c_noise is 1/2 [N]: four times the F/T sensor's nominal 0.05 N."""
+FORCE_BIAS_REF = 0.2
+"""Force bias at which c_drift is 1/2 [N]: the mean drift of Table 3."""
+LIDAR_CONSISTENCY = 3.0
+"""Standard deviations of a triple's second difference within which its middle range agrees with its neighbours."""
 CLARITY_FLOOR = 1.0e-8
 """Laplacian energy per pixel below which an image counts as flat [-]."""
 BLOCK_DIM = 64
@@ -148,22 +175,34 @@ def vision_stats_kernel(
     stats[world, 0, 3] = sums[world, 2] / (sums[world, 2] + sums[world, 3] + wp.static(CLARITY_FLOOR) * n)
 
 
+@wp.func
+def _force_row(window: wp.array3d[float], world: int, t: int) -> wp.vec3:
+    return wp.vec3(window[world, t, 0], window[world, t, 1], window[world, t, 2])
+
+
 @wp.kernel
 def force_stats_kernel(
-    variance_ref: float,
+    # Model:
+    noise_ref: float,
+    bias_ref: float,
+    # Data in:
     window: wp.array3d[float],
+    load_window: wp.array3d[float],
+    reading_count: wp.array[wp.int32],
+    # Data out:
     stats: wp.array3d[float],
+    force_bias: wp.array[wp.vec3],
     confidence: wp.array2d[float],
 ):
     world = wp.tid()
     taps = window.shape[1]
     mean = wp.vec3(0.0)
     for t in range(taps):
-        mean += wp.vec3(window[world, t, 0], window[world, t, 1], window[world, t, 2])
+        mean += _force_row(window, world, t)
     mean = mean / float(taps)
     variance = float(0.0)
     for t in range(taps):
-        d = wp.vec3(window[world, t, 0], window[world, t, 1], window[world, t, 2]) - mean
+        d = _force_row(window, world, t) - mean
         variance += wp.dot(d, d)
     variance = variance / float(taps)
     # Power spectral density of the detrended force channels at the DFT bins 1 .. taps/2.
@@ -188,16 +227,48 @@ def force_stats_kernel(
     stats[world, 1, 1] = variance
     stats[world, 1, 2] = wp.static(_GAUSS_ENTROPY) + 0.5 * wp.log(variance / 3.0 + 1.0e-12)
     stats[world, 1, 3] = wp.where(power > 1.0e-12, power_low / wp.max(power, 1.0e-12), 1.0)
-    confidence[world, 1] = 1.0 / (1.0 + variance / variance_ref)
+
+    # The confidence reads the compensated force e = F − L over the episode's readings (the newest m of the window).
+    count = reading_count[world]
+    m = wp.min(count, taps)
+    first = taps - m
+    if count <= taps:  # the tare: the first full window of the episode
+        bias = wp.vec3(0.0)
+        for t in range(first, taps):
+            bias += _force_row(window, world, t) - _force_row(load_window, world, t)
+        force_bias[world] = bias / float(wp.max(m, 1))
+    s_ee = float(0.0)
+    s_el = float(0.0)
+    s_ll = float(0.0)
+    for t in range(first + 1, taps - 1):
+        dl = _force_row(load_window, world, t + 1) - 2.0 * _force_row(load_window, world, t)
+        dl += _force_row(load_window, world, t - 1)
+        de = _force_row(window, world, t + 1) - 2.0 * _force_row(window, world, t) + _force_row(window, world, t - 1)
+        de -= dl
+        s_ee += wp.dot(de, de)
+        s_el += wp.dot(de, dl)
+        s_ll += wp.dot(dl, dl)
+    residual = s_ee
+    if s_ll > 1.0e-12:
+        residual = wp.max(s_ee - s_el * s_el / s_ll, 0.0)
+    noise_variance = residual / (18.0 * float(wp.max(m - 2, 1)))
+    b = force_bias[world]
+    c_noise = 1.0 / (1.0 + noise_variance / (noise_ref * noise_ref))
+    c_drift = 1.0 / (1.0 + wp.dot(b, b) / (bias_ref * bias_ref))
+    confidence[world, 1] = c_noise * c_drift
 
 
 @wp.kernel
 def lidar_stats_kernel(
+    # Model:
     beams_per_row: int,
     beam_directions: wp.array[wp.vec3],
+    noise: wp.vec2,
+    # Data in:
     ranges: wp.array2d[float],
     valid: wp.array2d[float],
     world_mask: wp.array[wp.int32],
+    # Data out:
     stats: wp.array3d[float],
     confidence: wp.array2d[float],
 ):
@@ -211,6 +282,9 @@ def lidar_stats_kernel(
     gaps = float(0.0)
     g = float(0.0)
     g2 = float(0.0)
+    triples = float(0.0)
+    consistent = float(0.0)
+    tolerance = wp.static(LIDAR_CONSISTENCY * math.sqrt(6.0))
     for i in range(beams):
         if valid[world, i] > 0.0:
             r = ranges[world, i]
@@ -223,6 +297,11 @@ def lidar_stats_kernel(
                 gaps += 1.0
                 g += gap
                 g2 += gap * gap
+                if i % beams_per_row != 0 and valid[world, i - 1] > 0.0:
+                    triples += 1.0
+                    curvature = ranges[world, i - 1] - 2.0 * r + ranges[world, j]
+                    if wp.abs(curvature) <= tolerance * (noise[0] + noise[1] * r):
+                        consistent += 1.0
     mean = s / wp.max(count, 1.0)
     variance = wp.max(s2 / wp.max(count, 1.0) - mean * mean, 0.0)
     uniformity = float(0.0)
@@ -234,32 +313,48 @@ def lidar_stats_kernel(
     stats[world, 2, 1] = variance
     stats[world, 2, 2] = wp.static(_GAUSS_ENTROPY) + 0.5 * wp.log(variance + 1.0e-12)
     stats[world, 2, 3] = uniformity
-    confidence[world, 2] = count / float(beams)
+    confidence[world, 2] = count / float(beams) * wp.where(triples > 0.0, consistent / wp.max(triples, 1.0), 1.0)
 
 
 class SignalQuality:
-    """The statistics of every world and modality (see the module docstring).
+    """The statistics and confidences of every world and modality (see the module docstring).
 
     Args:
         world_count: Worlds.
         confidence: ``(world_count, 3)`` array whose columns 1 (c_force) and 2 (c_lidar) the updates write.
         device: Warp device.
-        force_variance_ref: Force variance at which c_force is 1/2 [N²].
+        force_noise_ref: Per-channel force noise σ at which c_force's noise factor is 1/2 [N].
+        force_bias_ref: Force bias at which c_force's drift factor is 1/2 [N].
+        lidar_noise: The lidar's nominal range noise σ = a + b r [m, -], against which c_lidar tests a scan.
     """
 
     def __init__(
-        self, world_count: int, confidence: wp.array, *, device, force_variance_ref: float = FORCE_VARIANCE_REF
+        self,
+        world_count: int,
+        confidence: wp.array,
+        *,
+        device,
+        force_noise_ref: float = FORCE_NOISE_REF,
+        force_bias_ref: float = FORCE_BIAS_REF,
+        lidar_noise: tuple[float, float] = RANGE_NOISE,
     ):
         if confidence.shape != (world_count, 3):
             raise ValueError(f"confidence must have shape ({world_count}, 3), got {confidence.shape}")
-        if force_variance_ref <= 0.0:
-            raise ValueError("force_variance_ref must be positive")
+        if force_noise_ref <= 0.0 or force_bias_ref <= 0.0:
+            raise ValueError("force_noise_ref and force_bias_ref must be positive")
+        if min(lidar_noise) < 0.0 or max(lidar_noise) <= 0.0:
+            raise ValueError(f"lidar_noise must be non-negative and not all zero, got {lidar_noise}")
         self.world_count = world_count
         self.device = device
         self.confidence = confidence
-        self.force_variance_ref = force_variance_ref
+        self.force_noise_ref = force_noise_ref
+        self.force_bias_ref = force_bias_ref
+        self.lidar_noise = wp.vec2(*lidar_noise)
         self.stats = wp.zeros((world_count, 3, STAT_COUNT), dtype=float, device=device)
         """``[μ, σ², H, q]`` per world and modality (vision, force, lidar), shape ``(world_count, 3, 4)``."""
+        self.force_bias = wp.zeros(world_count, dtype=wp.vec3, device=device)
+        """The F/T sensor's force bias [N] tared in the episode's first window (c_force's drift), sensor frame,
+        shape ``(world_count,)``."""
         self._structure = wp.array(_structure_laplacian(), dtype=float, device=device)
         self._sums = wp.zeros((world_count, 4), dtype=float, device=device)
         self._histogram = wp.zeros((world_count, HISTOGRAM_BINS), dtype=float, device=device)
@@ -284,13 +379,14 @@ class SignalQuality:
             device=self.device,
         )
 
-    def update_force(self, window: wp.array) -> None:
-        """From the F/T window ``(world_count, T, 6)``."""
+    def update_force(self, window: wp.array, load_window: wp.array, reading_count: wp.array) -> None:
+        """From the F/T sensor's window ``(world_count, T, 6)`` [N, N·m], its tool load ``(world_count, T, 3)`` [N] and
+        its readings since the episode began ``(world_count,)`` int32 (``force_torque.WristForceTorque``)."""
         wp.launch(
             force_stats_kernel,
             dim=self.world_count,
-            inputs=[self.force_variance_ref, window],
-            outputs=[self.stats, self.confidence],
+            inputs=[self.force_noise_ref, self.force_bias_ref, window, load_window, reading_count],
+            outputs=[self.stats, self.force_bias, self.confidence],
             device=self.device,
         )
 
@@ -308,7 +404,7 @@ class SignalQuality:
         wp.launch(
             lidar_stats_kernel,
             dim=self.world_count,
-            inputs=[beams_per_row, beam_directions, ranges, valid, mask],
+            inputs=[beams_per_row, beam_directions, self.lidar_noise, ranges, valid, mask],
             outputs=[self.stats, self.confidence],
             device=self.device,
         )

@@ -116,11 +116,13 @@ class Sensing:
 
     def sense(self, state, due: tuple[bool, bool, bool], *, world_mask: wp.array | None = None) -> None:
         """Run the sensors that are ``due`` (F/T, camera, lidar) on ``state``, in every world or where ``world_mask``
-        is 1 (the F/T sensor always reads every world)."""
+        is 1 (the F/T sensor always reads every world, and keeps the tool's motion of every state it does not read)."""
         ft_due, camera_due, lidar_due = due
         d = self.disturbances
         if ft_due:
             self.force_torque.update(state, self.body_parent_f, d.force_drift)
+        else:
+            self.force_torque.track(state)
         if camera_due or lidar_due:
             self.model.bvh_refit_shapes(state)
         if camera_due:
@@ -141,7 +143,8 @@ class Sensing:
 
     def finish_step(self) -> None:
         """The force statistics of the step's F/T window (after its substeps)."""
-        self.quality.update_force(self.force_torque.window)
+        ft = self.force_torque
+        self.quality.update_force(ft.window, ft.load_window, ft.reading_count)
 
     def restart(self, state, done: wp.array) -> None:
         """Fresh readings for the worlds where ``done`` is 1 (their new episode): an empty F/T window and a new camera
