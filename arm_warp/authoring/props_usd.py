@@ -6,10 +6,13 @@ origin of its world, Z up, X pointing over the bench; the bench top is the plane
 * ``workbench.usda`` — a static bench top (1.2 × 1.2 × 0.04 m, its top face at z = 0) and visual legs.
 * ``objects.usda`` — the object library of the method's §2.6, one rigid body per object under ``/objects``:
   9 cubes (side 30–80 mm), 8 cylinders (radius 20–50 mm, height 50–120 mm) and 8 irregular convex polyhedra
-  (seeded random hulls). Each body's frame sits at the bottom centre of its resting pose, so that placing the
-  frame on the bench puts the object on it; cylinders wider than the gripper's 85 mm stroke lie on their side so
-  that their length, not their diameter, is grasped. The materials metal, plastic and wood (``MATERIALS``) carry
-  density and friction; each object is authored in one of them, and the environment redraws the material on reset.
+  (seeded random hulls). Each object is authored at rest: a cube on a face, a cylinder on its end or, wider than
+  the gripper's 85 mm stroke, on its side (so that its length, not its diameter, is grasped), a polyhedron on the
+  face of its hull with the largest tipping angle (``rest_pose``). The body's frame sits on the bench below the
+  centre of mass, so that placing the frame on the bench at any yaw puts the object at rest on it; the body prim's
+  ``customData`` records the rest (``arm_warp:rest``: the centre of mass's height and the tipping angle). The
+  materials metal, plastic and wood (``MATERIALS``) carry density and friction; each object is authored in one of
+  them, and the environment redraws the material on reset.
 * ``pegs.usda`` — the assembly pegs (square and round, 30 mm, 80 mm long) as bodies under ``/pegs``.
 * ``slotted_base.usda`` — a block with one slot per peg shape, a few millimetres wider than the peg
   (``SLOT_CLEARANCE``), built from convex boxes (the round slot is a ring of them).
@@ -26,6 +29,7 @@ import os
 
 import numpy as np
 import trimesh
+from scipy.spatial import ConvexHull
 
 from ..sim.prop_spec import (
     BASE_SIZE,
@@ -45,6 +49,7 @@ from ..sim.prop_spec import (
     SLOT_OFFSETS,
 )
 from ..sim.robot_spec import ROBOTIQ_STROKE as STROKE
+from ..sim.target_geometry import CLOSING_ANGLES, closing_widths
 from .usd_write import Body, Geom, define_material, new_stage, tf, write_body, write_collider, write_geom
 
 POLYHEDRON_COUNT = 8
@@ -86,7 +91,7 @@ def _solid_body(name: str, geoms: list[Geom], density: float) -> Body:
 
 
 def _polyhedra() -> list[trimesh.Trimesh]:
-    """Irregular convex polyhedra: hulls of points drawn on random ellipsoids, narrow enough to grasp."""
+    """Irregular convex polyhedra: hulls of points drawn on random ellipsoids, narrow enough to grasp at rest."""
     rng = np.random.default_rng(POLYHEDRON_SEED)
     out = []
     while len(out) < POLYHEDRON_COUNT:
@@ -94,39 +99,86 @@ def _polyhedra() -> list[trimesh.Trimesh]:
         points = rng.normal(size=(int(rng.integers(10, 20)), 3))
         points = points / np.linalg.norm(points, axis=1, keepdims=True) * semi
         hull = trimesh.convex.convex_hull(points)
-        extents = hull.bounding_box.extents
-        # Keep it graspable across its narrower horizontal width, and not a sliver.
-        if min(extents[:2]) > STROKE - 0.01 or min(extents) < 0.025:
+        rest = hull.copy().apply_transform(rest_pose(hull)[0])
+        # Keep it graspable across its narrowest horizontal width at rest, and not a sliver.
+        if closing_widths(rest.vertices)[0].min() > STROKE - 0.01 or rest.bounds[1, 2] < 0.025:
             continue
-        hull.apply_translation([0.0, 0.0, -hull.bounds[0, 2]])
         out.append(hull)
     return out
 
 
-def object_library() -> list[tuple[str, str, list[Geom]]]:
-    """The 25 objects as (name, default material, colliders in the body frame); the frame is the bottom centre."""
+def rest_pose(hull: trimesh.Trimesh) -> tuple[np.ndarray, float]:
+    """The pose that sets the convex ``hull`` at rest on its most stable face, and that face's tipping angle [rad].
+
+    A face of the hull is one it can rest on when its centre of mass projects inside it; the tilt that carries the
+    centre of mass over the face's nearest edge, atan(m / h) (m the projection's distance to that edge, h the centre
+    of mass's height over the face), is its tipping angle. The chosen face has the largest. The pose (4×4, applied
+    to the hull's vertices) puts that face on z = 0 with the centre of mass above the origin, and turns the hull
+    about z so that its narrowest horizontal width lies along x.
+    """
+    com, vertices = hull.center_mass, hull.vertices
+    best_angle, best_normal = -1.0, None
+    for normal in np.unique(np.round(hull.face_normals, 6), axis=0):
+        normal = normal / np.linalg.norm(normal)
+        height = vertices @ normal
+        face = vertices[height > height.max() - 1e-6]
+        if len(face) < 3:
+            continue
+        u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+        u /= np.linalg.norm(u)
+        basis = np.stack([u, np.cross(normal, u)], axis=1)
+        edges = ConvexHull(face @ basis).equations  # n·x + d ≤ 0 inside
+        margin = -(edges[:, :2] @ (com @ basis) + edges[:, 2]).max()
+        angle = math.atan2(margin, height.max() - com @ normal)
+        if margin > 0.0 and angle > best_angle:
+            best_angle, best_normal = angle, normal
+    assert best_normal is not None, "a convex hull always has a face its centre of mass projects into"
+    pose = trimesh.geometry.align_vectors(best_normal, [0.0, 0.0, -1.0])
+    turned = trimesh.transform_points(vertices, pose)
+    yaw = CLOSING_ANGLES[int(np.argmin(closing_widths(turned)[0]))]
+    pose = tf(rpy=(0.0, 0.0, -yaw)) @ pose
+    centre = trimesh.transform_points(com[None], pose)[0]
+    bottom = trimesh.transform_points(vertices, pose)[:, 2].min()
+    return tf((-centre[0], -centre[1], -bottom)) @ pose, best_angle
+
+
+def object_library() -> list[tuple[str, str, list[Geom], dict[str, float]]]:
+    """The 25 objects as (name, default material, colliders in the body frame, rest); the frame is the bottom centre
+    of the object at rest, below its centre of mass.
+
+    ``rest`` holds ``comHeight``, the centre of mass's height over the bench at rest [m], and ``tippingAngle``, the
+    tilt that carries it over the nearest edge of what the object stands on [rad]. A lying cylinder is also free to
+    roll about its axis (a neutral equilibrium): at rest it stays where it is put.
+    """
     names = list(MATERIALS)
     out = []
     for i, side in enumerate(CUBE_SIDES):
         material = names[i % 3]
-        out.append(
-            (f"cube_{round(side * 1000):02d}mm", material, [Geom("collision_0", tf((0, 0, side / 2)), box=(side,) * 3)])
-        )
+        geoms = [Geom("collision_0", tf((0, 0, side / 2)), box=(side,) * 3)]
+        out.append((f"cube_{round(side * 1000):02d}mm", material, geoms, _rest(side / 2, math.pi / 4)))
     for i, (radius, height) in enumerate(CYLINDERS):
         material = names[(i + 1) % 3]
         if 2 * radius > STROKE - 0.005:
             pose = tf((0.0, 0.0, radius), (math.pi / 2, 0.0, 0.0))  # lying on its side
+            rest = _rest(radius, math.atan2(height / 2, radius))
         else:
             pose = tf((0.0, 0.0, height / 2))
+            rest = _rest(height / 2, math.atan2(radius, height / 2))
         name = f"cylinder_r{round(radius * 1000)}_h{round(height * 1000)}"
-        out.append((name, material, [Geom("collision_0", pose, cylinder=(radius, height))]))
+        out.append((name, material, [Geom("collision_0", pose, cylinder=(radius, height))], rest))
     for i, hull in enumerate(_polyhedra()):
-        out.append((f"polyhedron_{i}", names[(i + 2) % 3], [Geom("collision_0", np.eye(4), mesh=hull)]))
-    for _, material, geoms in out:
+        pose, tipping = rest_pose(hull)
+        rest = _rest(trimesh.transform_points(hull.center_mass[None], pose)[0, 2], tipping)
+        out.append((f"polyhedron_{i}", names[(i + 2) % 3], [Geom("collision_0", pose, mesh=hull)], rest))
+    for _, material, geoms, _ in out:
         for g in geoms:
             g.material = f"/objects/materials/{material}"
             g.color = MATERIALS[material][2]
     return out
+
+
+def _rest(com_height: float, tipping_angle: float) -> dict[str, float]:
+    return {"comHeight": round(float(com_height), 6), "tippingAngle": round(float(tipping_angle), 6)}
 
 
 def _write_materials(stage, root: str) -> None:
@@ -236,7 +288,11 @@ def write_props_usd(out_dir: str) -> list[str]:
     written.append(stage.GetRootLayer().realPath)
 
     library = object_library()
-    bodies = [_solid_body(name, geoms, MATERIALS[material][0]) for name, material, geoms in library]
+    bodies = []
+    for name, material, geoms, rest in library:
+        body = _solid_body(name, geoms, MATERIALS[material][0])
+        body.custom_data = {f"arm_warp:rest:{key}": value for key, value in rest.items()}
+        bodies.append(body)
     written.append(
         _write_bodies(
             os.path.join(out_dir, "objects.usda"),

@@ -55,6 +55,8 @@ class Body:
     visuals: list[Geom] = dataclasses.field(default_factory=list)
     collisions: list[Geom] = dataclasses.field(default_factory=list)
     sites: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    custom_data: dict[str, object] = dataclasses.field(default_factory=dict)
+    """Written into the body prim's ``customData``; a key's ``:`` separates nested dictionaries."""
 
 
 def tf(xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -198,6 +200,8 @@ def write_body(stage: Usd.Stage, path: str, body: Body, *, mesh_stage: Usd.Stage
         axes[:, 2] *= -1.0
     mass.CreateDiagonalInertiaAttr(vec3(principal))
     mass.CreatePrincipalAxesAttr(quat(axes))
+    for key, value in body.custom_data.items():
+        prim.SetCustomDataByKey(key, value)
     for geom in body.collisions:
         write_collider(stage, f"{path}/collisions/{geom.name}", geom, massless=True)
     target = mesh_stage if mesh_stage is not None else stage
