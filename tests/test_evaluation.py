@@ -35,8 +35,10 @@ def test_sr_hard_counts_the_episodes_drawn_above_half_occlusion_and_reports_the_
 def test_error_bins_by_occlusion():
     errors = np.array([0.001, 0.002, 0.010, 0.020, 0.030])
     occlusion = np.array([0.0, 0.19, 0.2, 0.65, 1.0])
-    bins = {b["bin"]: b for b in evaluation.error_by_occlusion(errors, occlusion)}
+    degrees = np.array([1.0, 3.0, 10.0, 20.0, 30.0])
+    bins = {b["bin"]: b for b in evaluation.error_by_occlusion(errors, occlusion, degrees)}
     assert bins["0-20%"]["count"] == 2 and bins["0-20%"]["rmse_mm"] == pytest.approx(math.sqrt(2.5))
+    assert bins["0-20%"]["orientation_deg"] == pytest.approx(2.0) and bins["40-60%"]["orientation_deg"] is None
     assert bins["20-40%"]["rmse_mm"] == pytest.approx(10.0) and bins["40-60%"]["rmse_mm"] is None
     assert bins["60-80%"]["rmse_mm"] == pytest.approx(20.0) and bins["80-100%"]["count"] == 1
 

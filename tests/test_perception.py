@@ -3,6 +3,7 @@ closed form, eq. 11 bounds and the λ_t schedule of eq. 13."""
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -197,3 +198,28 @@ def test_vision_feature_locates_a_spot_anywhere_in_the_image():
         rmse = (head(encoder(image)[0]) - where).pow(2).sum(-1).mean().sqrt().item()
     # Predicting the centre errs by sqrt(2/3) = 0.82 on this uniform spread.
     assert rmse < 0.25, rmse
+
+
+def test_the_orientation_error_counts_the_smallest_angle_under_the_objects_symmetry():
+    """Turns worked by hand: 90° about z is no error for a cube, a square prism or a cylinder but 90° for a polyhedron;
+    90° about x is no error for a cube only; 30° about z is 30° for all but the cylinder; a 6-D vector gives a
+    rotation; Warp's (x, y, z, w) quaternions give scipy's matrices."""
+    from scipy.spatial.transform import Rotation
+
+    from arm_warp.rl.perception import orientation_error_deg, quaternion_matrix, rotation_from_6d
+    from arm_warp.sim.scene import SYMMETRY_AXIAL, SYMMETRY_CUBE, SYMMETRY_NONE, SYMMETRY_SQUARE
+
+    symmetries = torch.tensor([SYMMETRY_NONE, SYMMETRY_AXIAL, SYMMETRY_SQUARE, SYMMETRY_CUBE])
+    true = Rotation.from_euler("xyz", [0.3, -0.2, 1.1])
+    expected = {"z90": [90, 0, 0, 0], "x90": [90, 90, 90, 0], "z30": [30, 0, 30, 30], "none": [0, 0, 0, 0]}
+    turns = {"z90": ("z", 90), "x90": ("x", 90), "z30": ("z", 30), "none": ("z", 0)}
+    for name, (axis, degrees) in turns.items():
+        predicted = (true * Rotation.from_euler(axis, degrees, degrees=True)).as_matrix()
+        rotation = torch.tensor(predicted, dtype=torch.float64).expand(4, 3, 3)
+        quaternion = torch.tensor(true.as_quat(), dtype=torch.float64).expand(4, 4)
+        error = orientation_error_deg(rotation, quaternion, symmetries)
+        np.testing.assert_allclose(error.numpy(), expected[name], atol=1e-4, err_msg=name)
+    np.testing.assert_allclose(quaternion_matrix(torch.tensor(true.as_quat()[None])).numpy()[0], true.as_matrix())
+    r = rotation_from_6d(torch.randn(16, 6, generator=torch.Generator().manual_seed(0)))
+    np.testing.assert_allclose((r.transpose(1, 2) @ r).numpy(), np.broadcast_to(np.eye(3), (16, 3, 3)), atol=1e-5)
+    np.testing.assert_allclose(torch.det(r).numpy(), 1.0, atol=1e-5)

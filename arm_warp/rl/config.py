@@ -79,6 +79,8 @@ class AlgorithmConfig:
     w_modality: float = 0.1
     """λ of eq. 5: weight of Σ α_i c_i R_modality,i in the reward."""
     w_pose: float = 1.0
+    w_orientation: float = 0.1
+    """Weight of the orientation loss (1 − cos of the fused estimate's error, in [0, 2]) beside the pose loss (m²)."""
     w_contrastive: float = 0.1
     w_confidence: float = 0.1
     feature_dim: int = 64
@@ -167,7 +169,8 @@ def observation_groups(config: TrainConfig) -> dict[str, list[str]]:
     """rsl_rl's ``obs_groups`` of a run: the env's observation groups that the actor reads (its inputs, in order: the
     state of eq. 1 is built from them, and the exported policy takes them as its arguments), those the critic reads,
     and those the perception's losses and eq. 5's term read of s_t (``perception``: the pose label, the target's
-    visibility that masks it, the object for the contrastive positives, the confidences)."""
+    visibility that masks it, the object for the contrastive positives and its symmetry for the orientation error,
+    the confidences)."""
     a, v = config.algorithm, config.variant
     actor = [
         "proprio",
@@ -182,7 +185,11 @@ def observation_groups(config: TrainConfig) -> dict[str, list[str]]:
         *(["privileged"] if a.privileged_actor else []),
     ]
     critic = [g for g in actor if g != "privileged"] + (["privileged"] if a.asymmetric_critic else [])
-    return {"actor": actor, "critic": critic, "perception": ["target_camera", "visibility", "object_id", "confidence"]}
+    return {
+        "actor": actor,
+        "critic": critic,
+        "perception": ["target_camera", "visibility", "object_id", "object_symmetry", "confidence"],
+    }
 
 
 def to_rsl_rl(config: TrainConfig) -> dict:

@@ -38,7 +38,7 @@ from . import replay
 from .config import AlgorithmConfig, TrainConfig, from_dict, observation_groups
 from .curiosity import ForwardCuriosity
 from .models import GAINS, TORQUES, Actor, Critic, ExplorationNoise, soft_update
-from .perception import Perception, visible
+from .perception import Perception, orientation_error_deg, visible
 
 PRIVILEGED_FEATURES = 10
 """What the asymmetric critic (and a privileged actor) reads beyond the state: the target's world pose (7) and its
@@ -462,8 +462,19 @@ class DpgDdpg:
         critic_loss = ((self.critic(critic_state, actions) - y).pow(2) * valid).sum() / valid.sum().clamp(min=1.0)
         # The pose losses count the samples whose target the camera could see (of the valid ones).
         seen_mask = visible(obs["visibility"]) & (valid > 0)
-        p = self.perception.losses(out, target, obs["object_id"], seen_mask)
-        perception_loss = a.w_pose * (p["pose"] + p["pose_modality"]) + a.w_confidence * p["confidence"]
+        p = self.perception.losses(
+            out,
+            target,
+            obs["object_id"],
+            seen_mask,
+            target_orientation=obs["target_camera"][:, 3:7],
+            symmetry=obs["object_symmetry"],
+        )
+        perception_loss = (
+            a.w_pose * (p["pose"] + p["pose_modality"])
+            + a.w_orientation * p["orientation"]
+            + a.w_confidence * p["confidence"]
+        )
         if v.contrastive:
             perception_loss = perception_loss + a.w_contrastive * p["contrastive"]
         self.critic_optimizer.zero_grad(set_to_none=True)
@@ -476,6 +487,7 @@ class DpgDdpg:
             "critic": critic_loss,
             "pose": p["pose"],
             "pose_modality": p["pose_modality"],
+            "orientation": p["orientation"],
             "contrastive": p["contrastive"],
             "confidence": p["confidence"],
         }
@@ -500,6 +512,11 @@ class DpgDdpg:
                 "Perception/pose_rmse_mm": error_mm.pow(2).mean().sqrt(),
                 # Over the samples the pose losses count: what the encoder can be asked to see.
                 "Perception/pose_rmse_in_view_mm": ((error_mm.pow(2) * seen).sum() / seen.sum().clamp(min=1)).sqrt(),
+                "Perception/orientation_error_in_view_deg": (
+                    orientation_error_deg(out["orientation"], obs["target_camera"][:, 3:7], obs["object_symmetry"])
+                    * seen
+                ).sum()
+                / seen.sum().clamp(min=1),
                 "Perception/target_in_view": seen.mean(),
                 "Perception/c_vision": out["c_vision"].mean(),
                 **{f"Perception/beta_{m}": out["weights"][:, i].mean() for i, m in enumerate(("v", "f", "l"))},

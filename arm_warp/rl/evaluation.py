@@ -10,7 +10,9 @@ Metrics (each reported with the number of episodes or estimates it rests on):
   frame) against the true position, over the control steps whose target the camera's rays reach (the ``visibility``
   group; behind an occluder counts), overall and binned by the realised occlusion of the target at that step:
   0–20 %, 20–40 %, 40–60 %, 60–80 % (and 80–100 %); the share of steps with the target out of view is reported
-  beside it. A step's estimate is counted only when its observation belongs to the episode being run: not the first
+  beside it. The orientation error [deg] of the fused estimate (the smallest angle to the true orientation under the
+  object's symmetry, ``perception.orientation_error_deg``) over the same steps: its mean, overall and per bin. A
+  step's estimate is counted only when its observation belongs to the episode being run: not the first
   observation after a reset;
 * **steps to success** — the mean number of control steps to the first success, over the successful episodes;
 * **robustness decay coefficient** — with the disturbances held at intensity levels x_1 … x_m ∈ [0, 1] (see
@@ -30,9 +32,11 @@ import math
 import numpy as np
 import torch
 
+from .perception import orientation_error_deg
+
 OCCLUSION_BINS = ((0.0, 0.2), (0.2, 0.4), (0.4, 0.6), (0.6, 0.8), (0.8, 1.0))
 HARD_OCCLUSION = 0.5
-"""SR-hard counts the episodes whose realised occlusion exceeds this."""
+"""SR-hard counts the episodes whose drawn occlusion ratio exceeds this (and, beside it, whose realised one does)."""
 
 
 # --- metrics ---------------------------------------------------------------------------------------------------
@@ -64,19 +68,21 @@ def success_rates(success: np.ndarray, drawn: np.ndarray, realised: np.ndarray) 
     }
 
 
-def error_by_occlusion(errors_m: np.ndarray, occlusion: np.ndarray) -> list[dict]:
-    """RMSE [mm] and count of the errors in each occlusion bin (lower bound inclusive; the last bin includes 1)."""
+def _mean(values: np.ndarray) -> float | None:
+    return float(np.mean(values)) if np.size(values) else None
+
+
+def error_by_occlusion(errors_m: np.ndarray, occlusion: np.ndarray, errors_deg: np.ndarray | None = None) -> list:
+    """RMSE [mm], the mean orientation error [deg] (with ``errors_deg``) and the count of the errors in each occlusion
+    bin (lower bound inclusive; the last bin includes 1)."""
     errors_m, occlusion = np.asarray(errors_m), np.asarray(occlusion)
     out = []
     for lo, hi in OCCLUSION_BINS:
         inside = (occlusion >= lo) & ((occlusion < hi) | (hi == OCCLUSION_BINS[-1][1]))
-        out.append(
-            {
-                "bin": f"{round(100 * lo)}-{round(100 * hi)}%",
-                "rmse_mm": rmse_mm(errors_m[inside]),
-                "count": int(inside.sum()),
-            }
-        )
+        row = {"bin": f"{round(100 * lo)}-{round(100 * hi)}%", "rmse_mm": rmse_mm(errors_m[inside])}
+        if errors_deg is not None:
+            row["orientation_deg"] = _mean(np.asarray(errors_deg)[inside])
+        out.append({**row, "count": int(inside.sum())})
     return out
 
 
@@ -118,7 +124,10 @@ def summarize(episodes: dict) -> dict:
         "pose_rmse_mm": rmse_mm(episodes["errors_m"]),
         "pose_estimates": int(episodes["errors_m"].size),
         "out_of_view_share": 1.0 - episodes["errors_m"].size / frames if frames else None,
-        "pose_rmse_by_occlusion": error_by_occlusion(episodes["errors_m"], episodes["error_occlusion"]),
+        "orientation_error_deg": _mean(episodes["errors_deg"]),
+        "pose_rmse_by_occlusion": error_by_occlusion(
+            episodes["errors_m"], episodes["error_occlusion"], episodes["errors_deg"]
+        ),
         "steps_to_success": float(steps.mean()) if steps.size else None,
         "successful_episodes": int(steps.size),
     }
@@ -140,7 +149,8 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
     Returns:
         ``success`` (bool), ``drawn_occlusion`` (the ratio drawn for it), ``occlusion`` (realised, its mean) and
         ``steps`` (to the first success; the length where there was none) of each episode, ``errors_m`` (position
-        error of the fused estimate [m]) with ``error_occlusion`` of each counted step with the target in view, and
+        error of the fused estimate [m]) and ``errors_deg`` (its orientation error [deg]) with
+        ``error_occlusion`` of each counted step with the target in view, and
         ``frames``, the counted steps in all.
     """
     env = vec_env.env
@@ -154,7 +164,7 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
     length = torch.zeros(n, dtype=torch.long, device=device)
     first = torch.zeros(n, dtype=torch.long, device=device)  # the step of the episode's first success, 0: none yet
     same_episode = torch.zeros(n, dtype=torch.bool, device=device)
-    success, drawn, occlusion, steps, errors, error_occlusion = [], [], [], [], [], []
+    success, drawn, occlusion, steps, errors, errors_deg, error_occlusion = [], [], [], [], [], [], []
     frames = 0
     for _ in range(quota * env.max_episode_steps + 1):
         active = finished < quota
@@ -164,6 +174,8 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
         frames += int(counted.sum())
         seen = counted & (obs["visibility"][:, 0] > 0.0)
         errors.append((out["pose"] - obs["target_camera"][:, :3]).norm(dim=-1)[seen])
+        degrees = orientation_error_deg(out["orientation"], obs["target_camera"][:, 3:7], obs["object_symmetry"])
+        errors_deg.append(degrees[seen])
         error_occlusion.append(obs["visibility"][seen, 1].clone())
         ratio = vec_env.occlusion_ratio_torch.clone()  # the running episode's draw; the step's resets draw anew
         obs, _, dones, extras = vec_env.step(actions)
@@ -192,6 +204,7 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
             "occlusion": occlusion,
             "steps": steps,
             "errors_m": errors,
+            "errors_deg": errors_deg,
             "error_occlusion": error_occlusion,
         }.items()
     }

@@ -22,8 +22,11 @@
 * **InfoNCE (eq. 8)** — projections z_v, z_f (unit norm) of f_v and f_f; logits ``z_v z_fᵀ / κ``, κ = 0.07; the
   positives of sample i are the samples holding the same object (``object_id``), so with distinct objects it is
   the standard InfoNCE over the diagonal.
-* **Pose heads** — the target's position in the camera frame from f̂ (the learner's estimate, scored in mm) and one
-  from each modality's own feature; R_modality,i of eq. 5 is that head's accuracy, ``exp(-e_i / POSE_SCALE)``. Their
+* **Pose heads** — the target's position in the camera frame from f̂ (the learner's estimate, scored in mm), its
+  orientation there from f̂ (a rotation from the 6-D representation of Zhou et al., "On the continuity of rotation
+  representations in neural networks", 2019, scored in degrees as the smallest angle to the true orientation under
+  the object's symmetry, ``object_symmetry``; its loss is ``1 − cos`` of that angle), and a position from each
+  modality's own feature; R_modality,i of eq. 5 is that head's accuracy, ``exp(-e_i / POSE_SCALE)``. Their
   losses count only the samples whose target the camera's rays reach (the env's ``visibility`` group; behind an
   occluder still counts): where none do, no image holds the label, and those residuals swamp the rest — on the
   offline probe (``results/perception/probe_encoders.md``) the encoder reached 89 mm on frames in view trained on
@@ -37,6 +40,8 @@ import math
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from ..sim.scene import SYMMETRY_AXIAL, SYMMETRY_CUBE, SYMMETRY_NONE, SYMMETRY_SQUARE
 
 MODALITIES = ("vision", "force", "lidar")
 TEMPERATURE = 0.1
@@ -52,6 +57,72 @@ POSE_SCALE = 0.05
 def visible(visibility: torch.Tensor) -> torch.Tensor:
     """Whether the camera's rays reach the target, from the env's ``visibility`` group (B, 2), (B,) bool."""
     return visibility[:, 0] > 0.0
+
+
+def rotation_from_6d(x: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (B, 3, 3) from 6-D vectors (B, 6): the Gram–Schmidt frame of their two 3-vectors, as
+    columns."""
+    a = F.normalize(x[:, :3], dim=-1)
+    b = F.normalize(x[:, 3:] - (a * x[:, 3:]).sum(-1, keepdim=True) * a, dim=-1)
+    return torch.stack([a, b, torch.cross(a, b, dim=-1)], dim=-1)
+
+
+def quaternion_matrix(q: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (B, 3, 3) of unit quaternions (B, 4) in Warp's order (x, y, z, w)."""
+    x, y, z, w = F.normalize(q, dim=-1).unbind(-1)
+    rows = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
+    return torch.stack([torch.stack(r, dim=-1) for r in rows], dim=-2)
+
+
+def _cube_group() -> torch.Tensor:
+    """The cube's 24 rotations (signed permutation matrices of determinant 1), the identity first, (24, 3, 3)."""
+    import itertools
+
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            m = torch.zeros(3, 3)
+            for row, (col, sign) in enumerate(zip(perm, signs, strict=True)):
+                m[row, col] = sign
+            if torch.det(m) > 0:
+                out.append(m)
+    return torch.stack(out)
+
+
+CUBE_GROUP = _cube_group()
+SYMMETRY_MEMBERS = torch.stack(
+    [
+        torch.arange(24) == 0,  # none: the identity
+        torch.arange(24) == 0,  # axial: handled apart
+        CUBE_GROUP[:, 2, 2].abs() == 1.0,  # the square prism: the rotations that keep its axis
+        torch.ones(24, dtype=torch.bool),  # the cube
+    ]
+)
+"""Which of the cube's rotations belong to each symmetry class (``scene.SYMMETRY_*``), (4, 24) bool."""
+assert SYMMETRY_MEMBERS[SYMMETRY_SQUARE].sum() == 8 and (SYMMETRY_NONE, SYMMETRY_CUBE) == (0, 3)
+
+
+def orientation_cosine(rotation: torch.Tensor, true_quaternion: torch.Tensor, symmetry: torch.Tensor) -> torch.Tensor:
+    """Cosine of the orientation error (B,): of the smallest rotation angle from ``rotation`` (B, 3, 3) to the true
+    orientation (B, 4) turned by any rotation of the object's symmetry ``symmetry`` (B,); for an axial object the angle
+    between the axes (its z), either way round."""
+    true = quaternion_matrix(true_quaternion)
+    relative = rotation.transpose(1, 2) @ true
+    group = CUBE_GROUP.to(rotation)
+    trace = torch.einsum("bij,sji->bs", relative, group)
+    members = SYMMETRY_MEMBERS.to(rotation.device)[symmetry.long()]
+    discrete = ((trace - 1.0) / 2.0).masked_fill(~members, -1.0).amax(dim=1)
+    axial = (rotation[:, :, 2] * true[:, :, 2]).sum(-1).abs()
+    return torch.where(symmetry == SYMMETRY_AXIAL, axial, discrete).clamp(-1.0, 1.0)
+
+
+def orientation_error_deg(rotation: torch.Tensor, true_quaternion: torch.Tensor, symmetry: torch.Tensor):
+    """The orientation error of ``orientation_cosine`` in degrees (B,)."""
+    return torch.rad2deg(torch.acos(orientation_cosine(rotation, true_quaternion, symmetry)))
 
 
 def _masked_mse(prediction: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
@@ -207,6 +278,7 @@ class Perception(nn.Module):
         self.project_v = nn.Linear(feature_dim, projection_dim)
         self.project_f = nn.Linear(feature_dim, projection_dim)
         self.pose_fused = _mlp(feature_dim, 128, 3)
+        self.orientation_fused = _mlp(feature_dim, 128, 6)
         self.pose_modality = nn.ModuleList([_mlp(feature_dim, 64, 3) for _ in MODALITIES])
 
     def forward(
@@ -253,9 +325,11 @@ class Perception(nn.Module):
         }
 
     def heads(self, fused: torch.Tensor, features: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Target position estimates from f̂ (B, 3) and from each modality's feature (B, 3, 3)."""
+        """Target position estimates from f̂ (B, 3) and from each modality's feature (B, 3, 3), and the target's
+        orientation from f̂ (B, 3, 3)."""
         return {
             "pose": self.pose_fused(fused),
+            "orientation": rotation_from_6d(self.orientation_fused(fused)),
             "pose_modality": torch.stack([h(features[:, i]) for i, h in enumerate(self.pose_modality)], dim=1),
         }
 
@@ -265,14 +339,24 @@ class Perception(nn.Module):
         target_position: torch.Tensor,
         object_id: torch.Tensor | None = None,
         visible: torch.Tensor | None = None,
+        *,
+        target_orientation: torch.Tensor | None = None,
+        symmetry: torch.Tensor | None = None,
     ) -> dict:
         """The perception losses of a batch: pose (fused and per modality, MSE on position [m²], over the samples of
-        ``visible`` (B,) bool, by default all), InfoNCE (eq. 8), and c_vision's calibration against the vision head's
-        accuracy (over all samples: out of view, c_vision should be low)."""
+        ``visible`` (B,) bool, by default all), orientation (``1 − cos`` of the fused estimate's error against
+        ``target_orientation`` (B, 4) under ``symmetry`` (B,), over the same samples; 0 without them), InfoNCE
+        (eq. 8), and c_vision's calibration against the vision head's accuracy (over all samples: out of view,
+        c_vision should be low)."""
         error_v = (out["pose_modality"][:, 0] - target_position).norm(dim=-1).detach()
         weight = torch.ones_like(error_v) if visible is None else visible.float()
         per_modality = target_position.unsqueeze(1).expand(-1, 3, -1)
+        orientation = torch.zeros((), device=target_position.device)
+        if target_orientation is not None:
+            cosine = orientation_cosine(out["orientation"], target_orientation, symmetry)
+            orientation = ((1.0 - cosine) * weight).sum() / weight.sum().clamp(min=1.0)
         return {
+            "orientation": orientation,
             "pose": _masked_mse(out["pose"], target_position, weight),
             "pose_modality": _masked_mse(out["pose_modality"], per_modality, weight),
             "contrastive": info_nce(out["z_vision"], out["z_force"], object_id),

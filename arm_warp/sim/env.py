@@ -25,7 +25,8 @@ Observation groups (``observations()``, each ``(world_count, …)``, float32, th
   eq. 1 leaves out; without it no value function can tell a held object from a missed one;
 * ``privileged`` (7): the target's true world pose (for pose losses and an asymmetric critic);
 * ``gains`` (3): the α of the last action; ``confidence`` (3): c_vision (as supplied), c_force, c_lidar;
-* ``object_id``: the episode's variant (object or peg) of each world, int32 (for the contrastive positives);
+* ``object_id``: the episode's variant (object or peg) of each world, int32 (for the contrastive positives), and
+  ``object_symmetry``: its rotational symmetry (``scene.SYMMETRY_*``, int32; for the orientation error);
 * ``visibility`` (2): the share of the wrist camera's rays across the target that see it and the realised occlusion
   (``occluders``): the pose losses' mask and the evaluation's bins;
 * with the sensors: ``depth``, ``rgb``, ``wrench``, ``lidar``, ``quality``, ``target_camera`` (``sensing``).
@@ -46,6 +47,7 @@ from .observations import (
     FinalObservations,
     observe_gripper_kernel,
     observe_kernel,
+    observe_symmetry_kernel,
     set_vision_confidence_kernel,
 )
 from .occluders import Occluders
@@ -103,6 +105,7 @@ class ArmEnv:
         self.proprio = wp.zeros((n, PROPRIO_DIM), dtype=float, device=dev)
         self.privileged = wp.zeros((n, PRIVILEGED_DIM), dtype=float, device=dev)
         self.gripper = wp.zeros((n, GRIPPER_DIM), dtype=float, device=dev)
+        self.object_symmetry = wp.zeros(n, dtype=wp.int32, device=dev)
 
         self.episodes = Episodes(n, dev)
         """Episode counts, steps and the done, termination and time-out flags of every world."""
@@ -128,6 +131,7 @@ class ArmEnv:
             "privileged": self.privileged,
             "confidence": self.confidence,
             "object_id": self.disturbances.variant,
+            "object_symmetry": self.object_symmetry,
             "visibility": self.occluders.visibility,
         }
         if config.sensors.enabled:
@@ -160,8 +164,8 @@ class ArmEnv:
         self.occlusion, self.episode_occlusion = o.occlusion, o.episode_occlusion
         """Realised occlusion at the last step, and its mean over each world's last finished episode [-]."""
         self.gains = self.actuation.gains
-        # The gains and the object are not touched by a reset before the next step: their final value is the current.
-        self._final = FinalObservations(groups, unchanged_by_reset=("gains", "object_id"))
+        # The gains are not touched by a reset before the next step: their final value is the current one.
+        self._final = FinalObservations(groups, unchanged_by_reset=("gains",))
         self._graphs: dict[tuple, object] = {}
         """CUDA graphs of ``step``, one per pattern of sensor updates over its substeps."""
         self._graphs_ready = False
@@ -286,6 +290,13 @@ class ArmEnv:
         self.occluders.clear(done)
         self.randomization.draw(done, self.episode)
         self.randomization.apply(done, self.solver, self.shape_surface)
+        wp.launch(
+            observe_symmetry_kernel,
+            dim=self.world_count,
+            inputs=[self.scene.variant_symmetry, self.disturbances.variant],
+            outputs=[self.object_symmetry],
+            device=self.device,
+        )
         self.task.reset(self.state_0, self.control, done, self.episode, self.disturbances)
         self.physics_restart.restart(self.state_0, done)
         self.occluders.move(self.state_0, self.disturbances, self.episode, self.episode_step, reset=done)

@@ -8,6 +8,8 @@ it was at the end of its episode, before the reset overwrites it: the next state
 
 from __future__ import annotations
 
+from typing import Any
+
 import warp as wp
 
 PROPRIO_FIELDS = (
@@ -85,6 +87,20 @@ def observe_kernel(
 
 
 @wp.kernel
+def observe_symmetry_kernel(
+    # Model:
+    variant_symmetry: wp.array[wp.int32],
+    # Data in:
+    variant: wp.array[wp.int32],
+    # Data out:
+    object_symmetry: wp.array[wp.int32],
+):
+    """The ``object_symmetry`` group: the symmetry class of each world's target (``scene.SYMMETRY_*``)."""
+    world = wp.tid()
+    object_symmetry[world] = variant_symmetry[variant[world]]
+
+
+@wp.kernel
 def observe_gripper_kernel(
     # Model:
     finger_q: wp.array2d[wp.int32],
@@ -110,8 +126,9 @@ def set_vision_confidence_kernel(vision_confidence: wp.array[float], confidence:
 
 
 @wp.kernel
-def keep_final_kernel(done: wp.array[wp.int32], current: wp.array2d[float], final: wp.array2d[float]):
-    """Copy a finished world's observation row (one group, flattened) before its reset overwrites it."""
+def keep_final_kernel(done: wp.array[wp.int32], current: wp.array2d[Any], final: wp.array2d[Any]):
+    """Copy a finished world's observation row (one group, flattened, float32 or int32) before its reset overwrites
+    it."""
     world, i = wp.tid()
     if done[world] == 1:
         final[world, i] = current[world, i]

@@ -27,6 +27,10 @@ FLOOR_HEIGHT = -0.75
 """Height of the floor below the bench top [m]."""
 BACKGROUND_SHAPES = ("/workbench/top", "ground_plane")
 """Shapes that carry the world's background texture in the camera image."""
+SYMMETRY_NONE, SYMMETRY_AXIAL, SYMMETRY_SQUARE, SYMMETRY_CUBE = range(4)
+"""Rotational symmetry of a target's shape about its body frame: none (the polyhedra), about its z axis and its
+flip (cylinders, the round peg), the square prism's eight rotations (the square peg), the cube's 24; the orientation
+error counts the smallest angle to a rotation of the true pose under these."""
 PARKED = (0.0, 2.0, -0.7)
 """Where unused kinematic props wait, out of reach and out of view [m]."""
 
@@ -49,6 +53,8 @@ class Scene:
     variant_material: np.ndarray
     """Per variant: the material it is authored in, an index into ``prop_spec.MATERIALS`` (host array); its density
     is the one the episode's material scales the mass from."""
+    variant_symmetry: wp.array
+    """Per variant: its ``SYMMETRY_*`` class, ``(variant_count,)`` int32."""
     variant_center: wp.array
     """Per variant: the centre of its bounding sphere in the target body's frame [m], ``(variant_count,)`` vec3."""
     variant_radius: wp.array
@@ -152,6 +158,16 @@ def _bounding_sphere(builder: newton.ModelBuilder) -> tuple[np.ndarray, float]:
     points = np.concatenate(points)
     center = 0.5 * (points.min(axis=0) + points.max(axis=0))
     return center, float(np.linalg.norm(points - center, axis=1).max())
+
+
+def _variant_symmetry(name: str) -> int:
+    if name.startswith("cube"):
+        return SYMMETRY_CUBE
+    if name.startswith("peg_square"):
+        return SYMMETRY_SQUARE
+    if name.startswith(("cylinder", "peg_round")):
+        return SYMMETRY_AXIAL
+    return SYMMETRY_NONE
 
 
 def _variant_kind(name: str) -> int:
@@ -297,6 +313,7 @@ def build_scene(task, world_count: int, *, device: str | None = None) -> Scene:
         variant_names=local["variant_names"],
         variant_kind=np.array([_variant_kind(n) for n in local["variant_names"]], dtype=np.int32),
         variant_material=np.array(local["variant_material"], dtype=np.int32),
+        variant_symmetry=arr([_variant_symmetry(n) for n in local["variant_names"]]),
         variant_center=wp.array(local["variant_center"], dtype=wp.vec3, device=model.device),
         variant_radius=wp.array(local["variant_radius"], dtype=float, device=model.device),
         bodies_per_world=per_world,
