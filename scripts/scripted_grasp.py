@@ -1,11 +1,13 @@
 """How many of the grasp task's objects a scripted, perception-free controller lifts: the ceiling of the task's SR.
 
 Runs ``arm_warp.sim.scripted.ScriptedGrasp`` in ``--worlds`` worlds for ``--rounds`` episodes each (4 s episodes,
-sensors off: the controller reads none), once per wrist ``--modes`` (``aligned``: the fingers along the object's
-folded yaw; ``home``: the wrist at its home yaw). An episode succeeds when the env's own success flag (held, lifted
-0.2 m) is set at the end of the plan. Writes, per object variant, episodes and successes to ``--out``'s JSON and a
-Markdown table beside it, with the command, the commit and the device, and the share of the approach's steps (from
-the start to the gripper's closing) in which the wrist camera's rays reach the target (the env's ``visibility``).
+sensors off: the controller reads none), once per wrist ``--modes`` (``aligned``: the fingers across the object's
+narrowest width; ``home``: the wrist at its home yaw). An episode succeeds when the env's own success flag (held,
+lifted 0.2 m) is set at the end of the plan. Writes, per object variant, episodes and successes to ``--out``'s JSON and
+a Markdown table beside it, with the command, the commit and the device; the share of the draws whose object some
+top-down grasp can hold (``arm_warp.sim.target_geometry.holdable``: it fits the stroke at some closing direction) and
+the share of those lifted; and the share of the approach's steps (from the start to the gripper's closing) in which
+the wrist camera's rays reach the target (the env's ``visibility``).
 
     python scripts/scripted_grasp.py [--worlds N] [--rounds R] [--seed S] [--modes aligned home] [--device D]
                                      [--out FILE.json]
@@ -29,9 +31,11 @@ def run(worlds: int, rounds: int, mode: str, seed: int, device: str) -> dict:
     from arm_warp.sim.env import ArmEnv
     from arm_warp.sim.observations import PROPRIO
     from arm_warp.sim.scripted import CLOSE_SEGMENT, SEGMENTS, ScriptedGrasp
+    from arm_warp.sim.target_geometry import holdable, variant_points
 
     config = EnvConfig(task="grasp", seed=seed, episode_length_s=EPISODE_S, sensors=SensorConfig(enabled=False))
     env = ArmEnv(config, worlds, device=device)
+    feasible = holdable(variant_points(*env.task.target_stage, env.scene.variant_names))
     episodes: dict[int, list[tuple[int, float, float]]] = {}
     approach = sum(count for _, count in SEGMENTS[:CLOSE_SEGMENT])
     in_view = []
@@ -55,6 +59,7 @@ def run(worlds: int, rounds: int, mode: str, seed: int, device: str) -> dict:
         str(v): {
             "kind": int(env.scene.variant_kind[v]),
             "name": env.scene.variant_names[v],
+            "holdable": bool(feasible[v]),
             "episodes": len(s),
             "successes": sum(e[0] for e in s),
             "max_lift_m": [round(e[1], 3) for e in s],
@@ -62,10 +67,16 @@ def run(worlds: int, rounds: int, mode: str, seed: int, device: str) -> dict:
         }
         for v, s in sorted(episodes.items())
     }
+    held = [e[0] for v, s in episodes.items() if feasible[v] for e in s]
+    count = sum(len(s) for s in episodes.values())
     return {
         "variants": variants,
-        "episodes": sum(len(s) for s in episodes.values()),
+        "episodes": count,
         "successes": sum(e[0] for s in episodes.values() for e in s),
+        "feasible_episodes": len(held),
+        "feasible_successes": sum(held),
+        "feasible_share": round(len(held) / count, 4),
+        "lifted_share_of_feasible": round(sum(held) / max(len(held), 1), 4),
         "approach_steps": approach,
         "approach_in_view_share": round(float(np.mean(in_view)), 4),
     }
@@ -80,18 +91,28 @@ def markdown(out: dict) -> str:
         f"`{out['command']}` at `{out['git_commit']}`, {out['device_name']}. Success: the env's own flag (held, "
         f"lifted 0.2 m) at the end of the controller's plan in a {EPISODE_S:g} s episode.",
         "",
-        "| variant | kind | " + " | ".join(f"{m}: successes / episodes" for m in modes) + " |",
-        "|---|---|" + "---|" * len(modes),
+        "| variant | kind | a top-down grasp holds it | "
+        + " | ".join(f"{m}: successes / episodes" for m in modes)
+        + " |",
+        "|---|---|---|" + "---|" * len(modes),
     ]
     for v in sorted({v for m in modes.values() for v in m["variants"]}, key=int):
         rows = [m["variants"].get(v) for m in modes.values()]
         named = next(r for r in rows if r is not None)
         cells = [f"{r['successes']} / {r['episodes']}" if r else "–" for r in rows]
-        lines.append(f"| {named['name']} | {named['kind']} | " + " | ".join(cells) + " |")
+        held = "yes" if named["holdable"] else "no"
+        lines.append(f"| {named['name']} | {named['kind']} | {held} | " + " | ".join(cells) + " |")
     total = [
         f"**{m['successes']} / {m['episodes']}** ({m['successes'] / max(m['episodes'], 1):.0%})" for m in modes.values()
     ]
-    lines.append("| all | | " + " | ".join(total) + " |")
+    lines.append("| all | | | " + " | ".join(total) + " |")
+    feasible = [
+        f"**{m['feasible_successes']} / {m['feasible_episodes']}** ({m['lifted_share_of_feasible']:.0%})"
+        for m in modes.values()
+    ]
+    lines.append("| the draws a top-down grasp can hold | | | " + " | ".join(feasible) + " |")
+    share = ", ".join(f"{mode}: {m['feasible_share']:.0%}" for mode, m in modes.items())
+    lines += ["", f"Draws whose object fits the stroke at some closing direction: {share}."]
     seen = ", ".join(
         f"{m}: {r['approach_in_view_share']:.1%}" for m, r in modes.items() if "approach_in_view_share" in r
     )
@@ -120,8 +141,9 @@ def main(argv: list[str] | None = None) -> int:
         out["modes"][mode]["wall_s"] = round(time.perf_counter() - start, 1)
         m = out["modes"][mode]
         print(
-            f"{mode}: {m['successes']}/{m['episodes']}, target in view in {m['approach_in_view_share']:.0%} of the "
-            f"approach's steps, in {m['wall_s']} s",
+            f"{mode}: {m['successes']}/{m['episodes']}; {m['feasible_successes']}/{m['feasible_episodes']} of the "
+            f"draws a top-down grasp can hold ({m['feasible_share']:.0%} of them); target in view in "
+            f"{m['approach_in_view_share']:.0%} of the approach's steps; in {m['wall_s']} s",
             flush=True,
         )
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)

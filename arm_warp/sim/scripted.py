@@ -1,12 +1,17 @@
 """A scripted, perception-free grasp controller: how much of the grasp task this gripper and object set allow.
 
 UR's DH model of the UR5e and a least-squares IK give joint goals along straight TCP waypoints — 15 cm above the
-object's centre of mass, down to it (the TCP no lower than 22 mm, to keep the pads off the bench), still while the
-gripper closes (the controller commands it from there on, or the env's true reflex does), then up by 0.3 m — tracked
-by a joint PD whose torques, over the UR5e's limits, are the action. It reads the true object pose, so what it fails
-is the physics and geometry of the grasp, not perception. Two ways of turning the wrist: ``aligned`` closes the
-fingers along the object's yaw folded into ±45° (across two faces of a box); ``home`` keeps the wrist at its home yaw,
-what a policy gets that never learns to turn it.
+grasp point, down to it, still while the gripper closes (the controller commands it from there on, or the env's true
+reflex does), then up by 0.3 m — tracked by a joint PD on the planned joint angles and speeds, plus the back-EMF the
+motors lose at the planned speed (``actuation``), whose torques, over the UR5e's limits, are the action; without the
+speed terms the TCP lags the plan by ~3 cm at the grasp point when the fingers close. The grasp point is at the
+height of the object's centre of mass (the TCP no lower than 22 mm, to keep the pads off the bench), above it across
+the closing direction and midway between the object's faces along it. The controller reads the true object pose and
+shape (an oracle: the ceiling of what a learner can reach, not a policy), so what it fails is the physics of the
+grasp, not perception. Two ways of turning the wrist: ``aligned`` closes the fingers across the object's narrowest
+horizontal width at its pose (``target_geometry``: a box's faces, a lying cylinder's axis, a polyhedron's narrowest
+extent), of equally narrow directions the one nearest the home yaw; ``home`` keeps the wrist at its home yaw, what a
+policy gets that never learns to turn it.
 
     controller = ScriptedGrasp(env)          # plans from the env's current episode, every world at once
     while not controller.finished:
@@ -24,6 +29,7 @@ from scipy.spatial.transform import Rotation
 
 from .actuation import GAINS, TORQUES
 from .observations import PROPRIO
+from .target_geometry import CLOSING_ANGLES, closing_widths, variant_points
 from .tasks import HOME_Q
 
 UR5E_DH = {
@@ -44,6 +50,8 @@ CLOSE_SEGMENT = 2
 """The segment from which the controller commands the gripper shut (the still one at the grasp point)."""
 MIN_GRASP_HEIGHT = 0.022
 """Lowest TCP height of the grasp [m]: the pads stay off the bench."""
+WIDTH_TOLERANCE = 0.001
+"""Closing directions whose widths are within this of the narrowest count as equally narrow [m]."""
 
 
 def tool_pose(q: np.ndarray) -> np.ndarray:
@@ -82,12 +90,33 @@ def home_yaw() -> float:
     return math.atan2(home[1, 0], home[0, 0])
 
 
+def _turn(angles: np.ndarray, toward: float) -> np.ndarray:
+    """The wrist turn from ``toward`` to close along ``angles`` [rad], in [-π/2, π/2): a line has two directions."""
+    return (angles - toward + math.pi / 2) % math.pi - math.pi / 2
+
+
+def narrowest_closing(width: np.ndarray, *, toward: float) -> np.ndarray:
+    """The closing direction, an index into ``CLOSING_ANGLES``, across which each object is narrowest.
+
+    Args:
+        width: The objects' widths over ``CLOSING_ANGLES`` [m], shape ``(N, len(CLOSING_ANGLES))``.
+        toward: Of the local minima within ``WIDTH_TOLERANCE`` of the narrowest (a box's two pairs of faces, a
+            standing cylinder's every direction), the one nearest this direction [rad].
+
+    Returns:
+        Shape ``(N,)``.
+    """
+    local = (width <= np.roll(width, 1, axis=1)) & (width <= np.roll(width, -1, axis=1))  # the widths repeat at π
+    narrow = local & (width <= width.min(axis=1, keepdims=True) + WIDTH_TOLERANCE)
+    return np.argmin(np.where(narrow, np.abs(_turn(CLOSING_ANGLES, toward)), np.inf), axis=1)
+
+
 class ScriptedGrasp:
     """The scripted grasp of every world of ``env``'s current episodes, one control step at a time.
 
     Args:
         env: A grasp-task ``ArmEnv`` at the start of its episodes.
-        mode: ``aligned`` (the fingers along the object's folded yaw) or ``home`` (the wrist at its home yaw).
+        mode: ``aligned`` (the fingers across the object's narrowest width) or ``home`` (the wrist at its home yaw).
     """
 
     def __init__(self, env, *, mode: str = "aligned"):
@@ -100,15 +129,25 @@ class ScriptedGrasp:
         com_local = env.model.body_com.numpy()[env.scene.target_body.numpy()]
         self.com = pose[:, :3] + rotation.apply(com_local)
         """The objects' centres of mass at the start [m]."""
-        self.grasp = np.stack([self.com[:, 0], self.com[:, 1], np.maximum(self.com[:, 2], MIN_GRASP_HEIGHT)], axis=1)
-        """The TCP's grasp point of every world [m]."""
+        shape = variant_points(*env.task.target_stage, env.scene.variant_names)[env.disturbances.variant.numpy()]
+        width, middle = closing_widths(np.einsum("nij,npj->npi", rotation.as_matrix(), shape) + pose[:, None, :3])
+        toward = home_yaw()
         if mode == "aligned":
-            yaw = rotation.as_euler("xyz")[:, 2]
-            self.yaw = (yaw + math.pi / 4) % (math.pi / 2) - math.pi / 4
+            k = narrowest_closing(width, toward=toward)
         else:
-            self.yaw = np.full(n, home_yaw())
+            k = np.full(n, np.argmin(np.abs(_turn(CLOSING_ANGLES, toward))))
+        worlds = np.arange(n)
+        self.yaw = toward + _turn(CLOSING_ANGLES[k], toward)
+        """The direction the fingers close along in every world [rad]."""
+        self.width = width[worlds, k]
+        """The object's width across the fingers [m]."""
+        closing = np.stack([np.cos(CLOSING_ANGLES[k]), np.sin(CLOSING_ANGLES[k])], axis=1)
+        centre = self.com[:, :2] + (middle[worlds, k] - (self.com[:, :2] * closing).sum(axis=1))[:, None] * closing
+        self.grasp = np.column_stack([centre, np.maximum(self.com[:, 2], MIN_GRASP_HEIGHT)])
+        """The TCP's grasp point of every world [m]."""
         self.limits = env.scene.arm_torque_limit.numpy()
         self.q_goal = env.proprio.numpy()[:, PROPRIO["joint_pos"]].astype(float)
+        self.qd_goal = np.zeros_like(self.q_goal)
         self.step_count = 0
         self.steps = sum(count for _, count in SEGMENTS)
         """Control steps of the whole plan; after them the controller holds its last goal."""
@@ -132,10 +171,16 @@ class ScriptedGrasp:
                 self._begin = np.stack([tcp_position(q) for q in self.q_goal])
             target = self.grasp + np.array([0.0, 0.0, height])
             waypoint = self._begin + (target - self._begin) * min(1.0, (k + 1) / (0.8 * count))
+            previous = self.q_goal
             self.q_goal = np.stack([solve_ik(waypoint[w], self.yaw[w], self.q_goal[w]) for w in range(n)])
+            self.qd_goal = (self.q_goal - previous) / env.config.control_dt
             self.step_count += 1
+        else:
+            self.qd_goal = np.zeros_like(self.q_goal)
         obs = env.proprio.numpy()
-        tau = KP * (self.q_goal - obs[:, PROPRIO["joint_pos"]]) - KD * obs[:, PROPRIO["joint_vel"]]
+        tau = KP * (self.q_goal - obs[:, PROPRIO["joint_pos"]]) + KD * (self.qd_goal - obs[:, PROPRIO["joint_vel"]])
+        if env.config.motor_no_load_speed > 0.0:  # the back-EMF the motors lose at the planned speed
+            tau += self.limits * self.qd_goal / env.config.motor_no_load_speed
         action = np.zeros((n, env.action_dim), dtype=np.float32)
         action[:, :TORQUES] = np.clip(tau / self.limits, -1.0, 1.0)
         action[:, TORQUES : TORQUES + GAINS] = 1.0 / GAINS
