@@ -176,9 +176,16 @@ def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
             assert run["commands"][0].startswith("python scripts/train.py --task grasp")
             assert run["reward_arm"] == "paper" and "--reward.arm paper" in run["commands"][0]
             assert len(run["metrics"]["sweep"]) == 5 and "k" in run["metrics"]["decay"]
+            table3 = run["metrics"]["table3"]
+            assert 0.0 <= table3["drawn_occlusion_mean"] <= 0.7 and table3["realised_occlusion_mean"] is not None
+            assert [b["bin"] for b in table3["pose_rmse_by_occlusion"]][:4] == ["0-20%", "20-40%", "40-60%", "60-80%"]
+            assert "orientation_deg" in table3["pose_rmse_by_occlusion"][0] and "out_of_view_share" in table3
     rows = (out / "sr.csv").read_text().splitlines()
     assert len(rows) == 3 and rows[0].startswith("task,variant,seeds,sr_mean")
     assert (out / "t_tests.csv").exists() and (out / "rmse_by_occlusion.csv").exists()
+    assert "realised_occlusion_mean" in rows[0] and "orientation_deg_mean" in rows[0]
+    contribution = (out / "contributions.csv").read_text().splitlines()
+    assert len(contribution) >= 2 and "no_im" in contribution[1], contribution
     summary = (out / "summary.md").read_text()
     assert "| grasp, paper reward | dpg_ddpg | 2 |" in summary and "convergence_grasp_paper.png" in summary
     assert (out / "convergence_grasp_paper.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -121,6 +121,8 @@ def summarize(episodes: dict) -> dict:
     frames = int(episodes["frames"])
     return {
         **success_rates(success, episodes["drawn_occlusion"], episodes["occlusion"]),
+        "drawn_occlusion_mean": _mean(episodes["drawn_occlusion"]),
+        "realised_occlusion_mean": _mean(episodes["occlusion"]),
         "pose_rmse_mm": rmse_mm(episodes["errors_m"]),
         "pose_estimates": int(episodes["errors_m"].size),
         "out_of_view_share": 1.0 - episodes["errors_m"].size / frames if frames else None,

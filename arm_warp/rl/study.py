@@ -273,7 +273,7 @@ def merge(out_dir: str) -> dict:
     variants = [v for v in VARIANT_NAMES if any(r["variant"] == v for r in runs)]
 
     def cell(task, variant, key):
-        return [r["metrics"]["table3"][key] for r in runs if r["setting"] == task and r["variant"] == variant]
+        return [r["metrics"]["table3"].get(key) for r in runs if r["setting"] == task and r["variant"] == variant]
 
     sr_rows = []
     for task in tasks:
@@ -300,6 +300,10 @@ def merge(out_dir: str) -> dict:
                     "decay_mean": _mean_std(decay)[0],
                     "decay_std": _mean_std(decay)[1],
                     "pose_rmse_mm_mean": _mean_std(cell(task, variant, "pose_rmse_mm"))[0],
+                    "orientation_deg_mean": _mean_std(cell(task, variant, "orientation_error_deg"))[0],
+                    "out_of_view_share_mean": _mean_std(cell(task, variant, "out_of_view_share"))[0],
+                    "drawn_occlusion_mean": _mean_std(cell(task, variant, "drawn_occlusion_mean"))[0],
+                    "realised_occlusion_mean": _mean_std(cell(task, variant, "realised_occlusion_mean"))[0],
                 }
             )
     by = {(r["task"], r["variant"]): r for r in sr_rows}
