@@ -1,5 +1,8 @@
 """The occluder and the realised occlusion: visibility by rays, the drawn ratio realised along a scripted approach."""
 
+import importlib.util
+import os
+
 import numpy as np
 import pytest
 from conftest import shape_world_pose
@@ -7,7 +10,12 @@ from scipy.spatial.transform import Rotation
 
 from arm_warp.sim.config import EnvConfig, SensorConfig
 from arm_warp.sim.env import ArmEnv
-from arm_warp.sim.scripted import CLOSE_SEGMENT, SEGMENTS, ScriptedGrasp
+
+_spec = importlib.util.spec_from_file_location(
+    "occlusion_script", os.path.join(os.path.dirname(__file__), "..", "scripts", "occlusion.py")
+)
+occlusion_script = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(occlusion_script)
 
 
 def test_visibility_counts_the_rays_that_reach_the_target_and_the_share_an_occluder_stops(device):
@@ -40,22 +48,6 @@ def test_visibility_counts_the_rays_that_reach_the_target_and_the_share_an_occlu
     assert measure(below, far)[0] == 0.0
 
 
-def _approach(env: ArmEnv) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Drawn ratio, mean realised occlusion over the steps with the target in view, and the in-view share of each
-    world's episode, along a scripted approach from the start pose until the gripper closes."""
-    drawn = env.disturbances.occlusion_ratio.numpy().copy()
-    controller = ScriptedGrasp(env)
-    occlusion, seen = [], []
-    for _ in range(sum(count for _, count in SEGMENTS[:CLOSE_SEGMENT])):
-        env.step(controller.act())
-        visibility = env.observations()["visibility"].numpy()
-        occlusion.append(visibility[:, 1].copy())
-        seen.append(visibility[:, 0] > 0.0)
-    occlusion, seen = np.array(occlusion), np.array(seen)
-    realised = (occlusion * seen).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)
-    return drawn, realised, seen.mean(axis=0)
-
-
 def test_the_occluder_realises_the_held_ratio(device):
     """With the disturbances held at their maximum (70 % occlusion) and at none, the panel hides 70 % of the target's
     visible rays at every step of the approach, or nothing."""
@@ -63,7 +55,7 @@ def test_the_occluder_realises_the_held_ratio(device):
     for level, expected in ((1.0, 0.7), (0.0, 0.0)):
         env.set_disturbance_level(level)
         env.reset()
-        drawn, realised, in_view = _approach(env)
+        drawn, realised, in_view = occlusion_script.approach(env)
         np.testing.assert_allclose(drawn, expected, atol=1e-6)
         np.testing.assert_allclose(realised, expected, atol=0.05)
         assert in_view.min() >= 0.9
@@ -74,9 +66,8 @@ def test_the_realised_occlusion_follows_the_drawn_ratio_decile_by_decile(device)
     """Over 256 episodes of a scripted approach under Table 3's draws, the mean realised occlusion of the episodes in
     each decile of the drawn ratio is within ±0.07 of their mean drawn ratio."""
     env = ArmEnv(EnvConfig(task="grasp", seed=17, sensors=SensorConfig(enabled=False)), 256, device=device)
-    drawn, realised, _ = _approach(env)
-    decile = np.minimum((drawn * 10).astype(int), 6)
-    for k in range(7):
-        members = decile == k
-        assert members.sum() >= 10, (k, members.sum())
-        assert abs(realised[members].mean() - drawn[members].mean()) <= 0.07, (k, drawn[members], realised[members])
+    drawn, realised, _ = occlusion_script.approach(env)
+    deciles = occlusion_script.by_decile(drawn, realised)
+    assert len(deciles) == 7 and min(d["episodes"] for d in deciles) >= 10, deciles
+    for d in deciles:
+        assert abs(d["realised_mean"] - d["drawn_mean"]) <= 0.07, d
