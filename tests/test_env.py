@@ -111,10 +111,7 @@ def test_reset_restores_exactly_the_sampled_state(device):
     a0 = int(sc.arm_q_start.numpy()[1])
     assert np.abs(q[a0 : a0 + 6] - np.array(tasks.HOME_Q)).max() <= 0.05 + 1e-6
     qd0, qd1 = env.watchdog.world_qd_start.numpy()[1:3]
-    occluder = int(sc.occluder_qd_start.numpy()[1])
-    moving = np.zeros(qd1 - qd0, dtype=bool)
-    moving[occluder - qd0 : occluder - qd0 + 3] = True  # the occluder moves with the camera
-    assert (qd[qd0:qd1][~moving] == 0.0).all()
+    assert (qd[qd0:qd1] == 0.0).all()  # everything at rest, the occluder too (it holds its pose through a step)
     assert env.episode_step.numpy()[1] == 0
     # Worlds 0 and 2 were not touched.
     for w in (0, 2):

@@ -1,9 +1,11 @@
 """The occluder: Table 3's moving obstruction of the target, and the occlusion it realises in the wrist camera's view.
 
 Each world has one kinematic panel (visible to the ray-traced sensors, colliding with nothing). It stands across the
-line of sight from the wrist camera to the target, ``OCCLUDER_GAP`` in front of the target's bounding sphere (never
-nearer the camera than ``OCCLUDER_NEAREST``, inside the depth camera's range), and its straight edge cuts the target's
-view so that the episode's drawn occlusion ratio of the target's visible area lies behind it. The edge turns about the
+line of sight from the wrist camera to the target, ``OCCLUDER_GAP`` in front of the target's bounding sphere or, where
+the camera is nearer than that leaves room for, ``SURFACE_GAP`` in front of the target's nearest visible point (never
+nearer the camera than ``OCCLUDER_NEAREST``: within the depth camera's near limit it reads as invalid depth, as a real
+obstruction there would), and its straight edge cuts the target's view so that the episode's drawn occlusion ratio of
+the target's visible area lies behind it. The edge turns about the
 line of sight at the drawn occluder speed (its crossing of the target's rim moves at that speed, in a direction and
 from a phase drawn per episode), so what it hides keeps changing while how much it hides does not.
 
@@ -11,8 +13,9 @@ from a phase drawn per episode), so what it hides keeps changing while how much 
 target's visibility: a ray sees the target if it lies in the camera's field of view and reaches the target before the
 bench top or the floor (an occluder in front still counts as in view); the realised occlusion is the share of those an
 occluder stops first. The same rays, binned by their position across the edge, place the panel for the next step
-(``Occluders.move``): the edge goes where the drawn share of the visible rays lies beyond it. During the step the panel
-moves with the camera by the share of the camera's velocity that keeps it at the same place along the line of sight.
+(``Occluders.move``): the edge goes where the drawn share of the visible rays lies beyond it. The panel holds that pose
+through the control step (the solver moves a kinematic body only where its coordinates are written), so the camera's
+motion within a step shows as a small error of the realised occlusion against the drawn ratio.
 The ``visibility`` observation group holds both numbers; it masks the pose losses and bins the evaluation's
 perception error.
 """
@@ -44,12 +47,16 @@ CAMERA_FOV = tuple(np.radians(camera_sensor.FOV_DEG))
 """Horizontal and vertical field of view of the wrist camera [rad] (the camera sensor's, Table 2)."""
 OCCLUDER_GAP = 0.03
 """Distance of the panel in front of the target's bounding sphere along the line of sight [m]."""
-OCCLUDER_NEAREST = 0.09
-"""Nearest the panel comes to the camera [m]: beyond the depth camera's near limit, so that the camera measures it."""
+SURFACE_GAP = 0.01
+"""Least distance of the panel in front of the target's nearest visible point along the line of sight [m]."""
+OCCLUDER_NEAREST = 0.03
+"""Nearest the panel comes to the camera [m]."""
 RIM_MIN = 0.02
 """Smallest radius at which the edge's speed is reckoned, bounding its turn rate to the speed over 2 cm [m]."""
 TAN_MAX = 2.0
 """Tangent of the largest half-angle of the ray disc (when the camera is inside the target's bounding sphere)."""
+_FAR = 1.0e6
+"""A depth beyond any target [m]: the nearest-point minimum starts from it."""
 
 
 @wp.func
@@ -115,10 +122,8 @@ def move_occluder_kernel(
     occluder_body: wp.array[wp.int32],
     occluder_q_start: wp.array[wp.int32],
     occluder_qd_start: wp.array[wp.int32],
-    body_com: wp.array[wp.vec3],
     # Data in:
     scene: RayScene,
-    body_qd: wp.array[wp.spatial_vector],
     done: wp.array[wp.int32],
     variant: wp.array[wp.int32],
     ratio: wp.array[float],
@@ -126,6 +131,7 @@ def move_occluder_kernel(
     episode: wp.array[wp.int32],
     episode_step: wp.array[wp.int32],
     edge_histogram: wp.array2d[wp.int32],
+    near_depth: wp.array[float],
     # Data out:
     joint_q: wp.array[float],
     joint_qd: wp.array[float],
@@ -160,29 +166,24 @@ def move_occluder_kernel(
                 edge = -1.0 + width * (float(b) + 1.0 - (wanted - passed) / count)
                 break
             passed += count
-    plane = wp.max(distance - radius - wp.static(OCCLUDER_GAP), wp.static(OCCLUDER_NEAREST))
+    plane = distance - radius - wp.static(OCCLUDER_GAP)
+    if at_reset == 0 and total > 0:
+        plane = wp.min(plane, near_depth[world] - wp.static(SURFACE_GAP))
+    plane = wp.max(plane, wp.static(OCCLUDER_NEAREST))
     half_width = wp.static(0.5 * OCCLUDER_SIZE[0])
     p = eye + plane * axis + (plane * tan_half * edge + half_width) * normal
     q = wp.quat_from_matrix(wp.matrix_from_cols(normal, wp.cross(axis, normal), axis))
-    # Moving with the camera by the share that keeps the panel at its place along the line of sight.
-    body = scene.shape_body[shape]
-    twist = body_qd[body]
-    com = wp.transform_point(scene.body_q[body], body_com[body])
-    camera_velocity = wp.spatial_top(twist) + wp.cross(wp.spatial_bottom(twist), eye - com)
-    v = (1.0 - plane / wp.max(distance, plane)) * camera_velocity
     if ratio[world] <= 0.0:
         p = wp.vec3(wp.static(PARKED[0]), wp.static(PARKED[1]), wp.static(PARKED[2]))  # out of view
         q = wp.quat_identity()
-        v = wp.vec3(0.0)
     qs = occluder_q_start[world]
     vs = occluder_qd_start[world]
     for i in range(3):
         joint_q[qs + i] = p[i]
     for i in range(4):
         joint_q[qs + 3 + i] = q[i]
-    for i in range(3):
-        joint_qd[vs + i] = v[i]
-        joint_qd[vs + 3 + i] = 0.0
+    for i in range(6):
+        joint_qd[vs + i] = 0.0
     body_q[occluder_body[world]] = wp.transform(p, q)  # what the sensors see before the next physics step
 
 
@@ -209,6 +210,7 @@ def measure_occlusion_kernel(
     visible_count: wp.array[wp.int32],
     hidden_count: wp.array[wp.int32],
     edge_histogram: wp.array2d[wp.int32],
+    near_depth: wp.array[float],
 ):
     """Cast the rays across the target's bounding disc; count those in the field of view that reach the target before
     the bench or the floor, bin them across the occluder's edge of the coming step, and count the ones an occluder
@@ -239,6 +241,7 @@ def measure_occlusion_kernel(
         if t >= 0.0 and t < t_target:
             return  # the target is behind the bench or below the floor: out of view
     wp.atomic_add(visible_count, world, 1)
+    wp.atomic_min(near_depth, world, t_target * wp.dot(direction, axis))
     angle = _edge_angle(seed, world, episode[world], episode_step[world], speed[world], radius, control_dt)
     across_edge = u * wp.cos(angle) + v * wp.sin(angle)
     b = wp.clamp(int((across_edge + 1.0) * 0.5 * float(wp.static(EDGE_BINS))), 0, wp.static(EDGE_BINS) - 1)
@@ -333,6 +336,8 @@ class Occluders:
         self.edge_histogram = wp.zeros((n, EDGE_BINS), dtype=wp.int32, device=dev)
         """The last measurement's visible rays binned by their position across the coming step's edge, from the
         edge's far side (bin 0) to the side the panel covers (``(world_count, EDGE_BINS)``)."""
+        self.near_depth = wp.zeros(n, dtype=float, device=dev)
+        """The last measurement's nearest visible point of the target along the line of sight from the camera [m]."""
         self._visible_count = wp.zeros(n, dtype=wp.int32, device=dev)
         self._hidden_count = wp.zeros(n, dtype=wp.int32, device=dev)
 
@@ -355,9 +360,7 @@ class Occluders:
                 sc.occluder_body,
                 sc.occluder_q_start,
                 sc.occluder_qd_start,
-                self.model.body_com,
                 ray_scene(self.model, state),
-                state.body_qd,
                 reset if reset is not None else self._visible_count,
                 d.variant,
                 d.occlusion_ratio,
@@ -365,6 +368,7 @@ class Occluders:
                 episode,
                 episode_step,
                 self.edge_histogram,
+                self.near_depth,
             ],
             outputs=[state.joint_q, state.joint_qd, state.body_q],
             device=self.device,
@@ -375,6 +379,7 @@ class Occluders:
         episode's sums where the target is in view, and the rays that place the next step's panels."""
         sc, d = self.scene, disturbances
         self.edge_histogram.zero_()
+        self.near_depth.fill_(_FAR)
         wp.launch(
             measure_occlusion_kernel,
             dim=(self.world_count, OCCLUSION_RAYS, OCCLUSION_RAYS),
@@ -395,7 +400,7 @@ class Occluders:
                 episode,
                 episode_step,
             ],
-            outputs=[self._visible_count, self._hidden_count, self.edge_histogram],
+            outputs=[self._visible_count, self._hidden_count, self.edge_histogram, self.near_depth],
             device=self.device,
         )
         wp.launch(
