@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 from arm_warp.sim import target_geometry
 from arm_warp.sim.config import EnvConfig, SensorConfig
 from arm_warp.sim.env import ArmEnv
-from arm_warp.sim.scripted import ScriptedGrasp, home_yaw
+from arm_warp.sim.scripted import PALM_CLEARANCE, ScriptedGrasp, home_yaw
 from arm_warp.sim.tasks.base import SPAWN_HEIGHT
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -69,9 +69,10 @@ def test_every_object_spawns_at_rest(monkeypatch, device):
 def test_the_scripted_grasp_closes_across_the_narrowest_width(monkeypatch, device):
     """Known answers: across a cube's faces (of its two pairs, the one nearer the home yaw), along a lying cylinder's
     axis, at the home yaw for a standing cylinder (every direction is as narrow), and at a polyhedron's narrowest
-    extent; the TCP midway between the faces it closes on."""
-    names = ["cube_80mm", "cube_61mm", "cylinder_r50_h80", "cylinder_r30_h80", "polyhedron_6"]
-    yaws = [45.0 + 10.0, -170.0, 30.0, 75.0, 100.0]
+    extent; the TCP midway between the faces it closes on, low enough to hold and high enough to keep the gripper's
+    base off the object's top."""
+    names = ["cube_80mm", "cube_61mm", "cylinder_r50_h80", "cylinder_r30_h80", "polyhedron_6", "cylinder_r20_h120"]
+    yaws = [45.0 + 10.0, -170.0, 30.0, 75.0, 100.0, 0.0]
     env = _env_drawing(monkeypatch, device, names, yaws)
     controller = ScriptedGrasp(env)
     yaw = np.radians(yaws)
@@ -93,8 +94,14 @@ def test_the_scripted_grasp_closes_across_the_narrowest_width(monkeypatch, devic
     width, _ = target_geometry.closing_widths(points)
     assert controller.width[4] == pytest.approx(width.min(), abs=1e-6)
     assert same_line(controller.yaw[4], yaw[4] + target_geometry.CLOSING_ANGLES[np.argmin(width)])
-    # A box and a cylinder are symmetric about their centre of mass: the TCP is right above it.
-    np.testing.assert_allclose(controller.grasp[:4, :2], controller.com[:4, :2], atol=1e-6)
+    # A box and a cylinder are symmetric about their centre of mass: the TCP is right above it, at its height unless
+    # the object's top stands more than PALM_CLEARANCE above that (the lying cylinder's 100 mm, the standing one's
+    # 120 mm).
+    symmetric = [0, 1, 2, 3, 5]
+    np.testing.assert_allclose(controller.grasp[symmetric, :2], controller.com[symmetric, :2], atol=1e-6)
+    np.testing.assert_allclose(controller.grasp[[0, 1, 3], 2], controller.com[[0, 1, 3], 2], atol=1e-6)
+    tops = np.array([0.1, 0.12]) + float(SPAWN_HEIGHT)
+    np.testing.assert_allclose(controller.grasp[[2, 5], 2], tops - PALM_CLEARANCE, atol=1e-5)
 
 
 def test_the_scripted_grasp_lifts_the_wide_objects_at_any_yaw(monkeypatch, device):

@@ -5,8 +5,9 @@ grasp point, down to it, still while the gripper closes (the controller commands
 reflex does), then up by 0.3 m — tracked by a joint PD on the planned joint angles and speeds, plus the back-EMF the
 motors lose at the planned speed (``actuation``), whose torques, over the UR5e's limits, are the action; without the
 speed terms the TCP lags the plan by ~3 cm at the grasp point when the fingers close. The grasp point is at the
-height of the object's centre of mass (the TCP no lower than 22 mm, to keep the pads off the bench), above it across
-the closing direction and midway between the object's faces along it. The controller reads the true object pose and
+height of the object's centre of mass (the TCP no lower than 22 mm, to keep the pads off the bench, nor than 42 mm
+below the object's top, to keep the gripper's base off it), above it across the closing direction and midway between
+the object's faces along it. The controller reads the true object pose and
 shape (an oracle: the ceiling of what a learner can reach, not a policy), so what it fails is the physics of the
 grasp, not perception. Two ways of turning the wrist: ``aligned`` closes the fingers across the object's narrowest
 horizontal width at its pose (``target_geometry``: a box's faces, a lying cylinder's axis, a polyhedron's narrowest
@@ -50,6 +51,9 @@ CLOSE_SEGMENT = 2
 """The segment from which the controller commands the gripper shut (the still one at the grasp point)."""
 MIN_GRASP_HEIGHT = 0.022
 """Lowest TCP height of the grasp [m]: the pads stay off the bench."""
+PALM_CLEARANCE = 0.042
+"""Most the object's top may stand above the TCP at the grasp [m]: the gripper base's underside, between the open
+pads, is 40.3 mm above the TCP, and pressing on a tall object's top tips it over."""
 WIDTH_TOLERANCE = 0.001
 """Closing directions whose widths are within this of the narrowest count as equally narrow [m]."""
 
@@ -130,7 +134,8 @@ class ScriptedGrasp:
         self.com = pose[:, :3] + rotation.apply(com_local)
         """The objects' centres of mass at the start [m]."""
         shape = variant_points(*env.task.target_stage, env.scene.variant_names)[env.disturbances.variant.numpy()]
-        width, middle = closing_widths(np.einsum("nij,npj->npi", rotation.as_matrix(), shape) + pose[:, None, :3])
+        shape = np.einsum("nij,npj->npi", rotation.as_matrix(), shape) + pose[:, None, :3]
+        width, middle = closing_widths(shape)
         toward = home_yaw()
         if mode == "aligned":
             k = narrowest_closing(width, toward=toward)
@@ -143,7 +148,8 @@ class ScriptedGrasp:
         """The object's width across the fingers [m]."""
         closing = np.stack([np.cos(CLOSING_ANGLES[k]), np.sin(CLOSING_ANGLES[k])], axis=1)
         centre = self.com[:, :2] + (middle[worlds, k] - (self.com[:, :2] * closing).sum(axis=1))[:, None] * closing
-        self.grasp = np.column_stack([centre, np.maximum(self.com[:, 2], MIN_GRASP_HEIGHT)])
+        height = np.maximum(np.maximum(self.com[:, 2], shape[:, :, 2].max(axis=1) - PALM_CLEARANCE), MIN_GRASP_HEIGHT)
+        self.grasp = np.column_stack([centre, height])
         """The TCP's grasp point of every world [m]."""
         self.limits = env.scene.arm_torque_limit.numpy()
         self.q_goal = env.proprio.numpy()[:, PROPRIO["joint_pos"]].astype(float)
