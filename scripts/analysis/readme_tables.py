@@ -95,13 +95,15 @@ def ceiling_table() -> str:
         f"A scripted IK controller that reads the true pose ([{CEILING}]({CEILING}), {report['device_name']}, commit "
         f"`{_commit(report)}`): the grasp task's ceiling with this gripper and object set.",
         "",
-        "| wrist | lifted / episodes | target in the camera's view along the approach |",
-        "|---|---|---|",
+        "| wrist | lifted / episodes | lifted / the draws a top-down grasp can hold "
+        "| target in the camera's view along the approach |",
+        "|---|---|---|---|",
     ]
-    names = {"aligned": "turned to the object's yaw", "home": "at its home yaw"}
+    names = {"aligned": "turned across the object's narrowest width", "home": "at its home yaw"}
     for mode, m in report["modes"].items():
         seen = f"{m['approach_in_view_share']:.1%}" if "approach_in_view_share" in m else "—"
-        lines.append(f"| {names.get(mode, mode)} | {m['successes']} / {m['episodes']} | {seen} |")
+        feasible = f"{m['feasible_successes']} / {m['feasible_episodes']}" if "feasible_episodes" in m else "—"
+        lines.append(f"| {names.get(mode, mode)} | {m['successes']} / {m['episodes']} | {feasible} | {seen} |")
     return "\n".join(lines)
 
 
