@@ -1,12 +1,15 @@
-"""Write the README's results tables from the committed result files (``--check``: say whether they are current).
+"""Write the README's and docs/fidelity.md's results tables from the committed result files (``--check``: say whether
+they are current).
 
-Each table sits between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` in README.md and is made only from the
-files named below, so that no number in the README is typed by hand:
+Each table sits between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` in the documents of ``DOCUMENTS`` and is
+made only from the files named below, so that no number in them is typed by hand:
 
 * ``speed`` — ``results/bench/h100_full_frame.json`` (``scripts/bench.py`` on an H100);
 * ``training`` — the summaries of the GPU training runs (``scripts/train.py``) in ``TRAINING_RUNS``: the training
   success rate over the last fifth of each run's episodes;
-* ``ceiling`` — ``results/sim/scripted_grasp.json`` (``scripts/scripted_grasp.py``).
+* ``ceiling`` — ``results/sim/scripted_grasp.json`` (``scripts/scripted_grasp.py``);
+* ``occlusion`` — ``results/sim/occlusion.json`` (``scripts/occlusion.py``): the realised occlusion by decile of the
+  drawn ratio.
 
     python scripts/analysis/readme_tables.py [--readme README.md] [--check]
 """
@@ -27,6 +30,9 @@ TRAINING_RUNS = (
 """The GPU training runs the README shows, with what each is; both ran after the fingers of every world moved
 (``results/gpu/README.md`` has the earlier runs)."""
 CEILING = "results/sim/scripted_grasp.json"
+OCCLUSION = "results/sim/occlusion.json"
+DOCUMENTS = {"README.md": ("speed", "training", "ceiling"), "docs/fidelity.md": ("occlusion", "ceiling")}
+"""The tables of each document, by the path from the repository's root."""
 
 
 def _load(path: str) -> dict:
@@ -107,35 +113,59 @@ def ceiling_table() -> str:
     return "\n".join(lines)
 
 
-TABLES = {"speed": speed_table, "training": training_table, "ceiling": ceiling_table}
+def occlusion_table() -> str:
+    report = _load(OCCLUSION)
+    lines = [
+        f"{report['episodes']} episodes of {report['task']} ([{OCCLUSION}]({OCCLUSION}), {report['device_name']}, "
+        f"commit `{_commit(report)}`); the target in the camera's view in {report['in_view_share']:.1%} of the "
+        "approach's steps.",
+        "",
+        "| drawn ratio | episodes | mean drawn | mean realised | largest gap of one episode |",
+        "|---|---|---|---|---|",
+    ]
+    for r in report["deciles"]:
+        lines.append(
+            f"| {r['decile']} | {r['episodes']} | {r['drawn_mean']:.3f} | {r['realised_mean']:.3f} "
+            f"| {r['largest_gap']:.3f} |"
+        )
+    return "\n".join(lines)
 
 
-def render(readme: str) -> str:
-    """``readme`` with every table between its markers made afresh."""
-    for name, make in TABLES.items():
+TABLES = {"speed": speed_table, "training": training_table, "ceiling": ceiling_table, "occlusion": occlusion_table}
+
+
+def render(text: str, names=tuple(TABLES), *, folder: str = "") -> str:
+    """``text`` with the tables ``names`` between their markers made afresh; for a document in ``folder`` (relative to
+    the repository's root) the tables' links to result files lead there from it."""
+    up = "../" * len([p for p in folder.split("/") if p])
+    for name in names:
         pattern = re.compile(rf"(<!-- table:{name} -->\n).*?(<!-- /table:{name} -->)", re.DOTALL)
-        if not pattern.search(readme):
-            raise ValueError(f"the README has no <!-- table:{name} --> … <!-- /table:{name} --> block")
-        readme = pattern.sub(lambda m, make=make: m.group(1) + make() + "\n" + m.group(2), readme)
-    return readme
+        if not pattern.search(text):
+            raise ValueError(f"no <!-- table:{name} --> … <!-- /table:{name} --> block")
+        table = TABLES[name]().replace("](results/", f"]({up}results/")
+        text = pattern.sub(lambda m, table=table: m.group(1) + table + "\n" + m.group(2), text)
+    return text
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(prog="readme_tables.py", description=__doc__.splitlines()[0])
-    parser.add_argument("--readme", default=os.path.join(ROOT, "README.md"))
-    parser.add_argument("--check", action="store_true", help="exit 1 if the README's tables are not current")
+    parser.add_argument("--readme", default=os.path.join(ROOT, "README.md"), help="the README to write or check")
+    parser.add_argument("--check", action="store_true", help="exit 1 if a document's tables are not current")
     args = parser.parse_args(argv)
-    with open(args.readme, encoding="utf-8") as f:
-        text = f.read()
-    try:
-        fresh = render(text)
-    except ValueError as exc:
-        fail(parser.prog, str(exc))
-    if args.check:
-        if fresh != text:
-            fail(parser.prog, f"{args.readme}'s tables are not what the result files give; run {parser.prog}")
-        return 0
-    write_text(args.readme, fresh)
+    paths = {os.path.join(ROOT, doc): (names, os.path.dirname(doc)) for doc, names in DOCUMENTS.items()}
+    paths[args.readme] = paths.pop(os.path.join(ROOT, "README.md"))
+    for path, (names, folder) in paths.items():
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+        try:
+            fresh = render(text, names, folder=folder)
+        except ValueError as exc:
+            fail(parser.prog, f"{path}: {exc}")
+        if args.check:
+            if fresh != text:
+                fail(parser.prog, f"{path}'s tables are not what the result files give; run {parser.prog}")
+        else:
+            write_text(path, fresh)
     return 0
 
 
