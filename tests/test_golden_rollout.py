@@ -20,7 +20,7 @@ from arm_warp.sim.env import ArmEnv
 GOLDEN = os.path.join(os.path.dirname(__file__), "data", "golden_rollout.npz")
 STEPS = 50
 WORLDS = 2
-EXACT = ("proprio", "gripper", "privileged", "confidence", "wrench", "lidar", "quality", "target_camera")
+EXACT = ("proprio", "gripper", "privileged", "confidence", "visibility", "wrench", "lidar", "quality", "target_camera")
 """Groups recorded whole; the images are recorded as per-world sums and a strided sample of their pixels."""
 IMAGES = ("depth", "rgb")
 FLAGS = ("reward", "reward_terms", "done", "time_out", "success", "episode")
