@@ -176,9 +176,10 @@ train() {
 }
 
 # The grid's settings, the same for every run of it whichever machine makes it: 800 iterations of 8 steps of 1024
-# worlds (6.55 M env steps), 5 s episodes, 32 updates of batch 1024 an iteration as one CUDA graph, 10⁶ replay.
+# worlds (6.55 M env steps), 5 s episodes, 32 updates of batch 1024 an iteration as one CUDA graph, 10⁶ replay
+# (50 GB with RGB-D: one run a card), eq. 3's reward as written (the study's default arm).
 GRID_SETTINGS=(--budget 800 --episode-length-s 5 --batch-size 1024 --updates-per-iteration 32
-  --buffer-capacity 1000000 --cuda-graph --reward shaped)
+  --buffer-capacity 1000000 --cuda-graph --reward paper)
 
 grid() {
   local seconds=$1
