@@ -26,8 +26,9 @@ shape index) for every world's view; ``shade_camera_kernel`` then makes the two 
   (``SUNLIGHT_DROPOUT``).
 
 Randomness is counter-based (seed, frame, world, pixel) with the frame counter on the device, so a captured CUDA
-graph draws new noise every replay. The caller refits the model's BVH (``model.bvh_refit_shapes``) before an update
-on a moved scene, as for Newton's own camera.
+graph draws new noise every replay; the seed is the world's run's and the world its index in that run
+(``streams``), so that a run's block of a population draws the noise of the solo env of its seed. The caller
+refits the model's BVH (``model.bvh_refit_shapes``) before an update on a moved scene, as for Newton's own camera.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ import warp as wp
 from newton.sensors import SensorCamera
 
 from .frames import MountedSensor, SensorRate, masked_out
+from .streams import RandomStreams, stream_seed, stream_world
 
 WIDTH, HEIGHT = 640, 480
 """Full frame of the camera [px] (Table 2)."""
@@ -135,6 +137,7 @@ def shade_camera_kernel(
     # Model:
     shape_count: int,
     shape_surface: wp.array[wp.int32],
+    streams: RandomStreams,
     seed: int,
     write_rgb: int,
     # Data in:
@@ -161,8 +164,8 @@ def shade_camera_kernel(
         return
     height = depth.shape[1]
     width = depth.shape[2]
-    hsh = wp.uint32(update_count[0]) * wp.uint32(747796405) + wp.uint32(seed)
-    state = wp.rand_init(wp.int32(hsh), (world * height + y) * width + x)
+    hsh = wp.uint32(update_count[0]) * wp.uint32(747796405) + wp.uint32(stream_seed(streams, world) + seed)
+    state = wp.rand_init(wp.int32(hsh), (stream_world(streams, world) * height + y) * width + x)
 
     camera = mount_transform[world]
     d_world = wp.transform_vector(camera, wp.vec3(camera_rays[y, x, 0, 1]))
@@ -273,10 +276,12 @@ class WristCamera(MountedSensor):
         rgb: Shade the colour image as well as the depth.
         rate_hz: Frame rate [Hz].
         fov_deg: Horizontal and vertical field of view [deg].
-        seed: Seed of the image and depth noise.
+        seed: Offset of the image and depth noise's seed from each world's stream seed (this sensor's own stream).
         target_body: The task's target body per world, for ``target_pose``; ``None`` leaves it zero.
         tracer: A ``SensorCamera`` of ``model`` to share (with the lidar); one is made if ``None``.
-        full_frame_views: Worlds 0 … K−1 whose full 640×480 colour and depth frame is also rendered at every update.
+        full_frame_views: Worlds 0 … K−1 whose full 640×480 colour and depth frame is also rendered at every update
+            (the env's first K worlds: in a population, those of the first run).
+        streams: The worlds' random streams (``streams.RandomStreams``); ``None``: one run of seed 0.
     """
 
     def __init__(
@@ -295,12 +300,13 @@ class WristCamera(MountedSensor):
         target_body: wp.array | None = None,
         tracer: SensorCamera | None = None,
         full_frame_views: int = 0,
+        streams: RandomStreams | None = None,
     ):
         if width < 1 or height < 1:
             raise ValueError(f"camera view must be at least 1x1 px, got {width}x{height}")
         if not all(0.0 < f < 180.0 for f in fov_deg):
             raise ValueError(f"field of view must be in (0, 180) degrees, got {fov_deg}")
-        super().__init__(model, mount_site, target_body)
+        super().__init__(model, mount_site, target_body, streams)
         if not 0 <= full_frame_views <= self.world_count:
             raise ValueError(f"full_frame_views must lie in [0, {self.world_count}], got {full_frame_views}")
         if shape_surface.shape != (model.shape_count,):
@@ -415,6 +421,7 @@ class WristCamera(MountedSensor):
             inputs=[
                 model.shape_count,
                 self.shape_surface,
+                self.streams,
                 self.seed,
                 int(rgb),
                 view.rays,

@@ -27,6 +27,7 @@ import numpy as np
 import warp as wp
 
 from .frames import MountedSensor, SensorRate
+from .streams import RandomStreams, stream_seed, stream_world
 
 wp.set_module_options({"enable_backward": False})
 
@@ -88,6 +89,7 @@ def read_wrench_kernel(
     tool_body: wp.array2d[wp.int32],
     resolution: wp.vec2,
     noise: wp.vec2,
+    streams: RandomStreams,
     seed: int,
     inv_dt: float,
     # Data in:
@@ -121,7 +123,9 @@ def read_wrench_kernel(
     )
     for k in range(tool_body.shape[1]):
         tool_velocity[world, k] = wp.spatial_top(body_qd[tool_body[world, k]])
-    state = wp.rand_init(seed, update_count[0] * wrench.shape[0] + world)
+    state = wp.rand_init(
+        stream_seed(streams, world) + seed, update_count[0] * streams.block_world_count + stream_world(streams, world)
+    )
     taps = window.shape[1]
     for t in range(taps - 1):
         for c in range(6):
@@ -194,8 +198,9 @@ class WristForceTorque(MountedSensor):
         window: Readings kept in ``window``.
         noise: White-noise σ of force [N] and torque [N·m].
         resolution: Quantisation step of force [N] and torque [N·m].
-        seed: Seed of the noise.
+        seed: Offset of the noise's seed from each world's stream seed (this sensor's own stream).
         target_body: The task's target body per world, for ``target_pose``; ``None`` leaves it zero.
+        streams: The worlds' random streams (``streams.RandomStreams``); ``None``: one run of seed 0.
     """
 
     def __init__(
@@ -211,8 +216,9 @@ class WristForceTorque(MountedSensor):
         resolution: tuple[float, float] = (FORCE_RESOLUTION, TORQUE_RESOLUTION),
         seed: int = 0,
         target_body: wp.array | None = None,
+        streams: RandomStreams | None = None,
     ):
-        super().__init__(model, mount_site, target_body)
+        super().__init__(model, mount_site, target_body, streams)
         if sensor_body.shape != (self.world_count,):
             raise ValueError("sensor_body must have one entry per world")
         if window < 1:
@@ -272,6 +278,7 @@ class WristForceTorque(MountedSensor):
                 self.tool_body,
                 self.resolution,
                 self.noise,
+                self.streams,
                 self.seed,
                 self.inv_dt,
                 state.body_q,

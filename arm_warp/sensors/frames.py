@@ -11,6 +11,8 @@ from __future__ import annotations
 import warp as wp
 from newton.sensors import SensorCamera
 
+from .streams import RandomStreams, random_streams
+
 wp.set_module_options({"enable_backward": False})
 
 POSE_DIM = 7
@@ -90,18 +92,26 @@ def advance_counter_kernel(count: wp.array[wp.int32]):
 
 
 class MountedSensor:
-    """What every sensor here shares: its mount per world, the true target pose in its frame, an update counter.
+    """What every sensor here shares: its mount per world, the true target pose in its frame, an update counter, the
+    worlds' random streams.
 
     Args:
         model: The Newton model of ``world_count`` worlds.
         mount_site: The sensor's site shape per world, ``(world_count,)``.
         target_body: The task's target body per world, for ``target_pose``; ``None`` leaves it zero.
+        streams: The worlds' random streams (``streams.RandomStreams``); ``None``: one run of seed 0.
     """
 
-    def __init__(self, model, mount_site: wp.array, target_body: wp.array | None):
+    def __init__(self, model, mount_site: wp.array, target_body: wp.array | None, streams: RandomStreams | None):
         self.world_count = model.world_count
         if mount_site.shape != (self.world_count,):
             raise ValueError("mount_site must have one site per world")
+        if streams is None:
+            streams = random_streams([0], self.world_count, model.device)
+        if streams.seed.shape[0] * streams.block_world_count != self.world_count:
+            raise ValueError(f"the random streams must cover the {self.world_count} worlds of the model")
+        self.streams = streams
+        """The worlds' random streams: a world's noise is keyed by its run's seed and its index in its run."""
         self.model = model
         self.device = model.device
         self.mount_site = mount_site
@@ -112,7 +122,9 @@ class MountedSensor:
         self.target_pose = wp.zeros((n, POSE_DIM), dtype=float, device=dev)
         """True pose of the target in the sensor frame at the last update [m, quaternion x, y, z, w]."""
         self.update_count = wp.zeros(1, dtype=wp.int32, device=dev)
-        """Updates so far, on the device (the noise counter: it differs between replays of a CUDA graph)."""
+        """Updates so far, on the device (the noise counter: it differs between replays of a CUDA graph). Every world
+        shares it, and it advances on the physics clock whichever worlds an update covers, so that it is the same in
+        a solo env and in a population."""
         self._no_mask = wp.zeros(0, dtype=wp.int32, device=dev)
         self._world_indices = wp.zeros(n, dtype=wp.int32, device=dev)
 

@@ -19,6 +19,7 @@ import warp as wp
 from newton.sensors import SensorCamera
 
 from .frames import MountedSensor, SensorRate, masked_out
+from .streams import RandomStreams, stream_seed, stream_world
 
 wp.set_module_options({"enable_backward": False})
 
@@ -41,6 +42,7 @@ def read_ranges_kernel(
     # Model:
     range_limits: wp.vec2,
     noise: wp.vec2,
+    streams: RandomStreams,
     seed: int,
     # Data in:
     ray_depth: wp.array3d[float],
@@ -56,7 +58,11 @@ def read_ranges_kernel(
         return
     cols = ray_depth.shape[2]
     beam = row * cols + col
-    state = wp.rand_init(seed, (update_count[0] * ranges.shape[0] + world) * ranges.shape[1] + beam)
+    local = stream_world(streams, world)
+    state = wp.rand_init(
+        stream_seed(streams, world) + seed,
+        (update_count[0] * streams.block_world_count + local) * ranges.shape[1] + beam,
+    )
     r = ray_depth[world, row, col]
     r = r + (noise[0] + noise[1] * r) * wp.randn(state)
     ok = shape_index[world, row, col] != _MISS and r >= range_limits[0] and r <= range_limits[1]
@@ -89,9 +95,10 @@ class EndEffectorLidar(MountedSensor):
         rate_hz: Scan rate [Hz].
         range_limits: Valid range [m].
         noise: Range noise σ = a + b r [m, -].
-        seed: Seed of the noise.
+        seed: Offset of the noise's seed from each world's stream seed (this sensor's own stream).
         target_body: The task's target body per world, for ``target_pose``; ``None`` leaves it zero.
         tracer: A ``SensorCamera`` of ``model`` to share (with the camera); one is made if ``None``.
+        streams: The worlds' random streams (``streams.RandomStreams``); ``None``: one run of seed 0.
     """
 
     def __init__(
@@ -109,8 +116,9 @@ class EndEffectorLidar(MountedSensor):
         seed: int = 0,
         target_body: wp.array | None = None,
         tracer: SensorCamera | None = None,
+        streams: RandomStreams | None = None,
     ):
-        super().__init__(model, mount_site, target_body)
+        super().__init__(model, mount_site, target_body, streams)
         if not 0.0 <= range_limits[0] < range_limits[1]:
             raise ValueError(f"range limits must satisfy 0 <= min < max, got {range_limits}")
         if max(horizontal_fov_deg, vertical_fov_deg) >= 180.0:
@@ -168,6 +176,7 @@ class EndEffectorLidar(MountedSensor):
             inputs=[
                 self.range_limits,
                 self.noise,
+                self.streams,
                 self.seed,
                 self._ray_depth,
                 self._shape_index,

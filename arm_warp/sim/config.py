@@ -71,7 +71,8 @@ class SensorConfig:
     """Shade the colour image (the ``rgb`` group) as well as the depth."""
     full_frame_worlds: int = 0
     """Worlds (0 … K−1) whose camera also renders the full 640×480 colour and depth frame at its rate
-    (``ArmEnv.camera.frame_rgb`` / ``frame_depth``, not an observation group): 13.5 MB of device memory a world."""
+    (``ArmEnv.camera.frame_rgb`` / ``frame_depth``, not an observation group): 13.5 MB of device memory a world. The
+    env's first worlds: in a population, those of its first run."""
     camera_rate_hz: int = 30
     """[Hz]"""
     ft_rate_hz: int = 100
@@ -110,7 +111,8 @@ class EnvConfig:
     lift_height: float = 0.2
     """Lift that counts as a grasp [m]."""
     seed: int = 0
-    """Seed of every random draw (per world and episode, in Warp kernels)."""
+    """Seed of every random draw (per world and episode, in Warp kernels); a population (``ArmEnv(seeds=…)``) gives each
+    run's block of worlds its own instead."""
     reward: RewardConfig = dataclasses.field(default_factory=RewardConfig)
     sensors: SensorConfig = dataclasses.field(default_factory=SensorConfig)
     motor_no_load_speed: float = math.radians(UR5E_JOINT_SPEED_DEG)

@@ -12,6 +12,14 @@ The env orchestrates the stages of a control step, each a module with its own ke
 5. finished worlds keep their last observation in ``final_observations()`` (for TD targets) and are reset: new draws
    (``randomization``), the task's start poses, fresh sensor readings.
 
+A population of R runs is one env of R·N worlds (``seeds``): block r, the worlds ``[r·N, (r+1)·N)``, draws its
+disturbances, start poses, occluder phases and sensor noise from the streams of ``seeds[r]``
+(``arm_warp.sensors.streams``), and behaves as a solo env of N worlds with that seed given the same actions and
+vision confidences: the worlds share no state (MuJoCo solves each world on its own, Newton's collision pipeline finds
+each world's contacts with its own shapes and the shared floor), only the sensors' update counters, which advance on
+the physics clock. ``config.sensors.full_frame_worlds`` renders the full frames of the env's first worlds, i.e. of
+the first run's.
+
 Nothing in ``step`` allocates or reads back to the host; on CUDA the whole step is captured as a CUDA graph, one per
 pattern of sensor updates over the substeps (a few distinct ones), chosen by host arithmetic on the step count.
 
@@ -34,9 +42,12 @@ Observation groups (``observations()``, each ``(world_count, …)``, float32, th
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import newton
 import warp as wp
 
+from ..sensors.streams import random_streams
 from . import randomization, scene
 from .actuation import FINGER_LIMIT, GAINS, TORQUES, Actuation
 from .config import EnvConfig
@@ -65,12 +76,18 @@ class ArmEnv:
         config: The env's configuration.
         world_count: Worlds.
         device: Warp device (default: Warp's).
+        seeds: One seed a run of a population: ``world_count`` splits into ``len(seeds)`` blocks of equal size, block r
+            drawing from ``seeds[r]``. ``None``: one run of ``config.seed``.
     """
 
-    def __init__(self, config: EnvConfig, world_count: int, *, device: str | None = None):
+    def __init__(
+        self, config: EnvConfig, world_count: int, *, device: str | None = None, seeds: Sequence[int] | None = None
+    ):
         config.validate()
         if world_count < 1:
             raise ValueError(f"world_count must be at least 1, got {world_count}")
+        seeds = (config.seed,) if seeds is None else tuple(seeds)
+        streams = random_streams(seeds, world_count, wp.get_device(device))
         if config.sensors.full_frame_worlds > world_count:
             raise ValueError(f"full_frame_worlds ({config.sensors.full_frame_worlds}) exceeds the {world_count} worlds")
         self.config = config
@@ -78,6 +95,10 @@ class ArmEnv:
         self.scene = sc = scene.build_scene(task_class(config.task), world_count, device=device)
         self.model = model = sc.model
         self.device = dev = model.device
+        self.seeds = seeds
+        """Seed of each run (block of ``world_count / len(seeds)`` consecutive worlds)."""
+        self.streams = streams
+        """The worlds' random streams: each world's run seed and index in its run (``arm_warp.sensors.streams``)."""
         self.action_dim = TORQUES + GAINS + (1 if config.gripper == "policy" else 0)
         """Action width: 6 torques, 3 gains (eq. 2), and the gripper command (> 0 closes) unless a reflex has it."""
         self.max_episode_steps = config.max_episode_steps
@@ -109,14 +130,14 @@ class ArmEnv:
 
         self.episodes = Episodes(n, dev)
         """Episode counts, steps and the done, termination and time-out flags of every world."""
-        self.randomization = randomization.Randomization(sc, seed=config.seed)
+        self.randomization = randomization.Randomization(sc, streams=streams)
         self.disturbances = self.randomization.disturbances
         """The current episode's draws of every world (Table 3 and the physical ones)."""
         self.actuation = Actuation(sc, control_dt=config.control_dt, no_load_speed=config.motor_no_load_speed)
-        self.occluders = Occluders(sc, control_dt=config.control_dt, seed=config.seed)
+        self.occluders = Occluders(sc, control_dt=config.control_dt, streams=streams)
         e = self.episodes
         self.task = task_class(config.task)(
-            config, sc, episode_step=e.step, terminated=e.terminated, time_out=e.time_out
+            config, sc, episode_step=e.step, terminated=e.terminated, time_out=e.time_out, streams=streams
         )
         self.watchdog = Watchdog(model, world_count=n, max_joint_speed=config.max_joint_speed)
         self.physics_restart = PhysicsRestart(model, self.solver, world_count=n)
@@ -139,7 +160,7 @@ class ArmEnv:
                 sc,
                 config.sensors,
                 physics_dt=config.physics_dt,
-                seed=config.seed,
+                streams=streams,
                 confidence=self.confidence,
                 shape_surface=self.shape_surface,
                 disturbances=self.disturbances,

@@ -27,6 +27,7 @@ import warp as wp
 
 from ..sensors import camera as camera_sensor
 from ..sensors.frames import site_transform
+from ..sensors.streams import RandomStreams, stream_seed, stream_world
 from .prop_spec import OCCLUDER_SIZE
 from .raycast import RayScene, ray_hit, ray_scene
 from .scene import BACKGROUND_SHAPES, PARKED
@@ -75,9 +76,11 @@ def _line_of_sight(camera: wp.vec3, center: wp.vec3, radius: float):
 
 
 @wp.func
-def _edge_angle(seed: int, world: int, episode: int, step: int, speed: float, radius: float, control_dt: float):
+def _edge_angle(
+    streams: RandomStreams, world: int, episode: int, step: int, speed: float, radius: float, control_dt: float
+):
     """Direction of the occluder edge's normal about the line of sight [rad] at ``step`` of the episode."""
-    state = wp.rand_init(seed + 2, world * 7919 + episode * 104729)
+    state = wp.rand_init(stream_seed(streams, world) + 2, stream_world(streams, world) * 7919 + episode * 104729)
     phase = wp.randf(state, 0.0, 2.0 * wp.pi)
     turn = wp.where(wp.randf(state) < 0.5, -1.0, 1.0)
     return phase + turn * speed / wp.max(radius, wp.static(RIM_MIN)) * float(step) * control_dt
@@ -113,7 +116,7 @@ def _target_center(
 def move_occluder_kernel(
     # Model:
     control_dt: float,
-    seed: int,
+    streams: RandomStreams,
     at_reset: int,
     camera_shape: wp.array[wp.int32],
     target_body: wp.array[wp.int32],
@@ -148,7 +151,7 @@ def move_occluder_kernel(
     radius = variant_radius[variant[world]]
     center = _target_center(scene.body_q, target_body, variant_center, variant, world)
     axis, across, across_2, distance, tan_half = _line_of_sight(eye, center, radius)
-    angle = _edge_angle(seed, world, episode[world], episode_step[world], speed[world], radius, control_dt)
+    angle = _edge_angle(streams, world, episode[world], episode_step[world], speed[world], radius, control_dt)
     normal = wp.cos(angle) * across + wp.sin(angle) * across_2
     total = int(0)
     for b in range(wp.static(EDGE_BINS)):
@@ -191,7 +194,7 @@ def move_occluder_kernel(
 def measure_occlusion_kernel(
     # Model:
     control_dt: float,
-    seed: int,
+    streams: RandomStreams,
     camera_shape: wp.array[wp.int32],
     target_body: wp.array[wp.int32],
     target_shapes: wp.array2d[wp.int32],
@@ -242,7 +245,7 @@ def measure_occlusion_kernel(
             return  # the target is behind the bench or below the floor: out of view
     wp.atomic_add(visible_count, world, 1)
     wp.atomic_min(near_depth, world, t_target * wp.dot(direction, axis))
-    angle = _edge_angle(seed, world, episode[world], episode_step[world], speed[world], radius, control_dt)
+    angle = _edge_angle(streams, world, episode[world], episode_step[world], speed[world], radius, control_dt)
     across_edge = u * wp.cos(angle) + v * wp.sin(angle)
     b = wp.clamp(int((across_edge + 1.0) * 0.5 * float(wp.static(EDGE_BINS))), 0, wp.static(EDGE_BINS) - 1)
     wp.atomic_add(edge_histogram, world, b, 1)
@@ -307,16 +310,17 @@ class Occluders:
     Args:
         scene: The worlds (occluder joints and shapes, the camera site, the target's shapes and bounding spheres).
         control_dt: Control period [s].
-        seed: Seed of the edges' phases and turning directions, drawn per world and episode.
+        streams: The worlds' random streams (``arm_warp.sensors.streams``), whence the edges' phases and turning
+            directions, drawn per world and episode.
     """
 
-    def __init__(self, scene, *, control_dt: float, seed: int):
+    def __init__(self, scene, *, control_dt: float, streams: RandomStreams):
         self.scene = scene
         self.model = scene.model
         self.world_count = n = scene.world_count
         self.device = dev = scene.model.device
         self.control_dt = control_dt
-        self.seed = seed
+        self.streams = streams
         self.occluder_shape = wp.array(_occluder_shape_table(scene), dtype=wp.int32, device=dev)
         """The panel shape of each world, ``(world_count,)``."""
         self.blocker_shapes = wp.array(_blocker_shape_table(scene), dtype=wp.int32, device=dev)
@@ -351,7 +355,7 @@ class Occluders:
             dim=self.world_count,
             inputs=[
                 self.control_dt,
-                self.seed,
+                self.streams,
                 int(reset is not None),
                 sc.site_shape["wrist_camera"],
                 sc.target_body,
@@ -385,7 +389,7 @@ class Occluders:
             dim=(self.world_count, OCCLUSION_RAYS, OCCLUSION_RAYS),
             inputs=[
                 self.control_dt,
-                self.seed,
+                self.streams,
                 sc.site_shape["wrist_camera"],
                 sc.target_body,
                 sc.target_shapes,

@@ -1,8 +1,9 @@
 """Per-world disturbances of the method's Table 3 and the physical randomisation, drawn on reset by a Warp kernel.
 
-Every draw comes from Warp's counter-based RNG seeded with ``(seed, world, episode)``, so a world's draws depend
-only on the seed, the world index and how many episodes that world has started: the same seed gives the same
-trajectories, whatever the other worlds do.
+Every draw comes from Warp's counter-based RNG seeded with ``(seed, world, episode)`` — the seed of the world's run
+and the world's index in that run (``arm_warp.sensors.streams``) — so a world's draws depend only on the seed, its
+index and how many episodes that world has started: the same seed gives the same trajectories, whatever the other
+worlds do, and a run's block of a population draws what the solo env of its seed draws.
 
 Table 3 (distributions as stated there; a normal is clipped to the stated range):
 
@@ -36,6 +37,7 @@ import warp as wp
 
 from ..sensors import camera as camera_sensor
 from ..sensors.camera import TEXTURES  # the background texture classes, in the order of their ids
+from ..sensors.streams import RandomStreams, stream_seed, stream_world
 from .prop_spec import MATERIALS
 
 __all__ = ["TEXTURES", "Disturbances", "Randomization", "allocate", "sample_disturbances_kernel", "to_numpy"]
@@ -126,7 +128,7 @@ def _clipped_normal(state: wp.uint32, mean: float, std: float, lo: float, hi: fl
 @wp.kernel
 def sample_disturbances_kernel(
     # Model:
-    seed: int,
+    streams: RandomStreams,
     variant_count: int,
     variant_authored_material: wp.array[wp.int32],
     material_density: wp.array[float],
@@ -141,7 +143,7 @@ def sample_disturbances_kernel(
     world = wp.tid()
     if reset_mask[world] == 0:
         return
-    state = wp.rand_init(seed, world * 7919 + episode[world] * 104729)
+    state = wp.rand_init(stream_seed(streams, world), stream_world(streams, world) * 7919 + episode[world] * 104729)
     d.lux[world] = wp.randf(state, wp.static(LUX_RANGE[0]), wp.static(LUX_RANGE[1]))
     d.light_azimuth[world] = wp.randf(state, 0.0, 2.0 * wp.pi)
     d.light_elevation[world] = wp.randf(state, 0.0, 0.5 * wp.pi)
@@ -245,13 +247,13 @@ class Randomization:
 
     Args:
         scene: The worlds (the target's variants and their authored materials).
-        seed: Seed of every draw.
+        streams: The worlds' random streams (``arm_warp.sensors.streams``): every draw's seed and world index.
     """
 
-    def __init__(self, scene, *, seed: int):
+    def __init__(self, scene, *, streams: RandomStreams):
         self.scene = scene
         self.model = scene.model
-        self.seed = seed
+        self.streams = streams
         n, dev = scene.world_count, scene.model.device
         self.disturbances = allocate(n, dev)
         """The current episode's draws of every world."""
@@ -272,12 +274,12 @@ class Randomization:
         self.level.fill_(-1.0 if level is None else float(level))
 
     def draw(self, done: wp.array, episode: wp.array) -> None:
-        """New draws for the worlds where ``done`` is 1, from ``(seed, world, episode)``."""
+        """New draws for the worlds where ``done`` is 1, from ``(seed, world, episode)`` of each world's stream."""
         wp.launch(
             sample_disturbances_kernel,
             dim=self.scene.world_count,
             inputs=[
-                self.seed,
+                self.streams,
                 len(self.scene.variant_names),
                 self._variant_material,
                 self._material_density,

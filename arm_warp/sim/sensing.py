@@ -15,6 +15,7 @@ from newton.sensors import SensorCamera
 
 from ..sensors import camera as camera_sensor
 from ..sensors import force_torque, lidar, quality
+from ..sensors.streams import RandomStreams
 from .config import SensorConfig
 from .scene import BACKGROUND_SHAPES, Scene
 
@@ -35,7 +36,7 @@ class Sensing:
         scene: The worlds (the sensors' sites, the target, the gripper base).
         config: The sensors' settings.
         physics_dt: Physics step [s]: the sensors' clock.
-        seed: Seed of the sensors' noise (each sensor draws from its own offset of it).
+        streams: The worlds' random streams; each sensor draws from its own offset of a world's seed.
         confidence: ``(world_count, 3)`` array whose columns 1 (c_force) and 2 (c_lidar) the statistics write.
         shape_surface: The camera's surface class of every shape (``surface_classes``).
         disturbances: The episodes' draws (``randomization.Disturbances``): light, texture, noise, force drift.
@@ -48,7 +49,7 @@ class Sensing:
         config: SensorConfig,
         *,
         physics_dt: float,
-        seed: int,
+        streams: RandomStreams,
         confidence: wp.array,
         shape_surface: wp.array,
         disturbances,
@@ -66,7 +67,8 @@ class Sensing:
             height=config.camera_height,
             rgb=config.camera_rgb,
             rate_hz=config.camera_rate_hz,
-            seed=seed + 11,
+            seed=11,
+            streams=streams,
             target_body=scene.target_body,
             tracer=tracer,
             full_frame_views=config.full_frame_worlds,
@@ -78,7 +80,8 @@ class Sensing:
             physics_dt=physics_dt,
             rate_hz=config.ft_rate_hz,
             window=config.ft_window,
-            seed=seed + 12,
+            seed=12,
+            streams=streams,
             target_body=scene.target_body,
         )
         self.lidar = lidar.EndEffectorLidar(
@@ -88,7 +91,8 @@ class Sensing:
             horizontal_fov_deg=config.lidar_horizontal_fov_deg,
             vertical_fov_deg=config.lidar_vertical_fov_deg,
             rate_hz=config.lidar_rate_hz,
-            seed=seed + 13,
+            seed=13,
+            streams=streams,
             target_body=scene.target_body,
             tracer=tracer,
         )

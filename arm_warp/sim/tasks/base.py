@@ -31,6 +31,7 @@ from typing import ClassVar
 import warp as wp
 
 from ...sensors.frames import site_transform
+from ...sensors.streams import RandomStreams, stream_seed, stream_world
 from ..actuation import FINGER_LIMIT, GAINS, TORQUES
 from ..config import EnvConfig
 from ..scene import Scene
@@ -252,7 +253,7 @@ def reset_worlds_kernel(
     target_qd_start: wp.array[wp.int32],
     prop_q_start: wp.array[wp.int32],
     prop_qd_start: wp.array[wp.int32],
-    seed: int,
+    streams: RandomStreams,
     # Data in:
     reset_mask: wp.array[wp.int32],
     episode: wp.array[wp.int32],
@@ -270,7 +271,7 @@ def reset_worlds_kernel(
         return
     s.gripper_closed[world] = 0
     s.milestone[world] = 0
-    state = wp.rand_init(seed + 1, world * 7919 + episode[world] * 104729)
+    state = wp.rand_init(stream_seed(streams, world) + 1, stream_world(streams, world) * 7919 + episode[world] * 104729)
     for i in range(6):
         joint_q[arm_q_start[world] + i] = home_q[i] + wp.randf(state, -HOME_NOISE, HOME_NOISE)
         joint_qd[arm_qd_start[world] + i] = 0.0
@@ -314,6 +315,7 @@ class Task:
         episode_step: Control steps into each world's episode (the env's; the evaluation counts them).
         terminated: Where the evaluation marks terminal states.
         time_out: Where the evaluation marks time-outs.
+        streams: The worlds' random streams (``arm_warp.sensors.streams``), whence the start poses' noise.
     """
 
     name: ClassVar[str]
@@ -325,10 +327,18 @@ class Task:
     evaluate_kernel: ClassVar[wp.Kernel]
 
     def __init__(
-        self, config: EnvConfig, scene: Scene, *, episode_step: wp.array, terminated: wp.array, time_out: wp.array
+        self,
+        config: EnvConfig,
+        scene: Scene,
+        *,
+        episode_step: wp.array,
+        terminated: wp.array,
+        time_out: wp.array,
+        streams: RandomStreams,
     ):
         self.config = config
         self.scene = scene
+        self.streams = streams
         n, dev = scene.world_count, scene.model.device
         self.world_count, self.device = n, dev
         self.state = TaskState()
@@ -400,7 +410,7 @@ class Task:
                 sc.target_qd_start,
                 sc.prop_q_start,
                 sc.prop_qd_start,
-                self.config.seed,
+                self.streams,
                 done,
                 episode,
                 d.object_pose,
