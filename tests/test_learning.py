@@ -67,9 +67,9 @@ def test_replay_memory_of_the_default_groups(envs):
     groups = list(dict.fromkeys(sets["actor"] + sets["critic"]))
     # Depth as float16, colour as uint8; no gains (eq. 9).
     state = 25 * 4 + 2 * 4 + 4800 * 2 + 3 * 4800 + 96 * 4 + 122 * 4 + 12 * 4 + 3 * 4 + 7 * 4
-    labels = 7 * 4 + 2 * 4 + 4  # the pose label, the visibility, the object
+    labels = 7 * 4 + 2 * 4 + 4 + 4  # the pose label, the visibility, the object and its symmetry
     by_hand = state + labels + state + 9 * 4 + 4 + 3
-    assert replay.bytes_per_transition(obs, groups + sets["perception"], groups, 9) == by_hand == 50219
+    assert replay.bytes_per_transition(obs, groups + sets["perception"], groups, 9) == by_hand == 50223
 
 
 def test_actor_gains_sum_to_one_and_no_dpg_holds_a_third():
@@ -443,6 +443,7 @@ def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():
                 "target_camera": torch.randn(n, 7),
                 "visibility": torch.rand(n, 2),
                 "object_id": torch.zeros(n, dtype=torch.int32),
+                "object_symmetry": torch.zeros(n, dtype=torch.int32),
             },
             [n],
         )

@@ -8,11 +8,11 @@ they are computed when a batch is sampled, with the current curiosity model and 
 ``rsl_rl.storage.ReplayBuffer`` does the ring (capacity rounded down to whole env steps, overwriting the oldest);
 this file says what goes in and how: depth as float16 (millimetre steps fit exactly up to 2 m; above, to 2 mm), colour
 as uint8, the rest as float32. ``bytes_per_transition`` gives the memory: for the default groups (the 80×60 RGB-D
-view, the asymmetric critic's privileged pose) 50,219 bytes — s_t 25,108 (proprio 100, gripper 8, depth 9,600, colour
-14,400, wrench 384, lidar 488, quality 48, confidence 12, privileged pose 28, pose label 28, visibility 8, object 4),
-s_{t+1} 25,068, action 36, reward 4, flags 3 (done, terminated, valid: a step the watchdog cut short weighs nothing) —
-so the default 10^6 transitions take 50.2 GB whatever the world count (at 1024 worlds, 976 steps of each world); with
-depth alone (``use_rgb`` off), 21,419 bytes and 21.4 GB.
+view, the asymmetric critic's privileged pose) 50,223 bytes — s_t 25,112 (proprio 100, gripper 8, depth 9,600, colour
+14,400, wrench 384, lidar 488, quality 48, confidence 12, privileged pose 28, pose label 28, visibility 8, object 4,
+its symmetry 4), s_{t+1} 25,068, action 36, reward 4, flags 3 (done, terminated, valid: a step the watchdog cut short
+weighs nothing) — so the default 10^6 transitions take 50.2 GB whatever the world count (at 1024 worlds, 976 steps of
+each world); with depth alone (``use_rgb`` off), 21,423 bytes and 21.4 GB.
 """
 
 from __future__ import annotations
