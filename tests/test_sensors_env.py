@@ -172,11 +172,14 @@ def test_groups_and_final_observation_and_fresh_readings_after_reset(env):
         "quality": (WORLDS, 3, 4),
         "confidence": (WORLDS, 3),
         "object_id": (WORLDS,),
+        "object_symmetry": (WORLDS,),
         "visibility": (WORLDS, 2),
         "target_camera": (WORLDS, 7),
     }
     assert groups["depth"].ptr == env.sensing.camera.depth.ptr  # views, not copies
-    _settle(env, 3)
+    # Ten steps: the camera's target pose is of its last frame (30 Hz), and the object still settles onto the bench
+    # at some 9 mm/s in the first three.
+    _settle(env, 10)
     for name in ("depth", "rgb", "wrench", "lidar", "quality", "target_camera"):
         assert np.isfinite(groups[name].numpy()).all(), name
     conf = env.confidence.numpy()
