@@ -122,6 +122,28 @@ class _Exported(nn.Module):
         return tuple(self.policy._example[g] for g in self.input_names)
 
 
+class _CapturedUpdates(CudaGraphCallable):
+    """rsl_rl's captured graph with the learner's own generator registered beside the default one, so that every
+    replay of the graph advances it (and samples new transitions) instead of repeating the captured draws."""
+
+    def __init__(self, fn, device: str, generator: torch.Generator):
+        super().__init__(fn, device)
+        self.generator = generator
+
+    def __call__(self, *args: torch.Tensor | TensorDict) -> dict[str, torch.Tensor]:
+        if self.graph is None and self.num_calls >= self.num_warmup:
+            with torch.cuda.device(self._stream.device):
+                self._static_args = tuple(arg.clone() for arg in args)
+                graph = torch.cuda.CUDAGraph()
+                with torch.inference_mode(False):
+                    graph.register_generator_state(torch.cuda.default_generators[self._stream.device.index])
+                    graph.register_generator_state(self.generator)
+                with torch.cuda.graph(graph, stream=self._stream):
+                    self._static_outputs = self.fn(*self._static_args)
+                self.graph = graph
+        return super().__call__(*args)  # a captured graph replays
+
+
 class DpgDdpg:
     """The learner (see the module docstring).
 
@@ -167,6 +189,53 @@ class DpgDdpg:
         if missing:
             raise ValueError(f"the env has no {', '.join(missing)} observation group, which this run reads")
         self.vision_confidence = vision_confidence
+        rank = multi_gpu_cfg["global_rank"] if multi_gpu_cfg else 0
+        self.seed = config.seed + rank
+        """Seed of this learner's parameters and of its ``generator``."""
+        self.generator = torch.Generator(device=device)
+        """This learner's own random stream: its exploration noise, warm-up actions, replay samples and the random
+        starts of its worlds' first episodes draw from it alone, so that runs trained side by side in one process
+        (``population.py``) draw exactly as each would alone."""
+        self.generator.manual_seed(self.seed)
+        # The parameters come from a stream of the seed, forked so that the global one is left as it was.
+        with torch.random.fork_rng(devices=[device] if torch.device(device).type == "cuda" else []):
+            torch.manual_seed(self.seed)
+            self._build_networks(obs, action_dim, groups)
+        self.learning_rate = a.critic_learning_rate
+        self.groups = list(dict.fromkeys([*groups["actor"], *groups["critic"]]))
+        """The groups stored in the replay for s_t and s_{t+1}: what the actor and the critic read."""
+        self.label_groups = [g for g in groups["perception"] if g not in self.groups]
+        """The groups stored for s_t only: the perception's labels and what eq. 5's term reads."""
+        self.noise = ExplorationNoise(
+            num_envs,
+            action_dim,
+            std_min=a.exploration_std_min,
+            std_max=a.exploration_std,
+            theta=a.noise_theta,
+            device=device,
+            generator=self.generator,
+        )
+        self.storage = replay.make_buffer(num_envs, a.buffer_capacity, device, generator=self.generator)
+        self.transition = replay.ReplayBuffer.Transition()
+        self.num_env_steps = 0
+        self.num_updates = 0
+        self.episodes = torch.zeros((), device=device)
+        """Finished episodes of this process's worlds."""
+        self.clock = torch.zeros((), device=device)
+        """Finished episodes of the worlds of all ranks at the last update: the clock of λ_t (eq. 13)."""
+        self.successes = torch.zeros((), device=device)
+        """Of those, the successful ones (the training curve of the evaluation reads both)."""
+        self.use_cuda_graph = a.cuda_graph and torch.device(device).type == "cuda" and self.world_size == 1
+        """Replay each iteration's gradient steps as one CUDA graph (``_run_updates``); not under ``torchrun``,
+        whose all-reduces between the steps stay eager."""
+        self._update_graphs: dict[int, _CapturedUpdates] = {}
+        """The captured graphs, one per phase of the actor's delay at an iteration's first step."""
+        self._configure_optimizers()
+
+    def _build_networks(self, obs: TensorDict, action_dim: int, groups: dict[str, list[str]]) -> None:
+        """The perception, actor, critic, their targets, the curiosity model and their optimisers: every parameter draw
+        of the learner."""
+        a = self.cfg
         channels = obs["depth"].shape[1] + (3 if a.use_rgb else 0)
         image_shape = (channels, *obs["depth"].shape[2:])
         perception = Perception(
@@ -188,12 +257,12 @@ class DpgDdpg:
             fixed_gains=not self.variant.dynamic_gains,
             gain_floor=a.gain_floor,
         )
-        self.policy = Policy(perception, actor, groups["actor"], obs).to(device)
+        self.policy = Policy(perception, actor, groups["actor"], obs).to(self.device)
         self.perception, self.actor = self.policy.perception, self.policy.actor
         self.asymmetric = "privileged" in groups["critic"]
         """The critic reads ``privileged_features`` too (the true target pose, which only the simulator knows)."""
         critic_dim = self.state_dim + (PRIVILEGED_FEATURES if self.asymmetric else 0)
-        self.critic = Critic(critic_dim, action_dim, hidden_dims=a.hidden_dims).to(device)
+        self.critic = Critic(critic_dim, action_dim, hidden_dims=a.hidden_dims).to(self.device)
         self.target_policy = copy.deepcopy(self.policy).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.actor_learning_rate)
@@ -206,36 +275,7 @@ class DpgDdpg:
         self.curiosity = None
         if self.variant.curiosity:
             self.curiosity = ForwardCuriosity(self.state_dim, action_dim, learning_rate=a.curiosity_learning_rate)
-            self.curiosity.to(device)
-        self.learning_rate = a.critic_learning_rate
-        self.groups = list(dict.fromkeys([*groups["actor"], *groups["critic"]]))
-        """The groups stored in the replay for s_t and s_{t+1}: what the actor and the critic read."""
-        self.label_groups = [g for g in groups["perception"] if g not in self.groups]
-        """The groups stored for s_t only: the perception's labels and what eq. 5's term reads."""
-        self.noise = ExplorationNoise(
-            num_envs,
-            action_dim,
-            std_min=a.exploration_std_min,
-            std_max=a.exploration_std,
-            theta=a.noise_theta,
-            device=device,
-        )
-        self.storage = replay.make_buffer(num_envs, a.buffer_capacity, device)
-        self.transition = replay.ReplayBuffer.Transition()
-        self.num_env_steps = 0
-        self.num_updates = 0
-        self.episodes = torch.zeros((), device=device)
-        """Finished episodes of this process's worlds."""
-        self.clock = torch.zeros((), device=device)
-        """Finished episodes of the worlds of all ranks at the last update: the clock of λ_t (eq. 13)."""
-        self.successes = torch.zeros((), device=device)
-        """Of those, the successful ones (the training curve of the evaluation reads both)."""
-        self.use_cuda_graph = a.cuda_graph and torch.device(device).type == "cuda" and self.world_size == 1
-        """Replay each iteration's gradient steps as one CUDA graph (``_run_updates``); not under ``torchrun``,
-        whose all-reduces between the steps stay eager."""
-        self._update_graphs: dict[int, CudaGraphCallable] = {}
-        """The captured graphs, one per phase of the actor's delay at an iteration's first step."""
-        self._configure_optimizers()
+            self.curiosity.to(self.device)
 
     # --- rsl_rl's algorithm contract -----------------------------------------------------------------------------
 
@@ -260,7 +300,7 @@ class DpgDdpg:
         if self.vision_confidence is not None:
             self.vision_confidence.copy_(out["c_vision"])
         if self.num_env_steps < self.cfg.warmup_steps:
-            actions = self.actor.uniform(self.num_envs, self.device)
+            actions = self.actor.uniform(self.num_envs, self.device, generator=self.generator)
         else:
             actions = self.actor.explore(self.policy.actor_input(state, obs), self.noise.sample())
         self.transition.observations = replay.encode(obs, self.groups + self.label_groups)
@@ -304,7 +344,9 @@ class DpgDdpg:
         phase = self.num_updates % self.cfg.policy_delay
         if self.use_cuda_graph:
             if phase not in self._update_graphs:
-                self._update_graphs[phase] = CudaGraphCallable(functools.partial(self._run_updates, phase), self.device)
+                self._update_graphs[phase] = _CapturedUpdates(
+                    functools.partial(self._run_updates, phase), self.device, self.generator
+                )
             sums = self._update_graphs[phase]()
         else:
             sums = self._run_updates(phase)
@@ -379,6 +421,7 @@ class DpgDdpg:
         out["num_updates"] = self.num_updates
         out["episodes"] = float(self.episodes)
         out["successes"] = float(self.successes)
+        out["generator_state"] = self.generator.get_state()
         out["variant"] = self.variant.name
         out["train_config"] = dataclasses.asdict(self.config)
         return out
@@ -404,6 +447,8 @@ class DpgDdpg:
         self.num_updates = int(loaded["num_updates"])
         self.episodes.fill_(float(loaded["episodes"]))
         self.successes.fill_(float(loaded.get("successes", 0.0)))
+        if "generator_state" in loaded:  # the run's stream goes on where it stopped instead of drawing its start again
+            self.generator.set_state(loaded["generator_state"].cpu())
         self._configure_optimizers()
         return True
 

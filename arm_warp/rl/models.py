@@ -93,14 +93,17 @@ class Actor(nn.Module):
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         return squash(self.raw(state), fixed_gains=self.fixed_gains, gripper=self.gripper, gain_floor=self.gain_floor)
 
-    def explore(self, state: torch.Tensor, noise: torch.Tensor | float) -> torch.Tensor:
-        """Exploratory actions: ``noise`` (B, action_dim; a float: white Gaussian noise of that std) added to the
-        torques (and gripper) in action space, clipped to [-1, 1] as in DDPG, and to the gain logits, so the gains stay
-        on the simplex. Noise before the tanh would vanish wherever the actor saturates."""
+    def explore(
+        self, state: torch.Tensor, noise: torch.Tensor | float, *, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """Exploratory actions: ``noise`` (B, action_dim; a float: white Gaussian noise of that std, drawn from
+        ``generator``) added to the torques (and gripper) in action space, clipped to [-1, 1] as in DDPG, and to the
+        gain logits, so the gains stay on the simplex. Noise before the tanh would vanish wherever the actor
+        saturates."""
         raw = self.raw(state)
         action = squash(raw, fixed_gains=self.fixed_gains, gripper=self.gripper, gain_floor=self.gain_floor)
         if not torch.is_tensor(noise):
-            noise = noise * torch.randn_like(action)
+            noise = noise * torch.randn(action.shape, generator=generator, device=action.device)
         action = (action + noise).clamp(-1.0, 1.0)
         if not self.fixed_gains:
             logits = raw[:, TORQUES : TORQUES + GAINS] + noise[:, TORQUES : TORQUES + GAINS]
@@ -109,10 +112,11 @@ class Actor(nn.Module):
             action[:, TORQUES : TORQUES + GAINS] = 1.0 / GAINS
         return action
 
-    def uniform(self, batch: int, device) -> torch.Tensor:
-        """Warm-up actions: torques (and gripper) uniform in [-1, 1], gains of standard normal logits."""
-        action = torch.empty(batch, self.net[-1].out_features, device=device).uniform_(-1.0, 1.0)
-        logits = torch.randn(batch, GAINS, device=device)
+    def uniform(self, batch: int, device, *, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Warm-up actions, drawn from ``generator``: torques (and gripper) uniform in [-1, 1], gains of standard normal
+        logits."""
+        action = torch.empty(batch, self.net[-1].out_features, device=device).uniform_(-1.0, 1.0, generator=generator)
+        logits = torch.randn(batch, GAINS, device=device, generator=generator)
         gains = gains_of(logits, self.gain_floor) if not self.fixed_gains else 1.0 / GAINS
         action[:, TORQUES : TORQUES + GAINS] = gains
         return action
@@ -134,14 +138,26 @@ class ExplorationNoise:
         std_min, std_max: Range of the per-world stationary std [-, action units].
         theta: Mean-reversion rate per control step, in (0, 1].
         device: Where the state lives.
+        generator: Where every draw comes from (a run's own stream); None: torch's global one.
     """
 
-    def __init__(self, num_envs: int, action_dim: int, *, std_min: float, std_max: float, theta: float, device):
+    def __init__(
+        self,
+        num_envs: int,
+        action_dim: int,
+        *,
+        std_min: float,
+        std_max: float,
+        theta: float,
+        device,
+        generator: torch.Generator | None = None,
+    ):
         if not 0.0 <= std_min <= std_max:
             raise ValueError(f"exploration std range must satisfy 0 <= min <= max, got [{std_min}, {std_max}]")
         if not 0.0 < theta <= 1.0:
             raise ValueError(f"noise theta must lie in (0, 1], got {theta}")
         self.std_min, self.std_max, self.theta = std_min, std_max, theta
+        self.generator = generator
         self.std = torch.empty(num_envs, 1, device=device)
         """Each world's stationary std σ, (num_envs, 1)."""
         self.state = torch.zeros(num_envs, action_dim, device=device)
@@ -151,14 +167,19 @@ class ExplorationNoise:
         """New σ and a fresh stationary start for the worlds of ``mask`` (bool, (num_envs,)), as at an episode's
         start."""
         mask = mask.unsqueeze(-1)
-        self.std.copy_(torch.where(mask, torch.empty_like(self.std).uniform_(self.std_min, self.std_max), self.std))
-        self.state.copy_(torch.where(mask, self.std * torch.randn_like(self.state), self.state))
+        std = torch.empty_like(self.std).uniform_(self.std_min, self.std_max, generator=self.generator)
+        self.std.copy_(torch.where(mask, std, self.std))
+        self.state.copy_(torch.where(mask, self.std * self._normal(), self.state))
+
+    def _normal(self) -> torch.Tensor:
+        """Standard normal draws shaped like the state."""
+        return torch.randn(self.state.shape, generator=self.generator, device=self.state.device)
 
     def sample(self) -> torch.Tensor:
         """The noise of this step, (num_envs, action_dim); the process's own state, updated in place (the caller adds
         it to the action, a new tensor, so no stored action changes with it)."""
         keep = 1.0 - self.theta
-        innovation = torch.randn_like(self.state).mul_(self.std).mul_((1.0 - keep * keep) ** 0.5)
+        innovation = self._normal().mul_(self.std).mul_((1.0 - keep * keep) ** 0.5)
         return self.state.mul_(keep).add_(innovation)
 
 

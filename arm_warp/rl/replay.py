@@ -61,8 +61,41 @@ def bytes_per_transition(obs: TensorDict, groups, next_groups, action_dim: int) 
     return size + 4 * action_dim + 4 + 3
 
 
-def make_buffer(num_envs: int, capacity: int, device: str) -> ReplayBuffer:
-    """The ring buffer; its tensors are allocated on the first transition."""
+class Replay(ReplayBuffer):
+    """rsl_rl's ring buffer, sampling single transitions from a run's own ``generator`` (None: torch's global one), so
+    that runs trained side by side draw their batches as each would alone.
+
+    Args:
+        num_envs: Worlds. capacity: Transitions, rounded down to whole env steps. device: Where they are kept.
+        generator: Where the sampling draws from.
+    """
+
+    def __init__(self, num_envs: int, capacity: int, *, device: str, generator: torch.Generator | None = None):
+        super().__init__(num_envs, capacity, device=device)
+        self.generator = generator
+
+    def sample(self, batch_size: int, length: int = 1) -> ReplayBuffer.Batch:
+        """``batch_size`` transitions, each of a uniformly drawn stored step and world (rsl_rl's draw for windows of
+        one, read from the device-side fill level, so a CUDA graph can capture it)."""
+        assert length == 1, "DPG-DDPG samples single transitions"
+        if self.num_steps == 0:
+            raise RuntimeError("Cannot sample empty replay.")
+        num_steps = self._num_steps_tensor
+        anchor = (torch.rand(batch_size, device=self.device, generator=self.generator) * num_steps).long()
+        env_ids = torch.randint(self.num_envs, (batch_size,), device=self.device, generator=self.generator)
+        index = (self._step_tensor - num_steps + anchor) % self.num_slots
+        return ReplayBuffer.Batch(
+            observations=self.observations[index, env_ids],  # type: ignore[index]
+            actions=self.actions[index, env_ids],  # type: ignore[index]
+            rewards=self.rewards[index[:, None], env_ids[:, None]],  # type: ignore[index]
+            valid=torch.ones(batch_size, 1, dtype=torch.bool, device=self.device),
+            next_observations=self.next_observations[index, env_ids],  # type: ignore[index]
+            terminated=self.terminated[index, env_ids],  # type: ignore[index]
+        )
+
+
+def make_buffer(num_envs: int, capacity: int, device: str, *, generator: torch.Generator | None = None) -> Replay:
+    """The ring buffer, sampling from ``generator``; its tensors are allocated on the first transition."""
     if capacity < num_envs:
         raise ValueError(f"replay capacity ({capacity}) must hold at least one step of each of {num_envs} worlds")
-    return ReplayBuffer(num_envs, capacity, device=device)
+    return Replay(num_envs, capacity, device=device, generator=generator)

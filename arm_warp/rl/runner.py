@@ -1,11 +1,11 @@
 """The runner: rsl_rl's loop, logger and multi-GPU set-up, with checkpoints that survive a kill and load safely.
 
 ``DpgRunner`` is rsl_rl's ``OffPolicyRunner`` (the on-policy loop — act, step, process, update — which drives an
-off-policy algorithm as well) with four overrides: ``learn`` staggers the worlds' first episodes by default;
-``_configure_multi_gpu`` joins CPU ranks over gloo (rsl_rl's only knows NCCL on CUDA); ``save`` writes to a
-temporary file and renames it into place, so a run killed mid-write leaves the previous checkpoint intact; ``load``
-reads with ``torch.load(..., weights_only=True)``, so a checkpoint from elsewhere cannot run code, and answers a
-missing, truncated or foreign file with one ``CheckpointError`` sentence.
+off-policy algorithm as well) with four overrides: ``learn`` staggers the worlds' first episodes by default, drawn
+from the learner's own generator; ``_configure_multi_gpu`` joins CPU ranks over gloo (rsl_rl's only knows NCCL on
+CUDA); ``save`` writes to a temporary file and renames it into place, so a run killed mid-write leaves the previous
+checkpoint intact; ``load`` reads with ``torch.load(..., weights_only=True)``, so a checkpoint from elsewhere cannot
+run code, and answers a missing, truncated or foreign file with one ``CheckpointError`` sentence.
 """
 
 from __future__ import annotations
@@ -44,7 +44,19 @@ class DpgRunner(OffPolicyRunner):
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = True) -> None:
         """rsl_rl's loop, with the worlds started at random steps into their first episode by default: their resets
         then spread over the episode, and every replay sample mixes all of its phases instead of one at a time."""
-        super().learn(num_learning_iterations, init_at_random_ep_len)
+        if init_at_random_ep_len:
+            self.randomize_episode_starts()
+        super().learn(num_learning_iterations, init_at_random_ep_len=False)
+
+    def randomize_episode_starts(self) -> None:
+        """rsl_rl's ``init_at_random_ep_len``, drawn from the learner's own generator: every world's steps into its
+        episode uniform in [0, max_episode_length)."""
+        steps = self.env.episode_length_buf
+        high = int(self.env.max_episode_length)
+        generator = self.alg.generator
+        self.env.episode_length_buf = torch.randint(
+            high, steps.shape, generator=generator, device=generator.device, dtype=steps.dtype
+        )
 
     def _configure_multi_gpu(self) -> None:
         if torch.device(self.device).type == "cuda":
