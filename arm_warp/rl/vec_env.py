@@ -19,6 +19,11 @@ rsl_rl's contract (``rsl_rl/env/vec_env.py``): ``step(actions)`` returns ``(obs,
 * ``log`` — device tensors the runner's logger averages: the mean of each reward term, the success rate and the
   mean realised occlusion of the episodes that finished in this step (NaN-free: 0 when none did), and the
   watchdog's reset count.
+
+``BlockVecEnv`` is the same contract for one run of a population (``ArmEnv``'s ``seeds``): every tensor is a view of
+the rows of the run's block of worlds in the shared env's tensors (a slice: no copy), its ``step`` writes the block's
+rows of the action, and the shared env steps once, when every block has written its actions; ``results`` then gives
+each block what ``step`` returns (``split`` makes the blocks).
 """
 
 from __future__ import annotations
@@ -116,3 +121,79 @@ class ArmVecEnv(VecEnv):
             "unstable": self.unstable_torch,
             "log": log,
         }
+
+
+class BlockVecEnv(ArmVecEnv):
+    """One run's block of the worlds of a population env, as an ``rsl_rl.env.VecEnv`` (see the module docstring).
+
+    Args:
+        population: The shared env of ``block_count`` equal blocks of consecutive worlds.
+        block: Which block, in [0, ``block_count``).
+        block_count: Blocks of the population (its runs).
+        acted: The blocks that have written their actions for the coming step, shared by the population's blocks.
+    """
+
+    def __init__(self, population: ArmVecEnv, block: int, block_count: int, acted: set[int]):
+        if population.num_envs % block_count:
+            raise ValueError(f"{population.num_envs} worlds do not split into {block_count} equal blocks")
+        assert 0 <= block < block_count
+        self.population = population
+        self.block = block
+        n = population.num_envs // block_count
+        rows = slice(block * n, (block + 1) * n)
+        self.rows = rows
+        """The block's worlds in the shared env."""
+        self.env = population.env
+        self.num_envs = n
+        self.num_actions = population.num_actions
+        self.max_episode_length = population.max_episode_length
+        self.device = population.device
+        self.cfg = dict(population.cfg, seed=population.env.seeds[block])
+        self.step_dt = population.step_dt
+        self.obs_torch = population.obs_torch[rows]
+        """Every observation group of the block, a view of the shared env's."""
+        self.final_obs_torch = population.final_obs_torch[rows]
+        for name in (
+            "actions",
+            "reward",
+            "done",
+            "time_out",
+            "success",
+            "unstable",
+            "reward_terms",
+            "episode_occlusion",
+            "occlusion",
+            "occlusion_ratio",
+            "vision_confidence",
+        ):
+            setattr(self, f"{name}_torch", getattr(population, f"{name}_torch")[rows])
+        self.watchdog_resets_torch = population.watchdog_resets_torch
+        """The watchdog's reset count of the whole env."""
+        self._episode_step_torch = population._episode_step_torch[rows]
+        self._acted = acted
+        self._block_count = block_count
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        """Writes the block's actions; the shared env steps when the last block of the population has written its own.
+        What it returns is current only then: the others read ``results`` after the population's step."""
+        assert self.block not in self._acted, f"block {self.block} acted twice in one step of the population"
+        self.actions_torch.copy_(actions)
+        self._acted.add(self.block)
+        if len(self._acted) == self._block_count:
+            self._acted.clear()
+            self.env.step()
+        return self.obs_torch, self.reward_torch, self.done_torch, self._extras()
+
+    def results(self) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        """The block's ``(obs, rewards, dones, extras)`` of the last step of the shared env."""
+        assert not self._acted, "the population has not stepped: some blocks have not acted"
+        return self.obs_torch, self.reward_torch, self.done_torch, self._extras()
+
+
+def split(population: ArmVecEnv, block_count: int) -> list[BlockVecEnv]:
+    """The ``block_count`` runs' views of a population env (block r: worlds ``[r·N, (r+1)·N)``, drawn from
+    ``population.env.seeds[r]``)."""
+    if len(population.env.seeds) != block_count:
+        raise ValueError(f"the env has {len(population.env.seeds)} seeds, one a run, not {block_count}")
+    acted: set[int] = set()
+    return [BlockVecEnv(population, r, block_count, acted) for r in range(block_count)]
