@@ -1,0 +1,151 @@
+"""A population of runs over one env trains each run as it would alone: the same losses at every gradient step, the
+same parameters, optimiser states and summary, each run with its own checkpoints; and a population resumed from its
+checkpoints goes on as each run resumed alone."""
+
+import os
+
+import pytest
+import torch
+
+from arm_warp.rl.config import VARIANTS, AlgorithmConfig, TrainConfig
+from arm_warp.rl.dpg_ddpg import DpgDdpg
+from arm_warp.rl.population import PopulationRun, train_population
+from arm_warp.rl.runner import read_checkpoint
+from arm_warp.rl.training import train
+from arm_warp.sim.config import EnvConfig
+
+TINY = AlgorithmConfig(
+    batch_size=16, updates_per_iteration=2, warmup_steps=1, buffer_capacity=512, hidden_dims=(32, 32), feature_dim=16
+)
+ENV = EnvConfig(task="grasp")
+WORLDS = 2
+"""Worlds of each run."""
+ITERATIONS = 3
+CONFIGS = [
+    TrainConfig(variant=VARIANTS["dpg_ddpg"], algorithm=TINY, steps_per_iteration=2, save_interval=1, seed=1),
+    TrainConfig(variant=VARIANTS["no_im"], algorithm=TINY, steps_per_iteration=2, save_interval=1, seed=2),
+]
+TIMING = {"wall_s", "env_steps_per_s", "gradient_updates_per_s", "train_wall_s", "checkpoint", "command", "date"}
+"""Summary keys that differ between two runs of the same numbers: seconds, rates, the file's own path."""
+
+
+@pytest.fixture
+def losses(monkeypatch):
+    """Every gradient step's losses and statistics, a list per run (variant, seed), in order."""
+    recorded: dict[tuple[str, int], list[dict[str, float]]] = {}
+    step = DpgDdpg._update_step
+
+    def recording(self, update_actor):
+        out = step(self, update_actor)
+        recorded.setdefault((self.variant.name, self.seed), []).append({k: v.item() for k, v in out.items()})
+        return out
+
+    monkeypatch.setattr(DpgDdpg, "_update_step", recording)
+    return recorded
+
+
+def solo(config, log_dir, iterations, resume=None):
+    return train(
+        config, ENV, num_envs=WORLDS, device="cpu", max_iterations=iterations, log_dir=str(log_dir), resume=resume
+    )
+
+
+def population(tmp_path, name, iterations, resume_iteration=None):
+    runs = [
+        PopulationRun(
+            config=c,
+            log_dir=str(tmp_path / name / c.variant.name),
+            resume=None
+            if resume_iteration is None
+            else str(tmp_path / f"{name}_first" / c.variant.name / f"model_{resume_iteration}.pt"),
+        )
+        for c in CONFIGS
+    ]
+    return train_population(runs, ENV, num_envs=WORLDS, device="cpu", max_iterations=iterations)
+
+
+def assert_same_state(path_a, path_b):
+    """Every tensor and number of two checkpoints equal, bit for bit: parameters, targets, optimiser states,
+    counters and the random stream."""
+    a, b = read_checkpoint(path_a, "cpu"), read_checkpoint(path_b, "cpu")
+    for key in a:
+        if key.endswith("state_dict") or key == "generator_state":
+            flat_a, flat_b = _flatten(a[key]), _flatten(b[key])
+            assert flat_a.keys() == flat_b.keys(), key
+            for name, value in flat_a.items():
+                if torch.is_tensor(value):
+                    assert torch.equal(value, flat_b[name]), f"{key}.{name}"
+                else:
+                    assert value == flat_b[name], f"{key}.{name}"
+    for key in ("num_env_steps", "num_updates", "episodes", "successes", "iter", "variant"):
+        assert a[key] == b[key], key
+
+
+def _flatten(value, prefix=""):
+    if isinstance(value, dict):
+        return {k: v for key, item in value.items() for k, v in _flatten(item, f"{prefix}{key}.").items()}
+    if isinstance(value, list):
+        return {k: v for i, item in enumerate(value) for k, v in _flatten(item, f"{prefix}{i}.").items()}
+    return {prefix: value}
+
+
+def assert_same_summary(a, b):
+    """The summaries' numbers equal, seconds and paths aside."""
+    assert {k: v for k, v in a.items() if k not in TIMING and k != "curve"} == {
+        k: v for k, v in b.items() if k not in TIMING and k != "curve"
+    }
+    assert [{k: v for k, v in p.items() if k != "wall_s"} for p in a["curve"]] == [
+        {k: v for k, v in p.items() if k != "wall_s"} for p in b["curve"]
+    ]
+
+
+def test_a_population_trains_each_run_as_it_would_alone(tmp_path, losses):
+    alone = [solo(c, tmp_path / "solo" / c.variant.name, ITERATIONS) for c in CONFIGS]
+    solo_losses = dict(losses)
+    losses.clear()
+    together = population(tmp_path, "population", ITERATIONS)
+    assert losses.keys() == solo_losses.keys() == {("dpg_ddpg", 1), ("no_im", 2)}
+    for run in losses:
+        assert len(losses[run]) == ITERATIONS * TINY.updates_per_iteration
+        assert losses[run] == solo_losses[run], run  # bit for bit on the CPU
+    assert losses[("dpg_ddpg", 1)] != losses[("no_im", 2)]
+    last = f"model_{ITERATIONS - 1}.pt"
+    for c, a, b in zip(CONFIGS, alone, together, strict=True):
+        log_dir = tmp_path / "population" / c.variant.name
+        assert {f"model_{i}.pt" for i in range(ITERATIONS)} | {"summary.json"} <= set(os.listdir(log_dir))
+        assert_same_state(tmp_path / "solo" / c.variant.name / last, log_dir / last)
+        assert_same_summary(a, b)
+        assert b["checkpoint"] == str(log_dir / last) and b["env_steps"] == ITERATIONS * 2 * WORLDS
+        assert read_checkpoint(str(log_dir / last), "cpu")["run"]["env_config"]["seed"] == c.seed
+
+
+def test_a_resumed_population_goes_on_as_each_run_resumed_alone(tmp_path, losses):
+    first, rest = 1, ITERATIONS - 1
+    for c in CONFIGS:
+        solo(c, tmp_path / "solo_first" / c.variant.name, first)
+    population(tmp_path, "population_first", first)
+    for c in CONFIGS:  # the checkpoints the two resume from are one and the same state
+        name = f"{c.variant.name}/model_{first - 1}.pt"
+        assert_same_state(tmp_path / "solo_first" / name, tmp_path / "population_first" / name)
+    losses.clear()
+    alone = [
+        solo(
+            c,
+            tmp_path / "solo" / c.variant.name,
+            rest,
+            resume=str(tmp_path / "solo_first" / c.variant.name / f"model_{first - 1}.pt"),
+        )
+        for c in CONFIGS
+    ]
+    solo_losses = dict(losses)
+    losses.clear()
+    together = population(tmp_path, "population", rest, resume_iteration=first - 1)
+    for run in losses:
+        assert len(losses[run]) == rest * TINY.updates_per_iteration
+        assert losses[run] == solo_losses[run], run
+    last = f"model_{ITERATIONS - 1}.pt"
+    for c, a, b in zip(CONFIGS, alone, together, strict=True):
+        assert_same_state(tmp_path / "solo" / c.variant.name / last, tmp_path / "population" / c.variant.name / last)
+        assert_same_summary(a, b)
+        assert b["segments"] == 2 and b["resumed_from_iteration"] == first - 1
+        assert [p["iteration"] for p in b["curve"]] == list(range(ITERATIONS))
