@@ -64,9 +64,9 @@ def test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps():
                 learner.process_env_step(obs, rewards, dones, extras)
     before = [p.clone() for p in captured.policy.parameters()]
     for iteration in range(6):  # 3 warm-up calls, the capture (and its first replay), 2 more replays
-        torch.manual_seed(100 + iteration)
+        for learner in learners:  # the same replay samples: each learner draws them from its own generator
+            learner.generator.manual_seed(100 + iteration)
         losses_eager, _ = eager.update()
-        torch.manual_seed(100 + iteration)
         losses_graph, _ = captured.update()
         assert losses_graph.keys() == losses_eager.keys()
         for key in losses_eager:
