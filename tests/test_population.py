@@ -12,7 +12,9 @@ from arm_warp.rl.dpg_ddpg import DpgDdpg
 from arm_warp.rl.population import PopulationRun, train_population
 from arm_warp.rl.runner import read_checkpoint
 from arm_warp.rl.training import train
+from arm_warp.rl.vec_env import ArmVecEnv, split
 from arm_warp.sim.config import EnvConfig
+from arm_warp.sim.env import ArmEnv
 
 TINY = AlgorithmConfig(
     batch_size=16, updates_per_iteration=2, warmup_steps=1, buffer_capacity=512, hidden_dims=(32, 32), feature_dim=16
@@ -97,6 +99,29 @@ def assert_same_summary(a, b):
     assert [{k: v for k, v in p.items() if k != "wall_s"} for p in a["curve"]] == [
         {k: v for k, v in p.items() if k != "wall_s"} for p in b["curve"]
     ]
+
+
+def test_blocks_are_views_of_their_rows_and_the_env_steps_once_all_have_acted():
+    population = ArmVecEnv(ArmEnv(ENV, 2 * WORLDS, device="cpu", seeds=[1, 2]))
+    blocks = split(population, 2)
+    for r, block in enumerate(blocks):
+        rows = slice(r * WORLDS, (r + 1) * WORLDS)
+        for name in population.obs_torch.keys():
+            assert block.obs_torch[name].data_ptr() == population.obs_torch[name][rows].data_ptr()
+            assert block.final_obs_torch[name].data_ptr() == population.final_obs_torch[name][rows].data_ptr()
+        for name in ("actions", "reward", "done", "vision_confidence", "_episode_step"):
+            view = getattr(block, f"{name}_torch")
+            assert view.data_ptr() == getattr(population, f"{name}_torch")[rows].data_ptr(), name
+        assert block.cfg["seed"] == [1, 2][r]
+    steps = population.episode_length_buf.clone()
+    actions = [torch.full((WORLDS, population.num_actions), v) for v in (0.25, -0.5)]
+    blocks[0].step(actions[0])
+    assert torch.equal(population.episode_length_buf, steps)  # the env waits for the second block
+    blocks[1].step(actions[1])
+    assert torch.equal(population.episode_length_buf, steps + 1)
+    torch.testing.assert_close(population.actions_torch, torch.cat(actions), rtol=0, atol=0)
+    _, rewards, dones, extras = blocks[1].results()
+    assert rewards.shape == dones.shape == (WORLDS,) and extras["final_obs"].batch_size == torch.Size([WORLDS])
 
 
 def test_a_population_trains_each_run_as_it_would_alone(tmp_path, losses):
