@@ -52,7 +52,7 @@ def solo(config, log_dir, iterations, resume=None):
     )
 
 
-def population(tmp_path, name, iterations, resume_iteration=None):
+def population(tmp_path, name, iterations, resume_iteration=None, time_limit_s=None):
     runs = [
         PopulationRun(
             config=c,
@@ -63,7 +63,9 @@ def population(tmp_path, name, iterations, resume_iteration=None):
         )
         for c in CONFIGS
     ]
-    return train_population(runs, ENV, num_envs=WORLDS, device="cpu", max_iterations=iterations)
+    return train_population(
+        runs, ENV, num_envs=WORLDS, device="cpu", max_iterations=iterations, time_limit_s=time_limit_s
+    )
 
 
 def assert_same_state(path_a, path_b):
@@ -148,7 +150,9 @@ def test_a_resumed_population_goes_on_as_each_run_resumed_alone(tmp_path, losses
     first, rest = 1, ITERATIONS - 1
     for c in CONFIGS:
         solo(c, tmp_path / "solo_first" / c.variant.name, first)
-    population(tmp_path, "population_first", first)
+    # The population stops at its time limit after its first iteration, every run with its checkpoint.
+    stopped = population(tmp_path, "population_first", ITERATIONS, time_limit_s=1e-9)
+    assert [(s["complete"], s["stopped_by"], s["last_iteration"]) for s in stopped] == [(False, "time limit", 0)] * 2
     for c in CONFIGS:  # the checkpoints the two resume from are one and the same state
         name = f"{c.variant.name}/model_{first - 1}.pt"
         assert_same_state(tmp_path / "solo_first" / name, tmp_path / "population_first" / name)
