@@ -5,8 +5,10 @@ world into the replay buffer, then runs the gradient steps of the algorithm box 
 curiosity); rsl_rl's logger prints progress and writes TensorBoard events; checkpoints ``model_<it>.pt`` go to the log
 folder atomically every ``save_interval`` iterations and at the end. A run stops early, with a checkpoint, after the
 iteration that passes ``time_limit_s`` or that a SIGINT or SIGTERM arrives in (a second signal stops at once), so that a
-run killed by a job limit keeps its work; resuming from that checkpoint continues it (the training curve and the
-training time so far travel in the checkpoint; the replay buffer does not, and refills).
+run killed by a job limit keeps its work; resuming from that checkpoint continues it (the training curve, the
+training time so far and the learner's random stream travel in the checkpoint; the replay buffer does not, and
+refills, and the env starts afresh from its seed). ``RunRecord`` (the curve, the summary) and ``stop_requests`` (the
+signals) serve a population of runs (``population.py``) as well.
 
 Under ``torchrun`` each process steps its own worlds (seed + rank) on GPU ``LOCAL_RANK`` (or the CPU, over gloo), the
 gradients are averaged over the processes, and rank 0 alone writes logs, checkpoints and the summary.
