@@ -8,6 +8,7 @@ import pytest
 import warp as wp
 from scipy.spatial.transform import Rotation
 
+from arm_warp.sensors.streams import random_streams
 from arm_warp.sim import randomization, tasks
 from arm_warp.sim.config import EnvConfig, RewardConfig, SensorConfig
 from arm_warp.sim.env import ArmEnv
@@ -134,7 +135,7 @@ def test_disturbance_draws_follow_table_3(device):
             randomization.sample_disturbances_kernel,
             dim=n,
             inputs=[
-                42,
+                random_streams([42], n, device),
                 25,
                 authored,
                 wp.array(randomization.MATERIAL_DENSITY, dtype=float, device=device),
