@@ -217,6 +217,7 @@ def test_each_variant_lacks_its_modules_and_keeps_the_rest(envs, variant):
     assert ("confidence" in alg.policy.input_names) == state and alg.state_dim == 25 + 2 + 3 * state + 16
     assert alg.actor.fixed_gains == (not gains) and alg.perception.attention == attention
     assert alg.variant.contrastive == contrastive and (alg.curiosity is not None) == curiosity
+    vec.env.reset()  # from the start pose, where the camera sees the target, whatever earlier tests left
     obs = vec.get_observations()
     for _ in range(3):  # past the warm-up step, so that the buffer holds transitions to sample
         obs, rewards, dones, extras = vec.step(alg.act(obs))
