@@ -157,7 +157,9 @@ def move_occluder_kernel(
     for b in range(wp.static(EDGE_BINS)):
         total += edge_histogram[world, b]
     edge = _disc_edge(ratio[world])
+    plane = distance - radius - wp.static(OCCLUDER_GAP)
     if at_reset == 0 and total > 0:
+        plane = wp.min(plane, near_depth[world] - wp.static(SURFACE_GAP))
         # From the far side of the target inwards, to the bin where the drawn share of its visible rays is reached.
         wanted = ratio[world] * float(total)
         passed = float(0.0)
@@ -169,9 +171,6 @@ def move_occluder_kernel(
                 edge = -1.0 + width * (float(b) + 1.0 - (wanted - passed) / count)
                 break
             passed += count
-    plane = distance - radius - wp.static(OCCLUDER_GAP)
-    if at_reset == 0 and total > 0:
-        plane = wp.min(plane, near_depth[world] - wp.static(SURFACE_GAP))
     plane = wp.max(plane, wp.static(OCCLUDER_NEAREST))
     half_width = wp.static(0.5 * OCCLUDER_SIZE[0])
     p = eye + plane * axis + (plane * tan_half * edge + half_width) * normal
