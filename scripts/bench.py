@@ -1,11 +1,13 @@
 """Benchmark the simulation, every sensor stage, policy inference and training, per world count, on one device.
 
-The stages — (a) physics, (b) env step, (b′) with the full frame, (c) policy step, (d) training, and with ``--gpus K``
+The stages — (a) physics, (b) env step, (b′) with the full frame, (c) policy step, (d) training, (e) populations of
+runs trained at once (``--population``), and with ``--gpus K``
 the scaling of training under torchrun — are described in ``arm_warp/rl/benchmark.py``. ``--json`` and
 ``--markdown`` write the figures with the command, git commit and device, after every world count.
 
     python scripts/bench.py [--task T] [--num-envs N ...] [--steps K] [--repeats R] [--full-frame-max N]
-                            [--train-iterations I] [--device D] [--json FILE] [--markdown FILE]
+                            [--train-iterations I] [--batch-size B] [--updates-per-iteration U] [--cuda-graph]
+                            [--population R ...] [--device D] [--json FILE] [--markdown FILE]
     python scripts/bench.py --gpus K [--task T] [--num-envs N] [--warmup-iterations W] [--train-iterations I]
                             [--device D] [--json FILE] [--markdown FILE]
 """
@@ -43,6 +45,18 @@ def main(argv: list[str] | None = None) -> int:
         help="timed training iterations of (d), after the warm-up (default 5)",
     )
     parser.add_argument(
+        "--population",
+        type=positive_int,
+        nargs="+",
+        default=[],
+        help="(e): populations of this many runs of --num-envs worlds each, trained at once (e.g. 15 5 1)",
+    )
+    parser.add_argument("--batch-size", type=positive_int, default=None, help="(d), (e): default train.py's (256)")
+    parser.add_argument(
+        "--updates-per-iteration", type=positive_int, default=None, help="(d), (e): default train.py's (16)"
+    )
+    parser.add_argument("--cuda-graph", action="store_true", help="(d), (e): each run's updates as one CUDA graph")
+    parser.add_argument(
         "--gpus",
         type=positive_int,
         default=None,
@@ -75,7 +89,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.gpus:
         return _main_scaling(parser, args, device)
     args.num_envs = args.num_envs or [256, 1024, 4096]
-    train = TrainConfig()
+    changes = {"batch_size": args.batch_size, "updates_per_iteration": args.updates_per_iteration}
+    train = TrainConfig().with_algorithm(
+        **{k: v for k, v in changes.items() if v is not None}, cuda_graph=args.cuda_graph
+    )
+    try:
+        for runs in args.population:
+            benchmark.population_cells(runs)
+    except ValueError as exc:
+        fail(parser.prog, f"--population: {exc}")
     results = []
     report = {
         **provenance(device),
@@ -84,12 +106,13 @@ def main(argv: list[str] | None = None) -> int:
         "repeats": args.repeats,
         "steps": args.steps,
         "train_iterations": args.train_iterations,
-        "warmup_iterations": benchmark.warmup_iterations(train),
+        "warmup_iterations": benchmark.warmup_iterations(train, device),
         "train_config": {
             "variant": train.variant.name,
             "steps_per_iteration": train.steps_per_iteration,
             "updates_per_iteration": train.algorithm.updates_per_iteration,
             "batch_size": train.algorithm.batch_size,
+            "cuda_graph": train.algorithm.cuda_graph,
             "warmup_steps": train.algorithm.warmup_steps,
             "buffer_capacity": "num_envs × steps_per_iteration × (warmup_iterations + train_iterations) "
             "transitions: d_buffer_capacity of each result",
@@ -98,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     for n in args.num_envs:
         r = benchmark.bench_world_count(
-            args.task, n, device, args.steps, args.repeats, min(n, args.full_frame_max), args.train_iterations
+            args.task, n, device, args.steps, args.repeats, min(n, args.full_frame_max), args.train_iterations, train
         )
         results.append(r)
         full_frame = ""
@@ -114,11 +137,28 @@ def main(argv: list[str] | None = None) -> int:
             f"(collect {r['d_collect_ms_per_iteration']:.0f}, update {r['d_update_ms_per_iteration']:.0f}, "
             f"log {r['d_log_ms_per_iteration']:.0f} ms an iteration)"
         )
-        if args.json:
-            write_json(args.json, report)
-        if args.markdown:
-            write_text(args.markdown, benchmark.markdown(report))
+        write(args, report)
+        for runs in args.population:
+            p = benchmark.bench_population(args.task, n, runs, device, args.train_iterations, train)
+            r.setdefault("population", []).append(p)
+            print(
+                f"(e) {runs} runs × {n} worlds: {p['e_env_steps_per_s']:.0f} env steps/s "
+                f"({p['e_env_steps_per_s'] / r['d_train_env_steps_per_s']:.2f} × (d)), {p['e_updates_per_s']:.1f} "
+                f"updates/s, {p['e_iteration_ms']:.0f} ms an iteration; built in {p['e_build_s']:.0f} s, warm after "
+                f"{p['e_warmup_s']:.0f} s; torch {p['e_torch_memory_gb']} GB, Warp {p['e_warp_memory_gb']} GB"
+            )
+            write(args, report)
     return 0
+
+
+def write(args, report: dict) -> None:
+    """The report so far, to ``--json`` and ``--markdown``."""
+    from arm_warp.rl import benchmark
+
+    if args.json:
+        write_json(args.json, report)
+    if args.markdown:
+        write_text(args.markdown, benchmark.markdown(report))
 
 
 def _main_scaling(parser, args, device) -> int:

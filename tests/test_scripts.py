@@ -62,6 +62,8 @@ def test_bench_cpu_mode_times_every_stage(tmp_path):
         "2",
         "--train-iterations",
         "2",
+        "--population",
+        "2",
         "--device",
         "cpu",
         "--json",
@@ -94,7 +96,14 @@ def test_bench_cpu_mode_times_every_stage(tmp_path):
     assert r["d_buffer_capacity"] == 2 * 8 * (report["warmup_iterations"] + 2) and report["warmup_iterations"] >= 2
     assert r["d_collect_ms_per_iteration"] + r["d_update_ms_per_iteration"] <= r["d_iteration_ms"] + 1e-2
     assert report["device"] == "cpu" and report["git_commit"]
-    assert "| 2 |" in (tmp_path / "bench.md").read_text()
+    # (e) two runs (the grid's first cells) of 2 worlds each, trained at once.
+    (p,) = r["population"]
+    assert p["runs"] == 2 and p["cells"] == ["dpg_ddpg_seed42", "no_dpg_seed42"]
+    assert p["e_buffer_capacity_per_run"] == r["d_buffer_capacity"]
+    assert p["e_env_steps_per_s"] == pytest.approx(2 * p["e_env_steps_per_s_per_run"], rel=1e-3)
+    assert p["e_iteration_ms"] > 0 and p["e_build_s"] > 0 and p["e_warmup_s"] > 0
+    text = (tmp_path / "bench.md").read_text()
+    assert "| 2 |" in text and "| 2 × 2 |" in text
 
 
 @pytest.mark.parametrize(

@@ -149,10 +149,22 @@ def _bench_policy(vec_env, alg, timer: Timer, steps: int) -> float:
         return _median_step_ms(lambda: vec_env.step(alg.policy(obs)), vec_env.env.device, timer.repeats, steps)
 
 
-def warmup_iterations(config) -> int:
+def warmup_iterations(config, device) -> int:
     """Iterations of ``config`` that take the learner past its ``warmup_steps`` of uniform actions and run its first
-    exploring steps and its first update (the last of them has both)."""
-    return config.algorithm.warmup_steps // config.steps_per_iteration + 1
+    exploring steps and its first update (the last of them has both); on a GPU with ``cuda_graph``, also the eager
+    calls and the capture of each graph (one per phase of the actor's delay at an iteration's first step)."""
+    import math
+
+    a = config.algorithm
+    iterations = a.warmup_steps // config.steps_per_iteration + 1
+    if a.cuda_graph and device.is_cuda:
+        phases = a.policy_delay // math.gcd(a.policy_delay, a.updates_per_iteration)
+        iterations += phases * (GRAPH_WARMUP_CALLS + 1)
+    return iterations
+
+
+GRAPH_WARMUP_CALLS = 3
+"""Eager calls of rsl_rl's ``CudaGraphCallable`` before it captures."""
 
 
 def _bench_training(runner, device, iterations: int) -> dict:
@@ -168,7 +180,7 @@ def _bench_training(runner, device, iterations: int) -> dict:
     import numpy as np
 
     alg, logger = runner.alg, runner.logger
-    warmup = warmup_iterations(alg.config)
+    warmup = warmup_iterations(alg.config, device)
     marks: list[list[float]] = []  # per iteration: update start, update end, logging end [s]
     updates: list[int] = []
     update, log = alg.update, logger.log
@@ -209,19 +221,18 @@ def _bench_training(runner, device, iterations: int) -> dict:
     }
 
 
-def _bench_learner(env, timer: Timer, steps: int, iterations: int, step_ms: float) -> dict:
-    """(c) and (d) on ``env`` with one ``DpgRunner`` of the default configuration, its replay sized to the run;
-    ``step_ms`` is (b), whose difference from (c) is the torch side of a step."""
+def _bench_learner(env, config, timer: Timer, steps: int, iterations: int, step_ms: float) -> dict:
+    """(c) and (d) on ``env`` with one ``DpgRunner`` of ``config``, its replay sized to the run; ``step_ms`` is (b),
+    whose difference from (c) is the torch side of a step."""
     import tempfile
 
     import torch
 
-    from arm_warp.rl.config import TrainConfig, to_rsl_rl
+    from arm_warp.rl.config import to_rsl_rl
     from arm_warp.rl.runner import DpgRunner
     from arm_warp.rl.vec_env import ArmVecEnv
 
-    config = TrainConfig()
-    capacity = env.world_count * config.steps_per_iteration * (warmup_iterations(config) + iterations)
+    capacity = env.world_count * config.steps_per_iteration * (warmup_iterations(config, env.device) + iterations)
     config = config.with_algorithm(buffer_capacity=capacity)
     vec_env = ArmVecEnv(env)
     with tempfile.TemporaryDirectory(prefix="arm_warp_bench_") as log_dir:
@@ -292,8 +303,9 @@ def _stages(env) -> dict:
 
 
 def bench_world_count(
-    task: str, n: int, device, steps: int, repeats: int, full_frame_worlds: int, train_iterations: int
+    task: str, n: int, device, steps: int, repeats: int, full_frame_worlds: int, train_iterations: int, config
 ) -> dict:
+    """(a)–(d) and (b′) at ``n`` worlds; (c) and (d) with the learner of ``config`` (a ``TrainConfig``)."""
     import warp as wp
 
     from arm_warp.sim.config import EnvConfig, SensorConfig
@@ -332,7 +344,7 @@ def bench_world_count(
         "ms_per_control_step": {k: round(v, 3) for k, v in stages.items()},
         "memory_gb": memory,
     }
-    out.update(_bench_learner(env, timer, steps, train_iterations, step_ms))
+    out.update(_bench_learner(env, config, timer, steps, train_iterations, step_ms))
     del env
     if full_frame_worlds:
         out["full_frame_worlds"] = full_frame_worlds
@@ -351,6 +363,98 @@ def bench_world_count(
         out["full_frame_memory_gb"] = _memory_gb(full.device)
         del full
     return out
+
+
+POPULATION_SEEDS = (42, 123, 456, 789, 1024)
+"""The seeds of the paper's grid: (e)'s runs are its cells, the variants of one seed after another."""
+
+
+def population_cells(runs: int) -> list[tuple[str, int]]:
+    """The first ``runs`` (variant, seed) cells of the grid: 5 runs are the five variants of seed 42, 15 the grasp grid
+    of seeds 42, 123, 456."""
+    from arm_warp.rl.config import VARIANT_NAMES
+
+    cells = [(v, s) for s in POPULATION_SEEDS for v in VARIANT_NAMES]
+    if not 1 <= runs <= len(cells):
+        raise ValueError(f"a population of the grid has 1 to {len(cells)} runs, not {runs}")
+    return cells[:runs]
+
+
+def bench_population(task: str, n: int, runs: int, device, iterations: int, config) -> dict:
+    """(e): ``runs`` runs of ``n`` worlds each trained at once (``population.Population``), the cells of
+    ``population_cells`` with the algorithm of ``config``, each replay sized to its run; after the warm-up, the
+    median iteration over ``iterations`` (from the runs' training curve), the summed and per-run throughput, the
+    seconds to build the env and the learners and to finish the warm-up, and the memory."""
+    import contextlib
+    import dataclasses
+
+    import numpy as np
+    import torch
+
+    from arm_warp.rl.config import VARIANTS
+    from arm_warp.rl.population import Population, PopulationRun
+    from arm_warp.sim.config import EnvConfig
+
+    warmup = warmup_iterations(config, device)
+    capacity = n * config.steps_per_iteration * (warmup + iterations)
+    base = dataclasses.replace(config.with_algorithm(buffer_capacity=capacity), save_interval=10**9)
+    if device.is_cuda:
+        torch.cuda.empty_cache()
+        torch.cuda.reset_peak_memory_stats(str(device))
+    with tempfile.TemporaryDirectory(prefix="arm_warp_bench_") as root:
+        members = [
+            PopulationRun(
+                config=dataclasses.replace(base, variant=VARIANTS[variant], seed=seed),
+                log_dir=os.path.join(root, f"{variant}_seed{seed}"),
+            )
+            for variant, seed in population_cells(runs)
+        ]
+        start = time.perf_counter()
+        population = Population(members, EnvConfig(task=task), num_envs=n, device=str(device))
+        build_s = time.perf_counter() - start
+        with open(os.devnull, "w", encoding="utf-8") as devnull, contextlib.redirect_stdout(devnull):
+            summaries = population.learn(warmup + iterations)
+        warp_memory = _memory_gb(device)
+        del population
+    wall = np.array([point["wall_s"] for point in summaries[0]["curve"]])
+    assert len(wall) == warmup + iterations
+    iteration_ms = float(np.median(np.diff(wall[warmup - 1 :]))) * 1000.0
+    per_run = n * config.steps_per_iteration / iteration_ms * 1000.0
+    return {
+        "runs": runs,
+        "num_envs_per_run": n,
+        "cells": [f"{v}_seed{s}" for v, s in population_cells(runs)],
+        "e_build_s": round(build_s, 2),
+        "e_warmup_s": round(float(wall[warmup - 1]), 2),
+        "e_iteration_ms": round(iteration_ms, 1),
+        "e_env_steps_per_s": round(runs * per_run, 1),
+        "e_env_steps_per_s_per_run": round(per_run, 1),
+        "e_updates_per_s": round(runs * config.algorithm.updates_per_iteration / iteration_ms * 1000.0, 2),
+        "e_buffer_capacity_per_run": capacity,
+        "e_torch_memory_gb": _torch_memory_gb(device),
+        "e_warp_memory_gb": warp_memory,
+    }
+
+
+def population_markdown(rows: list[dict], solo: dict) -> list[str]:
+    """(e)'s table, each population against (d), the solo run of the same learner measured in the same call."""
+    lines = [
+        "",
+        f"(e) populations of runs trained at once, against (d) at {solo['num_envs']} worlds "
+        f"({solo['d_train_env_steps_per_s']:.0f} env steps/s, {solo['d_updates_per_s']:.1f} updates/s):",
+        "",
+        "| runs × worlds | iteration ms | env steps/s | × (d) | per run | updates/s | build s | warm-up s "
+        "| torch GB | Warp GB |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        ratio = r["e_env_steps_per_s"] / solo["d_train_env_steps_per_s"]
+        lines.append(
+            f"| {r['runs']} × {r['num_envs_per_run']} | {r['e_iteration_ms']:.1f} | {r['e_env_steps_per_s']:.0f} "
+            f"| {ratio:.2f} | {r['e_env_steps_per_s_per_run']:.0f} | {r['e_updates_per_s']:.1f} | {r['e_build_s']:.1f} "
+            f"| {r['e_warmup_s']:.1f} | {r['e_torch_memory_gb'] or '—'} | {r['e_warp_memory_gb'] or '—'} |"
+        )
+    return lines
 
 
 FULL_FRAME_KEYS = (
@@ -415,6 +519,9 @@ def markdown(report: dict) -> str:
             f"{r['d_collect_ms_per_iteration']:.1f} | {r['d_update_ms_per_iteration']:.1f} | "
             f"{r['d_log_ms_per_iteration']:.1f} | {r['d_updates_per_s']:.1f} | {memory[0]} | {memory[1]} |"
         )
+    for r in rows:
+        if r.get("population"):
+            lines += population_markdown(r["population"], r)
     stages = list(rows[0]["ms_per_control_step"])
     for title, key in (("ms per control step, by stage", "ms_per_control_step"), ("ms per update", "ms_per_update")):
         lines += ["", f"{title}:", "", "| worlds | " + " | ".join(stages) + " |", "|---" * (len(stages) + 1) + "|"]

@@ -336,8 +336,14 @@ class DpgDdpg:
         """TD targets are computed per sampled batch in ``update`` (no-op)."""
 
     def update(self) -> tuple[dict[str, float], dict[str, float]]:
+        return self.finish_update(self.launch_update())
+
+    def launch_update(self) -> tuple[dict[str, torch.Tensor], dict[str, int]] | None:
+        """The first half of ``update``: launches the iteration's gradient steps (on the current CUDA stream) and
+        returns their sums and counts, not yet read back, so that a population launches every run's steps before it
+        waits for any (``population.py``); None during the warm-up."""
         if self.num_env_steps < self.cfg.warmup_steps:
-            return {}, {}
+            return None
         self.clock.copy_(self.episodes)  # in place: a captured graph reads this tensor
         if self.world_size > 1:  # λ_t runs on the episodes of all ranks, so that every rank weighs R_int alike
             torch.distributed.all_reduce(self.clock)
@@ -354,8 +360,18 @@ class DpgDdpg:
         self.num_updates += n
         # The actor's loss comes every policy_delay steps only; λ_t once an iteration.
         counts = {"actor": sum((phase + i) % self.cfg.policy_delay == 0 for i in range(n)), "Curiosity/lambda_t": 1}
-        # One read-back for all of them, not one per figure.
-        values = torch.stack([v.float() / counts.get(k, n) for k, v in sums.items()]).tolist()
+        return sums, {k: counts.get(k, n) for k in sums}
+
+    @staticmethod
+    def finish_update(
+        launched: tuple[dict[str, torch.Tensor], dict[str, int]] | None,
+    ) -> tuple[dict[str, float], dict[str, float]]:
+        """The second half of ``update``: the mean losses and statistics of what ``launch_update`` launched, in one
+        read-back for all of them (not one per figure)."""
+        if launched is None:
+            return {}, {}
+        sums, counts = launched
+        values = torch.stack([v.float() / counts[k] for k, v in sums.items()]).tolist()
         means = dict(zip(sums, values, strict=True))
         losses = {k: v for k, v in means.items() if k.split("/")[0] not in ("Perception", "Policy", "Curiosity")}
         stats = {k: v for k, v in means.items() if k not in losses}

@@ -15,6 +15,7 @@ replay empty (it refills).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import random
@@ -63,56 +64,74 @@ def train_population(
         CheckpointError: A run's ``resume`` is not a checkpoint of its variant and settings.
         ValueError: Runs that cannot train together (one sentence).
     """
-    if not runs:
-        raise ValueError("a population needs at least one run")
-    if distributed_rank()[0] > 1:
-        raise ValueError("a population trains in one process: launch it without torchrun")
-    for run in runs:
-        run.config.validate()
-    steps = {run.config.steps_per_iteration for run in runs}
-    if len(steps) > 1:
-        raise ValueError(f"the runs of a population step together: they need one steps_per_iteration, not {steps}")
-    if len({run.log_dir for run in runs}) < len(runs):
-        raise ValueError("each run of a population needs its own log_dir")
-    if any(run.resume for run in runs) and not all(run.resume for run in runs):
-        raise ValueError("a population resumes together: give every run a checkpoint, or none")
-    saved = [read_checkpoint(run.resume, "cpu") if run.resume else None for run in runs]
-    for run, checkpoint in zip(runs, saved, strict=True):
-        if checkpoint is not None and checkpoint.get("variant") != run.config.variant.name:
-            raise CheckpointError(
-                f"{run.resume} is a {checkpoint.get('variant')} checkpoint, not a {run.config.variant.name} one"
-            )
-    if len({checkpoint["iter"] for checkpoint in saved if checkpoint is not None}) > 1:
-        raise ValueError("a population resumes together: its checkpoints must be of one iteration")
+    return Population(runs, env_config, num_envs=num_envs, device=device).learn(max_iterations, time_limit_s)
 
-    seeds = [run.config.seed for run in runs]
-    random.seed(seeds[0])  # nothing of a run draws from the global streams; seeded for whatever else might
-    np.random.seed(seeds[0])  # noqa: NPY002
-    torch.manual_seed(seeds[0])
-    env = ArmEnv(env_config, num_envs * len(runs), device=device, seeds=seeds)
-    population = ArmVecEnv(env)
-    blocks = split(population, len(runs))
-    runners, records = [], []
-    for run, block, checkpoint in zip(runs, blocks, saved, strict=True):
-        runner = DpgRunner(block, to_rsl_rl(run.config), log_dir=run.log_dir, device=population.device)
-        record = RunRecord(
-            runner, run.config, dataclasses.replace(env.config, seed=run.config.seed), num_envs=num_envs, world_size=1
-        )
-        if checkpoint is not None:
-            record.resume(run.resume, checkpoint)
-        runners.append(runner)
-        records.append(record)
-    for record in records:
-        record.start(device)
 
-    with stop_requests() as stopped_by:
-        complete = _learn(runners, blocks, records, max_iterations, time_limit_s, stopped_by)
-    summaries = []
-    for run, record in zip(runs, records, strict=True):
-        summary = record.summary(max_iterations, stopped_by=None if complete else stopped_by["reason"])
-        write_json(os.path.join(run.log_dir, "summary.json"), summary)
-        summaries.append(summary)
-    return summaries
+class Population:
+    """The env of a population's worlds, each run's block of it, runner and record (see ``train_population``)."""
+
+    def __init__(self, runs: Sequence[PopulationRun], env_config: EnvConfig, *, num_envs: int, device: str):
+        if not runs:
+            raise ValueError("a population needs at least one run")
+        if distributed_rank()[0] > 1:
+            raise ValueError("a population trains in one process: launch it without torchrun")
+        for run in runs:
+            run.config.validate()
+        steps = {run.config.steps_per_iteration for run in runs}
+        if len(steps) > 1:
+            raise ValueError(f"the runs of a population step together: they need one steps_per_iteration, not {steps}")
+        if len({run.log_dir for run in runs}) < len(runs):
+            raise ValueError("each run of a population needs its own log_dir")
+        if any(run.resume for run in runs) and not all(run.resume for run in runs):
+            raise ValueError("a population resumes together: give every run a checkpoint, or none")
+        saved = [read_checkpoint(run.resume, "cpu") if run.resume else None for run in runs]
+        for run, checkpoint in zip(runs, saved, strict=True):
+            if checkpoint is not None and checkpoint.get("variant") != run.config.variant.name:
+                raise CheckpointError(
+                    f"{run.resume} is a {checkpoint.get('variant')} checkpoint, not a {run.config.variant.name} one"
+                )
+        if len({checkpoint["iter"] for checkpoint in saved if checkpoint is not None}) > 1:
+            raise ValueError("a population resumes together: its checkpoints must be of one iteration")
+
+        self.runs, self.device = list(runs), device
+        seeds = [run.config.seed for run in runs]
+        random.seed(seeds[0])  # nothing of a run draws from the global streams; seeded for whatever else might
+        np.random.seed(seeds[0])  # noqa: NPY002
+        torch.manual_seed(seeds[0])
+        self.env = ArmEnv(env_config, num_envs * len(runs), device=device, seeds=seeds)
+        population = ArmVecEnv(self.env)
+        self.blocks = split(population, len(runs))
+        self.runners: list[DpgRunner] = []
+        self.records: list[RunRecord] = []
+        for run, block, checkpoint in zip(runs, self.blocks, saved, strict=True):
+            runner = DpgRunner(block, to_rsl_rl(run.config), log_dir=run.log_dir, device=population.device)
+            env = dataclasses.replace(self.env.config, seed=run.config.seed)
+            record = RunRecord(runner, run.config, env, num_envs=num_envs, world_size=1)
+            if checkpoint is not None:
+                record.resume(run.resume, checkpoint)
+            self.runners.append(runner)
+            self.records.append(record)
+
+    def learn(self, max_iterations: int, time_limit_s: float | None = None) -> list[dict]:
+        """``train_population``'s training, checkpoints and summaries."""
+        for record in self.records:
+            record.start(self.device)
+        with stop_requests() as stopped_by:
+            complete = _learn(self.runners, self.blocks, self.records, max_iterations, time_limit_s, stopped_by)
+        summaries = []
+        for run, record in zip(self.runs, self.records, strict=True):
+            summary = record.summary(max_iterations, stopped_by=None if complete else stopped_by["reason"])
+            write_json(os.path.join(run.log_dir, "summary.json"), summary)
+            summaries.append(summary)
+        return summaries
+
+
+def _on_stream(stream: torch.cuda.Stream | None):
+    """The block of one run's update: on ``stream`` (after what the current stream has queued), or as it is."""
+    if stream is None:
+        return contextlib.nullcontext()
+    stream.wait_stream(torch.cuda.current_stream(stream.device))
+    return torch.cuda.stream(stream)
 
 
 def _learn(runners, blocks, records, max_iterations, time_limit_s, stopped_by) -> bool:
@@ -123,6 +142,9 @@ def _learn(runners, blocks, records, max_iterations, time_limit_s, stopped_by) -
         runner.alg.train_mode()
         runner.logger.init_logging_writer()
     obs = [block.get_observations() for block in blocks]
+    device = torch.device(blocks[0].device)
+    concurrent = device.type == "cuda" and len(runners) > 1
+    streams = [torch.cuda.Stream(device) if concurrent else None for _ in runners]
     start_it = records[0].first_iteration
     total_it = start_it + max_iterations
     start_time = time.perf_counter()
@@ -145,10 +167,19 @@ def _learn(runners, blocks, records, max_iterations, time_limit_s, stopped_by) -
                 for runner, o in zip(runners, obs, strict=True):
                     runner.alg.compute_returns(o)
             collect_time = time.time() - start
-            for runner, record in zip(runners, records, strict=True):
-                start = time.time()
-                losses, stats = runner.alg.update()
-                learn_time = time.time() - start
+            start = time.time()
+            # Every run's gradient steps are launched before any is read back, each run on its own CUDA stream, so
+            # that the runs' small kernels (or captured graphs) run side by side on the GPU.
+            launched = []
+            for runner, stream in zip(runners, streams, strict=True):
+                with _on_stream(stream):
+                    launched.append(runner.alg.launch_update())
+            for stream in streams:
+                if stream is not None:
+                    torch.cuda.current_stream(stream.device).wait_stream(stream)
+            results = [runner.alg.finish_update(pending) for runner, pending in zip(runners, launched, strict=True)]
+            learn_time = time.time() - start  # of all the runs together
+            for runner, record, (losses, stats) in zip(runners, records, results, strict=True):
                 runner.current_learning_iteration = it
                 for callback in runner.iteration_callbacks:
                     callback(runner, it, losses, stats)
