@@ -68,8 +68,9 @@ def test_replay_memory_of_the_default_groups(envs):
     # Depth as float16, colour as uint8; no gains (eq. 9).
     state = 25 * 4 + 2 * 4 + 4800 * 2 + 3 * 4800 + 96 * 4 + 122 * 4 + 12 * 4 + 3 * 4 + 7 * 4
     labels = 7 * 4 + 2 * 4 + 4 + 4  # the pose label, the visibility, the object and its symmetry
-    by_hand = state + labels + state + 9 * 4 + 4 + 3
-    assert replay.bytes_per_transition(obs, groups + sets["perception"], groups, 9) == by_hand == 50223
+    # s_t, 1/16 of a final s_{t+1} (the others are the next s_t), action, reward, 3 flags, the final's serial.
+    by_hand = state + labels + state / 16 + 9 * 4 + 4 + 3 + 4
+    assert replay.bytes_per_transition(obs, groups + sets["perception"], groups, 9) == by_hand == 26725.75
 
 
 def test_actor_gains_sum_to_one_and_no_dpg_holds_a_third():
@@ -140,34 +141,56 @@ def test_soft_update_is_polyak_averaging():
 
 
 def test_replay_returns_exactly_what_was_stored():
+    """Each observation is stored once: a sampled s_{t+1} is the next step's s_t, or the episode's final observation,
+    bit for bit what was handed in, across the ring's wrap; a transition whose final observation a later episode's
+    has overwritten weighs nothing (valid false)."""
     torch.manual_seed(0)
-    envs, steps = 3, 5
-    buffer = replay.make_buffer(envs, 100, "cpu")
-    stored = []
+    envs, slots, steps = 3, 8, 30
+    buffer = replay.make_buffer(envs, envs * slots, "cpu", generator=torch.Generator().manual_seed(1))
+    assert buffer.finals_per_env == 2
+
+    def observation(t):
+        groups = {"proprio": (4,), "depth": (1, 6, 8), "rgb": (3, 6, 8)}
+        return TensorDict({g: torch.rand(envs, *shape) + 10 * t for g, shape in groups.items()}, batch_size=[envs])
+
+    # World 0 never ends an episode; world 1 every 3rd step; world 2 at every step from the third (its finals outlive
+    # their two slots).
+    done_at = torch.tensor([[False] * steps, [t % 3 == 2 for t in range(steps)], [t >= 2 for t in range(steps)]])
+    stored, obs = [], observation(0)
     for t in range(steps):
-        obs = TensorDict(
-            {
-                "proprio": torch.randn(envs, 4) + 10 * t,
-                "depth": torch.rand(envs, 1, 6, 8),
-                "rgb": torch.rand(envs, 3, 6, 8),
-            },
-            batch_size=[envs],
-        )
+        done = done_at[:, t]
+        following, final = observation(t + 1), observation(100 + t)
+        next_obs = following.clone()
+        next_obs[done] = final[done]
         transition = replay.ReplayBuffer.Transition()
         transition.observations = replay.encode(obs, ["proprio", "depth", "rgb"])
-        transition.next_observations = replay.encode(obs, ["proprio"])
+        transition.observations["valid"] = torch.ones(envs, dtype=torch.bool)
+        transition.next_observations = replay.encode(next_obs, ["proprio", "depth"])
         transition.actions = torch.full((envs, 9), float(t))
         transition.rewards = torch.arange(envs, dtype=torch.float) + 100 * t
-        transition.dones = torch.zeros(envs, dtype=torch.bool)
-        transition.terminated = torch.zeros(envs, dtype=torch.bool)
+        transition.dones = done
+        transition.terminated = done & (torch.arange(envs) == 1)
         buffer.add_transition(transition)
-        stored.append(transition.observations)
-    batch = buffer.sample(256)
-    for i in range(256):
+        stored.append((transition.observations, transition.next_observations))
+        obs = following
+    batch = buffer.sample(512)
+    invalid = 0
+    for i in range(512):
         t = int(batch.actions[i, 0])
         env = int(batch.rewards[i, 0] - 100 * t)
+        assert steps - slots <= t < steps  # the last 8 steps
+        s_t, s_next = stored[t]
         for name in ("proprio", "depth", "rgb"):
-            assert torch.equal(batch.observations[name][i], stored[t][name][env])
+            assert torch.equal(batch.observations[name][i], s_t[name][env])
+        assert bool(batch.terminated[i]) == bool(done_at[env, t] and env == 1)
+        # A final observation is gone once its world has finished two more episodes since.
+        intact = not (done_at[env, t] and done_at[env, t + 1 :].sum() >= 2)
+        assert bool(batch.observations["valid"][i]) == intact
+        invalid += not intact
+        if intact:
+            for name in ("proprio", "depth"):
+                assert torch.equal(batch.next_observations[name][i], s_next[name][env])
+    assert invalid > 0 and set((batch.rewards[:, 0] % 100).long().tolist()) == {0, 1, 2}
     # The compact storage loses less than a millimetre of depth and 1/510 of an intensity.
     depth, rgb = torch.tensor([0.5, 0.512, 1.234, 2.0]), torch.rand(4, 3)
     back = replay.decode(replay.encode(TensorDict({"depth": depth, "rgb": rgb}, [4]), ["depth", "rgb"]))

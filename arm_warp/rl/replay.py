@@ -5,23 +5,30 @@ transition the groups of s_t, the action, the extrinsic reward, the done and ter
 s_{t+1} (the final observation where the episode ended). Intrinsic rewards and the eq. 5 term are *not* stored:
 they are computed when a batch is sampled, with the current curiosity model and pose heads, so none is stale.
 
-``rsl_rl.storage.ReplayBuffer`` does the ring (capacity rounded down to whole env steps, overwriting the oldest);
-this file says what goes in and how: depth as float16 (millimetre steps fit exactly up to 2 m; above, to 2 mm), colour
-as uint8, the rest as float32. ``bytes_per_transition`` gives the memory: for the default groups (the 80×60 RGB-D
-view, the asymmetric critic's privileged pose) 50,223 bytes — s_t 25,112 (proprio 100, gripper 8, depth 9,600, colour
-14,400, wrench 384, lidar 488, quality 48, confidence 12, privileged pose 28, pose label 28, visibility 8, object 4,
-its symmetry 4), s_{t+1} 25,068, action 36, reward 4, flags 3 (done, terminated, valid: a step the watchdog cut short
-weighs nothing) — so the default 10^6 transitions take 50.2 GB whatever the world count (at 1024 worlds, 976 steps of
-each world); with depth alone (``use_rgb`` off), 21,423 bytes and 21.4 GB.
+``Replay`` keeps rsl_rl's interface and ring (capacity rounded down to whole env steps, overwriting the oldest) but
+stores each observation once: s_{t+1} is read from the next step's s_t, and only the final observations of finished
+episodes are kept apart. This file says what goes in and how: depth as float16 (millimetre steps fit exactly up to
+2 m; above, to 2 mm), colour as uint8, the rest as float32. ``bytes_per_transition`` gives the memory: for the default
+groups (the 80×60 RGB-D view, the asymmetric critic's privileged pose) 26,725.75 bytes — s_t 25,112 (proprio 100,
+gripper 8, depth 9,600, colour 14,400, wrench 384, lidar 488, quality 48, confidence 12, privileged pose 28, pose label
+28, visibility 8, object 4, its symmetry 4), 1/16 of a final s_{t+1} of 25,068, action 36, reward 4, flags 3 (done,
+terminated, valid: a step the watchdog cut short weighs nothing), the serial of its final observation 4 — so 10^6
+transitions take 26.7 GB whatever the world count (storing every s_{t+1}, 50.2 GB); with depth alone (``use_rgb``
+off), 11,425.75 bytes and 11.4 GB.
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from rsl_rl.storage import ReplayBuffer
 from tensordict import TensorDict
 
 _STORED_DTYPE = {"depth": torch.float16, "rgb": torch.uint8}
+FINALS_SHARE = 1.0 / 16.0
+"""Final observations kept per world, as a share of the buffer's steps: enough unless a world's episodes within the
+buffer's span last under 16 steps (0.32 s) on average."""
 
 
 def encode(obs: TensorDict, groups, *, copy: bool = True) -> TensorDict:
@@ -52,18 +59,28 @@ def decode(obs: TensorDict) -> TensorDict:
     return TensorDict(out, batch_size=obs.batch_size, device=obs.device)
 
 
-def bytes_per_transition(obs: TensorDict, groups, next_groups, action_dim: int) -> int:
-    """Memory one stored transition takes: the groups of s_t and s_{t+1}, the action, the reward and three flags (done,
-    terminated, valid)."""
+def bytes_per_transition(obs: TensorDict, groups, next_groups, action_dim: int) -> float:
+    """Memory one stored transition takes in ``Replay``: the groups of s_t, a share ``FINALS_SHARE`` of the groups of
+    s_{t+1} (the final observations of finished episodes; the others are the next s_t), the action, the reward, three
+    flags (done, terminated, valid) and the serial of its final observation."""
     one = obs[:1]
     size = sum(v.element_size() * v.numel() for v in encode(one, groups).values())
-    size += sum(v.element_size() * v.numel() for v in encode(one, next_groups).values())
-    return size + 4 * action_dim + 4 + 3
+    size += FINALS_SHARE * sum(v.element_size() * v.numel() for v in encode(one, next_groups).values())
+    return size + 4 * action_dim + 4 + 3 + 4
 
 
 class Replay(ReplayBuffer):
-    """rsl_rl's ring buffer, sampling single transitions from a run's own ``generator`` (None: torch's global one), so
-    that runs trained side by side draw their batches as each would alone.
+    """A ring buffer of rsl_rl's interface that keeps each observation once, sampling from a run's own ``generator``
+    (None: torch's global one), so that runs trained side by side draw their batches as each would alone.
+
+    s_{t+1} of a transition is the next one's s_t unless the episode ended: the observations go to a ring of one slot
+    more than the transitions (``observations``: every group of s_t; the newest step's s_{t+1} is held in the slot
+    after it until the next step's s_t overwrites it with the same values), and the final observations of finished
+    episodes to a ring of ``finals_per_env`` slots per world (``finals``, a share ``FINALS_SHARE`` of the steps).
+    A sampled transition whose final observation a later one has overwritten (a world that finished more than
+    ``finals_per_env`` episodes within the buffer's span: episodes shorter than 1 / ``FINALS_SHARE`` steps on average)
+    comes with ``valid`` false, so that it weighs nothing. A batch is bit for bit what a buffer storing every s_{t+1}
+    would return for the same draws.
 
     Args:
         num_envs: Worlds. capacity: Transitions, rounded down to whole env steps. device: Where they are kept.
@@ -73,6 +90,42 @@ class Replay(ReplayBuffer):
     def __init__(self, num_envs: int, capacity: int, *, device: str, generator: torch.Generator | None = None):
         super().__init__(num_envs, capacity, device=device)
         self.generator = generator
+        self.finals_per_env = max(2, math.ceil(self.num_slots * FINALS_SHARE))
+        """Final observations kept per world."""
+        self._count_tensor = torch.zeros((), dtype=torch.long, device=device)
+        """Transitions written so far (per world): the global step of the next one."""
+        self.finals: TensorDict | None = None
+        self.final_count: torch.Tensor | None = None
+        """Episodes finished so far, per world."""
+        self.final_serial: torch.Tensor | None = None
+        """For each stored transition that ended its episode, the serial of its final observation in ``finals``."""
+
+    @torch.no_grad()
+    def write_transition(self, transition: ReplayBuffer.Transition) -> None:
+        """Copy one transition in at the device-side cursor (device operations only, so that it can be captured)."""
+        if self.observations is None:
+            self._allocate(transition)
+        count, worlds = self._count_tensor, self._worlds
+        slot = (count % self.num_slots).view(1)
+        here, after = (count % (self.num_slots + 1)).view(1), ((count + 1) % (self.num_slots + 1)).view(1)
+        for key, value in transition.observations.items():
+            self.observations[key].index_copy_(0, here, value.unsqueeze(0))
+        done = transition.dones.bool()
+        final = self.final_count % self.finals_per_env  # each world's next slot in the ring of finals
+        for key, value in transition.next_observations.items():
+            self.observations[key].index_copy_(0, after, value.unsqueeze(0))  # s_{t+1}, until the next s_t
+            ring = self.finals[key]
+            keep = ring[final, worlds]
+            ring[final, worlds] = torch.where(done.view(-1, *[1] * (value.dim() - 1)), value, keep)
+        self.final_serial.index_copy_(0, slot, self.final_count.unsqueeze(0))
+        self.final_count += done.int()
+        self.actions.index_copy_(0, slot, transition.actions.unsqueeze(0))
+        self.rewards.index_copy_(0, slot, transition.rewards.unsqueeze(0))
+        self.dones.index_copy_(0, slot, done.unsqueeze(0))
+        self.terminated.index_copy_(0, slot, transition.terminated.bool().unsqueeze(0))
+        count += 1
+        self._step_tensor.copy_(count % self.num_slots)
+        self._num_steps_tensor.copy_(count.clamp(max=self.num_slots))
 
     def sample(self, batch_size: int, length: int = 1) -> ReplayBuffer.Batch:
         """``batch_size`` transitions, each of a uniformly drawn stored step and world (rsl_rl's draw for windows of
@@ -83,15 +136,62 @@ class Replay(ReplayBuffer):
         num_steps = self._num_steps_tensor
         anchor = (torch.rand(batch_size, device=self.device, generator=self.generator) * num_steps).long()
         env_ids = torch.randint(self.num_envs, (batch_size,), device=self.device, generator=self.generator)
-        index = (self._step_tensor - num_steps + anchor) % self.num_slots
-        return ReplayBuffer.Batch(
-            observations=self.observations[index, env_ids],  # type: ignore[index]
-            actions=self.actions[index, env_ids],  # type: ignore[index]
-            rewards=self.rewards[index[:, None], env_ids[:, None]],  # type: ignore[index]
-            valid=torch.ones(batch_size, 1, dtype=torch.bool, device=self.device),
-            next_observations=self.next_observations[index, env_ids],  # type: ignore[index]
-            terminated=self.terminated[index, env_ids],  # type: ignore[index]
+        step = self._count_tensor - num_steps + anchor  # the global step of each sampled transition
+        slot = step % self.num_slots
+        observations = self.observations[step % (self.num_slots + 1), env_ids]
+        following = self.observations[(step + 1) % (self.num_slots + 1), env_ids]
+        done = self.dones[slot, env_ids]
+        serial = self.final_serial[slot, env_ids]
+        finals = self.finals[serial % self.finals_per_env, env_ids]
+        next_observations = TensorDict(
+            {
+                key: torch.where(done.view(-1, *[1] * (value.dim() - 1)), finals[key], following[key])
+                for key, value in finals.items()
+            },
+            batch_size=[batch_size],
+            device=self.device,
         )
+        if "valid" in observations.keys():  # a final observation since overwritten: the transition weighs nothing
+            intact = self.final_count[env_ids] <= serial + self.finals_per_env
+            observations["valid"] = observations["valid"] & (~done | intact)
+        return ReplayBuffer.Batch(
+            observations=observations,
+            actions=self.actions[slot, env_ids],
+            rewards=self.rewards[slot, env_ids].unsqueeze(-1),
+            valid=torch.ones(batch_size, 1, dtype=torch.bool, device=self.device),
+            next_observations=next_observations,
+            terminated=self.terminated[slot, env_ids],
+        )
+
+    def clear(self) -> None:
+        super().clear()
+        self._count_tensor.zero_()
+        if self.final_count is not None:
+            self.final_count.zero_()
+
+    def _allocate(self, transition: ReplayBuffer.Transition) -> None:
+        """The rings, shaped after the first transition (allocated outside any inference mode, as rsl_rl's)."""
+        slots, envs, device = self.num_slots, self.num_envs, self.device
+
+        def ring(values: TensorDict, length: int) -> TensorDict:
+            return TensorDict(
+                {k: torch.zeros(length, *v.shape, dtype=v.dtype, device=device) for k, v in values.items()},
+                batch_size=[length, envs],
+                device=device,
+            )
+
+        missing = set(transition.next_observations.keys()) - set(transition.observations.keys())
+        assert not missing, f"s_{{t+1}} has groups that s_t lacks: {sorted(missing)}"
+        with torch.inference_mode(False):
+            self.observations = ring(transition.observations, slots + 1)
+            self.finals = ring(transition.next_observations, self.finals_per_env)
+            self.actions = torch.zeros(slots, *transition.actions.shape, dtype=transition.actions.dtype, device=device)
+            self.rewards = torch.zeros(slots, envs, dtype=transition.rewards.dtype, device=device)
+            self.dones = torch.zeros(slots, envs, dtype=torch.bool, device=device)
+            self.terminated = torch.zeros(slots, envs, dtype=torch.bool, device=device)
+            self.final_serial = torch.zeros(slots, envs, dtype=torch.int32, device=device)
+            self.final_count = torch.zeros(envs, dtype=torch.int32, device=device)
+            self._worlds = torch.arange(envs, device=device)
 
 
 def make_buffer(num_envs: int, capacity: int, device: str, *, generator: torch.Generator | None = None) -> Replay:

@@ -10,8 +10,13 @@
 #
 # Stages (several may follow one another in one call: `run.sh kcache check grid 300 --jobs 5`; a stage's arguments
 # end at the next stage's name or at `--`; the exit status is that of the last stage that failed):
-#   check                     the CUDA-graph test of the learner's update (tests/test_cuda.py under pytest, which
-#                             pack.sh's extra wheels bring); prints the test's result
+#   check                     every CUDA test (tests/test_cuda.py under pytest, which pack.sh's extra wheels bring: the
+#                             env step as captured graphs, the learner's update as one graph against eager steps);
+#                             $OUT gets test_cuda.txt; prints the tests' result
+#   popbench [WORLDS] [R ...] bench.py's stages (a)–(d) at WORLDS (default 1024) worlds and (e), populations of R runs
+#                             (default 15 5) of WORLDS worlds each, all with the grid's learner (GRID_LEARNER); $OUT
+#                             gets bench_population.{json,md}, written after every stage, so a stage cut short by the
+#                             call's limit leaves the others
 #   validate [WORLDS] [TREE]  every CUDA test (tests/test_cuda.py: the env step as captured graphs for each task, the
 #                             learner's update as one graph against eager steps), then bench.py's stages (a)–(d) at
 #                             WORLDS (default 1024) without the full frame; $OUT gets test_cuda.txt and
@@ -46,6 +51,8 @@ set -uo pipefail
 : "${OUT:?run on the device machine, where the tool sets OUT}"
 : "${ARM_WARP_COMMIT:?export ARM_WARP_COMMIT=<the commit that travelled> first}"
 export PYTHONPATH=$PWD:${PYTHONPATH:-} PYTHONUNBUFFERED=1 OMP_NUM_THREADS=${OMP_NUM_THREADS:-4} NCCL_NVLS_ENABLE=0
+# (hardware queues for the CUDA streams of a population's runs: 8 by default)
+export CUDA_DEVICE_MAX_CONNECTIONS=${CUDA_DEVICE_MAX_CONNECTIONS:-32}
 DEVICE=${DEVICE:-cuda:0}
 NUM_ENVS=${NUM_ENVS:-1024}
 RUNS=${RUNS:-/root/runs}
@@ -54,7 +61,19 @@ mkdir -p "$RUNS"
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader 2>/dev/null || echo "no nvidia-smi"
 
 check() {
-  timeout 240 python3 -m pytest -q -p no:cacheprovider tests/test_cuda.py -k learner_updates 2>&1 | tail -n 25
+  timeout "${CHECK_WALL_S:-240}" python3 -m pytest -q -p no:cacheprovider tests/test_cuda.py >"$OUT/test_cuda.txt" 2>&1
+  local rc=$?
+  tail -n 25 "$OUT/test_cuda.txt"
+  return "$rc"
+}
+
+popbench() {
+  local worlds=${1:-1024}
+  local sizes=("${@:2}")
+  ((${#sizes[@]})) || sizes=(15 5)
+  timeout -s INT -k 20 "${POPBENCH_WALL_S:-540}" python3 scripts/bench.py --num-envs "$worlds" --steps 20 \
+    --repeats 3 --full-frame-max 0 --train-iterations 5 "${GRID_LEARNER[@]}" --population "${sizes[@]}" \
+    --device "$DEVICE" --json "$OUT/bench_population.json" --markdown "$OUT/bench_population.md" 2>&1 | tail -n 12
   return "${PIPESTATUS[0]}"
 }
 
@@ -178,8 +197,8 @@ train() {
 # The grid's settings, the same for every run of it whichever machine makes it: 800 iterations of 8 steps of 1024
 # worlds (6.55 M env steps), 5 s episodes, 32 updates of batch 1024 an iteration as one CUDA graph, 10⁶ replay
 # (50 GB with RGB-D: one run a card), eq. 3's reward as written (the study's default arm).
-GRID_SETTINGS=(--budget 800 --episode-length-s 5 --batch-size 1024 --updates-per-iteration 32
-  --buffer-capacity 1000000 --cuda-graph --reward paper)
+GRID_LEARNER=(--batch-size 1024 --updates-per-iteration 32 --cuda-graph)
+GRID_SETTINGS=(--budget 800 --episode-length-s 5 "${GRID_LEARNER[@]}" --buffer-capacity 1000000 --reward paper)
 
 grid() {
   local seconds=$1
@@ -235,11 +254,11 @@ while (($#)); do
   stage=$1
   shift
   args=()
-  while (($#)) && [[ ! $1 =~ ^(--|check|validate|mps|kcache|train|grid|gridload)$ ]]; do args+=("$1"); shift; done
+  while (($#)) && [[ ! $1 =~ ^(--|check|popbench|validate|mps|kcache|train|grid|gridload)$ ]]; do args+=("$1"); shift; done
   [[ ${1:-} == -- ]] && shift
   case $stage in
-    check | validate | mps | kcache | train | grid | gridload) "$stage" "${args[@]}" || failed=$? ;;
-    *) echo "run.sh: unknown stage '$stage' (check, validate, mps, kcache, train, grid or gridload)" >&2; exit 2 ;;
+    check | popbench | validate | mps | kcache | train | grid | gridload) "$stage" "${args[@]}" || failed=$? ;;
+    *) echo "run.sh: unknown stage '$stage' (check, popbench, validate, mps, kcache, train, grid or gridload)" >&2; exit 2 ;;
   esac
 done
 exit "$failed"
