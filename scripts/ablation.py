@@ -6,14 +6,16 @@ Each run trains with ``train.py`` for ``--budget`` iterations and evaluates its 
 grid can be filled over several sittings and machines; then every file in ``--out`` is merged into ``summary.md``,
 CSV tables and ``convergence_<task>_<reward arm>.png``, per task and reward arm (``--reward``: ``paper``, eq. 3 as
 written, by default; ``shaped`` with the staged shaping). ``--jobs K`` runs K cells at once (on one GPU, they share it).
+``--population`` trains the runs of each task together instead, in one process over one env
+(``scripts/train_population.py``: each run as it would train alone), then evaluates each.
 ``--time-limit-s T`` stops training T seconds after the start, each run with a checkpoint (every 10 iterations
 too, against a kill); called again, the script resumes every unfinished run with the iterations it still owes.
 
     python scripts/ablation.py [--tasks T ...] [--variants V ...] [--seeds S ...] [--budget ITERATIONS]
                                [--num-envs N] [--episodes E] [--sweep-episodes E] [--buffer-capacity C]
                                [--episode-length-s T] [--batch-size B] [--updates-per-iteration U]
-                               [--reward paper|shaped] [--device D] [--jobs K] [--time-limit-s T] [--out DIR]
-                               [--runs-dir DIR] [--merge-only | --no-merge]
+                               [--reward paper|shaped] [--device D] [--jobs K | --population] [--time-limit-s T]
+                               [--out DIR] [--runs-dir DIR] [--merge-only | --no-merge]
 """
 
 import os
@@ -50,6 +52,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", type=warp_device, default=None, help="default: cuda:0 if present, else cpu")
     parser.add_argument("--jobs", type=positive_int, default=1, help="runs at once (default 1)")
     parser.add_argument(
+        "--population",
+        action="store_true",
+        help="train the runs of each task together in one process over one env (train_population.py), then evaluate",
+    )
+    parser.add_argument(
         "--time-limit-s",
         type=positive_float,
         default=None,
@@ -62,6 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     mode.add_argument("--no-merge", action="store_true", help="run, do not merge (e.g. where matplotlib is absent)")
     quiet_warp()
     args = parser.parse_args(argv)
+    if args.population and args.jobs > 1:
+        fail(parser.prog, "--population trains the runs of a task together in one process: it takes no --jobs", 2)
 
     from concurrent.futures import ThreadPoolExecutor
 
@@ -92,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
             if not os.path.exists(os.path.join(args.out, f"{study.run_name(t, v, s)}.json"))
         ]
         threads = max(1, (os.cpu_count() or 1) // args.jobs) if device == "cpu" else None
-        print(f"{len(cells)} runs to make ({args.jobs} at once), budget {budget}")
+        together = "each task's together" if args.population else f"{args.jobs} at once"
+        print(f"{len(cells)} runs to make ({together}), budget {budget}")
         start = time.perf_counter()
         deadline = time.time() + args.time_limit_s if args.time_limit_s else None
         stopped = []
@@ -115,8 +125,25 @@ def main(argv: list[str] | None = None) -> int:
             sr = result["metrics"]["table3"]["sr"]
             print(f"{study.run_name(*cell)}: SR {sr:.3f} in {time.perf_counter() - t0:.0f} s", flush=True)
 
-        with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-            failures = [exc for exc in pool.map(_capture(run), cells) if exc is not None]
+        def population(task):
+            together = [(v, s) for t, v, s in cells if t == task]
+            results = study.run_population(
+                task, together, budget, device=device, out_dir=args.out, runs_dir=args.runs_dir, deadline=deadline
+            )
+            for (variant, seed), result in zip(together, results, strict=True):
+                name = study.run_name(task, variant, seed)
+                if result is None:
+                    stopped.append((task, variant, seed))
+                    print(f"{name}: stopped at --time-limit-s; the next call resumes it", flush=True)
+                else:
+                    print(f"{name}: SR {result['metrics']['table3']['sr']:.3f}", flush=True)
+
+        if args.population:
+            tasks = list(dict.fromkeys(t for t, _, _ in cells))
+            failures = [exc for exc in map(_capture(population), tasks) if exc is not None]
+        else:
+            with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+                failures = [exc for exc in pool.map(_capture(run), cells) if exc is not None]
         finished = len(cells) - len(failures) - len(stopped)
         print(f"{finished} runs finished, {len(stopped)} stopped to resume, in {time.perf_counter() - start:.0f} s")
         for exc in failures:

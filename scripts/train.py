@@ -16,23 +16,8 @@ import os
 import sys
 import time
 
-from arm_warp.cli import (
-    ArgumentParser,
-    add_config_options,
-    config_from_options,
-    fail,
-    positive_float,
-    positive_int,
-    quiet_warp,
-    warp_device,
-)
-from arm_warp.rl.config import VARIANTS, TrainConfig
-from arm_warp.sim.config import GRIPPER_MODES, REWARD_ARMS, EnvConfig
-from arm_warp.sim.tasks import TASK_NAMES
-
-ENV = {"skip": ("seed",), "choices": {"task": TASK_NAMES, "arm": REWARD_ARMS, "gripper": GRIPPER_MODES}}
-"""The env's options: its seed is the run's (``--seed``, plus the rank under torchrun)."""
-TRAIN = {"presets": {"variant": VARIANTS}, "flatten": ("algorithm",)}
+from arm_warp.cli import ArgumentParser, fail, positive_float, positive_int, quiet_warp, warp_device
+from arm_warp.rl.options import add_run_options, run_configs
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,16 +29,13 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--num-envs", type=positive_int, default=None, help="worlds (default 1024 on GPU, 16 on CPU)")
     run.add_argument("--device", type=warp_device, default=None, help="default: cuda:0 if present, else cpu")
     run.add_argument("--max-iterations", type=positive_int, default=1000, help="(default: 1000)")
-    run.add_argument("--log-dir", default=None, help="default: runs/<task>_<variant>_<date-time>")
-    run.add_argument("--resume", default=None, help="checkpoint to continue from")
     run.add_argument(
         "--time-limit-s",
         type=positive_float,
         default=None,
         help="stop after the iteration that passes this many seconds, with a checkpoint to resume",
     )
-    add_config_options(parser.add_argument_group("the env (EnvConfig)"), EnvConfig, **ENV)
-    add_config_options(parser.add_argument_group("the learner (TrainConfig)"), TrainConfig, **TRAIN)
+    add_run_options(parser, run)
     quiet_warp()
     args = parser.parse_args(argv)
 
@@ -63,11 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     from arm_warp.rl.training import train
     from arm_warp.sim.assets import AssetError
 
-    env_config = config_from_options(args, EnvConfig())
-    config = config_from_options(args, TrainConfig(), **TRAIN)
     try:
-        env_config.validate()
-        config.validate()
+        env_config, config = run_configs(args)
     except ValueError as exc:
         parser.error(str(exc))
     device = args.device or ("cuda:0" if wp.is_cuda_available() else "cpu")

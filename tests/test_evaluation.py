@@ -125,6 +125,8 @@ def test_contributions_are_full_minus_variant_with_welch_p_and_the_chain_beside_
 
 @pytest.mark.slow
 def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
+    """The grid's four runs trained as one population (``--population``), stopped by a time limit, resumed together,
+    evaluated and merged."""
     out, runs = tmp_path / "results", tmp_path / "runs"
     command = [
         sys.executable,
@@ -151,8 +153,7 @@ def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
         "0.2",
         "--device",
         "cpu",
-        "--jobs",
-        "2",
+        "--population",
         "--out",
         str(out),
         "--runs-dir",
@@ -174,6 +175,9 @@ def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
             assert run["metrics"]["table3"]["episodes"] == 2 and run["train"]["env_steps"] == 2 * 2 * 8
             assert run["train"]["curve"][-1]["env_steps"] == 2 * 2 * 8
             assert run["commands"][0].startswith("python scripts/train.py --task grasp")
+            # Trained in one population of the four runs (each as it would train alone), over the two calls.
+            assert len(run["population"]["runs"]) == 4 and len(run["population"]["commands"]) == 1
+            assert run["population"]["commands"][0].startswith("python scripts/train_population.py --num-envs 2")
             assert run["reward_arm"] == "paper" and "--reward.arm paper" in run["commands"][0]
             assert len(run["metrics"]["sweep"]) == 5 and "k" in run["metrics"]["decay"]
             table3 = run["metrics"]["table3"]

@@ -27,6 +27,7 @@ import itertools
 import json
 import math
 import os
+import shlex
 import subprocess
 import sys
 import time
@@ -84,6 +85,54 @@ def run_name(task: str, variant: str, seed: int) -> str:
     return f"{task}_{variant}_seed{seed}"
 
 
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class _Cell:
+    """One cell of the grid and where its training stands."""
+
+    task: str
+    variant: str
+    seed: int
+    name: str
+    log_dir: str
+    options: list[str]
+    """Its run's options of ``train.py``: the configs' fields and the log folder (not the worlds or the device)."""
+    train: list[str]
+    """The ``train.py`` command that trains it alone, but for ``--max-iterations``."""
+    done_iterations: int
+    resume: str | None
+
+
+def _cell(task: str, variant: str, seed: int, budget: Budget, *, device: str, runs_dir: str) -> _Cell:
+    name = run_name(task, variant, seed)
+    log_dir = os.path.join(runs_dir, name)
+    options = ["--task", task, "--variant", variant, "--seed", str(seed)]
+    options += ["--buffer-capacity", str(budget.buffer_capacity), "--log-dir", log_dir]
+    options += ["--save-interval", str(SAVE_INTERVAL), "--reward.arm", budget.reward_arm]
+    for flag, value in (
+        ("--episode-length-s", budget.episode_length_s),
+        ("--batch-size", budget.batch_size),
+        ("--updates-per-iteration", budget.updates_per_iteration),
+    ):
+        if value:
+            options += [flag, str(value)]
+    if budget.cuda_graph:
+        options.append("--cuda-graph")
+    train = [sys.executable, os.path.join(ROOT, "scripts", "train.py"), *options[:6]]
+    train += ["--num-envs", str(budget.num_envs), "--device", device, *options[6:]]
+    done_iterations, resume = _progress(log_dir)
+    return _Cell(
+        task=task,
+        variant=variant,
+        seed=seed,
+        name=name,
+        log_dir=log_dir,
+        options=options,
+        train=train,
+        done_iterations=done_iterations,
+        resume=resume,
+    )
+
+
 def run_one(
     task: str,
     variant: str,
@@ -104,92 +153,101 @@ def run_one(
     ``torch_threads`` caps each process's intra-op threads (``OMP_NUM_THREADS``): runs side by side on the CPU,
     each with as many threads as cores, slow torch's small ops down a hundredfold.
     """
-    from ..cli import git_commit
-
-    name = run_name(task, variant, seed)
-    log_dir = os.path.join(runs_dir, name)
-    os.makedirs(os.path.join(out_dir, "logs"), exist_ok=True)
-    summary_json = os.path.join(log_dir, "summary.json")
-    train = [
-        sys.executable,
-        os.path.join(ROOT, "scripts", "train.py"),
-        "--task",
-        task,
-        "--variant",
-        variant,
-        "--seed",
-        str(seed),
-        "--num-envs",
-        str(budget.num_envs),
-        "--device",
-        device,
-        "--buffer-capacity",
-        str(budget.buffer_capacity),
-        "--log-dir",
-        log_dir,
-        "--save-interval",
-        str(SAVE_INTERVAL),
-        "--reward.arm",
-        budget.reward_arm,
-    ]
-    for flag, value in (
-        ("--episode-length-s", budget.episode_length_s),
-        ("--batch-size", budget.batch_size),
-        ("--updates-per-iteration", budget.updates_per_iteration),
-    ):
-        if value:
-            train += [flag, str(value)]
-    if budget.cuda_graph:
-        train.append("--cuda-graph")
-    done_iterations, resume = _progress(log_dir)
-    command = [*train, "--max-iterations", str(budget.iterations - done_iterations)]
-    if resume:
-        command += ["--resume", resume]
+    cell = _cell(task, variant, seed, budget, device=device, runs_dir=runs_dir)
+    command = [*cell.train, "--max-iterations", str(budget.iterations - cell.done_iterations)]
+    if cell.resume:
+        command += ["--resume", cell.resume]
     if deadline is not None:
         command += ["--time-limit-s", f"{max(1.0, deadline - time.time()):.0f}"]
-    evaluate_json = os.path.join(log_dir, "evaluation.json")
-    evaluate = [
-        sys.executable,
-        os.path.join(ROOT, "scripts", "evaluate.py"),
-        "--episodes",
-        str(budget.episodes),
-        "--sweep-episodes",
-        str(budget.sweep_episodes),
-        "--device",
-        device,
-        "--out",
-        evaluate_json,
-    ]
     environment = {**os.environ, **({"OMP_NUM_THREADS": str(torch_threads)} if torch_threads else {})}
+    if cell.done_iterations < budget.iterations:
+        _call(out_dir, cell.name, "train", command, environment)
+    return _finish(cell, budget, device=device, out_dir=out_dir, environment=environment)
+
+
+def run_population(
+    task: str,
+    cells: list[tuple[str, int]],
+    budget: Budget,
+    *,
+    device: str,
+    out_dir: str,
+    runs_dir: str,
+    deadline: float | None = None,
+) -> list[dict | None]:
+    """Train the (variant, seed) ``cells`` of ``task`` together — one ``scripts/train_population.py`` process over
+    one env of ``len(cells) × budget.num_envs`` worlds, each run as it would train alone — then evaluate each; write
+    and return each cell's result file's contents (None for a cell that stopped at ``deadline``), as ``run_one``.
+    Cells whose checkpoints are of different iterations train as one population per iteration, one after another.
+    The result file names the cell's solo ``train.py`` command (which trains it to the same numbers) and the
+    population it was trained in."""
+    grid = [_cell(task, v, s, budget, device=device, runs_dir=runs_dir) for v, s in cells]
+    pending = [c for c in grid if c.done_iterations < budget.iterations]
+    population = {"runs": [c.name for c in grid], "commands": []}
+    for done in sorted({c.done_iterations for c in pending}):
+        group = [c for c in pending if c.done_iterations == done]
+        command = [sys.executable, os.path.join(ROOT, "scripts", "train_population.py")]
+        command += ["--num-envs", str(budget.num_envs), "--device", device]
+        command += ["--max-iterations", str(budget.iterations - done)]
+        if deadline is not None:
+            command += ["--time-limit-s", f"{max(1.0, deadline - time.time()):.0f}"]
+        command += [shlex.join([*c.options, *(["--resume", c.resume] if c.resume else [])]) for c in group]
+        population["commands"].append(_command(command))
+        log = f"{task}_population_from_iteration_{done}"
+        for c in group:
+            with open(os.path.join(out_dir, "logs", f"{c.name}.log"), "a", encoding="utf-8") as f:
+                f.write(f"trained in a population of {len(group)} runs: logs/{log}.log\n")
+        _call(out_dir, log, "train", command, dict(os.environ))
+    return [
+        _finish(c, budget, device=device, out_dir=out_dir, environment=dict(os.environ), population=population)
+        for c in grid
+    ]
+
+
+def _call(out_dir: str, name: str, stage: str, argv: list[str], environment: dict) -> float:
+    """Run ``argv`` with its output appended to ``out_dir/logs/<name>.log``; its seconds.
+
+    Raises:
+        RuntimeError: It exited with an error (one sentence naming the log).
+    """
+    os.makedirs(os.path.join(out_dir, "logs"), exist_ok=True)
     with open(os.path.join(out_dir, "logs", f"{name}.log"), "a", encoding="utf-8") as log:
+        start = time.perf_counter()
+        log.write(f"$ {_command(argv)}\n")
+        log.flush()
+        done = subprocess.run(argv, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=environment, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"{name}: {stage} exited with {done.returncode}; see {log.name}")
+    return round(time.perf_counter() - start, 2)
 
-        def call(stage, argv):
-            start = time.perf_counter()
-            log.write(f"$ {_command(argv)}\n")
-            log.flush()
-            done = subprocess.run(argv, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT, env=environment, check=False)
-            if done.returncode != 0:
-                raise RuntimeError(f"{name}: {stage} exited with {done.returncode}; see {log.name}")
-            return round(time.perf_counter() - start, 2)
 
-        if done_iterations < budget.iterations:
-            call("train", command)
-        if not os.path.isfile(summary_json):
-            raise RuntimeError(f"{name}: training left no {summary_json}; delete {log_dir} to start it again")
-        with open(summary_json, encoding="utf-8") as f:
-            summary = json.load(f)
-        if not summary["complete"]:
-            return None
-        evaluate += ["--checkpoint", summary["checkpoint"]]
-        evaluate_s = call("evaluate", evaluate)
+def _finish(
+    cell: _Cell, budget: Budget, *, device: str, out_dir: str, environment: dict, population: dict | None = None
+) -> dict | None:
+    """Evaluate a cell whose training is complete and write its result file; None if its training stopped early."""
+    from ..cli import git_commit
+
+    summary_json = os.path.join(cell.log_dir, "summary.json")
+    if not os.path.isfile(summary_json):
+        raise RuntimeError(f"{cell.name}: training left no {summary_json}; delete {cell.log_dir} to start it again")
+    with open(summary_json, encoding="utf-8") as f:
+        summary = json.load(f)
+    if not summary["complete"]:
+        return None
+    evaluate_json = os.path.join(cell.log_dir, "evaluation.json")
+    evaluate = [sys.executable, os.path.join(ROOT, "scripts", "evaluate.py")]
+    evaluate += ["--episodes", str(budget.episodes), "--sweep-episodes", str(budget.sweep_episodes)]
+    evaluate += ["--device", device, "--out", evaluate_json]
+    evaluate += ["--checkpoint", summary["checkpoint"]]
+    evaluate_s = _call(out_dir, cell.name, "evaluate", evaluate, environment)
     with open(evaluate_json, encoding="utf-8") as f:
         metrics = json.load(f)
     result = {
-        "task": task,
-        "variant": variant,
-        "seed": seed,
+        "task": cell.task,
+        "variant": cell.variant,
+        "seed": cell.seed,
         "reward_arm": budget.reward_arm,
-        "commands": [_command([*train, "--max-iterations", str(budget.iterations)]), _command(evaluate)],
+        "commands": [_command([*cell.train, "--max-iterations", str(budget.iterations)]), _command(evaluate)],
         "git_commit": git_commit(),
         "device": device,
         "device_name": metrics["device_name"],
@@ -202,7 +260,9 @@ def run_one(
         },
         "metrics": {k: metrics[k] for k in ("table3", "sweep", "decay")},
     }
-    write_json(os.path.join(out_dir, f"{name}.json"), result)
+    if population is not None:
+        result["population"] = population
+    write_json(os.path.join(out_dir, f"{cell.name}.json"), result)
     return result
 
 
