@@ -113,6 +113,8 @@ def test_bench_cpu_mode_times_every_stage(tmp_path):
         ("scripts/export_usd.py", ["--num-envs", "0", "--out", "x.usda"], "must be at least 1"),
         ("scripts/export_usd.py", ["--out", "/no/such/folder/x.usda"], "does not exist"),
         ("scripts/simulate.py", ["--num-envs", "0"], "must be at least 1"),
+        ("scripts/train_population.py", ["--seed 1"], "each RUN needs its --log-dir"),
+        ("scripts/train_population.py", ["--log-dir a", "--log-dir b --episode-length-s 3"], "share one env"),
         ("scripts/simulate.py", ["--device", "cuda:7"], "not available here"),
         ("scripts/simulate.py", ["--task", "juggle"], "invalid choice: 'juggle'"),
         ("scripts/camera_frames.py", ["--out", "frames.jpg"], "must name a .png file"),

@@ -412,6 +412,8 @@ def bench_population(task: str, n: int, runs: int, device, iterations: int, conf
         start = time.perf_counter()
         population = Population(members, EnvConfig(task=task), num_envs=n, device=str(device))
         build_s = time.perf_counter() - start
+        replay_gb = sum(population.replay_bytes) / 1e9
+        bytes_per_transition = population.replay_bytes[0] / capacity
         with open(os.devnull, "w", encoding="utf-8") as devnull, contextlib.redirect_stdout(devnull):
             summaries = population.learn(warmup + iterations)
         warp_memory = _memory_gb(device)
@@ -431,6 +433,8 @@ def bench_population(task: str, n: int, runs: int, device, iterations: int, conf
         "e_env_steps_per_s_per_run": round(per_run, 1),
         "e_updates_per_s": round(runs * config.algorithm.updates_per_iteration / iteration_ms * 1000.0, 2),
         "e_buffer_capacity_per_run": capacity,
+        "e_replay_bytes_per_transition": round(bytes_per_transition, 2),
+        "e_replay_gb": round(replay_gb, 2),
         "e_torch_memory_gb": _torch_memory_gb(device),
         "e_warp_memory_gb": warp_memory,
     }

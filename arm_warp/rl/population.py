@@ -29,6 +29,7 @@ from rsl_rl.utils import find_nonfinite, raise_if_nonfinite
 from ..cli import write_json
 from ..sim.config import EnvConfig
 from ..sim.env import ArmEnv
+from . import replay
 from .config import TrainConfig, to_rsl_rl
 from .runner import CheckpointError, DpgRunner, read_checkpoint
 from .training import RunRecord, distributed_rank, stop_requests
@@ -62,7 +63,7 @@ def train_population(
 
     Raises:
         CheckpointError: A run's ``resume`` is not a checkpoint of its variant and settings.
-        ValueError: Runs that cannot train together (one sentence).
+        ValueError: Runs that cannot train together, or whose replays would not fit the GPU (one sentence).
     """
     return Population(runs, env_config, num_envs=num_envs, device=device).learn(max_iterations, time_limit_s)
 
@@ -111,6 +112,17 @@ class Population:
                 record.resume(run.resume, checkpoint)
             self.runners.append(runner)
             self.records.append(record)
+        self.replay_bytes = [
+            replay_bytes(runner.alg, block) for runner, block in zip(self.runners, self.blocks, strict=True)
+        ]
+        """What each run's replay will take once full (allocated on its first transition) [bytes]."""
+        if torch.device(device).type == "cuda":
+            free, _ = torch.cuda.mem_get_info(torch.device(device))
+            if sum(self.replay_bytes) > free:
+                raise ValueError(
+                    f"the replays of {len(runs)} runs take {sum(self.replay_bytes) / 1e9:.1f} GB and the GPU has "
+                    f"{free / 1e9:.1f} GB free: lower the replay capacity or train fewer runs at once"
+                )
 
     def learn(self, max_iterations: int, time_limit_s: float | None = None) -> list[dict]:
         """``train_population``'s training, checkpoints and summaries."""
@@ -124,6 +136,13 @@ class Population:
             write_json(os.path.join(run.log_dir, "summary.json"), summary)
             summaries.append(summary)
         return summaries
+
+
+def replay_bytes(alg, env) -> int:
+    """The bytes of ``alg``'s replay when full: its slots × worlds × ``replay.bytes_per_transition``."""
+    obs = env.get_observations()
+    per_transition = replay.bytes_per_transition(obs, alg.groups + alg.label_groups, alg.groups, alg.action_dim)
+    return int(alg.storage.num_slots * alg.num_envs * per_transition)
 
 
 def _on_stream(stream: torch.cuda.Stream | None):

@@ -182,6 +182,7 @@ def run_population(
     The result file names the cell's solo ``train.py`` command (which trains it to the same numbers) and the
     population it was trained in."""
     grid = [_cell(task, v, s, budget, device=device, runs_dir=runs_dir) for v, s in cells]
+    os.makedirs(os.path.join(out_dir, "logs"), exist_ok=True)
     pending = [c for c in grid if c.done_iterations < budget.iterations]
     population = {"runs": [c.name for c in grid], "commands": []}
     for done in sorted({c.done_iterations for c in pending}):
