@@ -7,7 +7,7 @@ the scaling of training under torchrun — are described in ``arm_warp/rl/benchm
 
     python scripts/bench.py [--task T] [--num-envs N ...] [--steps K] [--repeats R] [--full-frame-max N]
                             [--train-iterations I] [--batch-size B] [--updates-per-iteration U] [--cuda-graph]
-                            [--population R ...] [--device D] [--json FILE] [--markdown FILE]
+                            [--population R ...] [--serial-updates R ...] [--device D] [--json FILE] [--markdown FILE]
     python scripts/bench.py --gpus K [--task T] [--num-envs N] [--warmup-iterations W] [--train-iterations I]
                             [--device D] [--json FILE] [--markdown FILE]
 """
@@ -50,6 +50,13 @@ def main(argv: list[str] | None = None) -> int:
         nargs="+",
         default=[],
         help="(e): populations of this many runs of --num-envs worlds each, trained at once (e.g. 15 5 1)",
+    )
+    parser.add_argument(
+        "--serial-updates",
+        type=positive_int,
+        nargs="*",
+        default=[],
+        help="(e): these population sizes also with the runs' updates one after another (no CUDA streams)",
     )
     parser.add_argument("--batch-size", type=positive_int, default=None, help="(d), (e): default train.py's (256)")
     parser.add_argument(
@@ -94,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         **{k: v for k, v in changes.items() if v is not None}, cuda_graph=args.cuda_graph
     )
     try:
-        for runs in args.population:
+        for runs in args.population + args.serial_updates:
             benchmark.population_cells(runs)
     except ValueError as exc:
         fail(parser.prog, f"--population: {exc}")
@@ -138,11 +145,15 @@ def main(argv: list[str] | None = None) -> int:
             f"log {r['d_log_ms_per_iteration']:.0f} ms an iteration)"
         )
         write(args, report)
-        for runs in args.population:
-            p = benchmark.bench_population(args.task, n, runs, device, args.train_iterations, train)
+        modes = [(runs, True) for runs in args.population] + [(runs, False) for runs in args.serial_updates]
+        for runs, concurrent in modes:
+            p = benchmark.bench_population(
+                args.task, n, runs, device, args.train_iterations, train, concurrent=concurrent
+            )
             r.setdefault("population", []).append(p)
             print(
-                f"(e) {runs} runs × {n} worlds: {p['e_env_steps_per_s']:.0f} env steps/s "
+                f"(e) {runs} runs × {n} worlds, {'streams' if concurrent else 'serial'}: "
+                f"{p['e_env_steps_per_s']:.0f} env steps/s "
                 f"({p['e_env_steps_per_s'] / r['d_train_env_steps_per_s']:.2f} × (d)), {p['e_updates_per_s']:.1f} "
                 f"updates/s, {p['e_iteration_ms']:.0f} ms an iteration; built in {p['e_build_s']:.0f} s, warm after "
                 f"{p['e_warmup_s']:.0f} s; torch {p['e_torch_memory_gb']} GB, Warp {p['e_warp_memory_gb']} GB"

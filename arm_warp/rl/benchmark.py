@@ -380,11 +380,12 @@ def population_cells(runs: int) -> list[tuple[str, int]]:
     return cells[:runs]
 
 
-def bench_population(task: str, n: int, runs: int, device, iterations: int, config) -> dict:
+def bench_population(task: str, n: int, runs: int, device, iterations: int, config, *, concurrent: bool = True) -> dict:
     """(e): ``runs`` runs of ``n`` worlds each trained at once (``population.Population``), the cells of
     ``population_cells`` with the algorithm of ``config``, each replay sized to its run; after the warm-up, the
     median iteration over ``iterations`` (from the runs' training curve), the summed and per-run throughput, the
-    seconds to build the env and the learners and to finish the warm-up, and the memory."""
+    seconds to build the env and the learners and to finish the warm-up, and the memory. ``concurrent``: each run's
+    updates on a CUDA stream of its own (``Population``'s default), or one run's after another."""
     import contextlib
     import dataclasses
 
@@ -410,7 +411,9 @@ def bench_population(task: str, n: int, runs: int, device, iterations: int, conf
             for variant, seed in population_cells(runs)
         ]
         start = time.perf_counter()
-        population = Population(members, EnvConfig(task=task), num_envs=n, device=str(device))
+        population = Population(
+            members, EnvConfig(task=task), num_envs=n, device=str(device), concurrent_updates=concurrent
+        )
         build_s = time.perf_counter() - start
         replay_gb = sum(population.replay_bytes) / 1e9
         bytes_per_transition = population.replay_bytes[0] / capacity
@@ -425,6 +428,7 @@ def bench_population(task: str, n: int, runs: int, device, iterations: int, conf
     return {
         "runs": runs,
         "num_envs_per_run": n,
+        "concurrent_updates": concurrent,
         "cells": [f"{v}_seed{s}" for v, s in population_cells(runs)],
         "e_build_s": round(build_s, 2),
         "e_warmup_s": round(float(wall[warmup - 1]), 2),
@@ -447,16 +451,18 @@ def population_markdown(rows: list[dict], solo: dict) -> list[str]:
         f"(e) populations of runs trained at once, against (d) at {solo['num_envs']} worlds "
         f"({solo['d_train_env_steps_per_s']:.0f} env steps/s, {solo['d_updates_per_s']:.1f} updates/s):",
         "",
-        "| runs × worlds | iteration ms | env steps/s | × (d) | per run | updates/s | build s | warm-up s "
-        "| torch GB | Warp GB |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| runs × worlds | updates | iteration ms | env steps/s | × (d) | per run | updates/s | build s | warm-up s "
+        "| replay GB | torch GB | Warp GB |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ratio = r["e_env_steps_per_s"] / solo["d_train_env_steps_per_s"]
         lines.append(
-            f"| {r['runs']} × {r['num_envs_per_run']} | {r['e_iteration_ms']:.1f} | {r['e_env_steps_per_s']:.0f} "
+            f"| {r['runs']} × {r['num_envs_per_run']} | {'streams' if r['concurrent_updates'] else 'serial'} "
+            f"| {r['e_iteration_ms']:.1f} | {r['e_env_steps_per_s']:.0f} "
             f"| {ratio:.2f} | {r['e_env_steps_per_s_per_run']:.0f} | {r['e_updates_per_s']:.1f} | {r['e_build_s']:.1f} "
-            f"| {r['e_warmup_s']:.1f} | {r['e_torch_memory_gb'] or '—'} | {r['e_warp_memory_gb'] or '—'} |"
+            f"| {r['e_warmup_s']:.1f} | {r['e_replay_gb']} | {r['e_torch_memory_gb'] or '—'} "
+            f"| {r['e_warp_memory_gb'] or '—'} |"
         )
     return lines
 

@@ -71,7 +71,15 @@ def train_population(
 class Population:
     """The env of a population's worlds, each run's block of it, runner and record (see ``train_population``)."""
 
-    def __init__(self, runs: Sequence[PopulationRun], env_config: EnvConfig, *, num_envs: int, device: str):
+    def __init__(
+        self,
+        runs: Sequence[PopulationRun],
+        env_config: EnvConfig,
+        *,
+        num_envs: int,
+        device: str,
+        concurrent_updates: bool = True,
+    ):
         if not runs:
             raise ValueError("a population needs at least one run")
         if distributed_rank()[0] > 1:
@@ -95,6 +103,9 @@ class Population:
             raise ValueError("a population resumes together: its checkpoints must be of one iteration")
 
         self.runs, self.device = list(runs), device
+        self.concurrent_updates = concurrent_updates
+        """On a GPU, each run's updates on a CUDA stream of its own, all launched before any is read back (off: one
+        after another on the current stream, for a measurement)."""
         seeds = [run.config.seed for run in runs]
         random.seed(seeds[0])  # nothing of a run draws from the global streams; seeded for whatever else might
         np.random.seed(seeds[0])  # noqa: NPY002
@@ -129,7 +140,15 @@ class Population:
         for record in self.records:
             record.start(self.device)
         with stop_requests() as stopped_by:
-            complete = _learn(self.runners, self.blocks, self.records, max_iterations, time_limit_s, stopped_by)
+            complete = _learn(
+                self.runners,
+                self.blocks,
+                self.records,
+                max_iterations,
+                time_limit_s,
+                stopped_by,
+                concurrent=self.concurrent_updates,
+            )
         summaries = []
         for run, record in zip(self.runs, self.records, strict=True):
             summary = record.summary(max_iterations, stopped_by=None if complete else stopped_by["reason"])
@@ -153,7 +172,7 @@ def _on_stream(stream: torch.cuda.Stream | None):
     return torch.cuda.stream(stream)
 
 
-def _learn(runners, blocks, records, max_iterations, time_limit_s, stopped_by) -> bool:
+def _learn(runners, blocks, records, max_iterations, time_limit_s, stopped_by, *, concurrent: bool) -> bool:
     """rsl_rl's ``OnPolicyRunner.learn`` for every run at once (the worlds' first episodes staggered, as
     ``DpgRunner.learn`` does); False if it stopped early, with every run's checkpoint written."""
     for runner in runners:
@@ -162,7 +181,7 @@ def _learn(runners, blocks, records, max_iterations, time_limit_s, stopped_by) -
         runner.logger.init_logging_writer()
     obs = [block.get_observations() for block in blocks]
     device = torch.device(blocks[0].device)
-    concurrent = device.type == "cuda" and len(runners) > 1
+    concurrent = concurrent and device.type == "cuda" and len(runners) > 1
     streams = [torch.cuda.Stream(device) if concurrent else None for _ in runners]
     start_it = records[0].first_iteration
     total_it = start_it + max_iterations

@@ -14,7 +14,8 @@
 #                             env step as captured graphs, the learner's update as one graph against eager steps);
 #                             $OUT gets test_cuda.txt; prints the tests' result
 #   popbench [WORLDS] [R ...] bench.py's stages (a)–(d) at WORLDS (default 1024) worlds and (e), populations of R runs
-#                             (default 15 5) of WORLDS worlds each, all with the grid's learner (GRID_LEARNER); $OUT
+#                             (default 15 5) of WORLDS worlds each, then POPBENCH_SERIAL (default 15) runs with their
+#                             updates one after another, all with the grid's learner (GRID_LEARNER); $OUT
 #                             gets bench_population.{json,md}, written after every stage, so a stage cut short by the
 #                             call's limit leaves the others
 #   validate [WORLDS] [TREE]  every CUDA test (tests/test_cuda.py: the env step as captured graphs for each task, the
@@ -73,7 +74,7 @@ popbench() {
   ((${#sizes[@]})) || sizes=(15 5)
   timeout -s INT -k 20 "${POPBENCH_WALL_S:-540}" python3 scripts/bench.py --num-envs "$worlds" --steps 20 \
     --repeats 3 --full-frame-max 0 --train-iterations 5 "${GRID_LEARNER[@]}" --population "${sizes[@]}" \
-    --device "$DEVICE" --json "$OUT/bench_population.json" --markdown "$OUT/bench_population.md" 2>&1 | tail -n 12
+    --serial-updates ${POPBENCH_SERIAL-15} --device "$DEVICE" --json "$OUT/bench_population.json" --markdown "$OUT/bench_population.md" 2>&1 | tail -n 12
   return "${PIPESTATUS[0]}"
 }
 
