@@ -76,3 +76,32 @@ def test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps():
     assert any(not torch.equal(a, b) for a, b in zip(before, captured.policy.parameters(), strict=True))
     for a, b in zip(eager.policy.parameters(), captured.policy.parameters(), strict=True):
         torch.testing.assert_close(a, b, rtol=0.05, atol=1e-3)
+
+
+def test_a_population_replays_its_runs_graphs_on_streams_as_one_after_another(tmp_path):
+    """Two runs of a population, each update a captured graph: with each run's graph replayed on a CUDA stream of its
+    own (the default) the runs train as with their graphs replayed one after another."""
+    from arm_warp.rl.config import VARIANTS
+    from arm_warp.rl.population import Population, PopulationRun
+
+    algorithm = AlgorithmConfig(
+        batch_size=64, updates_per_iteration=4, warmup_steps=1, buffer_capacity=2048, cuda_graph=True
+    )
+    configs = [
+        TrainConfig(variant=VARIANTS[v], algorithm=algorithm, steps_per_iteration=4, save_interval=100, seed=s)
+        for v, s in (("dpg_ddpg", 1), ("no_im", 2))
+    ]
+    results = {}
+    for concurrent in (True, False):
+        runs = [PopulationRun(config=c, log_dir=str(tmp_path / f"{concurrent}_{c.seed}")) for c in configs]
+        population = Population(
+            runs, EnvConfig(task="grasp"), num_envs=8, device="cuda:0", concurrent_updates=concurrent
+        )
+        summaries = population.learn(7)  # a warm-up iteration, 3 eager updates, the capture, 2 replays
+        assert all(len(r.alg._update_graphs) == 1 and r.alg.num_updates == 24 for r in population.runners)
+        assert [s["complete"] for s in summaries] == [True, True]
+        results[concurrent] = [[p.detach().clone() for p in r.alg.policy.parameters()] for r in population.runners]
+    for streams, serial in zip(results[True], results[False], strict=True):
+        for a, b in zip(streams, serial, strict=True):
+            torch.testing.assert_close(a, b, rtol=0.05, atol=1e-3)
+    assert any(not torch.equal(a, b) for a, b in zip(results[True][0][:4], results[True][1][:4], strict=True))
