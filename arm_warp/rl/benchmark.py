@@ -420,6 +420,7 @@ def bench_population(task: str, n: int, runs: int, device, iterations: int, conf
         with open(os.devnull, "w", encoding="utf-8") as devnull, contextlib.redirect_stdout(devnull):
             summaries = population.learn(warmup + iterations)
         warp_memory = _memory_gb(device)
+        collect_ms, update_ms = np.median(np.array(population.timings[warmup:]), axis=0) * 1000.0
         del population
     wall = np.array([point["wall_s"] for point in summaries[0]["curve"]])
     assert len(wall) == warmup + iterations
@@ -433,6 +434,8 @@ def bench_population(task: str, n: int, runs: int, device, iterations: int, conf
         "e_build_s": round(build_s, 2),
         "e_warmup_s": round(float(wall[warmup - 1]), 2),
         "e_iteration_ms": round(iteration_ms, 1),
+        "e_collect_ms_per_iteration": round(float(collect_ms), 1),
+        "e_update_ms_per_iteration": round(float(update_ms), 1),
         "e_env_steps_per_s": round(runs * per_run, 1),
         "e_env_steps_per_s_per_run": round(per_run, 1),
         "e_updates_per_s": round(runs * config.algorithm.updates_per_iteration / iteration_ms * 1000.0, 2),
@@ -451,15 +454,16 @@ def population_markdown(rows: list[dict], solo: dict) -> list[str]:
         f"(e) populations of runs trained at once, against (d) at {solo['num_envs']} worlds "
         f"({solo['d_train_env_steps_per_s']:.0f} env steps/s, {solo['d_updates_per_s']:.1f} updates/s):",
         "",
-        "| runs × worlds | updates | iteration ms | env steps/s | × (d) | per run | updates/s | build s | warm-up s "
-        "| replay GB | torch GB | Warp GB |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| runs × worlds | updates | iteration ms | collect ms | update ms | env steps/s | × (d) | per run | updates/s "
+        "| build s | warm-up s | replay GB | torch GB | Warp GB |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         ratio = r["e_env_steps_per_s"] / solo["d_train_env_steps_per_s"]
         lines.append(
             f"| {r['runs']} × {r['num_envs_per_run']} | {'streams' if r['concurrent_updates'] else 'serial'} "
-            f"| {r['e_iteration_ms']:.1f} | {r['e_env_steps_per_s']:.0f} "
+            f"| {r['e_iteration_ms']:.1f} | {r['e_collect_ms_per_iteration']:.1f} "
+            f"| {r['e_update_ms_per_iteration']:.1f} | {r['e_env_steps_per_s']:.0f} "
             f"| {ratio:.2f} | {r['e_env_steps_per_s_per_run']:.0f} | {r['e_updates_per_s']:.1f} | {r['e_build_s']:.1f} "
             f"| {r['e_warmup_s']:.1f} | {r['e_replay_gb']} | {r['e_torch_memory_gb'] or '—'} "
             f"| {r['e_warp_memory_gb'] or '—'} |"

@@ -104,6 +104,8 @@ class Population:
 
         self.runs, self.device = list(runs), device
         self.concurrent_updates = concurrent_updates
+        self.timings: list[tuple[float, float]] = []
+        """Each iteration's collection and update seconds (every run's, together), for a benchmark."""
         """On a GPU, each run's updates on a CUDA stream of its own, all launched before any is read back (off: one
         after another on the current stream, for a measurement)."""
         seeds = [run.config.seed for run in runs]
@@ -148,6 +150,7 @@ class Population:
                 time_limit_s,
                 stopped_by,
                 concurrent=self.concurrent_updates,
+                timings=self.timings,
             )
         summaries = []
         for run, record in zip(self.runs, self.records, strict=True):
@@ -172,7 +175,9 @@ def _on_stream(stream: torch.cuda.Stream | None):
     return torch.cuda.stream(stream)
 
 
-def _learn(runners, blocks, records, max_iterations, time_limit_s, stopped_by, *, concurrent: bool) -> bool:
+def _learn(
+    runners, blocks, records, max_iterations, time_limit_s, stopped_by, *, concurrent: bool, timings: list
+) -> bool:
     """rsl_rl's ``OnPolicyRunner.learn`` for every run at once (the worlds' first episodes staggered, as
     ``DpgRunner.learn`` does); False if it stopped early, with every run's checkpoint written."""
     for runner in runners:
@@ -217,6 +222,7 @@ def _learn(runners, blocks, records, max_iterations, time_limit_s, stopped_by, *
                     torch.cuda.current_stream(stream.device).wait_stream(stream)
             results = [runner.alg.finish_update(pending) for runner, pending in zip(runners, launched, strict=True)]
             learn_time = time.time() - start  # of all the runs together
+            timings.append((collect_time, learn_time))
             for runner, record, (losses, stats) in zip(runners, records, results, strict=True):
                 runner.current_learning_iteration = it
                 for callback in runner.iteration_callbacks:
