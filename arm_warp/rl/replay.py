@@ -175,7 +175,7 @@ class Replay(ReplayBuffer):
 
         def ring(values: TensorDict, length: int) -> TensorDict:
             return TensorDict(
-                {k: torch.zeros(length, *v.shape, dtype=v.dtype, device=device) for k, v in values.items()},
+                {k: torch.empty(length, *v.shape, dtype=v.dtype, device=device) for k, v in values.items()},
                 batch_size=[length, envs],
                 device=device,
             )
@@ -185,11 +185,13 @@ class Replay(ReplayBuffer):
         with torch.inference_mode(False):
             self.observations = ring(transition.observations, slots + 1)
             self.finals = ring(transition.next_observations, self.finals_per_env)
-            self.actions = torch.zeros(slots, *transition.actions.shape, dtype=transition.actions.dtype, device=device)
-            self.rewards = torch.zeros(slots, envs, dtype=transition.rewards.dtype, device=device)
-            self.dones = torch.zeros(slots, envs, dtype=torch.bool, device=device)
-            self.terminated = torch.zeros(slots, envs, dtype=torch.bool, device=device)
-            self.final_serial = torch.zeros(slots, envs, dtype=torch.int32, device=device)
+            # Left uninitialised (as rsl_rl's), so that the pages of a large buffer are only taken as it fills: no
+            # slot is read before it is written.
+            self.actions = torch.empty(slots, *transition.actions.shape, dtype=transition.actions.dtype, device=device)
+            self.rewards = torch.empty(slots, envs, dtype=transition.rewards.dtype, device=device)
+            self.dones = torch.empty(slots, envs, dtype=torch.bool, device=device)
+            self.terminated = torch.empty(slots, envs, dtype=torch.bool, device=device)
+            self.final_serial = torch.empty(slots, envs, dtype=torch.int32, device=device)
             self.final_count = torch.zeros(envs, dtype=torch.int32, device=device)
             self._worlds = torch.arange(envs, device=device)
 
