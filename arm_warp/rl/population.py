@@ -7,6 +7,9 @@ for all runs at once: every control step, each run acts on its block, the env st
 then each run's gradient steps. No run draws from another's stream or from the global one, so that each run trains
 as it would alone with its seed (``train``) — bit for bit on the CPU.
 
+On a GPU each run's gradient steps of an iteration are launched on a CUDA stream of its own, and none is read back
+before all are launched, so that the runs' small kernels (or captured graphs) run side by side.
+
 The runs share the env and its clock, so they share ``steps_per_iteration``, stop together (time limit, signal) and
 resume together from checkpoints of one iteration. A resume restores what a solo resume does: each run's
 parameters, optimiser states, counters, random stream and curve; the env starts afresh from its seeds and the
@@ -104,10 +107,10 @@ class Population:
 
         self.runs, self.device = list(runs), device
         self.concurrent_updates = concurrent_updates
-        self.timings: list[tuple[float, float]] = []
-        """Each iteration's collection and update seconds (every run's, together), for a benchmark."""
         """On a GPU, each run's updates on a CUDA stream of its own, all launched before any is read back (off: one
         after another on the current stream, for a measurement)."""
+        self.timings: list[tuple[float, float]] = []
+        """Each iteration's collection and update seconds (every run's, together), for a benchmark."""
         seeds = [run.config.seed for run in runs]
         random.seed(seeds[0])  # nothing of a run draws from the global streams; seeded for whatever else might
         np.random.seed(seeds[0])  # noqa: NPY002
