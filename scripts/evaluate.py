@@ -6,8 +6,12 @@ the metrics, each with its episode count, and the decay coefficient of SR over t
 checkpoint's own (its task, world count and configuration) unless ``--task`` or ``--num-envs`` say otherwise; the
 seed of the evaluation's draws is the run's seed + 10000, so that no evaluation episode repeats a training one.
 
-    python scripts/evaluate.py --checkpoint CKPT [--task T] [--num-envs N] [--episodes E] [--sweep-episodes E]
-                               [--levels X ...] [--device D] [--seed S] [--out FILE.json]
+Several checkpoints (``--checkpoint C1 C2 …``, ``--out F1 F2 …``) are evaluated at once over one env, each on its
+own block of worlds drawing as its solo evaluation would (their task, worlds and env config must agree): each gets
+the metrics it gets alone.
+
+    python scripts/evaluate.py --checkpoint CKPT [CKPT ...] [--task T] [--num-envs N] [--episodes E]
+                               [--sweep-episodes E] [--levels X ...] [--device D] [--seed S] [--out FILE.json ...]
 """
 
 import os
@@ -33,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     from arm_warp.sim.tasks import TASK_NAMES as TASKS
 
     parser = ArgumentParser(prog="evaluate.py", description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--checkpoint", required=True, nargs="+", help="one, or several to evaluate at once")
     parser.add_argument("--task", choices=TASKS, default=None, help="default: the checkpoint's")
     parser.add_argument("--num-envs", type=positive_int, default=None, help="default: the checkpoint's")
     parser.add_argument("--episodes", type=positive_int, default=1024, help="under Table 3 (default 1024)")
@@ -41,11 +45,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--levels", type=_level, nargs="+", default=[0.0, 0.25, 0.5, 0.75, 1.0])
     parser.add_argument("--device", type=warp_device, default=None, help="default: cuda:0 if present, else cpu")
     parser.add_argument("--seed", type=int, default=None, help="default: the run's seed + 10000")
-    parser.add_argument("--out", default=None, help="JSON file (default: print only)")
+    parser.add_argument("--out", default=None, nargs="+", help="JSON file, one a checkpoint (default: print only)")
     quiet_warp()
     args = parser.parse_args(argv)
-    if args.out and not os.path.isdir(os.path.dirname(os.path.abspath(args.out))):
-        fail(parser.prog, f"--out: the folder of {args.out} does not exist")
+    outs = args.out or [None] * len(args.checkpoint)
+    if len(outs) != len(args.checkpoint):
+        fail(parser.prog, f"--out: one file a checkpoint ({len(args.checkpoint)}), got {len(outs)}", 2)
+    if args.seed is not None and len(args.checkpoint) > 1:
+        fail(parser.prog, "--seed: several checkpoints are each evaluated with their own run's seed + 10000", 2)
+    for out in outs:
+        if out and not os.path.isdir(os.path.dirname(os.path.abspath(out))):
+            fail(parser.prog, f"--out: the folder of {out} does not exist")
     if args.sweep_episodes and len(set(args.levels)) < 2:
         fail(parser.prog, "--levels: the sweep needs at least two distinct levels (or pass --sweep-episodes 0)")
 
@@ -56,59 +66,87 @@ def main(argv: list[str] | None = None) -> int:
 
     from arm_warp.rl import evaluation
     from arm_warp.rl.runner import CheckpointError, read_checkpoint
-    from arm_warp.rl.vec_env import ArmVecEnv
+    from arm_warp.rl.vec_env import ArmVecEnv, split
     from arm_warp.sim.config import EnvConfig
     from arm_warp.sim.env import ArmEnv
 
     device = args.device or ("cuda:0" if wp.is_cuda_available() else "cpu")
-    try:
-        loaded = read_checkpoint(args.checkpoint, "cpu" if device == "cpu" else device)
-    except CheckpointError as exc:
-        fail(parser.prog, str(exc))
-    run = loaded.get("run")
-    if not run or "train_config" not in loaded:
-        fail(parser.prog, f"{args.checkpoint} holds no run description; it was written before evaluate.py existed")
-    seed = args.seed if args.seed is not None else run["seed"] + 10000
-    saved = EnvConfig.from_dict(run["env_config"])
-    config = dataclasses.replace(saved, task=args.task or run["task"], seed=seed)
-    num_envs = args.num_envs or run["num_envs"]
-    torch.manual_seed(seed)
-    vec_env = ArmVecEnv(ArmEnv(config, num_envs, device=device))
-    try:
-        policy = evaluation.load_policy(loaded, vec_env)
-    except (KeyError, RuntimeError, ValueError) as exc:
-        fail(parser.prog, f"{args.checkpoint} does not fit this env: {exc}")
+    checkpoints = []
+    for path in args.checkpoint:
+        try:
+            loaded = read_checkpoint(path, "cpu" if device == "cpu" else device)
+        except CheckpointError as exc:
+            fail(parser.prog, str(exc))
+        if not loaded.get("run") or "train_config" not in loaded:
+            fail(parser.prog, f"{path} holds no run description; it was written before evaluate.py existed")
+        checkpoints.append(loaded)
+    runs = [loaded["run"] for loaded in checkpoints]
+    seeds = [args.seed if args.seed is not None else run["seed"] + 10000 for run in runs]
+    configs = [
+        dataclasses.replace(EnvConfig.from_dict(run["env_config"]), task=args.task or run["task"], seed=0)
+        for run in runs
+    ]
+    sizes = [args.num_envs or run["num_envs"] for run in runs]
+    if any(c != configs[0] for c in configs) or len(set(sizes)) > 1:
+        fail(parser.prog, "checkpoints evaluated at once share one env: their task, worlds and env config must agree")
+    config, num_envs = dataclasses.replace(configs[0], seed=seeds[0]), sizes[0]
+    torch.manual_seed(seeds[0])
+    together = len(checkpoints) > 1
+    env = ArmEnv(config, num_envs * len(checkpoints), device=device, seeds=seeds if together else None)
+    vec_env = ArmVecEnv(env)
+    blocks = split(vec_env, len(checkpoints)) if together else [vec_env]
+    policies = []
+    for path, loaded, block in zip(args.checkpoint, checkpoints, blocks, strict=True):
+        try:
+            policies.append(evaluation.load_policy(loaded, block))
+        except (KeyError, RuntimeError, ValueError) as exc:
+            fail(parser.prog, f"{path} does not fit this env: {exc}")
+    policy = evaluation.BlockPolicies(policies, num_envs) if together else policies[0]
+
+    def metrics(episodes: int, level: float | None = None) -> list[dict]:
+        """Each checkpoint's metrics of ``episodes`` episodes (of its own worlds)."""
+        out = evaluation.run_episodes(vec_env, policy, episodes * len(checkpoints), level=level)
+        return [evaluation.summarize(block) for block in evaluation.split_blocks(out, len(checkpoints))]
 
     start = time.perf_counter()
-    table3 = evaluation.summarize(evaluation.run_episodes(vec_env, policy, args.episodes))
-    print(
-        f"Table 3 disturbances: SR {table3['sr']:.3f} over {table3['episodes']} episodes, "
-        f"SR-hard {_fmt(table3['sr_hard'])} over {table3['episodes_hard']}, "
-        f"pose RMSE {_fmt(table3['pose_rmse_mm'])} mm"
-    )
-    sweep, decay = [], None
+    table3 = metrics(args.episodes)
+    sweeps: list[list[dict]] = [[] for _ in checkpoints]
     if args.sweep_episodes:
         for level in args.levels:
-            metrics = evaluation.summarize(evaluation.run_episodes(vec_env, policy, args.sweep_episodes, level=level))
-            sweep.append({"level": level, **metrics})
-            print(f"level {level:.2f}: SR {metrics['sr']:.3f} over {metrics['episodes']} episodes")
-        decay = evaluation.decay_coefficient([s["level"] for s in sweep], [s["sr"] for s in sweep])
-        print(f"robustness decay coefficient {decay['k']:.4f} ± {_fmt(decay['se'])}")
-    report = {
-        **provenance(device),
-        "checkpoint": args.checkpoint,
-        "run": {k: v for k, v in run.items() if k != "env_config"},
-        "variant": loaded["variant"],
-        "task": config.task,
-        "num_envs": num_envs,
-        "seed": seed,
-        "wall_s": round(time.perf_counter() - start, 2),
-        "table3": table3,
-        "sweep": sweep,
-        "decay": decay,
-    }
-    if args.out:
-        write_json(args.out, report)
+            for sweep, m in zip(sweeps, metrics(args.sweep_episodes, level), strict=True):
+                sweep.append({"level": level, **m})
+    wall_s = round(time.perf_counter() - start, 2)
+    for path, loaded, seed, out, t3, sweep in zip(
+        args.checkpoint, checkpoints, seeds, outs, table3, sweeps, strict=True
+    ):
+        name = f"{path}: " if together else ""
+        print(
+            f"{name}Table 3 disturbances: SR {t3['sr']:.3f} over {t3['episodes']} episodes, "
+            f"SR-hard {_fmt(t3['sr_hard'])} over {t3['episodes_hard']}, pose RMSE {_fmt(t3['pose_rmse_mm'])} mm"
+        )
+        for level in sweep:
+            print(f"{name}level {level['level']:.2f}: SR {level['sr']:.3f} over {level['episodes']} episodes")
+        decay = None
+        if sweep:
+            decay = evaluation.decay_coefficient([s["level"] for s in sweep], [s["sr"] for s in sweep])
+            print(f"{name}robustness decay coefficient {decay['k']:.4f} ± {_fmt(decay['se'])}")
+        report = {
+            **provenance(device),
+            "checkpoint": path,
+            "run": {k: v for k, v in loaded["run"].items() if k != "env_config"},
+            "variant": loaded["variant"],
+            "task": config.task,
+            "num_envs": num_envs,
+            "seed": seed,
+            "wall_s": wall_s,
+            "table3": t3,
+            "sweep": sweep,
+            "decay": decay,
+        }
+        if together:
+            report["evaluated_with"] = list(args.checkpoint)
+        if out:
+            write_json(out, report)
     return 0
 
 

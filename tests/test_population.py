@@ -178,3 +178,32 @@ def test_a_resumed_population_goes_on_as_each_run_resumed_alone(tmp_path, losses
         assert_same_summary(a, b)
         assert b["segments"] == 2 and b["resumed_from_iteration"] == first - 1
         assert [p["iteration"] for p in b["curve"]] == list(range(ITERATIONS))
+
+
+def test_checkpoints_evaluated_at_once_get_the_metrics_each_gets_alone(tmp_path):
+    """``evaluate.py`` with two checkpoints runs them over one env, each on its own block of worlds drawing as its
+    solo evaluation: each report's metrics equal those of the checkpoint evaluated alone."""
+    import dataclasses
+    import json
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scripts"))
+    import evaluate
+
+    short = dataclasses.replace(ENV, episode_length_s=0.2)
+    runs = [PopulationRun(config=c, log_dir=str(tmp_path / c.variant.name)) for c in CONFIGS]
+    summaries = train_population(runs, short, num_envs=WORLDS, device="cpu", max_iterations=1)
+    checkpoints = [s["checkpoint"] for s in summaries]
+    common = ["--episodes", "3", "--sweep-episodes", "2", "--levels", "0", "1", "--device", "cpu"]
+    alone = [tmp_path / f"alone_{i}.json" for i in range(2)]
+    together = [tmp_path / f"together_{i}.json" for i in range(2)]
+    for checkpoint, out in zip(checkpoints, alone, strict=True):
+        assert evaluate.main([*common, "--checkpoint", checkpoint, "--out", str(out)]) == 0
+    assert evaluate.main([*common, "--checkpoint", *checkpoints, "--out", *map(str, together)]) == 0
+    for a, b in zip(alone, together, strict=True):
+        a, b = json.loads(a.read_text()), json.loads(b.read_text())
+        assert a["table3"]["episodes"] == 4 and len(a["sweep"]) == 2  # 2 episodes of each of the 2 worlds
+        assert {k: a[k] for k in ("table3", "sweep", "decay", "seed")} == {
+            k: b[k] for k in ("table3", "sweep", "decay", "seed")
+        }
+        assert b["evaluated_with"] == checkpoints

@@ -167,14 +167,17 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
     first = torch.zeros(n, dtype=torch.long, device=device)  # the step of the episode's first success, 0: none yet
     same_episode = torch.zeros(n, dtype=torch.bool, device=device)
     success, drawn, occlusion, steps, errors, errors_deg, error_occlusion = [], [], [], [], [], [], []
-    frames = 0
+    episode_world, error_world = [], []
+    worlds = torch.arange(n, device=device)
+    frames = torch.zeros(n, dtype=torch.long, device=device)
     for _ in range(quota * env.max_episode_steps + 1):
         active = finished < quota
         actions, out = policy.act(obs)
         vec_env.vision_confidence_torch.copy_(out["c_vision"])
         counted = active & same_episode
-        frames += int(counted.sum())
+        frames += counted.long()
         seen = counted & (obs["visibility"][:, 0] > 0.0)
+        error_world.append(worlds[seen])
         errors.append((out["pose"] - obs["target_camera"][:, :3]).norm(dim=-1)[seen])
         degrees = orientation_error_deg(out["orientation"], obs["target_camera"][:, 3:7], obs["object_symmetry"])
         errors_deg.append(degrees[seen])
@@ -186,6 +189,7 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
         first = torch.where(succeeded & (first == 0), length, first)
         ended = dones.bool() & active
         success.append(succeeded[ended])
+        episode_world.append(worlds[ended])
         drawn.append(ratio[ended])
         occlusion.append(vec_env.episode_occlusion_torch[ended].clone())
         steps.append(torch.where(first > 0, first, length)[ended])
@@ -208,9 +212,45 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
             "errors_m": errors,
             "errors_deg": errors_deg,
             "error_occlusion": error_occlusion,
+            "episode_world": episode_world,
+            "error_world": error_world,
         }.items()
     }
-    return {**out, "frames": frames}
+    return {**out, "frames": int(frames.sum()), "frames_per_world": frames.cpu().numpy()}
+
+
+EPISODE_KEYS = ("success", "drawn_occlusion", "occlusion", "steps", "episode_world")
+STEP_KEYS = ("errors_m", "errors_deg", "error_occlusion", "error_world")
+
+
+def split_blocks(episodes: dict, block_count: int) -> list[dict]:
+    """The output of ``run_episodes`` over a population's env, as the outputs of each of its ``block_count`` equal
+    blocks of worlds (block r: worlds ``[r·N, (r+1)·N)``, world indices made the block's own)."""
+    n = episodes["frames_per_world"].size // block_count
+    blocks = []
+    for r in range(block_count):
+        episode = episodes["episode_world"] // n == r
+        step = episodes["error_world"] // n == r
+        block = {k: episodes[k][episode] for k in EPISODE_KEYS} | {k: episodes[k][step] for k in STEP_KEYS}
+        block["episode_world"], block["error_world"] = block["episode_world"] - r * n, block["error_world"] - r * n
+        block["frames_per_world"] = episodes["frames_per_world"][r * n : (r + 1) * n]
+        block["frames"] = int(block["frames_per_world"].sum())
+        blocks.append(block)
+    return blocks
+
+
+class BlockPolicies:
+    """The policies of R runs acting on their blocks of one env's worlds (block r, the worlds ``[r·N, (r+1)·N)``, by
+    policy r), as one policy for ``run_episodes``: each block's actions and estimates are what its policy gives alone.
+    """
+
+    def __init__(self, policies, block_size: int):
+        self.policies, self.n = list(policies), block_size
+
+    def act(self, obs) -> tuple[torch.Tensor, dict]:
+        outs = [policy.act(obs[r * self.n : (r + 1) * self.n]) for r, policy in enumerate(self.policies)]
+        actions = torch.cat([a for a, _ in outs])
+        return actions, {k: torch.cat([o[k] for _, o in outs]) for k in ("pose", "orientation", "c_vision")}
 
 
 def load_policy(loaded: dict, vec_env):

@@ -179,8 +179,9 @@ def run_population(
     one env of ``len(cells) × budget.num_envs`` worlds, each run as it would train alone — then evaluate each; write
     and return each cell's result file's contents (None for a cell that stopped at ``deadline``), as ``run_one``.
     Cells whose checkpoints are of different iterations train as one population per iteration, one after another.
-    The result file names the cell's solo ``train.py`` command (which trains it to the same numbers) and the
-    population it was trained in."""
+    The complete cells are evaluated at once (``evaluate.py`` with every checkpoint, each on its own block of worlds,
+    as alone). The result file names the cell's solo ``train.py`` command (which trains it to the same numbers) and
+    the population it was trained in."""
     grid = [_cell(task, v, s, budget, device=device, runs_dir=runs_dir) for v, s in cells]
     os.makedirs(os.path.join(out_dir, "logs"), exist_ok=True)
     pending = [c for c in grid if c.done_iterations < budget.iterations]
@@ -199,10 +200,9 @@ def run_population(
             with open(os.path.join(out_dir, "logs", f"{c.name}.log"), "a", encoding="utf-8") as f:
                 f.write(f"trained in a population of {len(group)} runs: logs/{log}.log\n")
         _call(out_dir, log, "train", command, dict(os.environ))
-    return [
-        _finish(c, budget, device=device, out_dir=out_dir, environment=dict(os.environ), population=population)
-        for c in grid
-    ]
+    return _finish_together(
+        grid, budget, device=device, out_dir=out_dir, environment=dict(os.environ), population=population
+    )
 
 
 def _call(out_dir: str, name: str, stage: str, argv: list[str], environment: dict) -> float:
@@ -222,26 +222,47 @@ def _call(out_dir: str, name: str, stage: str, argv: list[str], environment: dic
     return round(time.perf_counter() - start, 2)
 
 
-def _finish(
-    cell: _Cell, budget: Budget, *, device: str, out_dir: str, environment: dict, population: dict | None = None
-) -> dict | None:
+def _finish(cell: _Cell, budget: Budget, *, device: str, out_dir: str, environment: dict) -> dict | None:
     """Evaluate a cell whose training is complete and write its result file; None if its training stopped early."""
+    return _finish_together([cell], budget, device=device, out_dir=out_dir, environment=environment)[0]
+
+
+def _finish_together(
+    cells: list[_Cell], budget: Budget, *, device: str, out_dir: str, environment: dict, population: dict | None = None
+) -> list[dict | None]:
+    """``_finish`` for several cells, the complete ones evaluated at once (one ``evaluate.py`` over one env, each
+    checkpoint on its own block of worlds, as it is evaluated alone)."""
+    summaries = []
+    for cell in cells:
+        summary_json = os.path.join(cell.log_dir, "summary.json")
+        if not os.path.isfile(summary_json):
+            raise RuntimeError(f"{cell.name}: training left no {summary_json}; delete {cell.log_dir} to start it again")
+        with open(summary_json, encoding="utf-8") as f:
+            summaries.append(json.load(f))
+    complete = [(c, s) for c, s in zip(cells, summaries, strict=True) if s["complete"]]
+    results: dict[str, dict] = {}
+    if complete:
+        evaluate = [sys.executable, os.path.join(ROOT, "scripts", "evaluate.py")]
+        evaluate += ["--episodes", str(budget.episodes), "--sweep-episodes", str(budget.sweep_episodes)]
+        evaluate += ["--device", device, "--out", *(os.path.join(c.log_dir, "evaluation.json") for c, _ in complete)]
+        evaluate += ["--checkpoint", *(s["checkpoint"] for _, s in complete)]
+        log = complete[0][0].name
+        if len(complete) > 1:
+            log = f"{complete[0][0].task}_evaluation_of_{len(complete)}"
+            for cell, _ in complete:
+                with open(os.path.join(out_dir, "logs", f"{cell.name}.log"), "a", encoding="utf-8") as f:
+                    f.write(f"evaluated with {len(complete) - 1} other runs at once: logs/{log}.log\n")
+        evaluate_s = _call(out_dir, log, "evaluate", evaluate, environment)
+        for cell, summary in complete:
+            results[cell.name] = _write_result(cell, summary, budget, evaluate, evaluate_s, device, out_dir, population)
+    return [results.get(cell.name) for cell in cells]
+
+
+def _write_result(cell, summary, budget, evaluate, evaluate_s, device, out_dir, population) -> dict:
+    """A cell's result file (see the module docstring) from its training summary and its evaluation."""
     from ..cli import git_commit
 
-    summary_json = os.path.join(cell.log_dir, "summary.json")
-    if not os.path.isfile(summary_json):
-        raise RuntimeError(f"{cell.name}: training left no {summary_json}; delete {cell.log_dir} to start it again")
-    with open(summary_json, encoding="utf-8") as f:
-        summary = json.load(f)
-    if not summary["complete"]:
-        return None
-    evaluate_json = os.path.join(cell.log_dir, "evaluation.json")
-    evaluate = [sys.executable, os.path.join(ROOT, "scripts", "evaluate.py")]
-    evaluate += ["--episodes", str(budget.episodes), "--sweep-episodes", str(budget.sweep_episodes)]
-    evaluate += ["--device", device, "--out", evaluate_json]
-    evaluate += ["--checkpoint", summary["checkpoint"]]
-    evaluate_s = _call(out_dir, cell.name, "evaluate", evaluate, environment)
-    with open(evaluate_json, encoding="utf-8") as f:
+    with open(os.path.join(cell.log_dir, "evaluation.json"), encoding="utf-8") as f:
         metrics = json.load(f)
     result = {
         "task": cell.task,
