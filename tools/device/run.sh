@@ -40,6 +40,9 @@
 #                             holds the result files (unpack here, then `python scripts/ablation.py --merge-only --out
 #                             results/ablation`), $OUT/gridstate.tar.part* (≤ 15 MiB each) the checkpoints of the runs
 #                             left unfinished
+#   gridsave [MAX]            the unfinished grid runs' checkpoints as $OUT/gridstate.tar.part* (15 MiB each) if they
+#                             fit MAX (default 8) parts; grid calls it with 7 (its ablation.tar.gz is the 8th file):
+#                             a population's 15 checkpoints (~8 MB each) need a call of their own
 #   gridload [DIR]            go on with a grid an earlier machine left: unpack DIR/gridstate.tar.part* (default
 #                             .device/gridstate; carry it on a call after the chunk calls) into $RUNS/ablation and copy
 #                             the finished runs' files of results/ablation, so that grid skips those and resumes the
@@ -212,8 +215,13 @@ grid() {
     2>&1 | tail -n 40
   tar -czf "$OUT/ablation.tar.gz" -C "$RUNS" results/ablation
   ls "$RUNS/results/ablation"
-  local kept
-  # The checkpoint each unfinished run would resume from (study's own rule), and its summary.
+  gridsave 7
+}
+
+gridsave() {
+  # The checkpoint each unfinished run would resume from (study's own rule), and its summary, in parts of 15 MiB; at
+  # most MAX parts (a call brings back 8 files), else none and a word to call gridsave alone while the machine is warm.
+  local max=${1:-8} kept parts
   mapfile -t kept < <(python3 - "$RUNS" <<'EOF'
 import glob, os, sys
 from arm_warp.rl.study import _progress
@@ -227,10 +235,14 @@ for log_dir in sorted(glob.glob(os.path.join(runs, "ablation", "*", ""))):
             print(os.path.join("ablation", name, "summary.json"))
 EOF
 )
-  if ((${#kept[@]})); then
-    tar -cf - -C "$RUNS" "${kept[@]}" | split -b 15M -d - "$OUT/gridstate.tar.part"
-    echo "gridstate: ${kept[*]} in $(find "$OUT" -name 'gridstate.tar.part*' | wc -l) part(s)"
+  ((${#kept[@]})) || return 0
+  parts=$(( ($(tar -cf - -C "$RUNS" "${kept[@]}" | wc -c) + 15728639) / 15728640 ))
+  if ((parts > max)); then
+    echo "gridstate: ${#kept[@]} files in $parts parts, more than the $max this call can bring back: call gridsave alone next"
+    return 1
   fi
+  tar -cf - -C "$RUNS" "${kept[@]}" | split -b 15M -d - "$OUT/gridstate.tar.part"
+  echo "gridstate: ${kept[*]} in $parts part(s)"
 }
 
 gridload() {
@@ -255,11 +267,11 @@ while (($#)); do
   stage=$1
   shift
   args=()
-  while (($#)) && [[ ! $1 =~ ^(--|check|popbench|validate|mps|kcache|train|grid|gridload)$ ]]; do args+=("$1"); shift; done
+  while (($#)) && [[ ! $1 =~ ^(--|check|popbench|validate|mps|kcache|train|grid|gridsave|gridload)$ ]]; do args+=("$1"); shift; done
   [[ ${1:-} == -- ]] && shift
   case $stage in
-    check | popbench | validate | mps | kcache | train | grid | gridload) "$stage" "${args[@]}" || failed=$? ;;
-    *) echo "run.sh: unknown stage '$stage' (check, popbench, validate, mps, kcache, train, grid or gridload)" >&2; exit 2 ;;
+    check | popbench | validate | mps | kcache | train | grid | gridsave | gridload) "$stage" "${args[@]}" || failed=$? ;;
+    *) echo "run.sh: unknown stage '$stage' (check, popbench, validate, mps, kcache, train, grid, gridsave or gridload)" >&2; exit 2 ;;
   esac
 done
 exit "$failed"
