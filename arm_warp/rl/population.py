@@ -201,7 +201,7 @@ def _learn(
             with torch.inference_mode():
                 for _ in range(runners[0].cfg["num_steps_per_env"]):
                     for runner, block, o in zip(runners, blocks, obs, strict=True):
-                        block.step(runner.alg.act(o))  # the env steps once, after the last block's actions
+                        block.act(runner.alg.act(o))  # the env steps once, after the last block's actions
                     for r, (runner, block) in enumerate(zip(runners, blocks, strict=True)):
                         obs[r], rewards, dones, extras = block.results()
                         for source, flag in find_nonfinite(obs[r], rewards, dones, extras).items():

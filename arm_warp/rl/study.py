@@ -105,20 +105,21 @@ class _Cell:
 def _cell(task: str, variant: str, seed: int, budget: Budget, *, device: str, runs_dir: str) -> _Cell:
     name = run_name(task, variant, seed)
     log_dir = os.path.join(runs_dir, name)
-    options = ["--task", task, "--variant", variant, "--seed", str(seed)]
-    options += ["--buffer-capacity", str(budget.buffer_capacity), "--log-dir", log_dir]
-    options += ["--save-interval", str(SAVE_INTERVAL), "--reward.arm", budget.reward_arm]
+    run = ["--task", task, "--variant", variant, "--seed", str(seed)]
+    rest = ["--buffer-capacity", str(budget.buffer_capacity), "--log-dir", log_dir]
+    rest += ["--save-interval", str(SAVE_INTERVAL), "--reward.arm", budget.reward_arm]
     for flag, value in (
         ("--episode-length-s", budget.episode_length_s),
         ("--batch-size", budget.batch_size),
         ("--updates-per-iteration", budget.updates_per_iteration),
     ):
         if value:
-            options += [flag, str(value)]
+            rest += [flag, str(value)]
     if budget.cuda_graph:
-        options.append("--cuda-graph")
-    train = [sys.executable, os.path.join(ROOT, "scripts", "train.py"), *options[:6]]
-    train += ["--num-envs", str(budget.num_envs), "--device", device, *options[6:]]
+        rest.append("--cuda-graph")
+    options = [*run, *rest]
+    train = [sys.executable, os.path.join(ROOT, "scripts", "train.py"), *run]
+    train += ["--num-envs", str(budget.num_envs), "--device", device, *rest]
     done_iterations, resume = _progress(log_dir)
     return _Cell(
         task=task,

@@ -174,15 +174,19 @@ class BlockVecEnv(ArmVecEnv):
         self._block_count = block_count
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
-        """Writes the block's actions; the shared env steps when the last block of the population has written its own.
-        What it returns is current only then: the others read ``results`` after the population's step."""
+        """``act``, then the block's step results (rsl_rl's contract); they are current only once the last block has
+        acted: the others read ``results`` after the population's step."""
+        self.act(actions)
+        return self.obs_torch, self.reward_torch, self.done_torch, self._extras()
+
+    def act(self, actions: torch.Tensor) -> None:
+        """Writes the block's actions; the shared env steps once every block of the population has written its own."""
         assert self.block not in self._acted, f"block {self.block} acted twice in one step of the population"
         self.actions_torch.copy_(actions)
         self._acted.add(self.block)
         if len(self._acted) == self._block_count:
             self._acted.clear()
             self.env.step()
-        return self.obs_torch, self.reward_torch, self.done_torch, self._extras()
 
     def results(self) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         """The block's ``(obs, rewards, dones, extras)`` of the last step of the shared env."""
