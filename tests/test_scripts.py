@@ -100,7 +100,9 @@ def test_bench_cpu_mode_times_every_stage(tmp_path):
     (p,) = r["population"]
     assert p["runs"] == 2 and p["cells"] == ["dpg_ddpg_seed42", "no_dpg_seed42"]
     assert p["e_buffer_capacity_per_run"] == r["d_buffer_capacity"]
-    assert p["e_env_steps_per_s"] == pytest.approx(2 * p["e_env_steps_per_s_per_run"], rel=1e-3)
+    # Both rates are rounded to 0.1 (on the CPU at 2 worlds a run makes about 1 env step/s): twice the rounded per-run
+    # rate lies within 0.1 of the rounded sum.
+    assert p["e_env_steps_per_s"] == pytest.approx(2 * p["e_env_steps_per_s_per_run"], rel=1e-3, abs=0.1 + 1e-9)
     assert p["e_iteration_ms"] > 0 and p["e_build_s"] > 0 and p["e_warmup_s"] > 0
     text = (tmp_path / "bench.md").read_text()
     assert "| 2 |" in text and "| 2 × 2 |" in text
