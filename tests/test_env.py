@@ -309,6 +309,25 @@ def test_env_config_round_trips_and_an_older_checkpoints_config_keeps_its_reward
         assert EnvConfig.from_dict({**saved, "reward": {**saved["reward"], "dense": dense}}).reward.arm == arm
 
 
+def test_r_perception_reads_the_confidences_of_the_state_the_action_was_chosen_in():
+    """Eq. 3's ω1 R_perception of a step = 0.1 (0.5 c_vision + 0.3 c_force + 0.2 c_lidar) with c_vision as supplied
+    and c_force, c_lidar as observed with s_t — not those the step's own readings give s_{t+1}."""
+    env = ArmEnv(EnvConfig(task="grasp", seed=4, reward=RewardConfig(arm="paper")), 2, device="cpu")
+    rng = np.random.default_rng(0)
+    env.step(_random_actions(rng, env))
+    moved = False
+    for c_vision in (0.25, 0.75, 0.5):
+        before = env.confidence.numpy().copy()
+        env.vision_confidence.fill_(c_vision)
+        env.step(_random_actions(rng, env))
+        after = env.confidence.numpy()
+        perception = env.reward_terms.numpy()[:, tasks.REWARD_TERMS.index("perception")]
+        expected = 0.1 * (0.5 * c_vision + 0.3 * before[:, 1] + 0.2 * before[:, 2])
+        np.testing.assert_allclose(perception, expected, rtol=1e-5)
+        moved |= bool(np.abs(after[:, 1:] - before[:, 1:]).max() > 1e-3)  # else the test could not tell them apart
+    assert moved
+
+
 def test_the_paper_reward_arm_is_eq_3_alone_and_the_shaped_arm_adds_the_staging():
     """Under ``paper`` the reward is R_task + ω1 R_perception − ω2 ‖τ/τ_max‖², the shaping columns stay 0; ``shaped``
     pays the reach term from the first step (the TCP is 0.4 m from the object at the start)."""
@@ -325,8 +344,5 @@ def test_the_paper_reward_arm_is_eq_3_alone_and_the_shaped_arm_adds_the_staging(
     reach = tasks.REWARD_TERMS.index("reach")
     assert (paper[:, reach:] == 0.0).all() and (shaped[:, reach] > 0.0).all()
     np.testing.assert_allclose(paper[:, :reach], shaped[:, :reach], rtol=1e-6)  # eq. 3's own terms alike
-    perception = paper[:, tasks.REWARD_TERMS.index("perception")]
-    c = env.confidence.numpy()
-    np.testing.assert_allclose(perception, 0.1 * (0.5 * 0.5 + 0.3 * c[:, 1] + 0.2 * c[:, 2]), rtol=1e-5)
     with pytest.raises(ValueError, match="unknown reward arm"):
         EnvConfig(reward=RewardConfig(arm="sparse")).validate()

@@ -123,6 +123,9 @@ class ArmEnv:
         self.confidence = wp.zeros((n, 3), dtype=float, device=dev)
         """c_vision (as supplied), c_force, c_lidar of eq. 3 in [0, 1]; the sensors' statistics write c_force and
         c_lidar."""
+        self.judged_confidence = wp.zeros((n, 3), dtype=float, device=dev)
+        """The confidences of the step's s_t, which R_perception of eq. 3 reads: the supplied c_vision and the
+        c_force, c_lidar observed beside the readings the learner chose its action from."""
         self.proprio = wp.zeros((n, PROPRIO_DIM), dtype=float, device=dev)
         self.privileged = wp.zeros((n, PRIVILEGED_DIM), dtype=float, device=dev)
         self.gripper = wp.zeros((n, GRIPPER_DIM), dtype=float, device=dev)
@@ -243,7 +246,7 @@ class ArmEnv:
             set_vision_confidence_kernel,
             dim=self.world_count,
             inputs=[self.vision_confidence],
-            outputs=[self.confidence],
+            outputs=[self.confidence, self.judged_confidence],
             device=self.device,
         )
         self.actuation.apply(self.actions, self.gripper_closed, self.control)
@@ -260,7 +263,7 @@ class ArmEnv:
         if self.sensing is not None:
             self.sensing.finish_step()
         self._observe()
-        self.task.evaluate(self.state_0, self.actions, self.confidence, self.disturbances.variant)
+        self.task.evaluate(self.state_0, self.actions, self.judged_confidence, self.disturbances.variant)
         self._observe_gripper()  # the command the evaluation just set, also in a finished world's final row
         self.watchdog.check(self.state_0, self.observables.overflow, self.episodes)
         self.task.void(self.unstable)

@@ -119,10 +119,17 @@ def observe_gripper_kernel(
 
 
 @wp.kernel
-def set_vision_confidence_kernel(vision_confidence: wp.array[float], confidence: wp.array2d[float]):
-    """c_vision, as the learner supplies it, into column 0 of the ``confidence`` group (eq. 3 reads it)."""
+def set_vision_confidence_kernel(
+    vision_confidence: wp.array[float], confidence: wp.array2d[float], judged: wp.array2d[float]
+):
+    """c_vision, as the learner supplies it, into column 0 of the ``confidence`` group, and the confidences of the
+    step's s_t — that c_vision and the c_force, c_lidar observed with it — into ``judged``, which eq. 3 reads once the
+    step is simulated (when ``confidence`` already holds s_{t+1}'s)."""
     world = wp.tid()
     confidence[world, 0] = vision_confidence[world]
+    judged[world, 0] = vision_confidence[world]
+    judged[world, 1] = confidence[world, 1]
+    judged[world, 2] = confidence[world, 2]
 
 
 @wp.kernel
