@@ -3,6 +3,7 @@ on every task training, checkpointing and resuming with a tiny budget."""
 
 import dataclasses
 import json
+import math
 import os
 import signal
 import subprocess
@@ -140,12 +141,12 @@ def test_soft_update_is_polyak_averaging():
         torch.testing.assert_close(t, 0.1 * s + 0.9 * b)
 
 
-def test_replay_returns_exactly_what_was_stored():
-    """Each observation is stored once: a sampled s_{t+1} is the next step's s_t, or the episode's final observation,
-    bit for bit what was handed in, across the ring's wrap; a transition whose final observation a later episode's
-    has overwritten weighs nothing (valid false)."""
+def _filled_replay(envs=3, slots=8, steps=30):
+    """A replay of ``envs`` worlds and ``slots`` steps filled with ``steps`` transitions of known values: the action
+    holds its step t, the reward 100 t + world, every observation 10 t plus noise (finals 10 (100 + t)). World 0 never
+    ends an episode; world 1 every 3rd step (terminated); world 2 at every step from the third (time-outs, whose
+    finals outlive their two slots). Returns the buffer, what went in at each step and the done flags."""
     torch.manual_seed(0)
-    envs, slots, steps = 3, 8, 30
     buffer = replay.make_buffer(envs, envs * slots, "cpu", generator=torch.Generator().manual_seed(1))
     assert buffer.finals_per_env == 2
 
@@ -153,8 +154,6 @@ def test_replay_returns_exactly_what_was_stored():
         groups = {"proprio": (4,), "depth": (1, 6, 8), "rgb": (3, 6, 8)}
         return TensorDict({g: torch.rand(envs, *shape) + 10 * t for g, shape in groups.items()}, batch_size=[envs])
 
-    # World 0 never ends an episode; world 1 every 3rd step; world 2 at every step from the third (its finals outlive
-    # their two slots).
     done_at = torch.tensor([[False] * steps, [t % 3 == 2 for t in range(steps)], [t >= 2 for t in range(steps)]])
     stored, obs = [], observation(0)
     for t in range(steps):
@@ -173,6 +172,21 @@ def test_replay_returns_exactly_what_was_stored():
         buffer.add_transition(transition)
         stored.append((transition.observations, transition.next_observations))
         obs = following
+    return buffer, stored, done_at
+
+
+def _final_intact(done_at, env, t):
+    """Whether the final observation of step t of world ``env`` is still held: gone once the world has finished two
+    more episodes since."""
+    return not (done_at[env, t] and done_at[env, t + 1 :].sum() >= 2)
+
+
+def test_replay_returns_exactly_what_was_stored():
+    """Each observation is stored once: a sampled s_{t+1} is the next step's s_t, or the episode's final observation,
+    bit for bit what was handed in, across the ring's wrap; a transition whose final observation a later episode's
+    has overwritten weighs nothing (valid false)."""
+    buffer, stored, done_at = _filled_replay()
+    steps, slots = done_at.shape[1], 8
     batch = buffer.sample(512)
     invalid = 0
     for i in range(512):
@@ -183,8 +197,7 @@ def test_replay_returns_exactly_what_was_stored():
         for name in ("proprio", "depth", "rgb"):
             assert torch.equal(batch.observations[name][i], s_t[name][env])
         assert bool(batch.terminated[i]) == bool(done_at[env, t] and env == 1)
-        # A final observation is gone once its world has finished two more episodes since.
-        intact = not (done_at[env, t] and done_at[env, t + 1 :].sum() >= 2)
+        intact = _final_intact(done_at, env, t)
         assert bool(batch.observations["valid"][i]) == intact
         invalid += not intact
         if intact:
@@ -195,6 +208,71 @@ def test_replay_returns_exactly_what_was_stored():
     depth, rgb = torch.tensor([0.5, 0.512, 1.234, 2.0]), torch.rand(4, 3)
     back = replay.decode(replay.encode(TensorDict({"depth": depth, "rgb": rgb}, [4]), ["depth", "rgb"]))
     assert (back["depth"] - depth).abs().max() < 1e-3 and (back["rgb"] - rgb).abs().max() <= 0.5 / 255 + 1e-7
+
+
+def test_replay_windows_stop_at_an_episode_end_and_at_the_newest_step():
+    """Windows of 3 for n-step returns: a window holds the rewards of consecutive steps of its world up to the first
+    that ended an episode or the newest stored one (``valid``), bootstraps from s_{t+m} after its m steps (the final
+    observation where the last ended it) and terminates as its last step did; ``following`` is the first step's
+    s_{t+1}."""
+    buffer, stored, done_at = _filled_replay()
+    steps = done_at.shape[1]
+    batch = buffer.sample(512, length=3)
+    lengths = set()
+    for i in range(512):
+        t = int(batch.actions[i, 0])
+        env = int(batch.rewards[i, 0] - 100 * t)
+        m = 1
+        while m < 3 and t + m < steps and not done_at[env, t + m - 1]:
+            m += 1
+        lengths.add(m)
+        assert batch.valid[i].tolist() == [True] * m + [False] * (3 - m)
+        expected = [100 * (t + min(k, m - 1)) + env for k in range(3)]  # past the window: its last reward again
+        assert batch.rewards[i].tolist() == expected
+        last = t + m - 1
+        assert bool(batch.terminated[i]) == bool(done_at[env, last] and env == 1)
+        intact = _final_intact(done_at, env, last)
+        assert bool(batch.observations["valid"][i]) == intact
+        for name in ("proprio", "depth"):
+            if intact:
+                assert torch.equal(batch.next_observations[name][i], stored[last][1][name][env])
+            if _final_intact(done_at, env, t):
+                assert torch.equal(batch.following[name][i], stored[t][1][name][env])
+    assert lengths == {1, 2, 3}
+
+
+def test_n_step_target_parts_worked_by_hand():
+    """γ = 0.5, rewards 1, 2, 3: a full window returns 1 + 1 + 0.75 and bootstraps at 0.125; a window of two that
+    terminated returns 2 and does not bootstrap; a window of one returns 1 and bootstraps at 0.5. A reward term held
+    over the window weighs 1.75, 1.5 and 1."""
+    from arm_warp.rl.dpg_ddpg import n_step_return
+
+    rewards = torch.tensor([[1.0, 2.0, 3.0], [1.0, 2.0, 2.0], [1.0, 1.0, 1.0]])
+    valid = torch.tensor([[True, True, True], [True, True, False], [True, False, False]])
+    ret, held, discount = n_step_return(rewards, valid, torch.tensor([False, True, False]), 0.5)
+    torch.testing.assert_close(ret, torch.tensor([2.75, 2.0, 1.0]))
+    torch.testing.assert_close(held, torch.tensor([1.75, 1.5, 1.0]))
+    torch.testing.assert_close(discount, torch.tensor([0.125, 0.0, 0.5]))
+
+
+def test_twin_critic_reads_the_lower_head_and_loads_a_one_head_checkpoint():
+    """Clipped double-Q: with heads whose outputs are the constants 1 and 3, ``lowest`` is 1. A critic saved with one
+    head (its MLP named ``net``) loads as head 0."""
+    from arm_warp.rl.models import Critic
+
+    torch.manual_seed(0)
+    twin = Critic(4, 9, hidden_dims=(8,), count=2)
+    for head, value in zip(twin.heads, (1.0, 3.0), strict=True):
+        torch.nn.init.zeros_(head[-1].weight)
+        torch.nn.init.constant_(head[-1].bias, value)
+    state, action = torch.randn(5, 4), torch.randn(5, 9)
+    torch.testing.assert_close(twin(state, action), torch.tensor([[1.0] * 5, [3.0] * 5]))
+    torch.testing.assert_close(twin.lowest(state, action), torch.ones(5))
+    single = Critic(4, 9, hidden_dims=(8,))
+    old = {k.replace("heads.0.", "net."): v for k, v in single.state_dict().items()}
+    loaded = Critic(4, 9, hidden_dims=(8,))
+    loaded.load_state_dict(old)
+    torch.testing.assert_close(loaded.lowest(state, action), single.lowest(state, action))
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
@@ -312,7 +390,7 @@ def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_only_as_the_
     obs = vec.get_observations().clone()
     asym = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=TINY)), log_dir=None, device="cpu").alg
     assert "privileged" in asym.groups  # stored for s_t and s_{t+1}: the TD target's critic reads it too
-    assert asym.critic.net[0].in_features == asym.state_dim + 10 + vec.num_actions
+    assert asym.critic.heads[0][0].in_features == asym.state_dim + 10 + vec.num_actions
     with torch.no_grad():
         state, _ = asym.policy.encode(obs)
         x = asym._critic_input(state, obs)
@@ -328,7 +406,8 @@ def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_only_as_the_
     plain = TrainConfig(algorithm=dataclasses.replace(TINY, asymmetric_critic=False))
     sym = DpgRunner(vec, to_rsl_rl(plain), log_dir=None, device="cpu")
     assert (
-        "privileged" not in sym.alg.groups and sym.alg.critic.net[0].in_features == sym.alg.state_dim + vec.num_actions
+        "privileged" not in sym.alg.groups
+        and sym.alg.critic.heads[0][0].in_features == sym.alg.state_dim + vec.num_actions
     )
     asym_runner = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=TINY)), log_dir=None, device="cpu")
     asym_runner.save(str(tmp_path / "asym.pt"))
@@ -444,6 +523,70 @@ def test_train_script_smoke_run_and_resume(tmp_path):
     assert os.path.basename(summary["checkpoint"]) in os.listdir(log_dir)
 
 
+def _bandit_observation(n: int) -> TensorDict:
+    """Random observations of every group a depth-only learner with a plain critic reads, for ``n`` worlds."""
+    return TensorDict(
+        {
+            "proprio": torch.randn(n, 25),
+            "gripper": torch.rand(n, 2),
+            "depth": 0.5 + 0.02 * torch.rand(n, 1, 15, 20),
+            "wrench": torch.randn(n, 16, 6),
+            "lidar": torch.rand(n, 2, 61),
+            "quality": torch.rand(n, 3, 4),
+            "gains": torch.full((n, 3), 1 / 3),
+            "confidence": torch.rand(n, 3),
+            "target_camera": torch.randn(n, 7),
+            "visibility": torch.rand(n, 2),
+            "object_id": torch.zeros(n, dtype=torch.int32),
+            "object_symmetry": torch.zeros(n, dtype=torch.int32),
+        },
+        [n],
+    )
+
+
+@pytest.mark.parametrize("every_step", [False, True])
+def test_td3_options_train_and_targets_move_after_every_critic_step_only_when_asked(every_step):
+    """Twin critics, 3-step returns, target smoothing and a perception clip of its own train; the targets follow the
+    online networks after an iteration without an actor step only with ``target_every_step``."""
+    from arm_warp.rl.dpg_ddpg import DpgDdpg
+
+    torch.manual_seed(0)
+    n = 4
+    algorithm = AlgorithmConfig(
+        batch_size=16,
+        updates_per_iteration=1,
+        policy_delay=2,
+        warmup_steps=0,
+        hidden_dims=(32,),
+        feature_dim=8,
+        buffer_capacity=64,
+        asymmetric_critic=False,
+        use_rgb=False,
+        critics=2,
+        return_steps=3,
+        target_noise=0.2,
+        target_every_step=every_step,
+        perception_max_grad_norm=1.0,
+    )
+    config = TrainConfig(variant=VARIANTS["dpg_ddpg"], algorithm=algorithm)
+    alg = DpgDdpg(_bandit_observation(n), n, 9, config, "cpu")
+    assert len(alg.critic.heads) == len(alg.target_critic.heads) == 2
+    no_done = torch.zeros(n, dtype=torch.int32)
+    targets = []
+    for _ in range(2):  # the first iteration's step is an actor step, the second's is not
+        for _ in range(4):
+            with torch.inference_mode():
+                actions = alg.act(_bandit_observation(n))
+                extras = {"time_outs": no_done, "final_obs": _bandit_observation(n), "success": no_done}
+                alg.process_env_step(_bandit_observation(n), -actions[:, :6].pow(2).sum(-1), no_done, extras)
+        losses, stats = alg.update()
+        assert all(math.isfinite(v) for v in (*losses.values(), *stats.values()))
+        assert stats["Policy/critic_grad_norm"] > 0 and stats["Perception/grad_norm"] > 0
+        targets.append([p.clone() for p in alg.target_critic.parameters()])
+    moved = any(not torch.equal(a, b) for a, b in zip(*targets, strict=True))
+    assert moved == every_step
+
+
 @pytest.mark.slow
 def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():
     """The algorithm box on a bandit: reward -‖τ - τ*‖² for a fixed τ* inside the box, states of random
@@ -454,23 +597,7 @@ def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():
     n = 8
 
     def observation():
-        return TensorDict(
-            {
-                "proprio": torch.randn(n, 25),
-                "gripper": torch.rand(n, 2),
-                "depth": 0.5 + 0.02 * torch.rand(n, 1, 15, 20),
-                "wrench": torch.randn(n, 16, 6),
-                "lidar": torch.rand(n, 2, 61),
-                "quality": torch.rand(n, 3, 4),
-                "gains": torch.full((n, 3), 1 / 3),
-                "confidence": torch.rand(n, 3),
-                "target_camera": torch.randn(n, 7),
-                "visibility": torch.rand(n, 2),
-                "object_id": torch.zeros(n, dtype=torch.int32),
-                "object_symmetry": torch.zeros(n, dtype=torch.int32),
-            },
-            [n],
-        )
+        return _bandit_observation(n)
 
     algorithm = AlgorithmConfig(
         batch_size=64,

@@ -223,3 +223,24 @@ def test_the_orientation_error_counts_the_smallest_angle_under_the_objects_symme
     r = rotation_from_6d(torch.randn(16, 6, generator=torch.Generator().manual_seed(0)))
     np.testing.assert_allclose((r.transpose(1, 2) @ r).numpy(), np.broadcast_to(np.eye(3), (16, 3, 3)), atol=1e-5)
     np.testing.assert_allclose(torch.det(r).numpy(), 1.0, atol=1e-5)
+
+
+def test_symlog_inputs_read_the_wrench_and_the_means_through_symlog():
+    """symlog(±(e − 1)) = ±1, symlog(0) = 0; a perception with ``symlog_inputs`` on a wrench w and means μ gives what
+    the same weights give without it on symlog(w) and symlog(μ)."""
+    e1 = math.e - 1.0
+    torch.testing.assert_close(perception.symlog(torch.tensor([-e1, 0.0, e1])), torch.tensor([-1.0, 0.0, 1.0]))
+    torch.manual_seed(0)
+    plain = perception.Perception((1, 12, 16), (4, 6), (2, 9), feature_dim=8)
+    squashed = perception.Perception((1, 12, 16), (4, 6), (2, 9), feature_dim=8, symlog_inputs=True)
+    squashed.load_state_dict(plain.state_dict())
+    for g in (*plain.g_snr, *squashed.g_snr):  # SNRs that depend on the statistics
+        torch.nn.init.constant_(g[-1].weight, 0.5)
+    image, lidar = 0.5 + 0.02 * torch.rand(3, 1, 12, 16), torch.rand(3, 2, 9)
+    wrench, quality = 40.0 * torch.randn(3, 4, 6), torch.rand(3, 3, 4) * 20.0
+    compressed = quality.clone()
+    compressed[..., 0] = perception.symlog(quality[..., 0])
+    a = squashed(image, wrench, lidar, quality)
+    b = plain(image, perception.symlog(wrench), lidar, compressed)
+    for key in ("fused", "snr", "weights"):
+        torch.testing.assert_close(a[key], b[key])

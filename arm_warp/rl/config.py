@@ -88,7 +88,29 @@ class AlgorithmConfig:
     use_rgb: bool = True
     """f_v reads the RGB-D image, colour and depth (the camera of Table 2), so that light, visual noise and texture
     reach the learner; off, the depth alone. Colour is stored as uint8 in the replay."""
+    symlog_inputs: bool = False
+    """f_f reads the wrench, and g_SNR each modality's mean, through ``symlog`` (``perception.Perception``); off: as
+    they come, in newtons and newton-metres."""
     max_grad_norm: float = 10.0
+    """Clip of the gradient norm of the critic's step (critic and perception together, unless
+    ``perception_max_grad_norm``) and of the actor's."""
+    perception_max_grad_norm: float | None = None
+    """Clip the perception's gradient norm on its own at this value, and the critic's on its own at
+    ``max_grad_norm``; None: one clip over both, so that the larger of the two shrinks the other's step too."""
+    return_steps: int = 1
+    """n of the n-step TD target ``Σ_{k<m} γ^k r_{t+k} + γ^m Q'(s_{t+m})``, m ≤ n stopping at an episode's end and at
+    the newest stored step; 1 is DDPG's one-step target."""
+    critics: int = 1
+    """Q heads of the critic, each an MLP of ``hidden_dims`` with its own target; with two or more, the TD target and
+    the actor's objective read the lowest of their values (clipped double-Q, Fujimoto et al. 2018); 1 is DDPG's."""
+    target_noise: float = 0.0
+    """Std of the Gaussian noise on the target action in the TD target (target policy smoothing, Fujimoto et al.
+    2018), in action units, clipped at ``target_noise_clip``; 0: none, as DDPG."""
+    target_noise_clip: float = 0.5
+    """Bound of the target policy smoothing noise [action units]."""
+    target_every_step: bool = False
+    """Polyak-update the targets after every critic step; off: after every actor step (every ``policy_delay`` critic
+    steps, so the targets move at τ / ``policy_delay`` a critic step)."""
     cuda_graph: bool = False
     """On a CUDA device (one process), capture the gradient steps of an iteration as one CUDA graph and replay it:
     the same arithmetic without the launch of every op (on the CPU, and under ``torchrun``, the steps run eagerly;
@@ -114,7 +136,15 @@ class AlgorithmConfig:
 
     def validate(self) -> None:
         """One ``ValueError`` sentence for a setting the learner cannot run with."""
-        counts = ("batch_size", "updates_per_iteration", "policy_delay", "buffer_capacity", "feature_dim")
+        counts = (
+            "batch_size",
+            "updates_per_iteration",
+            "policy_delay",
+            "buffer_capacity",
+            "feature_dim",
+            "return_steps",
+            "critics",
+        )
         for name in counts:
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
@@ -125,9 +155,13 @@ class AlgorithmConfig:
         if not 0.0 <= self.gamma <= 1.0 or not 0.0 < self.tau <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1] and tau in (0, 1], got {self.gamma} and {self.tau}")
         rates = ("actor_learning_rate", "critic_learning_rate", "perception_learning_rate", "curiosity_learning_rate")
-        for name in (*rates, "max_grad_norm"):
+        for name in (*rates, "max_grad_norm", "target_noise_clip"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be above 0, got {getattr(self, name)}")
+        if self.perception_max_grad_norm is not None and not self.perception_max_grad_norm > 0.0:
+            raise ValueError(f"perception_max_grad_norm must be above 0 or unset, got {self.perception_max_grad_norm}")
+        if self.target_noise < 0.0:
+            raise ValueError(f"target_noise must be 0 or more, got {self.target_noise}")
         if not 0.0 <= self.exploration_std_min <= self.exploration_std:
             raise ValueError(
                 f"the exploration stds must satisfy 0 <= exploration_std_min <= exploration_std, got "

@@ -55,6 +55,21 @@ def privileged_features(obs: TensorDict) -> torch.Tensor:
     return torch.cat([target, target[:, :3] - obs["proprio"][:, TCP_POSITION]], dim=-1)
 
 
+def n_step_return(
+    rewards: torch.Tensor, valid: torch.Tensor, terminated: torch.Tensor, gamma: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The n-step parts of a TD target from the replay's windows (rewards and valid (B, n), terminated (B,)): the
+    discounted sum of the window's stored rewards ``Σ_{k<m} γ^k r_{t+k}`` over its m valid transitions, the weight
+    ``Σ_{k<m} γ^k`` of a reward term held over the window (those the learner computes at sampling time from s_t —
+    eq. 5's term and the curiosity bonus — enter at their value of step t), and the discount of the bootstrap,
+    ``γ^m`` (0 where the window's last transition terminated its episode)."""
+    powers = gamma ** torch.arange(rewards.shape[1], device=rewards.device, dtype=rewards.dtype)
+    weights = powers * valid
+    m = valid.sum(dim=1)
+    discount = torch.pow(torch.full_like(powers[:1], gamma), m) * (~terminated.bool()).to(rewards.dtype)
+    return (rewards * weights).sum(dim=1), weights.sum(dim=1), discount
+
+
 class Policy(nn.Module):
     """Observations → deterministic action: the perception, the state of eq. 1, the actor (which, when its inputs
     include the ``privileged`` group, also reads ``privileged_features``)."""
@@ -245,6 +260,7 @@ class DpgDdpg:
             feature_dim=a.feature_dim,
             attention=self.variant.attention,
             gain_fusion=a.gain_fusion,
+            symlog_inputs=a.symlog_inputs,
         )
         confidences = "confidence" in groups["actor"]
         self.state_dim = obs["proprio"].shape[1] + obs["gripper"].shape[1] + (3 if confidences else 0) + a.feature_dim
@@ -262,7 +278,7 @@ class DpgDdpg:
         self.asymmetric = "privileged" in groups["critic"]
         """The critic reads ``privileged_features`` too (the true target pose, which only the simulator knows)."""
         critic_dim = self.state_dim + (PRIVILEGED_FEATURES if self.asymmetric else 0)
-        self.critic = Critic(critic_dim, action_dim, hidden_dims=a.hidden_dims).to(self.device)
+        self.critic = Critic(critic_dim, action_dim, hidden_dims=a.hidden_dims, count=a.critics).to(self.device)
         self.target_policy = copy.deepcopy(self.policy).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.actor_learning_rate)
@@ -495,32 +511,40 @@ class DpgDdpg:
 
     def _update_step(self, update_actor: bool) -> dict[str, torch.Tensor]:
         a, v = self.cfg, self.variant
-        batch = self.storage.sample(a.batch_size)
+        batch = self.storage.sample(a.batch_size, a.return_steps)
         obs, next_obs = replay.decode(batch.observations), replay.decode(batch.next_observations)
+        following = next_obs if a.return_steps == 1 else replay.decode(batch.following)
         actions = batch.actions
         target = obs["target_camera"][:, :3]
         state, out = self.policy.encode(obs)
         with torch.no_grad():
             next_state, _ = self.target_policy.encode(next_obs)
-            reward = batch.rewards[:, 0]
-            terms = {"Policy/reward_extrinsic": reward.mean()}
+            reward, held, discount = n_step_return(batch.rewards, batch.valid, batch.terminated, a.gamma)
+            terms = {"Policy/reward_extrinsic": batch.rewards[:, 0].mean()}
             c = torch.cat([out["c_vision"].unsqueeze(-1), obs["confidence"][:, 1:]], dim=-1)
             gains = actions[:, TORQUES : TORQUES + GAINS]  # 1/3 each where the policy does not choose them
             modality = (gains * c * Perception.modality_rewards(out, target)).sum(-1)
-            reward = reward + a.w_modality * modality
+            reward = reward + held * a.w_modality * modality
             terms["Policy/reward_modality"] = a.w_modality * modality.mean()
             if self.curiosity is not None:
                 # f_φ predicts s_{t+1} in the space of the s_t it reads: both from the online encoders.
-                curiosity_next, _ = self.policy.encode(next_obs)
+                curiosity_next, _ = self.policy.encode(following)
                 bonus = self.curiosity.weight_at(self.clock) * self.curiosity.intrinsic(state, actions, curiosity_next)
-                reward = reward + bonus
+                reward = reward + held * bonus
                 terms["Policy/reward_intrinsic"] = bonus.mean()
-            next_action = self.target_policy.actor(self.target_policy.actor_input(next_state, next_obs))
-            next_q = self.target_critic(self._critic_input(next_state, next_obs), next_action)
-            y = reward + a.gamma * (1.0 - batch.terminated.float()) * next_q
+            target_input = self.target_policy.actor_input(next_state, next_obs)
+            if a.target_noise > 0.0:  # target policy smoothing: clipped noise on the target action
+                noise = torch.randn(actions.shape, device=actions.device, generator=self.generator)
+                noise = (a.target_noise * noise).clamp(-a.target_noise_clip, a.target_noise_clip)
+                next_action = self.target_policy.actor.explore(target_input, noise)
+            else:
+                next_action = self.target_policy.actor(target_input)
+            next_q = self.target_critic.lowest(self._critic_input(next_state, next_obs), next_action)
+            y = reward + discount * next_q
         critic_state = self._critic_input(state, obs)
         valid = obs["valid"].float()
-        critic_loss = ((self.critic(critic_state, actions) - y).pow(2) * valid).sum() / valid.sum().clamp(min=1.0)
+        td = (self.critic(critic_state, actions) - y).pow(2).mean(dim=0)  # the mean over the heads
+        critic_loss = (td * valid).sum() / valid.sum().clamp(min=1.0)
         # The pose losses count the samples whose target the camera could see (of the valid ones).
         seen_mask = visible(obs["visibility"]) & (valid > 0)
         p = self.perception.losses(
@@ -540,9 +564,22 @@ class DpgDdpg:
             perception_loss = perception_loss + a.w_contrastive * p["contrastive"]
         self.critic_optimizer.zero_grad(set_to_none=True)
         (critic_loss + perception_loss).backward()
-        self._reduce_gradients([*self.critic.parameters(), *self.perception.parameters()])
-        nn.utils.clip_grad_norm_([*self.critic.parameters(), *self.perception.parameters()], a.max_grad_norm)
+        critic_params, perception_params = list(self.critic.parameters()), list(self.perception.parameters())
+        self._reduce_gradients([*critic_params, *perception_params])
+        norms = [
+            nn.utils.get_total_norm([p.grad for p in params if p.grad is not None])
+            for params in (critic_params, perception_params)
+        ]
+        if a.perception_max_grad_norm is None:
+            nn.utils.clip_grads_with_norm_(
+                [*critic_params, *perception_params], a.max_grad_norm, torch.stack(norms).norm()
+            )
+        else:
+            nn.utils.clip_grads_with_norm_(critic_params, a.max_grad_norm, norms[0])
+            nn.utils.clip_grads_with_norm_(perception_params, a.perception_max_grad_norm, norms[1])
         self.critic_optimizer.step()
+        if a.target_every_step:
+            self._update_targets()
 
         losses = {
             "critic": critic_loss,
@@ -554,15 +591,15 @@ class DpgDdpg:
         }
         if update_actor:
             s = state.detach()
-            actor_loss = -self.critic(critic_state.detach(), self.actor(self.policy.actor_input(s, obs))).mean()
+            actor_loss = -self.critic.lowest(critic_state.detach(), self.actor(self.policy.actor_input(s, obs))).mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward()
             self._reduce_gradients(self.actor.parameters())
             nn.utils.clip_grad_norm_(self.actor.parameters(), a.max_grad_norm)
             self.actor_optimizer.step()
             losses["actor"] = actor_loss
-            soft_update(self.target_policy, self.policy, a.tau)
-            soft_update(self.target_critic, self.critic, a.tau)
+            if not a.target_every_step:
+                self._update_targets()
         if self.curiosity is not None:
             reduce = self._reduce_gradients if self.world_size > 1 else None
             losses["curiosity"] = self.curiosity.update(state.detach(), actions, curiosity_next, reduce, weight=valid)
@@ -582,6 +619,13 @@ class DpgDdpg:
                 "Perception/c_vision": out["c_vision"].mean(),
                 **{f"Perception/beta_{m}": out["weights"][:, i].mean() for i, m in enumerate(("v", "f", "l"))},
                 **{f"Policy/alpha_{m}": actions[:, TORQUES + i].mean() for i, m in enumerate(("v", "f", "l"))},
+                "Policy/critic_grad_norm": norms[0],
+                "Perception/grad_norm": norms[1],
                 **terms,
             }
         return {**losses, **stats}
+
+    def _update_targets(self) -> None:
+        """Polyak averaging of the target perception, actor and critic toward the online ones."""
+        soft_update(self.target_policy, self.policy, self.cfg.tau)
+        soft_update(self.target_critic, self.critic, self.cfg.tau)

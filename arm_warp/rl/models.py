@@ -7,7 +7,7 @@ critic can tell a held object from a missed one. The actor maps it to the action
 (plus a gripper command when the env has one): τ through tanh, in [-1, 1] — the env scales it to the UR5e's torque
 limits — and α through a softmax, so the gains are positive and sum to 1. With ``fixed_gains`` (the ``no_dpg``
 variant) α is exactly 1/3 each; with a ``gain_floor`` φ > 0, ``α = φ + (1 − 3φ) softmax(·)``, so that no modality's
-gain falls below φ. The critic is Q(s, a), an MLP on the state and the action.
+gain falls below φ. The critic is Q(s, a): one MLP on the state and the action, or several (clipped double-Q).
 """
 
 from __future__ import annotations
@@ -184,14 +184,29 @@ class ExplorationNoise:
 
 
 class Critic(nn.Module):
-    """Q(s, a)."""
+    """Q(s, a): ``count`` heads, each an MLP on the state and the action, drawn one after the other.
 
-    def __init__(self, state_dim: int, action_dim: int, *, hidden_dims=(256, 256)):
+    ``forward`` returns every head's value, (count, B); ``lowest`` the least of them, (B,) — with one head, its
+    value (DDPG), with two or more the clipped double-Q of TD3 (Fujimoto et al. 2018)."""
+
+    def __init__(self, state_dim: int, action_dim: int, *, hidden_dims=(256, 256), count: int = 1):
         super().__init__()
-        self.net = mlp(state_dim + action_dim, hidden_dims, 1)
+        if count < 1:
+            raise ValueError(f"a critic needs at least one head, got {count}")
+        self.heads = nn.ModuleList(mlp(state_dim + action_dim, hidden_dims, 1) for _ in range(count))
 
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([state, action], dim=-1)).squeeze(-1)
+        x = torch.cat([state, action], dim=-1)
+        return torch.stack([head(x).squeeze(-1) for head in self.heads])
+
+    def lowest(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self(state, action).amin(dim=0)
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # A checkpoint of the one-head critic names its MLP ``net``: it is head 0.
+        for key in [k for k in state_dict if k.startswith(prefix + "net.")]:
+            state_dict[prefix + "heads.0." + key[len(prefix + "net.") :]] = state_dict.pop(key)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
 
 @torch.no_grad()

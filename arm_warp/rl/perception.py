@@ -54,6 +54,11 @@ POSE_SCALE = 0.05
 """Position error at which a pose head's accuracy reward exp(-e / scale) is 1/e [m]."""
 
 
+def symlog(x: torch.Tensor) -> torch.Tensor:
+    """``sign(x) ln(1 + |x|)``: the identity near 0, logarithmic in the tails, odd."""
+    return torch.sign(x) * torch.log1p(x.abs())
+
+
 def visible(visibility: torch.Tensor) -> torch.Tensor:
     """Whether the camera's rays reach the target, from the env's ``visibility`` group (B, 2), (B,) bool."""
     return visibility[:, 0] > 0.0
@@ -241,6 +246,9 @@ class Perception(nn.Module):
         attention: Fuse with SNR attention (eqs. 6, 7, 9); off: concatenate (``no_attn``).
         gain_fusion: The previous gains modulate the fusion (module docstring); off: eq. 9.
         tau: Temperature of eq. 7.
+        symlog_inputs: f_f reads the wrench as ``symlog(x) = sign(x) ln(1 + |x|)`` of its newtons and newton-metres,
+            and g_SNR each modality's mean μ so, instead of as they come (the wrench reaches tens of newtons, which
+            saturates f_f's first layer and, through μ, the attention at τ = 0.1).
     """
 
     def __init__(
@@ -254,8 +262,10 @@ class Perception(nn.Module):
         attention: bool = True,
         gain_fusion: bool = False,
         tau: float = TEMPERATURE,
+        symlog_inputs: bool = False,
     ):
         super().__init__()
+        self.symlog_inputs = symlog_inputs
         self.attention = attention
         self.gain_fusion = gain_fusion
         self.tau = tau
@@ -297,12 +307,15 @@ class Perception(nn.Module):
             gains: (B, 3) the previous α, read with ``gain_fusion`` only.
         """
         f_v, tokens = self.f_v(image)
+        mean = quality[..., :1]
+        if self.symlog_inputs:
+            wrench, mean = symlog(wrench), symlog(mean)
         f_f = self.f_f(wrench.flatten(1))
         f_l = self.f_l(lidar.flatten(1))
         d = tokens.shape[-1]
         attention = torch.softmax(tokens @ tokens.transpose(1, 2) / math.sqrt(d), dim=-1)
         c_vision = torch.sigmoid(self.w_v((attention @ tokens).mean(dim=1))).squeeze(-1)
-        stats = torch.cat([quality[..., :1], torch.log1p(quality[..., 1:2].clamp(min=0.0)), quality[..., 2:]], -1)
+        stats = torch.cat([mean, torch.log1p(quality[..., 1:2].clamp(min=0.0)), quality[..., 2:]], -1)
         snr = torch.cat([g(stats[:, i]) for i, g in enumerate(self.g_snr)], dim=-1)
         features = torch.stack([f_v, f_f, f_l], dim=1)  # (B, 3, d)
         modulation = gains if self.gain_fusion else None

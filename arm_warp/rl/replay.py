@@ -19,6 +19,7 @@ off), 11,425.75 bytes and 11.4 GB.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import torch
@@ -67,6 +68,13 @@ def bytes_per_transition(obs: TensorDict, groups, next_groups, action_dim: int) 
     size = sum(v.element_size() * v.numel() for v in encode(one, groups).values())
     size += FINALS_SHARE * sum(v.element_size() * v.numel() for v in encode(one, next_groups).values())
     return size + 4 * action_dim + 4 + 3 + 4
+
+
+@dataclasses.dataclass
+class Batch(ReplayBuffer.Batch):
+    """rsl_rl's batch of windows, and the first transition's s_{t+1} (what the curiosity model predicts)."""
+
+    following: TensorDict
 
 
 class Replay(ReplayBuffer):
@@ -127,41 +135,64 @@ class Replay(ReplayBuffer):
         self._step_tensor.copy_(count % self.num_slots)
         self._num_steps_tensor.copy_(count.clamp(max=self.num_slots))
 
-    def sample(self, batch_size: int, length: int = 1) -> ReplayBuffer.Batch:
-        """``batch_size`` transitions, each of a uniformly drawn stored step and world (rsl_rl's draw for windows of
-        one, read from the device-side fill level, so a CUDA graph can capture it)."""
-        assert length == 1, "DPG-DDPG samples single transitions"
+    def sample(self, batch_size: int, length: int = 1) -> Batch:
+        """``batch_size`` windows of up to ``length`` consecutive transitions, each from a uniformly drawn stored step
+        and world (rsl_rl's draw and window, read from the device-side fill level, so a CUDA graph can capture it).
+
+        A window stops at the first transition that ended its episode and at the newest stored one; ``valid`` marks
+        its transitions, the positions past them repeat its last reward. s_t and the action are the first
+        transition's, ``next_observations`` and ``terminated`` the last one's (s_{t+m} for a window of m), and
+        ``following`` the first one's s_{t+1} (the same TensorDict for windows of one). A window any of whose
+        transitions the watchdog cut short, or whose final observation a later episode overwrote, has the
+        ``valid`` observation false.
+        """
         if self.num_steps == 0:
             raise RuntimeError("Cannot sample empty replay.")
-        num_steps = self._num_steps_tensor
+        num_steps, count = self._num_steps_tensor, self._count_tensor
         anchor = (torch.rand(batch_size, device=self.device, generator=self.generator) * num_steps).long()
         env_ids = torch.randint(self.num_envs, (batch_size,), device=self.device, generator=self.generator)
-        step = self._count_tensor - num_steps + anchor  # the global step of each sampled transition
+        first = count - num_steps + anchor  # the global step of each window's first transition
+        steps = first.unsqueeze(1) + torch.arange(length, device=self.device)  # (B, length)
+        valid = steps < count
+        steps = torch.minimum(steps, count - 1)
+        worlds = env_ids.unsqueeze(1)
+        done = self.dones[steps % self.num_slots, worlds]
+        valid[:, 1:] &= torch.cumprod((~done[:, :-1]).long(), dim=1).bool()  # stop after an episode's end
+        used = valid.sum(dim=1, keepdim=True)
+        steps = steps.gather(1, torch.minimum(torch.arange(length, device=self.device), used - 1))
+        observations = self.observations[first % (self.num_slots + 1), env_ids]
+        next_observations, intact = self._next(steps[:, -1], env_ids)
+        following = next_observations if length == 1 else self._next(first, env_ids)[0]
+        if "valid" in observations.keys():
+            stable = self.observations["valid"][steps % (self.num_slots + 1), worlds].all(dim=1)
+            observations["valid"] = stable & intact
+        return Batch(
+            observations=observations,
+            actions=self.actions[first % self.num_slots, env_ids],
+            rewards=self.rewards[steps % self.num_slots, worlds],
+            valid=valid,
+            next_observations=next_observations,
+            terminated=self.terminated[steps[:, -1] % self.num_slots, env_ids],
+            following=following,
+        )
+
+    def _next(self, step: torch.Tensor, env_ids: torch.Tensor) -> tuple[TensorDict, torch.Tensor]:
+        """s_{t+1} of the transitions at global ``step`` of worlds ``env_ids`` (B,): the next s_t, or the final
+        observation where the episode ended; and whether that final observation is still held (B,) bool."""
         slot = step % self.num_slots
-        observations = self.observations[step % (self.num_slots + 1), env_ids]
-        following = self.observations[(step + 1) % (self.num_slots + 1), env_ids]
         done = self.dones[slot, env_ids]
         serial = self.final_serial[slot, env_ids]
         finals = self.finals[serial % self.finals_per_env, env_ids]
-        next_observations = TensorDict(
+        following = self.observations[(step + 1) % (self.num_slots + 1), env_ids]
+        out = TensorDict(
             {
                 key: torch.where(done.view(-1, *[1] * (value.dim() - 1)), finals[key], following[key])
                 for key, value in finals.items()
             },
-            batch_size=[batch_size],
+            batch_size=[len(step)],
             device=self.device,
         )
-        if "valid" in observations.keys():  # a final observation since overwritten: the transition weighs nothing
-            intact = self.final_count[env_ids] <= serial + self.finals_per_env
-            observations["valid"] = observations["valid"] & (~done | intact)
-        return ReplayBuffer.Batch(
-            observations=observations,
-            actions=self.actions[slot, env_ids],
-            rewards=self.rewards[slot, env_ids].unsqueeze(-1),
-            valid=torch.ones(batch_size, 1, dtype=torch.bool, device=self.device),
-            next_observations=next_observations,
-            terminated=self.terminated[slot, env_ids],
-        )
+        return out, ~done | (self.final_count[env_ids] <= serial + self.finals_per_env)
 
     def clear(self) -> None:
         super().clear()
