@@ -109,6 +109,48 @@ def test_learnability_tables_and_plots_runs(tmp_path):
 # --- count_update_ops, profile_camera: the learner's update and the camera -------------------------------------------
 
 
+def test_sweep_table_reads_the_sweeps_files_and_times_sr_0_5_by_hand(tmp_path, capsys):
+    """Two runs: 'base' whose 256-episode training SR reaches 0.5 at the iteration trained by 30 s (200 successes of
+    the 300 episodes since the latest iteration that leaves ≥ 256), and 'twin', never; 'late' did not finish."""
+    from arm_warp.rl.study import seconds_to_success_rate
+
+    sweep_table = _script("sweep_table")
+    folder = tmp_path / "sweep"
+    runs = {"base": "", "twin": "--critics 2", "late": "--return-steps 3"}
+    folder.mkdir()
+    (folder / "sweep.json").write_text(
+        json.dumps({"git_commit": "abcdef123", "seconds": 60, "num_envs": 4, "runs": runs, "command": "run.sh sweep"})
+    )
+    points = {
+        "base": [(100, 10, 10.0), (200, 50, 20.0), (400, 210, 30.0), (600, 400, 40.0), (800, 600, 50.0)],
+        "twin": [(100, 10, 10.0), (200, 20, 20.0), (400, 40, 30.0), (600, 60, 40.0), (800, 80, 50.0)],
+    }
+    for name, curve in points.items():
+        (folder / name).mkdir()
+        curve = [
+            {"iteration": i, "env_steps": 32 * (i + 1), "episodes": e, "successes": k, "wall_s": w}
+            for i, (e, k, w) in enumerate(curve)
+        ]
+        summary = {"curve": curve, "last_iteration": 4, "total_gradient_updates": 80, "train_wall_s": 50.0}
+        (folder / name / "summary.json").write_text(json.dumps({**summary, "device_name": "NVIDIA H100"}))
+        evaluation = {"table3": {"sr": 0.25, "sr_hard": 0.125, "pose_rmse_mm": 41.0, "out_of_view_share": 0.5}}
+        (folder / name / "evaluation.json").write_text(json.dumps(evaluation))
+    assert seconds_to_success_rate(json.loads((folder / "base" / "summary.json").read_text())["curve"], 0.5) == 30.0
+    out = tmp_path / "out"
+    assert sweep_table.main([str(folder), "--out", str(out)]) == 0
+    rows = {r["run"]: r for r in json.loads((out / "sweep.json").read_text())["rows"]}
+    assert rows["base"]["train_s_to_sr_0_5"] == 30.0 and rows["twin"]["train_s_to_sr_0_5"] is None
+    # The last fifth of five iterations is the last one: 200 successes of 200 episodes for 'base', 20 of 200.
+    assert rows["base"]["train_sr_last_fifth"] == 1.0 and rows["twin"]["train_sr_last_fifth"] == 0.1
+    assert rows["late"]["trained"] is False and rows["base"]["sr"] == 0.25
+    table = (out / "sweep.md").read_text()
+    assert "| base | `(the grid's learner)` | 5 | 0.00 M | 80 | 1.00 | 30 | 0.25 | 0.12 | 41 | 0.50 |" in table
+    assert "H100" in table and (out / "README.md").is_file()
+    with pytest.raises(SystemExit) as stop:
+        sweep_table.main([str(tmp_path / "nothing"), "--out", str(out)])
+    assert stop.value.code != 0
+
+
 def test_count_update_ops_counts_more_ops_with_the_actor(tmp_path):
     out = tmp_path / "ops.txt"
     argv = ["--num-envs", "1", "--batch-size", "4", "--iterations", "1", "--steps-per-iteration", "2"]

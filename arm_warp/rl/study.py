@@ -50,6 +50,8 @@ LACKS = {
 """What each variant lacks of the full method: SR(DPG-DDPG) − SR(variant) is that module's contribution."""
 RMSE_VARIANTS = ("standard_ddpg", "no_dpg", "dpg_ddpg")
 CURVE_POINTS = 20
+SPAN_EPISODES = 256
+"""Finished training episodes over which ``seconds_to_success_rate`` measures the success rate."""
 SAVE_INTERVAL = 10
 """Iterations between a grid run's checkpoints: what a kill can cost it."""
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -343,6 +345,26 @@ def curve(run: dict, points: int = CURVE_POINTS) -> tuple[np.ndarray, np.ndarray
     with np.errstate(invalid="ignore", divide="ignore"):
         rate = np.where(d_episodes > 0, d_successes / d_episodes, np.nan)
     return steps[edges[1:] - 1], rate
+
+
+def late_success_rate(curve: list[dict]) -> tuple[int, int]:
+    """Successes and finished episodes of the last fifth of a training curve's iterations."""
+    start = curve[len(curve) - len(curve) // 5 - 1]
+    end = curve[-1]
+    return end["successes"] - start["successes"], end["episodes"] - start["episodes"]
+
+
+def seconds_to_success_rate(curve: list[dict], rate: float, episodes: int = SPAN_EPISODES) -> float | None:
+    """Training seconds at the first iteration of a training curve where the success rate of the last ``episodes``
+    finished episodes (or more: the span back to the latest iteration that leaves at least so many) reaches ``rate``;
+    None if it never does."""
+    for i, point in enumerate(curve):
+        for before in reversed(curve[:i]):
+            if point["episodes"] - before["episodes"] >= episodes:
+                if point["successes"] - before["successes"] >= rate * (point["episodes"] - before["episodes"]):
+                    return point["wall_s"]
+                break
+    return None
 
 
 def merge(out_dir: str) -> dict:

@@ -20,6 +20,7 @@ import re
 import sys
 
 from arm_warp.cli import ArgumentParser, fail, write_text
+from arm_warp.rl.study import late_success_rate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SPEED = "results/bench/h100_full_frame.json"
@@ -64,13 +65,6 @@ def speed_table() -> str:
             f"{r['d_train_env_steps_per_s']:,.0f} | {r['d_updates_per_s']} |"
         )
     return "\n".join(lines)
-
-
-def late_success_rate(curve: list[dict]) -> tuple[int, int]:
-    """Successes and finished episodes of the last fifth of a training curve's iterations."""
-    start = curve[len(curve) - len(curve) // 5 - 1]
-    end = curve[-1]
-    return end["successes"] - start["successes"], end["episodes"] - start["episodes"]
 
 
 def training_table() -> str:

@@ -40,6 +40,15 @@
 #                             holds the result files (unpack here, then `python scripts/ablation.py --merge-only --out
 #                             results/ablation`), $OUT/gridstate.tar.part* (≤ 15 MiB each) the checkpoints of the runs
 #                             left unfinished
+#   sweep SECONDS NAME[:OPTS] ...
+#                             issue 31's learner sweeps as one population (scripts/train_population.py): a run per NAME,
+#                             grasp, seed 42, 5 s episodes, the paper reward, the grid's learner (GRID_LEARNER), $BUFFER
+#                             replay (default 2·10⁵) and its train.py OPTS (commas for spaces, e.g.
+#                             twin:--critics,2,--target-noise,0.2), SECONDS of training, cut at SWEEP_WALL_S (default
+#                             480) seconds after run.sh began; then every checkpoint evaluated at once (evaluate.py, 1024
+#                             episodes under Table 3, no level sweep); $OUT/sweep.tar.gz holds sweep.json (the runs and
+#                             the command) and each run's summary.json and evaluation.json: unpack it here and run
+#                             `python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME`
 #   gridsave [MAX]            the unfinished grid runs' checkpoints as $OUT/gridstate.tar.part* (15 MiB each) if they
 #                             fit MAX (default 8) parts; grid calls it with 7 (its ablation.tar.gz is the 8th file):
 #                             a population's 15 checkpoints (~8 MB each) need a call of their own
@@ -218,6 +227,50 @@ grid() {
   gridsave 7
 }
 
+sweep() {
+  local seconds=$1 spec name opts dir=$RUNS/sweep
+  shift
+  local runs=() names=() checkpoints=() outs=()
+  rm -rf "$dir" && mkdir -p "$dir"
+  for spec in "$@"; do
+    name=${spec%%:*}
+    opts=
+    [[ $spec == *:* ]] && opts=${spec#*:}
+    names+=("$name")
+    runs+=("--task grasp --episode-length-s 5 --reward.arm paper --seed 42 ${GRID_LEARNER[*]} --buffer-capacity ${BUFFER:-200000} --save-interval 100000 --log-dir $dir/$name ${opts//,/ }")
+  done
+  local left=$((${SWEEP_WALL_S:-480} - SECONDS))
+  ((left > 60)) || { echo "sweep: only ${left} s left of SWEEP_WALL_S"; return 1; }
+  python3 - "$dir/sweep.json" "$seconds" "$@" <<'EOF'
+import json, os, sys
+path, seconds, specs = sys.argv[1], float(sys.argv[2]), sys.argv[3:]
+runs = {s.split(":", 1)[0]: (s.split(":", 1)[1].replace(",", " ") if ":" in s else "") for s in specs}
+report = {
+    "git_commit": os.environ["ARM_WARP_COMMIT"],
+    "seconds": seconds,
+    "num_envs": int(os.environ.get("NUM_ENVS", 1024)),
+    "runs": runs,
+    "command": "bash tools/device/run.sh sweep " + " ".join(sys.argv[2:]),
+}
+json.dump(report, open(path, "w"), indent=1)
+EOF
+  echo "== sweep: ${names[*]}, ${seconds} s of training (cut at ${left} s)"
+  timeout --preserve-status -s INT -k 40 "$left" python3 scripts/train_population.py --num-envs "$NUM_ENVS" \
+    --device "$DEVICE" --max-iterations 100000 --time-limit-s "$seconds" "${runs[@]}" >"$dir/train.log" 2>&1
+  echo "== sweep: training exit $?; $(tail -n 1 "$dir/train.log")"
+  for name in "${names[@]}"; do
+    [[ -f $dir/$name/summary.json ]] || continue
+    checkpoints+=("$(python3 -c "import json, sys; print(json.load(open(sys.argv[1]))['checkpoint'])" "$dir/$name/summary.json")")
+    outs+=("$dir/$name/evaluation.json")
+  done
+  if ((${#checkpoints[@]})); then
+    timeout "${SWEEP_EVAL_S:-200}" python3 scripts/evaluate.py --checkpoint "${checkpoints[@]}" --episodes 1024 \
+      --sweep-episodes 0 --device "$DEVICE" --out "${outs[@]}" >"$dir/evaluate.log" 2>&1
+    echo "== sweep: evaluation exit $?; $(tail -n 1 "$dir/evaluate.log")"
+  fi
+  tar -czf "$OUT/sweep.tar.gz" -C "$RUNS" --exclude='*.pt' --exclude='events.out.*' sweep
+}
+
 gridsave() {
   # The checkpoint each unfinished run would resume from (study's own rule), and its summary, in parts of 15 MiB; at
   # most MAX parts (a call brings back 8 files), else none and a word to call gridsave alone while the machine is warm.
@@ -267,11 +320,11 @@ while (($#)); do
   stage=$1
   shift
   args=()
-  while (($#)) && [[ ! $1 =~ ^(--|check|popbench|validate|mps|kcache|train|grid|gridsave|gridload)$ ]]; do args+=("$1"); shift; done
+  while (($#)) && [[ ! $1 =~ ^(--|check|popbench|validate|mps|kcache|train|sweep|grid|gridsave|gridload)$ ]]; do args+=("$1"); shift; done
   [[ ${1:-} == -- ]] && shift
   case $stage in
-    check | popbench | validate | mps | kcache | train | grid | gridsave | gridload) "$stage" "${args[@]}" || failed=$? ;;
-    *) echo "run.sh: unknown stage '$stage' (check, popbench, validate, mps, kcache, train, grid, gridsave or gridload)" >&2; exit 2 ;;
+    check | popbench | validate | mps | kcache | train | sweep | grid | gridsave | gridload) "$stage" "${args[@]}" || failed=$? ;;
+    *) echo "run.sh: unknown stage '$stage' (check, popbench, validate, mps, kcache, train, sweep, grid, gridsave or gridload)" >&2; exit 2 ;;
   esac
 done
 exit "$failed"

@@ -1,0 +1,125 @@
+"""The table of a learner sweep (``tools/device/run.sh sweep``): one row per configuration, from the files the sweep
+wrote — its ``sweep.json`` (the runs' options, the command, the commit) and each run's ``summary.json`` (training)
+and ``evaluation.json`` (``scripts/evaluate.py``, deterministic, under Table 3).
+
+Columns: the run's options beyond the sweep's common ones, its iterations, env steps and gradient updates, the
+training success rate over the last fifth of its iterations (with exploration noise), the training seconds until the
+success rate of 256 finished training episodes first reached 0.5, and of the evaluation the SR, SR-hard, pose RMSE
+with the target in view and the share of frames with it out of view.
+
+    python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME
+writes NAME/sweep.md (the table, with the card, commit and command), NAME/sweep.json (the rows) and
+NAME/README.md (what made them).
+"""
+
+import json
+import os
+import sys
+
+from arm_warp.cli import ArgumentParser, fail, write_json, write_text
+from arm_warp.rl.study import late_success_rate, seconds_to_success_rate
+
+
+def _read(path: str) -> dict | None:
+    if not os.path.isfile(path):
+        return None
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def rows(folder: str) -> tuple[dict, list[dict]]:
+    """The sweep's description and one row per run of it, in the sweep's order.
+
+    Raises:
+        ValueError: ``folder`` holds no ``sweep.json``.
+    """
+    sweep = _read(os.path.join(folder, "sweep.json"))
+    if sweep is None:
+        raise ValueError(f"{folder} holds no sweep.json: unpack a sweep's sweep.tar.gz and name its sweep folder")
+    out = []
+    for name, options in sweep["runs"].items():
+        summary = _read(os.path.join(folder, name, "summary.json"))
+        evaluation = _read(os.path.join(folder, name, "evaluation.json"))
+        row = {"run": name, "options": options or "(the grid's learner)", "trained": summary is not None}
+        if summary is not None:
+            curve = summary["curve"]
+            wins, episodes = late_success_rate(curve)
+            row |= {
+                "device_name": summary.get("device_name"),
+                "iterations": summary["last_iteration"] + 1,
+                "env_steps": curve[-1]["env_steps"],
+                "gradient_updates": summary["total_gradient_updates"],
+                "train_wall_s": summary["train_wall_s"],
+                "train_sr_last_fifth": wins / episodes if episodes else None,
+                "train_s_to_sr_0_5": seconds_to_success_rate(curve, 0.5),
+            }
+        if evaluation is not None:
+            metrics = evaluation["table3"]
+            row |= {
+                "sr": metrics.get("sr"),
+                "sr_hard": metrics.get("sr_hard"),
+                "pose_rmse_in_view_mm": metrics.get("pose_rmse_mm"),
+                "out_of_view_share": metrics.get("out_of_view_share"),
+                "episodes": metrics.get("episodes"),
+            }
+        out.append(row)
+    return sweep, out
+
+
+def _f(value, spec: str = ".2f") -> str:
+    return "—" if value is None else format(value, spec)
+
+
+def markdown(sweep: dict, table: list[dict]) -> str:
+    cards = sorted({r["device_name"] for r in table if r.get("device_name")})
+    lines = [
+        f"Learner sweep on grasp, {sweep['num_envs']} worlds a run, {sweep['seconds']:.0f} s of training, all runs in "
+        f"one process on one {', '.join(cards) or 'unknown card'} (commit `{sweep['git_commit'][:7]}`).",
+        "",
+        f"Command: `{sweep['command']}`",
+        "",
+        "Training SR is the share of successful training episodes (with exploration noise) over the last fifth of the "
+        "iterations; s to SR 0.5 is the training time until 256 finished training episodes first held half "
+        "successes; SR, SR-hard and the pose RMSE (target in view) are the deterministic evaluation under Table 3.",
+        "",
+        "| run | options | iterations | env steps | updates | training SR | s to SR 0.5 | SR | SR-hard "
+        "| pose RMSE in view [mm] | out of view |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in table:
+        if not r["trained"]:
+            lines.append(f"| {r['run']} | `{r['options']}` | no summary: the run did not finish |" + " |" * 8)
+            continue
+        lines.append(
+            f"| {r['run']} | `{r['options']}` | {r['iterations']} | {r['env_steps'] / 1e6:.2f} M | "
+            f"{r['gradient_updates']:,} | {_f(r['train_sr_last_fifth'])} | {_f(r['train_s_to_sr_0_5'], '.0f')} | "
+            f"{_f(r.get('sr'))} | {_f(r.get('sr_hard'))} | {_f(r.get('pose_rmse_in_view_mm'), '.0f')} | "
+            f"{_f(r.get('out_of_view_share'))} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = ArgumentParser(prog="sweep_table.py", description=__doc__.splitlines()[0])
+    parser.add_argument("folder", help="the sweep's folder (sweep.json and a folder per run)")
+    parser.add_argument("--out", required=True, help="folder for sweep.md, sweep.json and README.md")
+    args = parser.parse_args(argv)
+    try:
+        sweep, table = rows(args.folder)
+    except ValueError as exc:
+        fail(parser.prog, str(exc))
+    os.makedirs(args.out, exist_ok=True)
+    text = markdown(sweep, table)
+    write_text(os.path.join(args.out, "sweep.md"), text)
+    write_json(os.path.join(args.out, "sweep.json"), {**sweep, "rows": table})
+    readme = (
+        f"# {os.path.basename(os.path.normpath(args.out))}\n\nMade by `{sweep['command']}` on the GPU machine, then "
+        f"`python scripts/analysis/sweep_table.py <its sweep folder> --out {args.out}` here.\n\n{text}"
+    )
+    write_text(os.path.join(args.out, "README.md"), readme)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
