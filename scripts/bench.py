@@ -9,7 +9,8 @@ the scaling of training under torchrun — are described in ``arm_warp/rl/benchm
                             [--train-iterations I] [--batch-size B] [--updates-per-iteration U] [--cuda-graph]
                             [--population R ...] [--serial-updates R ...] [--device D] [--json FILE] [--markdown FILE]
     python scripts/bench.py --gpus K [--task T] [--num-envs N] [--warmup-iterations W] [--train-iterations I]
-                            [--device D] [--json FILE] [--markdown FILE]
+                            [--batch-size B] [--updates-per-iteration U] [--cuda-graph] [--device D] [--json FILE]
+                            [--markdown FILE]
 """
 
 import os
@@ -58,11 +59,15 @@ def main(argv: list[str] | None = None) -> int:
         default=[],
         help="(e): these population sizes also with the runs' updates one after another (no CUDA streams)",
     )
-    parser.add_argument("--batch-size", type=positive_int, default=None, help="(d), (e): default train.py's (256)")
     parser.add_argument(
-        "--updates-per-iteration", type=positive_int, default=None, help="(d), (e): default train.py's (16)"
+        "--batch-size", type=positive_int, default=None, help="(d), (e), --gpus: default train.py's (256)"
     )
-    parser.add_argument("--cuda-graph", action="store_true", help="(d), (e): each run's updates as one CUDA graph")
+    parser.add_argument(
+        "--updates-per-iteration", type=positive_int, default=None, help="(d), (e), --gpus: default train.py's (16)"
+    )
+    parser.add_argument(
+        "--cuda-graph", action="store_true", help="(d), (e), --gpus: each run's updates as one CUDA graph"
+    )
     parser.add_argument(
         "--gpus",
         type=positive_int,
@@ -162,6 +167,18 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def learner_options(args) -> tuple[str, ...]:
+    """train.py's options for the learner settings of the command line (those it sets)."""
+    options = []
+    if args.batch_size is not None:
+        options += ["--batch-size", str(args.batch_size)]
+    if args.updates_per_iteration is not None:
+        options += ["--updates-per-iteration", str(args.updates_per_iteration)]
+    if args.cuda_graph:
+        options.append("--cuda-graph")
+    return tuple(options)
+
+
 def write(args, report: dict) -> None:
     """The report so far, to ``--json`` and ``--markdown``."""
     from arm_warp.rl import benchmark
@@ -192,6 +209,7 @@ def _main_scaling(parser, args, device) -> int:
             args.train_iterations,
             args.warmup_iterations,
             "cuda:0" if device.is_cuda else "cpu",
+            learner_options(args),
         )
     except RuntimeError as exc:
         fail(parser.prog, str(exc))

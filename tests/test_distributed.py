@@ -60,6 +60,10 @@ def test_bench_scaling_times_training_with_one_and_two_ranks(tmp_path):
         "2",
         "--train-iterations",
         "1",
+        "--batch-size",  # a small learner: the default one's gradient steps take seconds each on this CPU
+        "16",
+        "--updates-per-iteration",
+        "2",
         "--device",
         "cpu",
         "--json",
@@ -73,9 +77,9 @@ def test_bench_scaling_times_training_with_one_and_two_ranks(tmp_path):
     one, two = scaling["runs"]
     assert (one["processes"], one["world_size"], two["processes"], two["world_size"]) == (1, 1, 2, 2)
     for run in (one, two):
-        # 2 worlds × 8 steps an iteration on every rank and 16 updates, over the one timed iteration (the two of
+        # 2 worlds × 8 steps an iteration on every rank and 2 updates, over the one timed iteration (the two of
         # warm-up cover the learner's 10 uniform steps and its first updates).
-        assert (run["timed_env_steps"], run["timed_updates"]) == (run["processes"] * 2 * 8, 16)
+        assert (run["timed_env_steps"], run["timed_updates"]) == (run["processes"] * 2 * 8, 2)
         assert run["env_steps_per_s"] == pytest.approx(run["timed_env_steps"] / run["timed_s"], abs=0.051)
         assert run["updates_per_s"] == pytest.approx(run["timed_updates"] / run["timed_s"], abs=0.0051)
     assert scaling["scaling_efficiency"] == pytest.approx(

@@ -149,6 +149,10 @@ def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
         "2",
         "--buffer-capacity",
         "200",
+        "--batch-size",  # a small learner: the default one's gradient steps take seconds each on this CPU
+        "16",
+        "--updates-per-iteration",
+        "2",
         "--episode-length-s",
         "0.2",
         "--device",

@@ -480,6 +480,10 @@ def test_train_script_smoke_run_and_resume(tmp_path):
         "3",
         "--seed",
         "42",
+        "--batch-size",  # a small learner: the default one's gradient steps take seconds each on this CPU
+        "32",
+        "--updates-per-iteration",
+        "2",
         "--log-dir",
         str(log_dir),
     ]
@@ -499,7 +503,7 @@ def test_train_script_smoke_run_and_resume(tmp_path):
     assert result.returncode != 0 and len(lines) == 1 and "not a readable" in lines[0]
     # Resumed with no end in sight, then killed by a job limit (SIGTERM): it stops after the iteration under way,
     # with a checkpoint and a summary that says why.
-    resume = [*cmd[:-5], "1000", "--seed", "42", "--log-dir", str(log_dir), "--resume", str(log_dir / "model_2.pt")]
+    resume = [*cmd[:-2], "--max-iterations", "1000", "--log-dir", str(log_dir), "--resume", str(log_dir / "model_2.pt")]
     out = tmp_path / "resume.txt"
     with open(out, "w") as stdout:
         process = subprocess.Popen(
@@ -623,7 +627,7 @@ def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():
 
     before = cost()
     no_done = torch.zeros(n, dtype=torch.int32)
-    for _ in range(2500):  # the critic's early errors swing the actor's mean; it settles by ~2000 updates
+    for _ in range(1200):  # the critic's early errors swing the actor's mean; it settles by ~1000 iterations
         with torch.inference_mode():
             actions = alg.act(observation())
             reward = -(actions[:, :6] - optimum).pow(2).sum(-1)

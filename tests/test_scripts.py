@@ -64,6 +64,10 @@ def test_bench_cpu_mode_times_every_stage(tmp_path):
         "2",
         "--population",
         "2",
+        "--batch-size",  # a small learner: (d) and (e) time it; the default one's CNN steps take seconds here
+        "16",
+        "--updates-per-iteration",
+        "2",
         "--device",
         "cpu",
         "--json",

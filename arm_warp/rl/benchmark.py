@@ -546,9 +546,18 @@ def markdown(report: dict) -> str:
 
 
 def _scaling_run(
-    task: str, processes: int, num_envs: int, iterations: int, warmup: int, device: str, threads: int, log_dir: str
+    task: str,
+    processes: int,
+    num_envs: int,
+    iterations: int,
+    warmup: int,
+    device: str,
+    threads: int,
+    log_dir: str,
+    learner: tuple[str, ...] = (),
 ) -> dict:
-    """One ``train.py`` run under torchrun with ``processes`` ranks; its steady-state throughput."""
+    """One ``train.py`` run under torchrun with ``processes`` ranks and the train.py options ``learner``; its
+    steady-state throughput."""
     train = os.path.join(ROOT, "scripts", "train.py")
     command = [
         sys.executable,
@@ -569,6 +578,7 @@ def _scaling_run(
         log_dir,
         "--seed",
         "1",
+        *learner,
     ]
     environment = {**os.environ, "OMP_NUM_THREADS": str(threads), "NCCL_NVLS_ENABLE": "0"}
     result = subprocess.run(command, capture_output=True, text=True, env=environment, check=False)
@@ -599,14 +609,19 @@ def _scaling_run(
     }
 
 
-def bench_scaling(task: str, num_envs: int, gpus: int, iterations: int, warmup: int, device) -> dict:
-    """Training throughput with 1 and with ``gpus`` processes of ``num_envs`` worlds each (module docstring)."""
+def bench_scaling(
+    task: str, num_envs: int, gpus: int, iterations: int, warmup: int, device, learner: tuple[str, ...] = ()
+) -> dict:
+    """Training throughput with 1 and with ``gpus`` processes of ``num_envs`` worlds each (module docstring), each
+    run with the train.py options ``learner`` (e.g. ``--batch-size 1024``)."""
     threads = max(1, (os.cpu_count() or 1) // gpus)
     runs = []
     with tempfile.TemporaryDirectory(prefix="arm_warp_scaling_") as scratch:
         for processes in (1, gpus):
             log_dir = os.path.join(scratch, f"p{processes}")
-            runs.append(_scaling_run(task, processes, num_envs, iterations, warmup, str(device), threads, log_dir))
+            runs.append(
+                _scaling_run(task, processes, num_envs, iterations, warmup, str(device), threads, log_dir, learner)
+            )
     one, many = runs
     return {
         "gpus": gpus,
