@@ -591,6 +591,44 @@ def test_td3_options_train_and_targets_move_after_every_critic_step_only_when_as
     assert moved == every_step
 
 
+@pytest.mark.parametrize("from_td", [True, False])
+def test_without_perception_from_td_the_td_error_leaves_the_encoders_alone(from_td):
+    """With every perception loss weighted 0, an update moves the encoders through the TD error only: it does with
+    ``perception_from_td``, and without it they stay as they were (the critic reads a detached state)."""
+    from arm_warp.rl.dpg_ddpg import DpgDdpg
+
+    torch.manual_seed(0)
+    n = 4
+    algorithm = AlgorithmConfig(
+        batch_size=8,
+        updates_per_iteration=2,
+        warmup_steps=0,
+        hidden_dims=(16,),
+        feature_dim=8,
+        buffer_capacity=64,
+        asymmetric_critic=False,
+        use_rgb=False,
+        w_pose=0.0,
+        w_orientation=0.0,
+        w_contrastive=0.0,
+        w_confidence=0.0,
+        perception_from_td=from_td,
+    )
+    alg = DpgDdpg(_bandit_observation(n), n, 9, TrainConfig(variant=VARIANTS["no_im"], algorithm=algorithm), "cpu")
+    no_done = torch.zeros(n, dtype=torch.int32)
+    for _ in range(3):
+        with torch.inference_mode():
+            actions = alg.act(_bandit_observation(n))
+            extras = {"time_outs": no_done, "final_obs": _bandit_observation(n), "success": no_done}
+            alg.process_env_step(_bandit_observation(n), -actions[:, :6].pow(2).sum(-1), no_done, extras)
+    before = [p.detach().clone() for p in alg.perception.f_v.parameters()]
+    critic_before = [p.detach().clone() for p in alg.critic.parameters()]
+    alg.update()
+    moved = any(not torch.equal(a, b) for a, b in zip(before, alg.perception.f_v.parameters(), strict=True))
+    assert moved == from_td
+    assert any(not torch.equal(a, b) for a, b in zip(critic_before, alg.critic.parameters(), strict=True))
+
+
 @pytest.mark.slow
 def test_ddpg_update_drives_the_torques_to_the_optimum_of_a_torque_cost():
     """The algorithm box on a bandit: reward -‖τ - τ*‖² for a fixed τ* inside the box, states of random

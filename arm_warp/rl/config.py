@@ -88,6 +88,9 @@ class AlgorithmConfig:
     use_rgb: bool = True
     """f_v reads the RGB-D image, colour and depth (the camera of Table 2), so that light, visual noise and texture
     reach the learner; off, the depth alone. Colour is stored as uint8 in the replay."""
+    perception_from_td: bool = True
+    """The critic's TD error trains the encoders beside the perception's own losses (pose, orientation, contrastive,
+    confidence); off: the critic reads a detached state, and the encoders learn from their own losses alone."""
     symlog_inputs: bool = False
     """f_f reads the wrench, and g_SNR each modality's mean, through ``symlog`` (``perception.Perception``); off: as
     they come, in newtons and newton-metres."""

@@ -14,7 +14,10 @@ exploration noise — on the state of eq. 1 built by the perception of §2.2–2
   (``models.ExplorationNoise``);
 * losses: the critic's TD error, the actor's −Q (every ``policy_delay`` critic steps), the perception's pose,
   contrastive (eq. 8) and confidence losses (added to the critic's step: the encoders learn from the critic and the
-  auxiliary losses, the actor reads a detached state), and the forward model's MSE (eq. 12), each with Adam.
+  auxiliary losses — from the auxiliary losses alone without ``perception_from_td`` — the actor reads a detached
+  state), and the forward model's MSE (eq. 12), each with Adam;
+* options of the learner's core, off by default (``AlgorithmConfig``): n-step returns, clipped double-Q, target
+  policy smoothing, targets after every critic step, a perception clip of its own, symlog force inputs.
 
 rsl_rl's runner drives it (``construct_algorithm``, ``act``, ``process_env_step``, ``compute_returns``, ``update``,
 ``save``, ``load``, ``get_policy``, ``train_mode``, ``eval_mode``, ``learning_rate``): rollouts run under
@@ -541,7 +544,7 @@ class DpgDdpg:
                 next_action = self.target_policy.actor(target_input)
             next_q = self.target_critic.lowest(self._critic_input(next_state, next_obs), next_action)
             y = reward + discount * next_q
-        critic_state = self._critic_input(state, obs)
+        critic_state = self._critic_input(state if a.perception_from_td else state.detach(), obs)
         valid = obs["valid"].float()
         td = (self.critic(critic_state, actions) - y).pow(2).mean(dim=0)  # the mean over the heads
         critic_loss = (td * valid).sum() / valid.sum().clamp(min=1.0)
