@@ -527,6 +527,59 @@ def test_train_script_smoke_run_and_resume(tmp_path):
     assert os.path.basename(summary["checkpoint"]) in os.listdir(log_dir)
 
 
+def _c51_projection_loop(probs, rewards, discounts, support):
+    """Algorithm 1 of Bellemare et al. 2017 (the categorical projection), one atom at a time."""
+    bins, (low, high) = len(support), (float(support[0]), float(support[-1]))
+    step = (high - low) / (bins - 1)
+    out = torch.zeros_like(probs)
+    for i in range(len(probs)):
+        for j in range(bins):
+            t = min(max(float(rewards[i]) + float(discounts[i]) * float(support[j]), low), high)
+            b = (t - low) / step
+            lo, up = math.floor(b), math.ceil(b)
+            if lo == up:
+                out[i, lo] += probs[i, j]
+            else:
+                out[i, lo] += probs[i, j] * (up - b)
+                out[i, up] += probs[i, j] * (b - lo)
+    return out
+
+
+def test_categorical_projection_worked_by_hand_and_against_c51s_algorithm():
+    """Support 0, 1, 2, 3: all mass at 1, shifted by 0.5, splits half and half over 1 and 2; with discount 0 and
+    reward 2.25 it sits at 2.25 (0.75 on 2, 0.25 on 3); past the top it is clamped to 3. Random distributions,
+    rewards and discounts project as C51's algorithm does, keep their mass, and inside the range keep the mean
+    r + d E[Z]."""
+    from arm_warp.rl.models import project_distribution
+
+    support = torch.tensor([0.0, 1.0, 2.0, 3.0])
+    one = torch.tensor([[0.0, 1.0, 0.0, 0.0]] * 3)
+    got = project_distribution(one, torch.tensor([0.5, 2.25, 5.0]), torch.tensor([1.0, 0.0, 1.0]), support)
+    torch.testing.assert_close(got, torch.tensor([[0.0, 0.5, 0.5, 0.0], [0.0, 0.0, 0.75, 0.25], [0.0, 0.0, 0.0, 1.0]]))
+    torch.manual_seed(0)
+    support = torch.linspace(-2.0, 5.0, 15)
+    probs = torch.softmax(torch.randn(64, 15), dim=-1)
+    rewards, discounts = torch.randn(64) * 2.0, torch.rand(64) * torch.tensor([0.0, 0.99]).repeat(32)
+    got = project_distribution(probs, rewards, discounts, support)
+    torch.testing.assert_close(got, _c51_projection_loop(probs, rewards, discounts, support))
+    torch.testing.assert_close(got.sum(-1), torch.ones(64))
+    inside = ((rewards + discounts * support[0] >= -2.0) & (rewards + discounts * support[-1] <= 5.0)).nonzero()
+    assert len(inside) > 5
+    mean = rewards + discounts * (probs * support).sum(-1)
+    torch.testing.assert_close((got * support).sum(-1)[inside], mean[inside])
+
+
+def test_a_categorical_critic_starts_at_the_middle_of_its_range():
+    """Its output layer starts near zero, so every head's distribution starts near uniform: Q ≈ the mean of the
+    support, 10 for (−10, 30)."""
+    from arm_warp.rl.models import Critic
+
+    torch.manual_seed(0)
+    critic = Critic(4, 9, hidden_dims=(8,), count=2, bins=41, value_range=(-10.0, 30.0))
+    assert critic.outputs(torch.randn(5, 4), torch.randn(5, 9)).shape == (2, 5, 41)
+    torch.testing.assert_close(critic(torch.randn(5, 4), torch.randn(5, 9)), torch.full((2, 5), 10.0), atol=0.2, rtol=0)
+
+
 def _bandit_observation(n: int) -> TensorDict:
     """Random observations of every group a depth-only learner with a plain critic reads, for ``n`` worlds."""
     return TensorDict(
@@ -550,8 +603,9 @@ def _bandit_observation(n: int) -> TensorDict:
 
 @pytest.mark.parametrize("every_step", [False, True])
 def test_td3_options_train_and_targets_move_after_every_critic_step_only_when_asked(every_step):
-    """Twin critics, 3-step returns, target smoothing and a perception clip of its own train; the targets follow the
-    online networks after an iteration without an actor step only with ``target_every_step``."""
+    """Twin critics (categorical with ``target_every_step``), 3-step returns, target smoothing and a perception clip
+    of its own train; the targets follow the online networks after an iteration without an actor step only with
+    ``target_every_step``."""
     from arm_warp.rl.dpg_ddpg import DpgDdpg
 
     torch.manual_seed(0)
@@ -571,6 +625,7 @@ def test_td3_options_train_and_targets_move_after_every_critic_step_only_when_as
         target_noise=0.2,
         target_every_step=every_step,
         perception_max_grad_norm=1.0,
+        critic_bins=21 if every_step else 0,
     )
     config = TrainConfig(variant=VARIANTS["dpg_ddpg"], algorithm=algorithm)
     alg = DpgDdpg(_bandit_observation(n), n, 9, config, "cpu")

@@ -106,6 +106,15 @@ class AlgorithmConfig:
     critics: int = 1
     """Q heads of the critic, each an MLP of ``hidden_dims`` with its own target; with two or more, the TD target and
     the actor's objective read the lowest of their values (clipped double-Q, Fujimoto et al. 2018); 1 is DDPG's."""
+    critic_bins: int = 0
+    """0: each Q head outputs Q (DDPG's critic); 2 or more: a categorical distribution of Q over this many evenly
+    spaced values of ``value_range``, trained by cross-entropy against the projected target (C51, Bellemare et al.
+    2017; as FastTD3's critic)."""
+    value_range: tuple[float, float] = (-10.0, 30.0)
+    """The lowest and highest Q of a categorical critic [reward units]. Under the ``paper`` reward arm a step pays at
+    most ω1 + λ + η λ0 = 0.25 (R_perception, eq. 5's term, the curiosity bonus) and at least −0.06 (the energy term,
+    ω2 · 6), a success 1 once, so at γ = 0.99 Q lies in [−6, 26]; the ``shaped`` arm's staging pays up to ~1.3 a step
+    and needs a wider range."""
     target_noise: float = 0.0
     """Std of the Gaussian noise on the target action in the TD target (target policy smoothing, Fujimoto et al.
     2018), in action units, clipped at ``target_noise_clip``; 0: none, as DDPG."""
@@ -163,6 +172,10 @@ class AlgorithmConfig:
                 raise ValueError(f"{name} must be above 0, got {getattr(self, name)}")
         if self.perception_max_grad_norm is not None and not self.perception_max_grad_norm > 0.0:
             raise ValueError(f"perception_max_grad_norm must be above 0 or unset, got {self.perception_max_grad_norm}")
+        if self.critic_bins == 1 or self.critic_bins < 0:
+            raise ValueError(f"critic_bins must be 0 (a scalar Q) or at least 2, got {self.critic_bins}")
+        if len(self.value_range) != 2 or not self.value_range[0] < self.value_range[1]:
+            raise ValueError(f"value_range must be two values, low < high, got {self.value_range}")
         if self.target_noise < 0.0:
             raise ValueError(f"target_noise must be 0 or more, got {self.target_noise}")
         if not 0.0 <= self.exploration_std_min <= self.exploration_std:
@@ -252,6 +265,8 @@ def from_dict(data: dict) -> TrainConfig:
     white = {"noise_theta": 1.0, "exploration_std_min": saved.get("exploration_std", 0.1)}
     older = {"asymmetric_critic": False, "gain_fusion": True, **white}
     algorithm = {**older, **saved, "hidden_dims": tuple(saved["hidden_dims"])}
+    if "value_range" in saved:
+        algorithm["value_range"] = tuple(saved["value_range"])
     variant = dict(data["variant"])
     if "perception_modules" in variant:  # one switch for the confidences in the state and the contrastive loss
         variant["confidence_state"] = variant["contrastive"] = variant.pop("perception_modules")

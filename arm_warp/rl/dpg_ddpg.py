@@ -16,8 +16,9 @@ exploration noise — on the state of eq. 1 built by the perception of §2.2–2
   contrastive (eq. 8) and confidence losses (added to the critic's step: the encoders learn from the critic and the
   auxiliary losses — from the auxiliary losses alone without ``perception_from_td`` — the actor reads a detached
   state), and the forward model's MSE (eq. 12), each with Adam;
-* options of the learner's core, off by default (``AlgorithmConfig``): n-step returns, clipped double-Q, target
-  policy smoothing, targets after every critic step, a perception clip of its own, symlog force inputs.
+* options of the learner's core, off by default (``AlgorithmConfig``): n-step returns, clipped double-Q, a
+  categorical critic, target policy smoothing, targets after every critic step, a perception clip of its own, symlog
+  force inputs, encoders trained by their own losses alone.
 
 rsl_rl's runner drives it (``construct_algorithm``, ``act``, ``process_env_step``, ``compute_returns``, ``update``,
 ``save``, ``load``, ``get_policy``, ``train_mode``, ``eval_mode``, ``learning_rate``): rollouts run under
@@ -40,7 +41,7 @@ from ..sim.observations import PROPRIO
 from . import replay
 from .config import AlgorithmConfig, TrainConfig, from_dict, observation_groups
 from .curiosity import ForwardCuriosity
-from .models import GAINS, TORQUES, Actor, Critic, ExplorationNoise, soft_update
+from .models import GAINS, TORQUES, Actor, Critic, ExplorationNoise, project_distribution, soft_update
 from .perception import Perception, orientation_error_deg, visible
 
 PRIVILEGED_FEATURES = 10
@@ -281,7 +282,14 @@ class DpgDdpg:
         self.asymmetric = "privileged" in groups["critic"]
         """The critic reads ``privileged_features`` too (the true target pose, which only the simulator knows)."""
         critic_dim = self.state_dim + (PRIVILEGED_FEATURES if self.asymmetric else 0)
-        self.critic = Critic(critic_dim, action_dim, hidden_dims=a.hidden_dims, count=a.critics).to(self.device)
+        self.critic = Critic(
+            critic_dim,
+            action_dim,
+            hidden_dims=a.hidden_dims,
+            count=a.critics,
+            bins=a.critic_bins,
+            value_range=a.value_range,
+        ).to(self.device)
         self.target_policy = copy.deepcopy(self.policy).requires_grad_(False)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=a.actor_learning_rate)
@@ -542,11 +550,21 @@ class DpgDdpg:
                 next_action = self.target_policy.actor.explore(target_input, noise)
             else:
                 next_action = self.target_policy.actor(target_input)
-            next_q = self.target_critic.lowest(self._critic_input(next_state, next_obs), next_action)
-            y = reward + discount * next_q
+            next_out = self.target_critic.outputs(self._critic_input(next_state, next_obs), next_action)
+            if self.critic.bins:  # the distribution of the head of the lowest Q, shifted and projected
+                lowest = self.target_critic.values(next_out).argmin(dim=0)
+                probs = torch.softmax(next_out, dim=-1)
+                probs = probs.gather(0, lowest.view(1, -1, 1).expand(1, -1, probs.shape[-1]))[0]
+                y = project_distribution(probs, reward, discount, self.critic.support)
+            else:
+                y = reward + discount * next_out.squeeze(-1).amin(dim=0)
         critic_state = self._critic_input(state if a.perception_from_td else state.detach(), obs)
         valid = obs["valid"].float()
-        td = (self.critic(critic_state, actions) - y).pow(2).mean(dim=0)  # the mean over the heads
+        out_q = self.critic.outputs(critic_state, actions)
+        if self.critic.bins:  # cross-entropy against the projected target, the mean over the heads
+            td = -(y * torch.log_softmax(out_q, dim=-1)).sum(dim=-1).mean(dim=0)
+        else:
+            td = (out_q.squeeze(-1) - y).pow(2).mean(dim=0)
         critic_loss = (td * valid).sum() / valid.sum().clamp(min=1.0)
         # The pose losses count the samples whose target the camera could see (of the valid ones).
         seen_mask = visible(obs["visibility"]) & (valid > 0)
@@ -622,6 +640,7 @@ class DpgDdpg:
                 "Perception/c_vision": out["c_vision"].mean(),
                 **{f"Perception/beta_{m}": out["weights"][:, i].mean() for i, m in enumerate(("v", "f", "l"))},
                 **{f"Policy/alpha_{m}": actions[:, TORQUES + i].mean() for i, m in enumerate(("v", "f", "l"))},
+                "Policy/q": self.critic.values(out_q).mean(),
                 "Policy/critic_grad_norm": norms[0],
                 "Perception/grad_norm": norms[1],
                 **terms,

@@ -186,18 +186,46 @@ class ExplorationNoise:
 class Critic(nn.Module):
     """Q(s, a): ``count`` heads, each an MLP on the state and the action, drawn one after the other.
 
-    ``forward`` returns every head's value, (count, B); ``lowest`` the least of them, (B,) — with one head, its
-    value (DDPG), with two or more the clipped double-Q of TD3 (Fujimoto et al. 2018)."""
+    A head outputs Q itself, or with ``bins`` ≥ 2 the logits of a categorical distribution of Q over ``bins`` evenly
+    spaced values spanning ``value_range`` (``support``; C51, Bellemare et al. 2017), whose expectation is Q.
+    ``forward`` returns every head's Q, (count, B); ``lowest`` the least of them, (B,) — with one head, its value
+    (DDPG), with two or more the clipped double-Q of TD3 (Fujimoto et al. 2018)."""
 
-    def __init__(self, state_dim: int, action_dim: int, *, hidden_dims=(256, 256), count: int = 1):
+    def __init__(
+        self,
+        state_dim: int,
+        action_dim: int,
+        *,
+        hidden_dims=(256, 256),
+        count: int = 1,
+        bins: int = 0,
+        value_range: tuple[float, float] = (-10.0, 30.0),
+    ):
         super().__init__()
         if count < 1:
             raise ValueError(f"a critic needs at least one head, got {count}")
-        self.heads = nn.ModuleList(mlp(state_dim + action_dim, hidden_dims, 1) for _ in range(count))
+        if bins == 1 or bins < 0 or not value_range[0] < value_range[1]:
+            raise ValueError(
+                f"a categorical critic needs 2 or more bins over a range low < high, got {bins}, {value_range}"
+            )
+        self.bins = bins
+        self.heads = nn.ModuleList(mlp(state_dim + action_dim, hidden_dims, bins or 1) for _ in range(count))
+        self.register_buffer("support", torch.linspace(*value_range, max(bins, 2)), persistent=False)
+        """The values of the bins, (bins,)."""
+
+    def outputs(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Every head's output, (count, B, 1) or the logits (count, B, bins)."""
+        x = torch.cat([state, action], dim=-1)
+        return torch.stack([head(x) for head in self.heads])
+
+    def values(self, outputs: torch.Tensor) -> torch.Tensor:
+        """Q of ``outputs``, (count, B): the value, or the expectation of the distribution."""
+        if not self.bins:
+            return outputs.squeeze(-1)
+        return (torch.softmax(outputs, dim=-1) * self.support).sum(dim=-1)
 
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        x = torch.cat([state, action], dim=-1)
-        return torch.stack([head(x).squeeze(-1) for head in self.heads])
+        return self.values(self.outputs(state, action))
 
     def lowest(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self(state, action).amin(dim=0)
@@ -207,6 +235,26 @@ class Critic(nn.Module):
         for key in [k for k in state_dict if k.startswith(prefix + "net.")]:
             state_dict[prefix + "heads.0." + key[len(prefix + "net.") :]] = state_dict.pop(key)
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+
+def project_distribution(
+    probs: torch.Tensor, rewards: torch.Tensor, discounts: torch.Tensor, support: torch.Tensor
+) -> torch.Tensor:
+    """The distribution of ``r + d Z`` projected onto ``support`` (C51's projection): each probability of ``probs``
+    (B, bins), at the value ``r + d z_j`` clamped to the support's range, is shared between the two bins around it in
+    proportion to its distance from each. rewards, discounts: (B,)."""
+    bins = support.numel()
+    low, high = support[0], support[-1]
+    step = (high - low) / (bins - 1)
+    shifted = (rewards.unsqueeze(1) + discounts.unsqueeze(1) * support).clamp(low, high)
+    position = (shifted - low) / step
+    lower = position.floor().long().clamp(0, bins - 1)
+    upper = (lower + 1).clamp(max=bins - 1)
+    weight = position - lower.to(position.dtype)  # the share of the bin above
+    out = torch.zeros_like(probs)
+    out.scatter_add_(1, lower, probs * (1.0 - weight))
+    out.scatter_add_(1, upper, probs * weight)
+    return out
 
 
 @torch.no_grad()
