@@ -601,25 +601,39 @@ def _bandit_observation(n: int) -> TensorDict:
     )
 
 
+def _small_learner(variant: str, n: int = 4, **algorithm):
+    """A learner on ``_bandit_observation``'s groups: depth alone, a plain critic, no warm-up, tiny networks, with the
+    ``AlgorithmConfig`` fields ``algorithm``."""
+    from arm_warp.rl.dpg_ddpg import DpgDdpg
+
+    torch.manual_seed(0)
+    small = {"warmup_steps": 0, "feature_dim": 8, "buffer_capacity": 64, "asymmetric_critic": False, "use_rgb": False}
+    config = TrainConfig(variant=VARIANTS[variant], algorithm=AlgorithmConfig(**{**small, **algorithm}))
+    return DpgDdpg(_bandit_observation(n), n, 9, config, "cpu")
+
+
+def _collect(alg, steps: int) -> None:
+    """``steps`` env steps of random observations, rewarded by −‖τ‖², no episode ending."""
+    n = alg.num_envs
+    no_done = torch.zeros(n, dtype=torch.int32)
+    for _ in range(steps):
+        with torch.inference_mode():
+            actions = alg.act(_bandit_observation(n))
+            extras = {"time_outs": no_done, "final_obs": _bandit_observation(n), "success": no_done}
+            alg.process_env_step(_bandit_observation(n), -actions[:, :6].pow(2).sum(-1), no_done, extras)
+
+
 @pytest.mark.parametrize("every_step", [False, True])
 def test_td3_options_train_and_targets_move_after_every_critic_step_only_when_asked(every_step):
     """Twin critics (categorical with ``target_every_step``), 3-step returns, target smoothing and a perception clip
     of its own train; the targets follow the online networks after an iteration without an actor step only with
     ``target_every_step``."""
-    from arm_warp.rl.dpg_ddpg import DpgDdpg
-
-    torch.manual_seed(0)
-    n = 4
-    algorithm = AlgorithmConfig(
+    alg = _small_learner(
+        "dpg_ddpg",
         batch_size=16,
         updates_per_iteration=1,
         policy_delay=2,
-        warmup_steps=0,
         hidden_dims=(32,),
-        feature_dim=8,
-        buffer_capacity=64,
-        asymmetric_critic=False,
-        use_rgb=False,
         critics=2,
         return_steps=3,
         target_noise=0.2,
@@ -627,17 +641,10 @@ def test_td3_options_train_and_targets_move_after_every_critic_step_only_when_as
         perception_max_grad_norm=1.0,
         critic_bins=21 if every_step else 0,
     )
-    config = TrainConfig(variant=VARIANTS["dpg_ddpg"], algorithm=algorithm)
-    alg = DpgDdpg(_bandit_observation(n), n, 9, config, "cpu")
     assert len(alg.critic.heads) == len(alg.target_critic.heads) == 2
-    no_done = torch.zeros(n, dtype=torch.int32)
     targets = []
     for _ in range(2):  # the first iteration's step is an actor step, the second's is not
-        for _ in range(4):
-            with torch.inference_mode():
-                actions = alg.act(_bandit_observation(n))
-                extras = {"time_outs": no_done, "final_obs": _bandit_observation(n), "success": no_done}
-                alg.process_env_step(_bandit_observation(n), -actions[:, :6].pow(2).sum(-1), no_done, extras)
+        _collect(alg, 4)
         losses, stats = alg.update()
         assert all(math.isfinite(v) for v in (*losses.values(), *stats.values()))
         assert stats["Policy/critic_grad_norm"] > 0 and stats["Perception/grad_norm"] > 0
@@ -650,32 +657,18 @@ def test_td3_options_train_and_targets_move_after_every_critic_step_only_when_as
 def test_without_perception_from_td_the_td_error_leaves_the_encoders_alone(from_td):
     """With every perception loss weighted 0, an update moves the encoders through the TD error only: it does with
     ``perception_from_td``, and without it they stay as they were (the critic reads a detached state)."""
-    from arm_warp.rl.dpg_ddpg import DpgDdpg
-
-    torch.manual_seed(0)
-    n = 4
-    algorithm = AlgorithmConfig(
+    alg = _small_learner(
+        "no_im",
         batch_size=8,
         updates_per_iteration=2,
-        warmup_steps=0,
         hidden_dims=(16,),
-        feature_dim=8,
-        buffer_capacity=64,
-        asymmetric_critic=False,
-        use_rgb=False,
         w_pose=0.0,
         w_orientation=0.0,
         w_contrastive=0.0,
         w_confidence=0.0,
         perception_from_td=from_td,
     )
-    alg = DpgDdpg(_bandit_observation(n), n, 9, TrainConfig(variant=VARIANTS["no_im"], algorithm=algorithm), "cpu")
-    no_done = torch.zeros(n, dtype=torch.int32)
-    for _ in range(3):
-        with torch.inference_mode():
-            actions = alg.act(_bandit_observation(n))
-            extras = {"time_outs": no_done, "final_obs": _bandit_observation(n), "success": no_done}
-            alg.process_env_step(_bandit_observation(n), -actions[:, :6].pow(2).sum(-1), no_done, extras)
+    _collect(alg, 3)
     before = [p.detach().clone() for p in alg.perception.f_v.parameters()]
     critic_before = [p.detach().clone() for p in alg.critic.parameters()]
     alg.update()
