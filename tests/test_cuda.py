@@ -41,11 +41,26 @@ def test_step_is_graph_captured_and_sensors_update(task):
     assert np.median(force) > 5.0  # about the gripper's weight, 9.1 N
 
 
-def test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps():
+CORE_OPTIONS = {
+    "critics": 2,
+    "critic_bins": 51,
+    "return_steps": 3,
+    "target_noise": 0.2,
+    "target_every_step": True,
+    "perception_max_grad_norm": 10.0,
+    "symlog_inputs": True,
+}
+"""The learner-core options of issue 31 at once (``docs/learner.md``)."""
+
+
+@pytest.mark.parametrize("core", [{}, CORE_OPTIONS], ids=["ddpg", "core_options"])
+def test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps(core):
     """Two learners from the same seed on the same stored transitions, one eager, one captured: after the warm-up
-    calls (eager) and the capture, the graph's replays move the parameters as the eager steps do."""
+    calls (eager) and the capture, the graph's replays move the parameters as the eager steps do — with DDPG's core
+    and with every option of issue 31's (n-step windows, two categorical heads, target noise from the learner's
+    generator, targets every step, two clips)."""
     vec = ArmVecEnv(ArmEnv(EnvConfig(task="grasp", seed=3), 16, device="cuda:0"))
-    algorithm = AlgorithmConfig(batch_size=64, updates_per_iteration=4, warmup_steps=1, buffer_capacity=2048)
+    algorithm = AlgorithmConfig(batch_size=64, updates_per_iteration=4, warmup_steps=1, buffer_capacity=2048, **core)
     learners = []
     for graph in (False, True):
         config = TrainConfig(algorithm=dataclasses.replace(algorithm, cuda_graph=graph), steps_per_iteration=4)

@@ -647,7 +647,7 @@ def test_td3_options_train_and_targets_move_after_every_critic_step_only_when_as
         _collect(alg, 4)
         losses, stats = alg.update()
         assert all(math.isfinite(v) for v in (*losses.values(), *stats.values()))
-        assert stats["Policy/critic_grad_norm"] > 0 and stats["Perception/grad_norm"] > 0
+        assert stats["Policy/critic_grad_norm"] > 0 and stats["Perception/encoder_grad_norm"] > 0
         targets.append([p.clone() for p in alg.target_critic.parameters()])
     moved = any(not torch.equal(a, b) for a, b in zip(*targets, strict=True))
     assert moved == every_step

@@ -642,7 +642,7 @@ class DpgDdpg:
                 **{f"Policy/alpha_{m}": actions[:, TORQUES + i].mean() for i, m in enumerate(("v", "f", "l"))},
                 "Policy/q": self.critic.values(out_q).mean(),
                 "Policy/critic_grad_norm": norms[0],
-                "Perception/grad_norm": norms[1],
+                "Perception/encoder_grad_norm": norms[1],
                 **terms,
             }
         return {**losses, **stats}
