@@ -217,7 +217,7 @@ def test_replay_windows_stop_at_an_episode_end_and_at_the_newest_step():
     s_{t+1}."""
     buffer, stored, done_at = _filled_replay()
     steps = done_at.shape[1]
-    batch = buffer.sample(512, length=3)
+    batch = buffer.sample(512, length=3, with_following=True)
     lengths = set()
     for i in range(512):
         t = int(batch.actions[i, 0])

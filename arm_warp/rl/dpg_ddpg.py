@@ -70,7 +70,7 @@ def n_step_return(
     powers = gamma ** torch.arange(rewards.shape[1], device=rewards.device, dtype=rewards.dtype)
     weights = powers * valid
     m = valid.sum(dim=1)
-    discount = torch.pow(torch.full_like(powers[:1], gamma), m) * (~terminated.bool()).to(rewards.dtype)
+    discount = gamma ** m.to(rewards.dtype) * (~terminated.bool()).to(rewards.dtype)
     return (rewards * weights).sum(dim=1), weights.sum(dim=1), discount
 
 
@@ -522,9 +522,10 @@ class DpgDdpg:
 
     def _update_step(self, update_actor: bool) -> dict[str, torch.Tensor]:
         a, v = self.cfg, self.variant
-        batch = self.storage.sample(a.batch_size, a.return_steps)
+        # s_{t+1} apart from s_{t+m} only for the curiosity model, which predicts it
+        batch = self.storage.sample(a.batch_size, a.return_steps, with_following=self.curiosity is not None)
         obs, next_obs = replay.decode(batch.observations), replay.decode(batch.next_observations)
-        following = next_obs if a.return_steps == 1 else replay.decode(batch.following)
+        following = next_obs if batch.following is None or a.return_steps == 1 else replay.decode(batch.following)
         actions = batch.actions
         target = obs["target_camera"][:, :3]
         state, out = self.policy.encode(obs)

@@ -74,7 +74,9 @@ def bytes_per_transition(obs: TensorDict, groups, next_groups, action_dim: int) 
 class Batch(ReplayBuffer.Batch):
     """rsl_rl's batch of windows, and the first transition's s_{t+1} (what the curiosity model predicts)."""
 
-    following: TensorDict
+    following: TensorDict | None
+    """s_{t+1} of each window's first transition (``next_observations`` for windows of one); None for longer windows
+    unless asked for."""
 
 
 class Replay(ReplayBuffer):
@@ -135,14 +137,15 @@ class Replay(ReplayBuffer):
         self._step_tensor.copy_(count % self.num_slots)
         self._num_steps_tensor.copy_(count.clamp(max=self.num_slots))
 
-    def sample(self, batch_size: int, length: int = 1) -> Batch:
+    def sample(self, batch_size: int, length: int = 1, *, with_following: bool = False) -> Batch:
         """``batch_size`` windows of up to ``length`` consecutive transitions, each from a uniformly drawn stored step
         and world (rsl_rl's draw and window, read from the device-side fill level, so a CUDA graph can capture it).
 
         A window stops at the first transition that ended its episode and at the newest stored one; ``valid`` marks
         its transitions, the positions past them repeat its last reward. s_t and the action are the first
         transition's, ``next_observations`` and ``terminated`` the last one's (s_{t+m} for a window of m), and
-        ``following`` the first one's s_{t+1} (the same TensorDict for windows of one). A window any of whose
+        ``following`` the first one's s_{t+1} (the same TensorDict for windows of one; for longer windows gathered
+        only ``with_following``, None otherwise). A window any of whose
         transitions the watchdog cut short, or whose final observation a later episode overwrote, has the
         ``valid`` observation false.
         """
@@ -162,7 +165,9 @@ class Replay(ReplayBuffer):
         steps = steps.gather(1, torch.minimum(torch.arange(length, device=self.device), used - 1))
         observations = self.observations[first % (self.num_slots + 1), env_ids]
         next_observations, intact = self._next(steps[:, -1], env_ids)
-        following = next_observations if length == 1 else self._next(first, env_ids)[0]
+        following = next_observations if length == 1 else None
+        if length > 1 and with_following:
+            following = self._next(first, env_ids)[0]
         if "valid" in observations.keys():
             stable = self.observations["valid"][steps % (self.num_slots + 1), worlds].all(dim=1)
             observations["valid"] = stable & intact

@@ -358,12 +358,13 @@ def seconds_to_success_rate(curve: list[dict], rate: float, episodes: int = SPAN
     """Training seconds at the first iteration of a training curve where the success rate of the last ``episodes``
     finished episodes (or more: the span back to the latest iteration that leaves at least so many) reaches ``rate``;
     None if it never does."""
-    for i, point in enumerate(curve):
-        for before in reversed(curve[:i]):
-            if point["episodes"] - before["episodes"] >= episodes:
-                if point["successes"] - before["successes"] >= rate * (point["episodes"] - before["episodes"]):
-                    return point["wall_s"]
-                break
+    start = 0  # the latest iteration that leaves at least ``episodes`` before the current one
+    for point in curve:
+        while start + 1 < len(curve) and point["episodes"] - curve[start + 1]["episodes"] >= episodes:
+            start += 1
+        finished = point["episodes"] - curve[start]["episodes"]
+        if finished >= episodes and point["successes"] - curve[start]["successes"] >= rate * finished:
+            return point["wall_s"]
     return None
 
 
