@@ -288,6 +288,48 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
         probe.main(["train", "x", "--data", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "x.json")])
     assert exit_info.value.code == 1
 
+    # The geometric prior trains too, as a residual of the pose MLP; it is a position, not image coordinates.
+    geo = ["train", "g", "--data", str(tmp_path / "frames.npz"), "--encoder", "geo", "--steps", "2", "--bs", "4"]
+    assert probe.main([*geo, "--aux-centroid", "1", "--eval-every", "2", "--out", str(tmp_path / "probe_g.json")]) == 0
+    scored = json.loads((tmp_path / "probe_g.json").read_text())["log"][-1]["res"]["inview"]
+    assert all(math.isfinite(scored[k]) for k in ("rmse_mm", "median_mm", "prior_rmse_mm"))
+    with pytest.raises(SystemExit) as exit_info:
+        probe.main([*geo, "--target", "uvz", "--out", str(tmp_path / "x.json")])
+    assert exit_info.value.code == 1
+
+
+def test_geo_encoder_back_projects_the_keypoint_at_the_depth_under_it():
+    """A bench 0.5 m away with a box top 5 cm above it on the 2x2 cells of rows 5-6, columns 8-9 of the 20x15 map
+    (pixels 20-27, 32-39); the target map made to peak there: the prior is the top's centre through the pinhole, δ
+    behind it. Worked by hand: (u, v) = (-0.1, -0.2), d = 0.45 m."""
+    import torch
+    from torch import nn
+
+    from arm_warp.sensors.camera import FOV_DEG
+
+    _script("probe")  # puts the analysis folder on the path
+    from probe_encoders import GeoEncoder
+
+    encoder = GeoEncoder(1, 60, 80, 16)
+    depth = torch.full((1, 1, 60, 80), 0.5)
+    depth[:, :, 20:28, 32:40] = 0.45
+
+    class Peak(nn.Module):
+        def forward(self, mid):
+            logits = torch.zeros(mid.shape[0], 1, 15, 20)
+            logits[:, :, 5:7, 8:10] = 50.0
+            return logits
+
+    encoder.target_logits = Peak()
+    with torch.no_grad():
+        encoder.log_beta.zero_()
+        encoder.behind.fill_(0.06)
+        feature, tokens = encoder(depth)
+    tx, ty = (math.tan(math.radians(f / 2)) for f in FOV_DEG)
+    expected = [-0.1 * tx * 0.45, 0.2 * ty * 0.45, -(0.45 + 0.06)]
+    np.testing.assert_allclose(encoder.xyz[0].numpy(), expected, atol=1e-5)
+    assert feature.shape == (1, 16) and tokens.shape == (1, 80, 16)
+
 
 def test_probe_baseline_finds_a_box_on_a_flat_bench(tmp_path):
     frames = _fake_frames(tmp_path / "frames.npz")

@@ -17,7 +17,8 @@ Four steps, one subcommand each:
     python scripts/analysis/probe.py collect [--worlds 32] [--steps 1250] [--seed 7] [--device cpu] [--out FRAMES.npz]
     python scripts/analysis/probe.py train NAME [--data FRAMES.npz] [--encoder base] [--norm raw|median|fixed]
         [--target xyz|xyz_std|uvz] [--coord 0|1] [--lr 1e-3] [--bs 128] [--steps 5000] [--minutes M]
-        [--train-subset all|inview] [--holdout-worlds 6] [--eval-every 300] [--threads 1] [--out FILE.json]
+        [--train-subset all|inview] [--aux-centroid W] [--holdout-worlds 6] [--eval-every 300] [--threads 1]
+        [--out FILE.json]
     python scripts/analysis/probe.py table [NAME ...] [--dir results/perception] [--out FILE.md]
     python scripts/analysis/probe.py encoders NAME ... [--dir results/perception] [--out FILE.md]
 """
@@ -226,8 +227,11 @@ def _rmse(error: np.ndarray) -> tuple[float, list[float]]:
     return float(1000 * np.sqrt((error**2).sum(1).mean())), [float(v) for v in 1000 * np.sqrt((error**2).mean(0))]
 
 
-def score(prediction: np.ndarray, frames: dict[str, np.ndarray], test: np.ndarray, train: np.ndarray) -> dict:
-    """RMSE of ``prediction`` (of the ``test`` frames) and of the training frames' mean, per subset [mm]."""
+def score(
+    prediction: np.ndarray, frames: dict[str, np.ndarray], test: np.ndarray, train: np.ndarray, prior=None
+) -> dict:
+    """RMSE and median error of ``prediction`` (of the ``test`` frames) and the RMSE of the training frames' mean,
+    per subset [mm]; with ``prior`` (an encoder's own position estimate of the same frames) its RMSE too."""
     target = frames["target"][:, :3]
     res = {}
     held_out = subsets(frames, test)
@@ -244,7 +248,10 @@ def score(prediction: np.ndarray, frames: dict[str, np.ndarray], test: np.ndarra
             "axis_mm": axes,
             "mean_mm": mean_rmse,
             "mean_axis_mm": mean_axes,
+            "median_mm": float(1000 * np.median(np.linalg.norm(error, axis=1))) if len(error) else math.nan,
         }
+        if prior is not None:
+            res[name]["prior_rmse_mm"] = _rmse(prior[pick] - target[rows])[0]
     return res
 
 
@@ -259,19 +266,37 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
     fit = train_rows & (frames["inview"] if args.train_subset == "inview" else True)
     if not fit.any() or not test.any():
         raise ValueError(f"--holdout-worlds {args.holdout_worlds} leaves no training or no held-out frames")
+    if args.encoder == "geo" and args.target == "uvz":
+        raise ValueError("--encoder geo gives a position prior in metres: use --target xyz or xyz_std")
+    if args.aux_centroid > 0.0 and args.encoder != "geo":
+        raise ValueError("--aux-centroid trains the target map of --encoder geo")
+    pixels = torch.from_numpy(frames["target_px"])
+    # the visible pixels' centroid in normalised image coordinates (x right, y down, in [-1, 1])
+    centroid = torch.from_numpy((2 * (frames["centroid"] + 0.5) / [width, height] - 1).astype(np.float32))
     labels = Labels(args.target, frames["target"][:, :3], fit)
     fit_idx, test_idx = np.flatnonzero(fit), np.flatnonzero(test)
     encoder = ENCODERS[args.encoder](1 + 2 * args.coord, height, width, FEATURE_DIM)
     head = _mlp(FEATURE_DIM, FEATURE_DIM, 3)
     optimizer = torch.optim.Adam([*encoder.parameters(), *head.parameters()], lr=args.lr)
+    mean, std = torch.from_numpy(labels.mean.astype(np.float32)), torch.from_numpy(labels.std.astype(np.float32))
+
+    def model(x):
+        """The normalised estimate: the pose MLP on the feature, plus an encoder's own position prior (``geo``)."""
+        feature, _ = encoder(preprocess(x, args.norm, args.coord))
+        y = head(feature)
+        prior = getattr(encoder, "xyz", None)
+        return y if prior is None else y + (prior - mean) / std
 
     def predict(idx):
-        out = []
+        """The decoded estimates of frames ``idx``, and the encoder's own prior of them (None without one)."""
+        out, priors = [], []
         with torch.no_grad():
             for i in range(0, len(idx), 512):
                 j = idx[i : i + 512]
-                out.append(head(encoder(preprocess(depth[j], args.norm, args.coord))[0]).numpy())
-        return labels.decode(np.concatenate(out))
+                out.append(model(depth[j]).numpy())
+                if getattr(encoder, "xyz", None) is not None:
+                    priors.append(encoder.xyz.numpy())
+        return labels.decode(np.concatenate(out)), np.concatenate(priors) if priors else None
 
     n_encoder = sum(p.numel() for p in encoder.parameters())
     n_head = sum(p.numel() for p in head.parameters())
@@ -289,14 +314,18 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
     for step in range(1, args.steps + 1):
         tick = time.perf_counter()
         j = rng.choice(fit_idx, args.bs)
-        loss = ((head(encoder(preprocess(depth[j], args.norm, args.coord))[0]) - labels.normalised[j]) ** 2).mean()
+        loss = ((model(depth[j]) - labels.normalised[j]) ** 2).mean()
+        if args.aux_centroid > 0.0:  # the keypoint on the centroid of the target's visible pixels
+            seen = pixels[j] > 0
+            loss = loss + args.aux_centroid * ((encoder.uv - centroid[j]) ** 2).sum(-1)[seen].sum() / max(seen.sum(), 1)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
         train_s += time.perf_counter() - tick
         out_of_time = time.time() - start > args.minutes * 60
         if step % args.eval_every == 0 or step == args.steps or out_of_time:
-            res = score(predict(test_idx), frames, test, train_rows)
+            prediction, prior = predict(test_idx)
+            res = score(prediction, frames, test, train_rows, prior=prior)
             entry = {"step": step, "t": time.time() - start, "train_s": train_s, "s_per_step": train_s / step}
             out["log"].append({**entry, "loss": loss.item(), "res": res})
             scores = " | ".join(
@@ -442,6 +471,12 @@ def build_parser() -> ArgumentParser:
     t.add_argument("--steps", type=positive_int, default=5000)
     t.add_argument("--minutes", type=positive_float, default=1e9, help="stop after the evaluation past this time")
     t.add_argument("--train-subset", choices=("all", "inview"), default="all", help="the training frames")
+    t.add_argument(
+        "--aux-centroid",
+        type=float,
+        default=0.0,
+        help="weight of the loss between geo's keypoint and the target's visible pixel centroid (default: 0)",
+    )
     t.add_argument("--holdout-worlds", type=positive_int, default=6, help="worlds 0 … N−1 are held out (default: 6)")
     t.add_argument("--eval-every", type=positive_int, default=300, help="steps between evaluations (default: 300)")
     t.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: 1)")

@@ -13,6 +13,11 @@ unchanged:
 * ``hires_d`` — ``hires`` plus, per high-resolution keypoint, the expected depth relief and the expected validity under
   its softmax (what the keypoint "sees": the object's height above the scene and so its range).
 * ``hires_d_gn`` — ``hires_d`` with GroupNorm (8 groups) after the first two convolutions.
+* ``geo`` — a geometric pose prior: a target map on the 20x15 map of the second layer, its spatial-softmax keypoint
+  (u, v) and the valid depth d under it, back-projected through the camera's pinhole, ``(u tan(h/2) d, −v tan(v/2) d,
+  −(d + δ))`` with δ learned (the label is the object's frame, behind its visible surface); ``probe.py train`` adds the
+  pose MLP's output to it as a residual. The feature also reads the prior, (u, v), d's relief and the base encoder's
+  summaries.
 """
 
 from __future__ import annotations
@@ -135,11 +140,74 @@ class HiResReadoutNormEncoder(HiResEncoder):
     norm = True
 
 
+class GeoEncoder(nn.Module):
+    """The ``geo`` candidate (module docstring): ``forward`` returns (feature, tokens) as the others and leaves the
+    back-projected prior of the batch in ``self.xyz`` (B, 3) [m], in the camera frame (x right, y up, z back)."""
+
+    def __init__(self, channels: int, height: int, width: int, feature_dim: int):
+        super().__init__()
+        from arm_warp.sensors.camera import FOV_DEG
+
+        pad = {"padding_mode": "replicate"}
+        self.stem = nn.Sequential(
+            nn.Conv2d(channels + 2, 32, 5, stride=2, padding=2, **pad),
+            nn.ELU(),
+            nn.Conv2d(32, 64, 3, stride=2, padding=1, **pad),
+            nn.ELU(),
+        )
+        self.top = nn.Sequential(nn.Conv2d(64, feature_dim, 3, stride=2, padding=1, **pad), nn.ELU())
+        self.target_logits = nn.Conv2d(64, 1, 3, stride=1, padding=1, **pad)
+        self.register_buffer("pixels", _image_grid(height, width).T.reshape(1, 2, height, width), persistent=False)
+        rows, cols = _halved(height, width, 3)[1]
+        if (height, width) != (4 * rows, 4 * cols):
+            raise ValueError(f"geo needs a view of 4x its 20x15 map, not {width}x{height}")
+        self.cells = (rows, cols)
+        # cell centres in normalised image coordinates (x right, y down): a cell is 4x4 pixels
+        y, x = torch.meshgrid(
+            (torch.arange(rows) + 0.5) / rows * 2 - 1, (torch.arange(cols) + 0.5) / cols * 2 - 1, indexing="ij"
+        )
+        self.register_buffer("centres", torch.stack([x.flatten(), y.flatten()], -1), persistent=False)
+        self.register_buffer(
+            "tan_half", torch.tensor([math.tan(math.radians(f / 2)) for f in FOV_DEG]), persistent=False
+        )
+        self.log_beta = nn.Parameter(torch.tensor(math.log(BETA0)))
+        self.behind = nn.Parameter(torch.tensor(0.03))
+        self.softmax_top = SpatialSoftmax(feature_dim, *_halved(height, width, 3)[2])
+        self.out = nn.Linear(3 * feature_dim + 1 + 3 + 2 + 1, feature_dim)
+        self.xyz: torch.Tensor | None = None
+        self.uv: torch.Tensor | None = None
+        """The target map's keypoint of the batch (B, 2), x right and y down in [-1, 1]."""
+
+    def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x, level = _relief_input(self, image)
+        mid = self.stem(x)
+        top = self.top(mid)
+        tokens = top.flatten(2).transpose(1, 2)
+        logits = self.target_logits(mid).flatten(1) * self.log_beta.exp()  # (B, cells)
+        attention = torch.softmax(logits, dim=-1)
+        uv = attention @ self.centres  # (B, 2)
+        self.uv = uv
+        depth = image[:, :1]
+        valid = (depth > 0).float()
+        depth_sum = F.avg_pool2d(depth * valid, 4).flatten(1)
+        valid_sum = F.avg_pool2d(valid, 4).flatten(1)
+        under = (attention * depth_sum).sum(-1) / (attention * valid_sum).sum(-1).clamp(min=1e-4)
+        d = torch.where((attention * valid_sum).sum(-1) > 1e-3, under, level)
+        self.xyz = torch.stack(
+            [uv[:, 0] * self.tan_half[0] * d, -uv[:, 1] * self.tan_half[1] * d, -(d + self.behind)], dim=-1
+        )
+        kp_top, _ = self.softmax_top(top)
+        relief = (d - level).unsqueeze(-1)
+        summary = [kp_top.flatten(1), tokens.mean(dim=1), level.unsqueeze(-1), self.xyz, uv, relief]
+        return self.out(torch.cat(summary, dim=-1)), tokens
+
+
 ENCODERS = {
     "base": VisionEncoder,
     "temp": TempEncoder,
     "hires": HiResEncoder,
     "hires_d": HiResReadoutEncoder,
     "hires_d_gn": HiResReadoutNormEncoder,
+    "geo": GeoEncoder,
 }
 """The encoders ``train --encoder`` chooses from, by name."""
