@@ -293,6 +293,11 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     assert probe.main([*geo, "--aux-centroid", "1", "--eval-every", "2", "--out", str(tmp_path / "probe_g.json")]) == 0
     scored = json.loads((tmp_path / "probe_g.json").read_text())["log"][-1]["res"]["inview"]
     assert all(math.isfinite(scored[k]) for k in ("rmse_mm", "median_mm", "prior_rmse_mm"))
+    capsys.readouterr()
+    assert probe.main(["encoders", "g", "--dir", str(tmp_path)]) == 0
+    row = capsys.readouterr().out.splitlines()[2].split(" | ")
+    assert len(row) == 15 and row[10:13] == ["frames.npz", "all", "1"]
+    assert row[14].rstrip(" |") == f"{scored['prior_rmse_mm']:.0f}"
     with pytest.raises(SystemExit) as exit_info:
         probe.main([*geo, "--target", "uvz", "--out", str(tmp_path / "x.json")])
     assert exit_info.value.code == 1
@@ -329,6 +334,10 @@ def test_geo_encoder_back_projects_the_keypoint_at_the_depth_under_it():
     expected = [-0.1 * tx * 0.45, 0.2 * ty * 0.45, -(0.45 + 0.06)]
     np.testing.assert_allclose(encoder.xyz[0].numpy(), expected, atol=1e-5)
     assert feature.shape == (1, 16) and tokens.shape == (1, 80, 16)
+    # The heatmap loss is least about the map's own peak, and counts only the rows where the target is seen.
+    seen = torch.tensor([True])
+    near, far = (encoder.heatmap_loss(torch.tensor([c]), seen) for c in ([-0.1, -0.2], [0.5, 0.5]))
+    assert near < far and encoder.heatmap_loss(torch.tensor([[0.5, 0.5]]), ~seen) == 0
 
 
 def test_probe_baseline_finds_a_box_on_a_flat_bench(tmp_path):

@@ -315,9 +315,8 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
         tick = time.perf_counter()
         j = rng.choice(fit_idx, args.bs)
         loss = ((model(depth[j]) - labels.normalised[j]) ** 2).mean()
-        if args.aux_centroid > 0.0:  # the keypoint on the centroid of the target's visible pixels
-            seen = pixels[j] > 0
-            loss = loss + args.aux_centroid * ((encoder.uv - centroid[j]) ** 2).sum(-1)[seen].sum() / max(seen.sum(), 1)
+        if args.aux_centroid > 0.0:  # the target map on the centroid of the target's visible pixels
+            loss = loss + args.aux_centroid * encoder.heatmap_loss(centroid[j], pixels[j] > 0)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -405,14 +404,19 @@ def multiply_adds(encoder: nn.Module, channels: int, height: int, width: int) ->
 
 
 def encoders_table(directory: str, names: list[str], height: int, width: int) -> str:
-    """The Markdown table of the encoder comparison: each run's encoder, its size and cost, and its scores."""
-    lines = [
+    """The Markdown table of the encoder comparison: each run's encoder, its size and cost, and its scores; where
+    every run scored them, also the frames it trained on, the median error in view, its training subset and
+    auxiliary weight, and the RMSE of an encoder's own position prior (``geo``)."""
+    runs = {name: _load_run(directory, name) for name in names}
+    detailed = all("median_mm" in run["log"][-1]["res"]["inview"] for run in runs.values())
+    header = (
         "| run | encoder | params (enc + head) | MMAC/frame | s/step (bs 128, 1 CPU thread) | step | all | in view "
-        "| in view, occl. < 0.2 | in view x, y, z |",
-        "|---" * 10 + "|",
-    ]
-    for name in names:
-        run = _load_run(directory, name)
+        "| in view, occl. < 0.2 | in view x, y, z |"
+    )
+    if detailed:
+        header += " frames | trained on | aux. | in view, median | prior, in view |"
+    lines = [header, "|---" * (15 if detailed else 10) + "|"]
+    for name, run in runs.items():
         a = run["args"]
         kind, channels = a.get("encoder", "base"), 1 + 2 * a.get("coord", 0)
         macs = multiply_adds(ENCODERS[kind](channels, height, width, FEATURE_DIM), channels, height, width) / 1e6
@@ -420,11 +424,18 @@ def encoders_table(directory: str, names: list[str], height: int, width: int) ->
         for e in run["log"]:
             r = e["res"]
             ax = r["inview"]["axis_mm"]
-            lines.append(
+            line = (
                 f"| {name} | {kind} | {run['encoder_params']} + {run['head_params']} | {macs:.1f} | {per_step:.3f} | "
                 f"{e['step']} | {r['all']['rmse_mm']:.0f} | {r['inview']['rmse_mm']:.0f} | "
                 f"{r['inview_occ<0.2']['rmse_mm']:.0f} | {ax[0]:.0f}, {ax[1]:.0f}, {ax[2]:.0f} |"
             )
+            if detailed:
+                prior = r["inview"].get("prior_rmse_mm")
+                line += (
+                    f" {os.path.basename(a['data'])} | {a['train_subset']} | {a.get('aux_centroid', 0.0):g} | "
+                    f"{r['inview']['median_mm']:.0f} | {'–' if prior is None else f'{prior:.0f}'} |"
+                )
+            lines.append(line)
     return "\n".join(lines) + "\n"
 
 
@@ -475,7 +486,7 @@ def build_parser() -> ArgumentParser:
         "--aux-centroid",
         type=float,
         default=0.0,
-        help="weight of the loss between geo's keypoint and the target's visible pixel centroid (default: 0)",
+        help="weight of the cross-entropy of geo's target map about the target's visible pixel centroid (default: 0)",
     )
     t.add_argument("--holdout-worlds", type=positive_int, default=6, help="worlds 0 … N−1 are held out (default: 6)")
     t.add_argument("--eval-every", type=positive_int, default=300, help="steps between evaluations (default: 300)")

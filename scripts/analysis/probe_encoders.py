@@ -47,7 +47,8 @@ class SpatialSoftmax(nn.Module):
 
     def forward(self, maps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         logits = maps.flatten(2) * self.log_beta.exp().view(1, -1, 1)  # (B, C, N)
-        attention = torch.softmax(logits, dim=-1)
+        self.log_attention = torch.log_softmax(logits, dim=-1)
+        attention = self.log_attention.exp()
         return attention @ self.grid, attention
 
 
@@ -177,6 +178,17 @@ class GeoEncoder(nn.Module):
         self.xyz: torch.Tensor | None = None
         self.uv: torch.Tensor | None = None
         """The target map's keypoint of the batch (B, 2), x right and y down in [-1, 1]."""
+        self.log_attention: torch.Tensor | None = None
+        """The log of the target map's softmax over the cells of the batch (B, cells)."""
+
+    def heatmap_loss(self, centroid: torch.Tensor, seen: torch.Tensor) -> torch.Tensor:
+        """Cross-entropy of the last batch's target map against a Gaussian of one cell's std about ``centroid`` (B, 2),
+        normalised image coordinates, over the rows where ``seen``."""
+        rows, cols = self.cells
+        offset = (self.centres.unsqueeze(0) - centroid.unsqueeze(1)) / torch.tensor([2.0 / cols, 2.0 / rows])
+        wanted = torch.softmax(-0.5 * offset.pow(2).sum(-1), dim=-1)  # (B, cells)
+        loss = -(wanted * self.log_attention).sum(-1)
+        return loss[seen].sum() / seen.sum().clamp(min=1)
 
     def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x, level = _relief_input(self, image)
@@ -184,7 +196,8 @@ class GeoEncoder(nn.Module):
         top = self.top(mid)
         tokens = top.flatten(2).transpose(1, 2)
         logits = self.target_logits(mid).flatten(1) * self.log_beta.exp()  # (B, cells)
-        attention = torch.softmax(logits, dim=-1)
+        self.log_attention = torch.log_softmax(logits, dim=-1)
+        attention = self.log_attention.exp()
         uv = attention @ self.centres  # (B, 2)
         self.uv = uv
         depth = image[:, :1]
