@@ -268,6 +268,8 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
         raise ValueError(f"--holdout-worlds {args.holdout_worlds} leaves no training or no held-out frames")
     if args.encoder == "geo" and args.target == "uvz":
         raise ValueError("--encoder geo gives a position prior in metres: use --target xyz or xyz_std")
+    if args.aux_centroid < 0.0:
+        raise ValueError(f"--aux-centroid is a loss weight, 0 or more, not {args.aux_centroid}")
     if args.aux_centroid > 0.0 and args.encoder != "geo":
         raise ValueError("--aux-centroid trains the target map of --encoder geo")
     pixels = torch.from_numpy(frames["target_px"])

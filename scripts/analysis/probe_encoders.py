@@ -16,8 +16,9 @@ unchanged:
 * ``geo`` — a geometric pose prior: a target map on the 20x15 map of the second layer, its spatial-softmax keypoint
   (u, v) and the valid depth d under it, back-projected through the camera's pinhole, ``(u tan(h/2) d, −v tan(v/2) d,
   −(d + δ))`` with δ learned (the label is the object's frame, behind its visible surface); ``probe.py train`` adds the
-  pose MLP's output to it as a residual. The feature also reads the prior, (u, v), d's relief and the base encoder's
-  summaries.
+  pose MLP's output to it as a residual, and with ``--aux-centroid`` a cross-entropy pulls the target map to a
+  Gaussian of one cell's std about the centroid of the target's visible pixels. The feature also reads the prior,
+  (u, v), d's relief and the base encoder's summaries.
 """
 
 from __future__ import annotations
@@ -47,8 +48,7 @@ class SpatialSoftmax(nn.Module):
 
     def forward(self, maps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         logits = maps.flatten(2) * self.log_beta.exp().view(1, -1, 1)  # (B, C, N)
-        self.log_attention = torch.log_softmax(logits, dim=-1)
-        attention = self.log_attention.exp()
+        attention = torch.softmax(logits, dim=-1)
         return attention @ self.grid, attention
 
 
