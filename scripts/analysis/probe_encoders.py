@@ -71,6 +71,22 @@ def _halved(height: int, width: int, times: int) -> list[tuple[int, int]]:
     return sizes
 
 
+def _stem_and_top(channels: int, feature_dim: int, norm: bool = False) -> tuple[nn.Sequential, nn.Sequential]:
+    """VisionEncoder's three convolutions split after the second (its 20x15 map of 64 channels) and the third (the
+    10x8 map of tokens); ``norm``: GroupNorm (8 groups) after each of the first two."""
+    pad = {"padding_mode": "replicate"}
+    n1, n2 = (nn.GroupNorm(8, 32), nn.GroupNorm(8, 64)) if norm else (nn.Identity(), nn.Identity())
+    stem = nn.Sequential(
+        nn.Conv2d(channels + 2, 32, 5, stride=2, padding=2, **pad),
+        n1,
+        nn.ELU(),
+        nn.Conv2d(32, 64, 3, stride=2, padding=1, **pad),
+        n2,
+        nn.ELU(),
+    )
+    return stem, nn.Sequential(nn.Conv2d(64, feature_dim, 3, stride=2, padding=1, **pad), nn.ELU())
+
+
 class TempEncoder(VisionEncoder):
     """VisionEncoder with a learnable per-channel inverse temperature in its spatial softmax."""
 
@@ -96,18 +112,8 @@ class HiResEncoder(nn.Module):
 
     def __init__(self, channels: int, height: int, width: int, feature_dim: int):
         super().__init__()
-        pad = {"padding_mode": "replicate"}
-        n1, n2 = (nn.GroupNorm(8, 32), nn.GroupNorm(8, 64)) if self.norm else (nn.Identity(), nn.Identity())
-        self.stem = nn.Sequential(
-            nn.Conv2d(channels + 2, 32, 5, stride=2, padding=2, **pad),
-            n1,
-            nn.ELU(),
-            nn.Conv2d(32, 64, 3, stride=2, padding=1, **pad),
-            n2,
-            nn.ELU(),
-        )
-        self.top = nn.Sequential(nn.Conv2d(64, feature_dim, 3, stride=2, padding=1, **pad), nn.ELU())
-        self.keypoint_logits = nn.Conv2d(64, KEYPOINTS, 3, stride=1, padding=1, **pad)
+        self.stem, self.top = _stem_and_top(channels, feature_dim, self.norm)
+        self.keypoint_logits = nn.Conv2d(64, KEYPOINTS, 3, stride=1, padding=1, padding_mode="replicate")
         self.register_buffer("pixels", _image_grid(height, width).T.reshape(1, 2, height, width), persistent=False)
         sizes = _halved(height, width, 3)
         self.hires_size = sizes[1]
@@ -149,20 +155,13 @@ class GeoEncoder(nn.Module):
         super().__init__()
         from arm_warp.sensors.camera import FOV_DEG
 
-        pad = {"padding_mode": "replicate"}
-        self.stem = nn.Sequential(
-            nn.Conv2d(channels + 2, 32, 5, stride=2, padding=2, **pad),
-            nn.ELU(),
-            nn.Conv2d(32, 64, 3, stride=2, padding=1, **pad),
-            nn.ELU(),
-        )
-        self.top = nn.Sequential(nn.Conv2d(64, feature_dim, 3, stride=2, padding=1, **pad), nn.ELU())
-        self.target_logits = nn.Conv2d(64, 1, 3, stride=1, padding=1, **pad)
+        self.stem, self.top = _stem_and_top(channels, feature_dim)
+        self.target_logits = nn.Conv2d(64, 1, 3, stride=1, padding=1, padding_mode="replicate")
         self.register_buffer("pixels", _image_grid(height, width).T.reshape(1, 2, height, width), persistent=False)
         rows, cols = _halved(height, width, 3)[1]
         if (height, width) != (4 * rows, 4 * cols):
             raise ValueError(f"geo needs a view of 4x its 20x15 map, not {width}x{height}")
-        self.cells = (rows, cols)
+        self.register_buffer("cell_size", torch.tensor([2.0 / cols, 2.0 / rows]), persistent=False)
         # cell centres in normalised image coordinates (x right, y down): a cell is 4x4 pixels
         y, x = torch.meshgrid(
             (torch.arange(rows) + 0.5) / rows * 2 - 1, (torch.arange(cols) + 0.5) / cols * 2 - 1, indexing="ij"
@@ -184,8 +183,7 @@ class GeoEncoder(nn.Module):
     def heatmap_loss(self, centroid: torch.Tensor, seen: torch.Tensor) -> torch.Tensor:
         """Cross-entropy of the last batch's target map against a Gaussian of one cell's std about ``centroid`` (B, 2),
         normalised image coordinates, over the rows where ``seen``."""
-        rows, cols = self.cells
-        offset = (self.centres.unsqueeze(0) - centroid.unsqueeze(1)) / torch.tensor([2.0 / cols, 2.0 / rows])
+        offset = (self.centres.unsqueeze(0) - centroid.unsqueeze(1)) / self.cell_size
         wanted = torch.softmax(-0.5 * offset.pow(2).sum(-1), dim=-1)  # (B, cells)
         loss = -(wanted * self.log_attention).sum(-1)
         return loss[seen].sum() / seen.sum().clamp(min=1)
@@ -204,8 +202,8 @@ class GeoEncoder(nn.Module):
         valid = (depth > 0).float()
         depth_sum = F.avg_pool2d(depth * valid, 4).flatten(1)
         valid_sum = F.avg_pool2d(valid, 4).flatten(1)
-        under = (attention * depth_sum).sum(-1) / (attention * valid_sum).sum(-1).clamp(min=1e-4)
-        d = torch.where((attention * valid_sum).sum(-1) > 1e-3, under, level)
+        seen = (attention * valid_sum).sum(-1)  # the map's mass on valid depth
+        d = torch.where(seen > 1e-3, (attention * depth_sum).sum(-1) / seen.clamp(min=1e-4), level)
         self.xyz = torch.stack(
             [uv[:, 0] * self.tan_half[0] * d, -uv[:, 1] * self.tan_half[1] * d, -(d + self.behind)], dim=-1
         )
