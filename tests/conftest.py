@@ -1,10 +1,31 @@
-"""Shared helpers: the CPU device, and world poses of shapes and sites read from a Newton state."""
+"""Shared helpers: the CPU device, world poses of shapes and sites read from a Newton state, and a script's module."""
+
+import importlib.util
+import os
+import sys
 
 import numpy as np
 import pytest
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
+
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def load_script(relative_path: str):
+    """The module of the script at ``relative_path`` (from the repository root), to call its ``main(argv)`` in this
+    process; its folder goes on ``sys.path``, as when it runs as a script, for the modules beside it."""
+    path = os.path.join(ROOT, relative_path)
+    folder = os.path.dirname(path)
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
+    name = os.path.splitext(relative_path)[0].replace(os.sep, "_").replace("/", "_")
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def pose_matrix(transform) -> np.ndarray:

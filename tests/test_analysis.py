@@ -2,30 +2,22 @@
 figures worked out by hand from the input, or against the result files under ``results/`` that they wrote before."""
 
 import gzip
-import importlib.util
 import json
 import math
 import os
 import shutil
-import sys
 
 import numpy as np
 import pytest
+from conftest import load_script
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-ANALYSIS = os.path.join(ROOT, "scripts", "analysis")
 RESULTS = os.path.join(ROOT, "results")
 
 
 def _script(name: str):
-    """The module of ``scripts/analysis/NAME.py``, to call its ``main(argv)`` in this process (its folder on
-    ``sys.path``, as when it runs as a script, for the modules beside it)."""
-    if ANALYSIS not in sys.path:
-        sys.path.insert(0, ANALYSIS)
-    spec = importlib.util.spec_from_file_location(f"analysis_{name}", os.path.join(ANALYSIS, f"{name}.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """The module of ``scripts/analysis/NAME.py``, to call its ``main(argv)`` in this process."""
+    return load_script(f"scripts/analysis/{name}.py")
 
 
 # --- block_means, learnability: training logs and summaries -----------------------------------------------------------

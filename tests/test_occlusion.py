@@ -1,21 +1,14 @@
 """The occluder and the realised occlusion: visibility by rays, the drawn ratio realised along a scripted approach."""
 
-import importlib.util
-import os
-
 import numpy as np
 import pytest
-from conftest import shape_world_pose
+from conftest import load_script, shape_world_pose
 from scipy.spatial.transform import Rotation
 
 from arm_warp.sim.config import EnvConfig, SensorConfig
 from arm_warp.sim.env import ArmEnv
 
-_spec = importlib.util.spec_from_file_location(
-    "occlusion_script", os.path.join(os.path.dirname(__file__), "..", "scripts", "occlusion.py")
-)
-occlusion_script = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(occlusion_script)
+occlusion_script = load_script("scripts/occlusion.py")
 
 
 def test_visibility_counts_the_rays_that_reach_the_target_and_the_share_an_occluder_stops(device):

@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+from conftest import load_script
 from pxr import Usd, UsdGeom
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -112,37 +113,62 @@ def test_bench_cpu_mode_times_every_stage(tmp_path):
     assert "| 2 |" in text and "| 2 × 2 |" in text
 
 
+BAD_ARGUMENTS = [
+    ("scripts/export_usd.py", ["--task", "juggle", "--out", "x.usda"], "invalid choice: 'juggle'"),
+    ("scripts/export_usd.py", ["--num-envs", "0", "--out", "x.usda"], "must be at least 1"),
+    ("scripts/export_usd.py", ["--out", "/no/such/folder/x.usda"], "does not exist"),
+    ("scripts/simulate.py", ["--num-envs", "0"], "must be at least 1"),
+    ("scripts/train_population.py", ["--seed 1"], "each RUN needs its --log-dir"),
+    ("scripts/train_population.py", ["--log-dir a", "--log-dir b --episode-length-s 3"], "share one env"),
+    ("scripts/simulate.py", ["--device", "cuda:7"], "not available here"),
+    ("scripts/simulate.py", ["--task", "juggle"], "invalid choice: 'juggle'"),
+    ("scripts/camera_frames.py", ["--out", "frames.jpg"], "must name a .png file"),
+    ("scripts/camera_frames.py", ["--steps", "-1", "--out", "x.png"], "must be 0 or more"),
+    ("scripts/bench.py", ["--num-envs", "0"], "must be at least 1"),
+    ("scripts/bench.py", ["--train-iterations", "0"], "must be at least 1"),
+    ("scripts/bench.py", ["--full-frame-max", "-1"], "must be 0 or more"),
+    ("scripts/bench.py", ["--json", "/no/such/folder/b.json"], "does not exist"),
+    ("scripts/bench.py", ["--gpus", "1"], "must be at least 2"),
+    ("scripts/bench.py", ["--gpus", "2", "--num-envs", "2", "4"], "takes one --num-envs"),
+    ("scripts/evaluate.py", ["--checkpoint", "/no/such/model.pt"], "there is no checkpoint file"),
+    ("scripts/evaluate.py", ["--checkpoint", "x.pt", "--levels", "1.5"], "lies in [0, 1]"),
+    ("scripts/ablation.py", ["--merge-only", "--out", "tests"], "there are no run files"),
+    ("scripts/ablation.py", ["--variants", "full"], "invalid choice: 'full'"),
+]
+
+
+def _one_line(stderr: str) -> str:
+    lines = [line for line in stderr.splitlines() if line.strip() and "CUDA driver" not in line]
+    assert len(lines) == 1 and "Traceback" not in stderr, stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize(("script", "args", "needle"), BAD_ARGUMENTS)
+def test_bad_argument_gives_one_line_and_nonzero_exit(script, args, needle, capsys, monkeypatch):
+    """Each script's ``main`` in this process (the interpreter's start-up and imports cost seconds a case): the
+    exit status and what it printed on stderr."""
+    monkeypatch.chdir(ROOT)
+    main = load_script(script).main
+    try:
+        code = main(args)
+    except SystemExit as stop:
+        code = stop.code
+    assert code not in (0, None)
+    assert needle in _one_line(capsys.readouterr().err)
+
+
 @pytest.mark.parametrize(
     ("script", "args", "needle"),
     [
         ("scripts/export_usd.py", ["--task", "juggle", "--out", "x.usda"], "invalid choice: 'juggle'"),
-        ("scripts/export_usd.py", ["--num-envs", "0", "--out", "x.usda"], "must be at least 1"),
-        ("scripts/export_usd.py", ["--out", "/no/such/folder/x.usda"], "does not exist"),
-        ("scripts/simulate.py", ["--num-envs", "0"], "must be at least 1"),
-        ("scripts/train_population.py", ["--seed 1"], "each RUN needs its --log-dir"),
-        ("scripts/train_population.py", ["--log-dir a", "--log-dir b --episode-length-s 3"], "share one env"),
-        ("scripts/simulate.py", ["--device", "cuda:7"], "not available here"),
-        ("scripts/simulate.py", ["--task", "juggle"], "invalid choice: 'juggle'"),
-        ("scripts/camera_frames.py", ["--out", "frames.jpg"], "must name a .png file"),
-        ("scripts/camera_frames.py", ["--steps", "-1", "--out", "x.png"], "must be 0 or more"),
-        ("scripts/bench.py", ["--num-envs", "0"], "must be at least 1"),
-        ("scripts/bench.py", ["--train-iterations", "0"], "must be at least 1"),
-        ("scripts/bench.py", ["--full-frame-max", "-1"], "must be 0 or more"),
-        ("scripts/bench.py", ["--json", "/no/such/folder/b.json"], "does not exist"),
-        ("scripts/bench.py", ["--gpus", "1"], "must be at least 2"),
-        ("scripts/bench.py", ["--gpus", "2", "--num-envs", "2", "4"], "takes one --num-envs"),
         ("scripts/evaluate.py", ["--checkpoint", "/no/such/model.pt"], "there is no checkpoint file"),
-        ("scripts/evaluate.py", ["--checkpoint", "x.pt", "--levels", "1.5"], "lies in [0, 1]"),
-        ("scripts/ablation.py", ["--merge-only", "--out", "tests"], "there are no run files"),
-        ("scripts/ablation.py", ["--variants", "full"], "invalid choice: 'full'"),
     ],
 )
-def test_bad_argument_gives_one_line_and_nonzero_exit(script, args, needle):
+def test_a_script_run_by_the_interpreter_stops_with_one_line(script, args, needle):
+    """The same through ``python script``: an argparse error and one of the script's own checks."""
     result = _run(script, *args)
     assert result.returncode != 0
-    lines = [line for line in result.stderr.splitlines() if line.strip() and "CUDA driver" not in line]
-    assert len(lines) == 1, result.stderr
-    assert needle in lines[0] and "Traceback" not in result.stderr
+    assert needle in _one_line(result.stderr)
 
 
 def test_git_commit_is_the_checkout_unless_arm_warp_commit_names_the_code(monkeypatch):
