@@ -282,7 +282,8 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
 
     # The geometric prior trains too, as a residual of the pose MLP; it is a position, not image coordinates.
     geo = ["train", "g", "--data", str(tmp_path / "frames.npz"), "--encoder", "geo", "--steps", "2", "--bs", "4"]
-    assert probe.main([*geo, "--aux-centroid", "1", "--eval-every", "2", "--out", str(tmp_path / "probe_g.json")]) == 0
+    g = ["--aux-centroid", "1", "--shift", "2", "--eval-every", "2", "--out", str(tmp_path / "probe_g.json")]
+    assert probe.main([*geo, *g]) == 0
     scored = json.loads((tmp_path / "probe_g.json").read_text())["log"][-1]["res"]["inview"]
     assert all(math.isfinite(scored[k]) for k in ("rmse_mm", "median_mm", "prior_rmse_mm"))
     capsys.readouterr()
@@ -290,9 +291,34 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     row = capsys.readouterr().out.splitlines()[2].split(" | ")
     assert len(row) == 15 and row[10:13] == ["frames.npz", "all", "1"]
     assert row[14].rstrip(" |") == f"{scored['prior_rmse_mm']:.0f}"
-    with pytest.raises(SystemExit) as exit_info:
-        probe.main([*geo, "--target", "uvz", "--out", str(tmp_path / "x.json")])
-    assert exit_info.value.code == 1
+    for bad in (["--target", "uvz"], ["--shift", "-1"], ["--encoder", "base", "--target", "uvz", "--shift", "1"]):
+        with pytest.raises(SystemExit) as exit_info:
+            probe.main([*geo, *bad, "--out", str(tmp_path / "x.json")])
+        assert exit_info.value.code == 1
+
+
+def test_a_shifted_view_moves_its_label_to_where_the_pinhole_now_projects_it():
+    """One valid pixel, row 2 and column 3 of a 6 × 8 view, at 0.5 m; its label that pixel's centre through the
+    pinhole. Cropped at column 1, row 3 of the view padded by 2, the pixel lands at row 1, column 4, and the label is
+    that pixel's centre at the same depth: u from −0.125 to 0.125, v from 0.5 to 0.833."""
+    import torch
+
+    probe = _script("probe")
+    tx, ty = probe.TAN_HALF_FOV
+    depth = torch.zeros(1, 1, 6, 8)
+    depth[0, 0, 2, 3] = 0.5
+
+    def label(row, col):  # the centre of a pixel 0.5 m away, in the camera frame (x right, y up, looking along -z)
+        u, v = 2 * (col + 0.5) / 8 - 1, 1 - 2 * (row + 0.5) / 6
+        return torch.tensor([[u * tx * 0.5, v * ty * 0.5, -0.5]])
+
+    views, xyz, moved = probe.shift_frames(depth, label(2, 3), torch.tensor([[1, 3]]), pad=2)
+    assert views.shape == depth.shape and views[0, 0, 1, 4] == 0.5 and views.sum() == 0.5
+    torch.testing.assert_close(xyz, label(1, 4))
+    torch.testing.assert_close(moved, torch.tensor([[2 / 8, -2 / 6]]))
+    # Edges are replicated: a view of 0.5 m everywhere stays so under any crop.
+    flat, _, _ = probe.shift_frames(torch.full((1, 1, 6, 8), 0.5), label(2, 3), torch.tensor([[0, 4]]), pad=2)
+    assert (flat == 0.5).all()
 
 
 def test_geo_encoder_back_projects_the_keypoint_at_the_depth_under_it():

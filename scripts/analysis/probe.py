@@ -10,14 +10,16 @@ Four steps, one subcommand each:
 * ``train NAME`` trains an encoder (``--encoder``: ``base`` is ``arm_warp.rl.perception.VisionEncoder``, the others
   the candidates of ``probe_encoders.py``) and a pose MLP on the frames of worlds ``--holdout-worlds`` and up with
   the pose loss alone, scores the held-out worlds every ``--eval-every`` steps (RMSE against predicting the training
-  frames' mean, over all frames, those in view, and those in view by occlusion) and writes ``probe_NAME.json``.
+  frames' mean, over all frames, those in view, and those in view by occlusion) and writes ``probe_NAME.json``;
+  ``--shift PX`` trains on DrQ's random shifts of the views by up to PX pixels, each label moved with its view.
 * ``table`` prints the Markdown table of such runs (``results/perception/README.md``); ``encoders`` that of the encoder
   comparison, with each encoder's parameters and multiply-adds a frame (``results/perception/probe_encoders.md``).
 
     python scripts/analysis/probe.py collect [--worlds 32] [--steps 1250] [--seed 7] [--device cpu] [--out FRAMES.npz]
     python scripts/analysis/probe.py train NAME [--data FRAMES.npz] [--encoder base] [--norm raw|median|fixed]
         [--target xyz|xyz_std|uvz] [--coord 0|1] [--lr 1e-3] [--bs 128] [--steps 5000] [--minutes M]
-        [--train-subset all|inview] [--aux-centroid W] [--holdout-worlds 6] [--eval-every 300] [--threads 1]
+        [--train-subset all|inview] [--aux-centroid W] [--shift PX] [--holdout-worlds 6] [--eval-every 300]
+        [--threads 1]
         [--out FILE.json]
     python scripts/analysis/probe.py table [NAME ...] [--dir results/perception] [--out FILE.md]
     python scripts/analysis/probe.py encoders NAME ... [--dir results/perception] [--out FILE.md]
@@ -208,6 +210,26 @@ def preprocess(x: torch.Tensor, norm: str, coord: bool) -> torch.Tensor:
     return x
 
 
+def shift_frames(
+    depth: torch.Tensor, xyz: torch.Tensor, offsets: torch.Tensor, pad: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """DrQ's random shift with the label moved along: each depth view ``(B, 1, H, W)`` padded by ``pad`` pixels
+    (edges replicated) and cropped back at ``offsets`` ``(B, 2)`` (column, row, each in [0, 2·pad]), so that its
+    content moves ``pad − offset`` pixels right and down; the target's camera-frame position ``xyz`` ``(B, 3)`` [m]
+    moves at its own depth so that the pinhole projects it where its pixels now lie (a view of a camera with the
+    principal point moved, whose depth values are those of the frame); returns the views, the positions and the
+    content's shift in normalised image coordinates ``(B, 2)`` (x right, y down)."""
+    b, _, height, width = depth.shape
+    padded = nn.functional.pad(depth, (pad, pad, pad, pad), mode="replicate")
+    rows = offsets[:, 1, None] + torch.arange(height)
+    cols = offsets[:, 0, None] + torch.arange(width)
+    views = padded[torch.arange(b)[:, None, None], 0, rows[:, :, None], cols[:, None, :]].unsqueeze(1)
+    moved = 2.0 * (pad - offsets).to(xyz.dtype) / torch.tensor([width, height], dtype=xyz.dtype)
+    d = -xyz[:, 2]
+    delta = torch.stack([moved[:, 0] * TAN_HALF_FOV[0] * d, -moved[:, 1] * TAN_HALF_FOV[1] * d, torch.zeros_like(d)], 1)
+    return views, xyz + delta, moved
+
+
 def subsets(frames: dict[str, np.ndarray], rows) -> dict[str, np.ndarray]:
     """The frames ``rows`` (a mask) split as the scores are: all, in view, in view by occlusion and pixel count."""
     inview, occlusion, pixels = frames["inview"], frames["occlusion"], frames["target_px"]
@@ -272,6 +294,10 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
         raise ValueError(f"--aux-centroid is a loss weight, 0 or more, not {args.aux_centroid}")
     if args.aux_centroid > 0.0 and args.encoder != "geo":
         raise ValueError("--aux-centroid trains the target map of --encoder geo")
+    if args.shift < 0:
+        raise ValueError(f"--shift is a number of pixels, 0 or more, not {args.shift}")
+    if args.shift > 0 and args.target == "uvz":
+        raise ValueError("--shift moves the labels in metres: use --target xyz or xyz_std")
     pixels = torch.from_numpy(frames["target_px"])
     # the visible pixels' centroid in normalised image coordinates (x right, y down, in [-1, 1])
     centroid = torch.from_numpy((2 * (frames["centroid"] + 0.5) / [width, height] - 1).astype(np.float32))
@@ -281,6 +307,8 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
     head = _mlp(FEATURE_DIM, FEATURE_DIM, 3)
     optimizer = torch.optim.Adam([*encoder.parameters(), *head.parameters()], lr=args.lr)
     mean, std = torch.from_numpy(labels.mean.astype(np.float32)), torch.from_numpy(labels.std.astype(np.float32))
+    xyz = torch.from_numpy(frames["target"][:, :3].astype(np.float32))
+    shifts = np.random.default_rng(1)  # apart from the batches' stream: --shift 0 draws the batches it always drew
 
     def model(x):
         """The normalised estimate: the pose MLP on the feature, plus an encoder's own position prior (``geo``)."""
@@ -316,9 +344,14 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
     for step in range(1, args.steps + 1):
         tick = time.perf_counter()
         j = rng.choice(fit_idx, args.bs)
-        loss = ((model(depth[j]) - labels.normalised[j]) ** 2).mean()
+        views, goal, where = depth[j], labels.normalised[j], centroid[j]
+        if args.shift > 0:
+            offsets = torch.from_numpy(shifts.integers(0, 2 * args.shift + 1, size=(args.bs, 2)))
+            views, moved_xyz, moved = shift_frames(views, xyz[j], offsets, args.shift)
+            goal, where = goal + (moved_xyz - xyz[j]) / std, where + moved
+        loss = ((model(views) - goal) ** 2).mean()
         if args.aux_centroid > 0.0:  # the target map on the centroid of the target's visible pixels
-            loss = loss + args.aux_centroid * encoder.heatmap_loss(centroid[j], pixels[j] > 0)
+            loss = loss + args.aux_centroid * encoder.heatmap_loss(where, pixels[j] > 0)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -489,6 +522,12 @@ def build_parser() -> ArgumentParser:
         type=float,
         default=0.0,
         help="weight of the cross-entropy of geo's target map about the target's visible pixel centroid (default: 0)",
+    )
+    t.add_argument(
+        "--shift",
+        type=int,
+        default=0,
+        help="random shift of the training views by up to this many pixels, the labels moved along (default: 0)",
     )
     t.add_argument("--holdout-worlds", type=positive_int, default=6, help="worlds 0 … N−1 are held out (default: 6)")
     t.add_argument("--eval-every", type=positive_int, default=300, help="steps between evaluations (default: 300)")
