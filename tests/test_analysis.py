@@ -289,8 +289,8 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     capsys.readouterr()
     assert probe.main(["encoders", "g", "--dir", str(tmp_path)]) == 0
     row = capsys.readouterr().out.splitlines()[2].split(" | ")
-    assert len(row) == 15 and row[10:13] == ["frames.npz", "all", "1"]
-    assert row[14].rstrip(" |") == f"{scored['prior_rmse_mm']:.0f}"
+    assert len(row) == 16 and row[10:14] == ["frames.npz", "all", "1", "2"]  # a shift column: the run shifted
+    assert row[15].rstrip(" |") == f"{scored['prior_rmse_mm']:.0f}"
     for bad in (["--target", "uvz"], ["--shift", "-1"], ["--encoder", "base", "--target", "uvz", "--shift", "1"]):
         with pytest.raises(SystemExit) as exit_info:
             probe.main([*geo, *bad, "--out", str(tmp_path / "x.json")])

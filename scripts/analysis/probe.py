@@ -441,16 +441,19 @@ def multiply_adds(encoder: nn.Module, channels: int, height: int, width: int) ->
 def encoders_table(directory: str, names: list[str], height: int, width: int) -> str:
     """The Markdown table of the encoder comparison: each run's encoder, its size and cost, and its scores; where
     every run scored them, also the frames it trained on, the median error in view, its training subset and
-    auxiliary weight, and the RMSE of an encoder's own position prior (``geo``)."""
+    auxiliary weight (and its ``--shift`` where a run shifted its views), and the RMSE of an encoder's own position
+    prior (``geo``)."""
     runs = {name: _load_run(directory, name) for name in names}
     detailed = all("median_mm" in run["log"][-1]["res"]["inview"] for run in runs.values())
+    shifted = detailed and any(run["args"].get("shift", 0) for run in runs.values())
     header = (
         "| run | encoder | params (enc + head) | MMAC/frame | s/step (bs 128, 1 CPU thread) | step | all | in view "
         "| in view, occl. < 0.2 | in view x, y, z |"
     )
     if detailed:
-        header += " frames | trained on | aux. | in view, median | prior, in view |"
-    lines = [header, "|---" * (15 if detailed else 10) + "|"]
+        shift = " shift [px] |" if shifted else ""
+        header += f" frames | trained on | aux. |{shift} in view, median | prior, in view |"
+    lines = [header, "|---" * (10 + 5 * detailed + shifted) + "|"]
     for name, run in runs.items():
         a = run["args"]
         kind, channels = a.get("encoder", "base"), 1 + 2 * a.get("coord", 0)
@@ -468,7 +471,8 @@ def encoders_table(directory: str, names: list[str], height: int, width: int) ->
                 prior = r["inview"].get("prior_rmse_mm")
                 line += (
                     f" {os.path.basename(a['data'])} | {a['train_subset']} | {a.get('aux_centroid', 0.0):g} | "
-                    f"{r['inview']['median_mm']:.0f} | {'–' if prior is None else f'{prior:.0f}'} |"
+                    + (f"{a.get('shift', 0)} | " if shifted else "")
+                    + f"{r['inview']['median_mm']:.0f} | {'–' if prior is None else f'{prior:.0f}'} |"
                 )
             lines.append(line)
     return "\n".join(lines) + "\n"
