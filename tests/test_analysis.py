@@ -276,6 +276,14 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     table = capsys.readouterr().out.splitlines()
     assert len(table) == 27 and all(line in encoders_md for line in table)
 
+    # The geometric prior's and the random shift's tables, whole, from their runs.
+    geo_runs = "base_inview_long geo_inview_long geo_aux_inview_long geo_heat_inview_long base_w128 geo_heat_w128"
+    shift_runs = "base_inview_long base_shift4_inview_long base_w128 base_shift4_w128"
+    for table_file, runs in (("probe_geo.md", geo_runs), ("probe_shift.md", shift_runs)):
+        assert probe.main(["encoders", *[f"enc_{r}" for r in runs.split()], "--dir", perception]) == 0
+        with open(os.path.join(perception, table_file), encoding="utf-8") as f:
+            assert capsys.readouterr().out == f.read(), table_file
+
     with pytest.raises(SystemExit) as exit_info:
         probe.main(["train", "x", "--data", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "x.json")])
     assert exit_info.value.code == 1
