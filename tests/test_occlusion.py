@@ -56,11 +56,12 @@ def test_the_occluder_realises_the_held_ratio(device):
 
 @pytest.mark.slow
 def test_the_realised_occlusion_follows_the_drawn_ratio_decile_by_decile(device):
-    """Over 256 episodes of a scripted approach under Table 3's draws, the mean realised occlusion of the episodes in
-    each decile of the drawn ratio is within ±0.07 of their mean drawn ratio."""
-    env = ArmEnv(EnvConfig(task="grasp", seed=17, sensors=SensorConfig(enabled=False)), 256, device=device)
+    """Over 128 episodes of a scripted approach under Table 3's draws, the mean realised occlusion of the episodes in
+    each decile of the drawn ratio is within ±0.02 of their mean drawn ratio (at this seed every decile's gap is
+    below 0.005, over 128 episodes as over 256; one episode's realised ratio strays up to ~0.02 from its draw)."""
+    env = ArmEnv(EnvConfig(task="grasp", seed=17, sensors=SensorConfig(enabled=False)), 128, device=device)
     drawn, realised, _ = occlusion_script.approach(env)
     deciles = occlusion_script.by_decile(drawn, realised)
     assert len(deciles) == 7 and min(d["episodes"] for d in deciles) >= 10, deciles
     for d in deciles:
-        assert abs(d["realised_mean"] - d["drawn_mean"]) <= 0.07, d
+        assert abs(d["realised_mean"] - d["drawn_mean"]) <= 0.02, d
