@@ -9,9 +9,8 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import load_script
+from conftest import ROOT, load_script
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "results")
 
 

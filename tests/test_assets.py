@@ -10,11 +10,10 @@ import newton
 import numpy as np
 import pytest
 import warp as wp
-from conftest import pose_matrix, shape_world_pose
+from conftest import ROOT, pose_matrix, shape_world_pose
 
 from arm_warp.sim import assets, scripted
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ARM_JOINT_LABELS = [f"/ur5e/joints/{name}" for name in assets.ARM_JOINTS]
 ARM_LINKS = ["shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link"]
 

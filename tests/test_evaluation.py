@@ -2,17 +2,15 @@
 
 import json
 import math
-import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from conftest import ROOT
 from scipy import stats
 
 from arm_warp.rl import evaluation, study
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def test_rmse_in_millimetres():

@@ -13,6 +13,7 @@ import time
 import pytest
 import torch
 import warp as wp
+from conftest import ROOT
 from tensordict import TensorDict
 
 from arm_warp.rl import replay
@@ -23,7 +24,6 @@ from arm_warp.rl.vec_env import ArmVecEnv
 from arm_warp.sim.config import EnvConfig
 from arm_warp.sim.env import ArmEnv
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = AlgorithmConfig(
     batch_size=16, updates_per_iteration=2, warmup_steps=1, buffer_capacity=512, hidden_dims=(32, 32), feature_dim=16
 )

@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 import warp as wp
+from conftest import ROOT
 from scipy.spatial.transform import Rotation
 
 from arm_warp.sim import target_geometry
@@ -17,7 +18,6 @@ from arm_warp.sim.env import ArmEnv
 from arm_warp.sim.scripted import PALM_CLEARANCE, ScriptedGrasp, home_yaw
 from arm_warp.sim.tasks.base import SPAWN_HEIGHT
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = EnvConfig(task="grasp", seed=4, episode_length_s=4.0, sensors=SensorConfig(enabled=False))
 
 

@@ -2,15 +2,12 @@
 for every bad argument."""
 
 import json
-import os
 import subprocess
 import sys
 
 import pytest
-from conftest import load_script
+from conftest import ROOT, load_script
 from pxr import Usd, UsdGeom
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
