@@ -328,29 +328,34 @@ def test_a_shifted_view_moves_its_label_to_where_the_pinhole_now_projects_it():
     assert (flat == 0.5).all()
 
 
-def test_geo_encoder_back_projects_the_keypoint_at_the_depth_under_it():
+@pytest.mark.parametrize("name", ["geo", "geo_fine"])
+def test_geo_encoder_back_projects_the_keypoint_at_the_depth_under_it(name):
     """A bench 0.5 m away with a box top 5 cm above it on the 2x2 cells of rows 5-6, columns 8-9 of the 20x15 map
-    (pixels 20-27, 32-39); the target map made to peak there: the prior is the top's centre through the pinhole, δ
-    behind it. Worked by hand: (u, v) = (-0.1, -0.2), d = 0.45 m."""
+    (pixels 20-27, 32-39); the target map (geo's 20x15 cells or geo_fine's pixels) made to peak there: the prior is the
+    top's centre through the pinhole, δ behind it. Worked by hand: (u, v) = (-0.1, -0.2), d = 0.45 m."""
     import torch
     from torch import nn
 
     from arm_warp.sensors.camera import FOV_DEG
 
     _script("probe")  # puts the analysis folder on the path
-    from probe_encoders import GeoEncoder
+    from probe_encoders import ENCODERS
 
-    encoder = GeoEncoder(1, 60, 80, 16)
+    encoder = ENCODERS[name](1, 60, 80, 16)
     depth = torch.full((1, 1, 60, 80), 0.5)
     depth[:, :, 20:28, 32:40] = 0.45
+    cell = encoder.cell
 
     class Peak(nn.Module):
-        def forward(self, mid):
-            logits = torch.zeros(mid.shape[0], 1, 15, 20)
-            logits[:, :, 5:7, 8:10] = 50.0
+        def forward(self, x):
+            logits = torch.zeros(x.shape[0], 1, 60 // cell, 80 // cell)
+            logits[:, :, 20 // cell : 28 // cell, 32 // cell : 40 // cell] = 50.0
             return logits
 
-    encoder.target_logits = Peak()
+    if cell == 1:
+        encoder.refine = Peak()
+    else:
+        encoder.target_logits = Peak()
     with torch.no_grad():
         encoder.log_beta.zero_()
         encoder.behind.fill_(0.06)

@@ -288,12 +288,12 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
     fit = train_rows & (frames["inview"] if args.train_subset == "inview" else True)
     if not fit.any() or not test.any():
         raise ValueError(f"--holdout-worlds {args.holdout_worlds} leaves no training or no held-out frames")
-    if args.encoder == "geo" and args.target == "uvz":
-        raise ValueError("--encoder geo gives a position prior in metres: use --target xyz or xyz_std")
+    if args.encoder.startswith("geo") and args.target == "uvz":
+        raise ValueError(f"--encoder {args.encoder} gives a position prior in metres: use --target xyz or xyz_std")
     if args.aux_centroid < 0.0:
         raise ValueError(f"--aux-centroid is a loss weight, 0 or more, not {args.aux_centroid}")
-    if args.aux_centroid > 0.0 and args.encoder != "geo":
-        raise ValueError("--aux-centroid trains the target map of --encoder geo")
+    if args.aux_centroid > 0.0 and not args.encoder.startswith("geo"):
+        raise ValueError("--aux-centroid trains the target map of --encoder geo or geo_fine")
     if args.shift < 0:
         raise ValueError(f"--shift is a number of pixels, 0 or more, not {args.shift}")
     if args.shift > 0 and args.target == "uvz":

@@ -19,6 +19,9 @@ unchanged:
   pose MLP's output to it as a residual, and with ``--aux-centroid`` a cross-entropy pulls the target map to a
   Gaussian of one cell's std about the centroid of the target's visible pixels. The feature also reads the prior,
   (u, v), d's relief and the base encoder's summaries.
+* ``geo_fine`` — ``geo`` with the target map at the view's own 80x60 pixels: the 20x15 map reduced to
+  ``FINE_CHANNELS`` by a 1x1 convolution, upsampled bilinearly, joined with the input and refined by two 3x3
+  convolutions (a cell of ``geo`` is 30 mm at 0.55 m; a pixel is 7.5), the depth under it read pixel by pixel.
 """
 
 from __future__ import annotations
@@ -35,6 +38,8 @@ BETA0 = 10.0
 """Initial inverse temperature of the learnable spatial softmaxes."""
 KEYPOINTS = 32
 """High-resolution keypoint maps."""
+FINE_CHANNELS = 8
+"""Channels of the 20x15 map that ``geo_fine`` upsamples to the view."""
 
 
 class SpatialSoftmax(nn.Module):
@@ -151,18 +156,30 @@ class GeoEncoder(nn.Module):
     """The ``geo`` candidate (module docstring): ``forward`` returns (feature, tokens) as the others and leaves the
     back-projected prior of the batch in ``self.xyz`` (B, 3) [m], in the camera frame (x right, y up, z back)."""
 
+    cell = 4
+    """Pixels a side of one cell of the target map: 4 (the 20x15 map) or 1 (``geo_fine``: the view's own pixels)."""
+
     def __init__(self, channels: int, height: int, width: int, feature_dim: int):
         super().__init__()
         from arm_warp.sensors.camera import FOV_DEG
 
         self.stem, self.top = _stem_and_top(channels, feature_dim)
-        self.target_logits = nn.Conv2d(64, 1, 3, stride=1, padding=1, padding_mode="replicate")
         self.register_buffer("pixels", _image_grid(height, width).T.reshape(1, 2, height, width), persistent=False)
         rows, cols = _halved(height, width, 3)[1]
         if (height, width) != (4 * rows, 4 * cols):
-            raise ValueError(f"geo needs a view of 4x its 20x15 map, not {width}x{height}")
+            raise ValueError(f"{type(self).__name__} needs a view of 4x its 20x15 map, not {width}x{height}")
+        if self.cell == 1:  # fine: the 20x15 map reduced, upsampled to the view and refined with the input
+            self.reduce = nn.Conv2d(64, FINE_CHANNELS, 1)
+            self.refine = nn.Sequential(
+                nn.Conv2d(FINE_CHANNELS + channels + 2, 16, 3, padding=1, padding_mode="replicate"),
+                nn.ELU(),
+                nn.Conv2d(16, 1, 3, padding=1, padding_mode="replicate"),
+            )
+        else:
+            self.target_logits = nn.Conv2d(64, 1, 3, stride=1, padding=1, padding_mode="replicate")
+        rows, cols = height // self.cell, width // self.cell
         self.register_buffer("cell_size", torch.tensor([2.0 / cols, 2.0 / rows]), persistent=False)
-        # cell centres in normalised image coordinates (x right, y down): a cell is 4x4 pixels
+        # cell centres in normalised image coordinates (x right, y down): a cell is cell x cell pixels
         y, x = torch.meshgrid(
             (torch.arange(rows) + 0.5) / rows * 2 - 1, (torch.arange(cols) + 0.5) / cols * 2 - 1, indexing="ij"
         )
@@ -193,15 +210,20 @@ class GeoEncoder(nn.Module):
         mid = self.stem(x)
         top = self.top(mid)
         tokens = top.flatten(2).transpose(1, 2)
-        logits = self.target_logits(mid).flatten(1) * self.log_beta.exp()  # (B, cells)
+        if self.cell == 1:
+            up = F.interpolate(self.reduce(mid), size=image.shape[2:], mode="bilinear", align_corners=False)
+            logits = self.refine(torch.cat([up, x], dim=1))
+        else:
+            logits = self.target_logits(mid)
+        logits = logits.flatten(1) * self.log_beta.exp()  # (B, cells)
         self.log_attention = torch.log_softmax(logits, dim=-1)
         attention = self.log_attention.exp()
         uv = attention @ self.centres  # (B, 2)
         self.uv = uv
         depth = image[:, :1]
         valid = (depth > 0).float()
-        depth_sum = F.avg_pool2d(depth * valid, 4).flatten(1)
-        valid_sum = F.avg_pool2d(valid, 4).flatten(1)
+        depth_sum = F.avg_pool2d(depth * valid, self.cell).flatten(1)
+        valid_sum = F.avg_pool2d(valid, self.cell).flatten(1)
         seen = (attention * valid_sum).sum(-1)  # the map's mass on valid depth
         d = torch.where(seen > 1e-3, (attention * depth_sum).sum(-1) / seen.clamp(min=1e-4), level)
         self.xyz = torch.stack(
@@ -213,6 +235,12 @@ class GeoEncoder(nn.Module):
         return self.out(torch.cat(summary, dim=-1)), tokens
 
 
+class FineGeoEncoder(GeoEncoder):
+    """``geo_fine``: ``geo`` with its target map at the view's resolution (module docstring)."""
+
+    cell = 1
+
+
 ENCODERS = {
     "base": VisionEncoder,
     "temp": TempEncoder,
@@ -220,5 +248,6 @@ ENCODERS = {
     "hires_d": HiResReadoutEncoder,
     "hires_d_gn": HiResReadoutNormEncoder,
     "geo": GeoEncoder,
+    "geo_fine": FineGeoEncoder,
 }
 """The encoders ``train --encoder`` chooses from, by name."""
