@@ -198,7 +198,7 @@ def _fake_frames(path) -> dict:
     frames = {
         "depth": depth,
         "target": target,
-        "occlusion": np.where(np.arange(n) % 4 == 0, 0.3, 0.0).astype(np.float32),
+        "occlusion": np.where(np.arange(n) % 4 == 0, 0.7, 0.0).astype(np.float32),
         "target_px": np.full(n, 64),
         "centroid": centroid,
         "world": np.repeat(np.arange(8), 2),
@@ -380,12 +380,14 @@ def test_probe_baseline_finds_a_box_on_a_flat_bench(tmp_path):
     assert methods["mean of worlds 6-7 | held-out"]["inview"]["rmse"] == pytest.approx(_mean_rmse_mm(frames, 6))
     assert methods["mean of worlds 6-7 | all"]["inview"]["n"] == 15
     # Every segmentation finds the box, and the back-projected centre of its top is the label.
-    for name in ("label centroid (true mask)", "median", "plane", "ransac", "ransac+filter", "ransac+filter +bias"):
+    names = ("label centroid (true mask)", "label centroid at the label's depth", "median", "plane", "ransac")
+    for name in (*names, "ransac+filter", "ransac+filter +bias"):
         for split, n in (("held-out", 12), ("all", 15)):
             scores = methods[f"{name} | {split}"]
             assert scores["found"] == 1.0 and scores["inview"]["n"] == n
             assert scores["inview"]["rmse"] < 1e-3  # [mm]
-            assert scores["occl_lt_0p2"]["n"] == n - (3 if split == "held-out" else 4)
+            occluded = 3 if split == "held-out" else 4
+            assert scores["occl_lt_0p2"]["n"] == n - occluded and scores["occl_0p6_0p8"]["n"] == occluded
     table = (tmp_path / "baseline.md").read_text().splitlines()
-    assert len(table) == 4 + len(methods) == 24
+    assert len(table) == 4 + len(methods) == 26
     assert table[4].startswith("| mean of worlds 6-7 | held-out | 1.00 | 12 | ")

@@ -15,9 +15,11 @@ are. Method, per frame (camera frame: x right, y up, looking along -z, depth = -
 5. ``+bias``: the same, plus a constant camera-frame offset (surface -> body origin) fitted on the training worlds.
 
 The label-centroid check back-projects the stored centroid of the target's true pixels (from the shape index) at the
-median depth of its 3x3 neighbourhood: the best this back-projection can do with a perfect segmentation. Scores: RMSE,
+median depth of its 3x3 neighbourhood: the best this back-projection can do with a perfect segmentation; "at the
+label's depth" puts the same ray at the label's own depth, the bound of any method that finds the visible pixels and
+the depth but not the object's shape. Scores: RMSE,
 per-axis RMSE and median error [mm] on the frames with the target in view, of the held-out worlds (0 … N−1) and of all,
-and of those with occlusion < 0.2. Writes them to ``--out`` (JSON, with provenance) and a Markdown table beside it
+and of those with occlusion < 0.2 and in [0.6, 0.8). Writes them to ``--out`` (JSON, with provenance) and a Markdown table beside it
 (~5 min on one core for 24,000 frames).
 
     python scripts/analysis/probe_baseline.py [--data /tmp/probe/frames.npz] [--holdout-worlds 6]
@@ -132,10 +134,19 @@ class Baseline:
                 est[i] = self.backproject(centroid[i, 0], centroid[i, 1], np.median(window[window > 0]))
         return est
 
+    def centroid_at_label_depth(self, centroid: np.ndarray, pixels: np.ndarray, label: np.ndarray) -> np.ndarray:
+        """The bound of any method that finds the target's visible pixels and the depth: the ray through the true-pixel
+        centroid at the label's own depth (nan where the target shows no pixel)."""
+        est = self.backproject(centroid[:, 0], centroid[:, 1], -label[:, 2].astype(np.float64))
+        est[pixels == 0] = np.nan
+        return est
+
 
 def stats(err: np.ndarray, sel: np.ndarray) -> dict:
     """RMSE, per-axis RMSE and median of the error rows picked by sel [mm]."""
     e = err[sel & np.isfinite(err[:, 0])]
+    if len(e) == 0:
+        return {"n": 0, "rmse": math.nan, "xyz": [math.nan] * 3, "median": math.nan}
     return {
         "n": len(e),
         "rmse": 1e3 * float(np.sqrt((e**2).sum(1).mean())),
@@ -145,7 +156,8 @@ def stats(err: np.ndarray, sel: np.ndarray) -> dict:
 
 
 def score(est: np.ndarray, label: np.ndarray, frames: dict, holdout: int) -> dict:
-    """One method's scores: held-out worlds and all frames, in view, and in view with occlusion < 0.2."""
+    """One method's scores: held-out worlds and all frames, in view, and in view with occlusion < 0.2 and in
+    [0.6, 0.8) (the bins of issue 31's pose targets)."""
     err = est - label
     found = np.isfinite(est[:, 0])
     inview, occlusion, world = frames["inview"], frames["occlusion"], frames["world"]
@@ -156,6 +168,7 @@ def score(est: np.ndarray, label: np.ndarray, frames: dict, holdout: int) -> dic
             "found": float(found[sel].mean()),
             "inview": stats(err, sel),
             "occl_lt_0p2": stats(err, sel & (occlusion < 0.2)),
+            "occl_0p6_0p8": stats(err, sel & (occlusion >= 0.6) & (occlusion < 0.8)),
         }
     return out
 
@@ -176,6 +189,8 @@ def evaluate(frames: dict, holdout: int, estimates_dir: str | None = None) -> di
     methods[f"mean of worlds {holdout}-{int(world.max())}"] = score(mean, label, frames, holdout)
     centroid = baseline.centroid_estimates(depth, frames["centroid"], frames["target_px"])
     methods["label centroid (true mask)"] = score(centroid, label, frames, holdout)
+    at_label = baseline.centroid_at_label_depth(frames["centroid"], frames["target_px"], label)
+    methods["label centroid at the label's depth"] = score(at_label, label, frames, holdout)
     for variant in VARIANTS:
         est = np.full(label.shape, np.nan)
         for i in np.nonzero(inview)[0]:
@@ -199,15 +214,17 @@ def markdown(results: dict) -> str:
     lines = [
         "RMSE of the target position in the camera frame [mm], frames with the target in view",
         "",
-        "| method | frames | found | n | RMSE | x, y, z | median | occl. < 0.2: RMSE | x, y, z | median |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| method | frames | found | n | RMSE | x, y, z | median | occl. < 0.2: RMSE | x, y, z | median "
+        "| occl. 0.6–0.8: n | RMSE | median |",
+        "|---" * 13 + "|",
     ]
     for key, v in results.items():
-        a, b = v["inview"], v["occl_lt_0p2"]
+        a, b, c = v["inview"], v["occl_lt_0p2"], v["occl_0p6_0p8"]
         name, split = key.split(" | ")
         lines.append(
             f"| {name} | {split} | {v['found']:.2f} | {a['n']} | {a['rmse']:.0f} | {axes(a['xyz'])} "
-            f"| {a['median']:.0f} | {b['rmse']:.0f} | {axes(b['xyz'])} | {b['median']:.0f} |"
+            f"| {a['median']:.0f} | {b['rmse']:.0f} | {axes(b['xyz'])} | {b['median']:.0f} "
+            f"| {c['n']} | {c['rmse']:.0f} | {c['median']:.0f} |"
         )
     return "\n".join(lines) + "\n"
 
