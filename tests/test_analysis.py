@@ -179,24 +179,28 @@ def test_profile_camera_times_every_stage(tmp_path):
 
 def _fake_frames(path) -> dict:
     """16 depth views of a flat bench 0.5 m away, an 8x8-pixel box top 5 cm above it at a new place in each; labels
-    at the top's centre. Worlds 0–7, two frames each; the last frame out of view; every fourth occluded."""
+    at the top's centre, red on a grey bench in the colour view. Worlds 0–7, two frames each; the last frame out of
+    view; every fourth occluded."""
     from arm_warp.sensors.camera import FOV_DEG
 
     tx, ty = (math.tan(math.radians(f / 2)) for f in FOV_DEG)
     n, height, width = 16, 60, 80
     depth = np.full((n, height, width), 0.5, np.float16)
+    rgb = np.full((n, 3, height, width), 128, np.uint8)
     target = np.zeros((n, 7), np.float32)
     target[:, 6] = 1.0
     centroid = np.zeros((n, 2))
     for i in range(n):
         c0, r0 = 10 + 4 * i, 15 + 2 * (i % 5)
         depth[i, r0 : r0 + 8, c0 : c0 + 8] = 0.45
+        rgb[i, :, r0 : r0 + 8, c0 : c0 + 8] = np.array([200, 30, 30], np.uint8)[:, None, None]
         d = float(depth[i, r0, c0])
         c, r = c0 + 3.5, r0 + 3.5
         centroid[i] = c, r
         target[i, :3] = [(2 * (c + 0.5) / width - 1) * tx * d, (1 - 2 * (r + 0.5) / height) * ty * d, -d]
     frames = {
         "depth": depth,
+        "rgb": rgb,
         "target": target,
         "occlusion": np.where(np.arange(n) % 4 == 0, 0.7, 0.0).astype(np.float32),
         "target_px": np.full(n, 64),
@@ -298,7 +302,14 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     row = capsys.readouterr().out.splitlines()[2].split(" | ")
     assert len(row) == 16 and row[10:14] == ["frames.npz", "all", "1", "2"]  # a shift column: the run shifted
     assert row[15].rstrip(" |") == f"{scored['prior_rmse_mm']:.0f}"
-    for bad in (["--target", "uvz"], ["--shift", "-1"], ["--encoder", "base", "--target", "uvz", "--shift", "1"]):
+    # The colour view joins the depth, shifted with it.
+    assert probe.main([*geo, *g, "--rgb"]) == 0
+    assert json.loads((tmp_path / "probe_g.json").read_text())["args"]["rgb"] is True
+    with np.load(tmp_path / "frames.npz") as f:
+        np.savez(tmp_path / "depth_only.npz", **{k: f[k] for k in f.files if k != "rgb"})
+    depth_only = ["--data", str(tmp_path / "depth_only.npz"), "--rgb"]
+    bad_runs = (["--target", "uvz"], ["--shift", "-1"], ["--encoder", "base", "--target", "uvz", "--shift", "1"])
+    for bad in (*bad_runs, ["--rgb", "--norm", "median"], depth_only):
         with pytest.raises(SystemExit) as exit_info:
             probe.main([*geo, *bad, "--out", str(tmp_path / "x.json")])
         assert exit_info.value.code == 1
@@ -321,6 +332,9 @@ def test_a_shifted_view_moves_its_label_to_where_the_pinhole_now_projects_it():
 
     views, xyz, moved = probe.shift_frames(depth, label(2, 3), torch.tensor([[1, 3]]), pad=2)
     assert views.shape == depth.shape and views[0, 0, 1, 4] == 0.5 and views.sum() == 0.5
+    # A colour channel behind the depth moves with it.
+    coloured, _, _ = probe.shift_frames(torch.cat([depth, 2 * depth], 1), label(2, 3), torch.tensor([[1, 3]]), pad=2)
+    assert coloured.shape == (1, 2, 6, 8) and coloured[0, 1, 1, 4] == 1.0 and coloured[0, 1].sum() == 1.0
     torch.testing.assert_close(xyz, label(1, 4))
     torch.testing.assert_close(moved, torch.tensor([[2 / 8, -2 / 6]]))
     # Edges are replicated: a view of 0.5 m everywhere stays so under any crop.

@@ -1,8 +1,8 @@
-"""Offline probe of the vision encoder f_v: how well it localises the grasp target from the depth view alone.
+"""Offline probe of the vision encoder f_v: how well it localises the grasp target from the depth view (and colour).
 
 Four steps, one subcommand each:
 
-* ``collect`` steps grasp worlds (5 s episodes, no RGB) under smooth random torques — an Ornstein–Uhlenbeck process
+* ``collect`` steps grasp worlds (5 s episodes; the colour view too with ``--rgb``) under smooth random torques — an Ornstein–Uhlenbeck process
   (σ 0.5, τ 20 steps) plus a weak pull towards the home pose — and keeps every camera frame: the depth view, the
   target's pose in the camera frame, the realised occlusion, the target's pixel count and pixel centroid (from the
   camera's shape index), the world, episode and step, the label projected with the camera's pinhole and an in-view
@@ -15,10 +15,11 @@ Four steps, one subcommand each:
 * ``table`` prints the Markdown table of such runs (``results/perception/README.md``); ``encoders`` that of the encoder
   comparison, with each encoder's parameters and multiply-adds a frame (``results/perception/probe_encoders.md``).
 
-    python scripts/analysis/probe.py collect [--worlds 32] [--steps 1250] [--seed 7] [--device cpu] [--out FRAMES.npz]
+    python scripts/analysis/probe.py collect [--worlds 32] [--steps 1250] [--seed 7] [--device cpu] [--rgb]
+        [--out FRAMES.npz]
     python scripts/analysis/probe.py train NAME [--data FRAMES.npz] [--encoder base] [--norm raw|median|fixed]
         [--target xyz|xyz_std|uvz] [--coord 0|1] [--lr 1e-3] [--bs 128] [--steps 5000] [--minutes M]
-        [--train-subset all|inview] [--aux-centroid W] [--shift PX] [--holdout-worlds 6] [--eval-every 300]
+        [--train-subset all|inview] [--aux-centroid W] [--shift PX] [--rgb] [--holdout-worlds 6] [--eval-every 300]
         [--threads 1]
         [--out FILE.json]
     python scripts/analysis/probe.py table [NAME ...] [--dir results/perception] [--out FILE.md]
@@ -69,9 +70,11 @@ FEATURE_DIM = 64
 # --- collect ----------------------------------------------------------------------------------------------------------
 
 
-def collect(worlds: int, steps: int, seed: int, episode_length_s: float, device: str) -> dict[str, np.ndarray]:
+def collect(
+    worlds: int, steps: int, seed: int, episode_length_s: float, device: str, rgb: bool = False
+) -> dict[str, np.ndarray]:
     """The camera frames of ``steps`` control steps of ``worlds`` grasp worlds under random torques (see the module
-    docstring), as arrays with a row per frame."""
+    docstring), as arrays with a row per frame; with ``rgb`` the colour view too (uint8, as the replay stores it)."""
     import warp as wp
 
     from arm_warp.sim.actuation import GAINS, TORQUES
@@ -81,7 +84,7 @@ def collect(worlds: int, steps: int, seed: int, episode_length_s: float, device:
     from arm_warp.sim.tasks import HOME_Q
 
     config = EnvConfig(
-        task="grasp", episode_length_s=episode_length_s, seed=seed, sensors=SensorConfig(camera_rgb=False)
+        task="grasp", episode_length_s=episode_length_s, seed=seed, sensors=SensorConfig(camera_rgb=rgb)
     )
     env = ArmEnv(config, worlds, device=device)
     sensing, substeps = env.sensing, env.config.substeps
@@ -93,6 +96,8 @@ def collect(worlds: int, steps: int, seed: int, episode_length_s: float, device:
     action = np.zeros((worlds, env.action_dim), np.float32)
     action[:, TORQUES : TORQUES + GAINS] = 1 / 3
     kept: dict[str, list[np.ndarray]] = {k: [] for k in ("depth", "target", "occlusion", "target_px", "centroid")}
+    if rgb:
+        kept["rgb"] = []
     kept.update(world=[], episode=[], episode_step=[])
     start = time.time()
     for k in range(steps):
@@ -114,6 +119,8 @@ def collect(worlds: int, steps: int, seed: int, episode_length_s: float, device:
         count = mask.sum((1, 2))
         centroid = np.stack([(mask * cols).sum((1, 2)), (mask * rows).sum((1, 2))], 1) / np.maximum(count, 1)[:, None]
         kept["depth"].append(groups["depth"].numpy()[:, 0].astype(np.float16))
+        if rgb:
+            kept["rgb"].append(np.round(groups["rgb"].numpy() * 255).astype(np.uint8))
         kept["target"].append(groups["target_camera"].numpy().copy())
         kept["occlusion"].append(env.occlusion.numpy().copy())
         kept["target_px"].append(count)
@@ -138,7 +145,7 @@ def collect(worlds: int, steps: int, seed: int, episode_length_s: float, device:
 
 
 def run_collect(args) -> int:
-    frames = collect(args.worlds, args.steps, args.seed, args.episode_length_s, args.device)
+    frames = collect(args.worlds, args.steps, args.seed, args.episode_length_s, args.device, args.rgb)
     frames["provenance"] = np.array(json.dumps(provenance(args.device)))
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     partial = args.out + ".partial.npz"
@@ -213,7 +220,7 @@ def preprocess(x: torch.Tensor, norm: str, coord: bool) -> torch.Tensor:
 def shift_frames(
     depth: torch.Tensor, xyz: torch.Tensor, offsets: torch.Tensor, pad: int
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """DrQ's random shift with the label moved along: each depth view ``(B, 1, H, W)`` padded by ``pad`` pixels
+    """DrQ's random shift with the label moved along: each view ``(B, C, H, W)`` (depth first) padded by ``pad`` pixels
     (edges replicated) and cropped back at ``offsets`` ``(B, 2)`` (column, row, each in [0, 2·pad]), so that its
     content moves ``pad − offset`` pixels right and down; the target's camera-frame position ``xyz`` ``(B, 3)`` [m]
     moves at its own depth so that the pinhole projects it where its pixels now lie (a view of a camera with the
@@ -223,7 +230,7 @@ def shift_frames(
     padded = nn.functional.pad(depth, (pad, pad, pad, pad), mode="replicate")
     rows = offsets[:, 1, None] + torch.arange(height)
     cols = offsets[:, 0, None] + torch.arange(width)
-    views = padded[torch.arange(b)[:, None, None], 0, rows[:, :, None], cols[:, None, :]].unsqueeze(1)
+    views = padded[torch.arange(b)[:, None, None], :, rows[:, :, None], cols[:, None, :]].permute(0, 3, 1, 2)
     moved = 2.0 * (pad - offsets).to(xyz.dtype) / torch.tensor([width, height], dtype=xyz.dtype)
     d = -xyz[:, 2]
     delta = torch.stack([moved[:, 0] * TAN_HALF_FOV[0] * d, -moved[:, 1] * TAN_HALF_FOV[1] * d, torch.zeros_like(d)], 1)
@@ -283,6 +290,16 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
     rng = np.random.default_rng(0)
     depth = torch.from_numpy(frames["depth"].astype(np.float32))[:, None]  # (N, 1, H, W)
     height, width = depth.shape[2:]
+    if args.rgb and "rgb" not in frames:
+        raise ValueError(f"--rgb needs frames collected with --rgb; {args.data} has the depth alone")
+    if args.rgb and args.norm != "raw":
+        raise ValueError("--rgb gives the encoder the depth in metres, as the learner does: use --norm raw")
+    colour = torch.from_numpy(frames["rgb"]) if args.rgb else None  # (N, 3, H, W) uint8
+
+    def views_of(j):
+        """The encoder's views of frames ``j``: the depth [m], then with ``--rgb`` the colour in [0, 1]."""
+        return depth[j] if colour is None else torch.cat([depth[j], colour[j].float() / 255.0], dim=1)
+
     test = frames["world"] < args.holdout_worlds
     train_rows = ~test
     fit = train_rows & (frames["inview"] if args.train_subset == "inview" else True)
@@ -303,7 +320,7 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
     centroid = torch.from_numpy((2 * (frames["centroid"] + 0.5) / [width, height] - 1).astype(np.float32))
     labels = Labels(args.target, frames["target"][:, :3], fit)
     fit_idx, test_idx = np.flatnonzero(fit), np.flatnonzero(test)
-    encoder = ENCODERS[args.encoder](1 + 2 * args.coord, height, width, FEATURE_DIM)
+    encoder = ENCODERS[args.encoder](1 + 3 * args.rgb + 2 * args.coord, height, width, FEATURE_DIM)
     head = _mlp(FEATURE_DIM, FEATURE_DIM, 3)
     optimizer = torch.optim.Adam([*encoder.parameters(), *head.parameters()], lr=args.lr)
     mean, std = torch.from_numpy(labels.mean.astype(np.float32)), torch.from_numpy(labels.std.astype(np.float32))
@@ -323,7 +340,7 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
         with torch.no_grad():
             for i in range(0, len(idx), 512):
                 j = idx[i : i + 512]
-                out.append(model(depth[j]).numpy())
+                out.append(model(views_of(j)).numpy())
                 if getattr(encoder, "xyz", None) is not None:
                     priors.append(encoder.xyz.numpy())
         return labels.decode(np.concatenate(out)), np.concatenate(priors) if priors else None
@@ -344,7 +361,7 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
     for step in range(1, args.steps + 1):
         tick = time.perf_counter()
         j = rng.choice(fit_idx, args.bs)
-        views, goal, where = depth[j], labels.normalised[j], centroid[j]
+        views, goal, where = views_of(j), labels.normalised[j], centroid[j]
         if args.shift > 0:
             offsets = torch.from_numpy(shifts.integers(0, 2 * args.shift + 1, size=(args.bs, 2)))
             views, moved_xyz, moved = shift_frames(views, xyz[j], offsets, args.shift)
@@ -507,11 +524,13 @@ def build_parser() -> ArgumentParser:
     c.add_argument("--episode-length-s", type=positive_float, default=5.0)
     c.add_argument("--device", type=warp_device, default="cpu")
     c.add_argument("--out", default=FRAMES, help=f"the .npz written (default: {FRAMES})")
+    c.add_argument("--rgb", action="store_true", help="keep the colour view too (~3x the file)")
     c.set_defaults(func=run_collect)
 
     t = commands.add_parser("train", help="train an encoder and a pose MLP on collected frames, score held-out worlds")
     t.add_argument("name", help="the run's name (probe_NAME.json)")
     t.add_argument("--data", default=FRAMES, help=f"the frames (default: {FRAMES})")
+    t.add_argument("--rgb", action="store_true", help="the colour view after the depth, as the learner's f_v reads it")
     t.add_argument("--encoder", choices=tuple(ENCODERS), default="base")
     t.add_argument("--norm", choices=("raw", "median", "fixed"), default="raw")
     t.add_argument("--target", choices=("xyz", "xyz_std", "uvz"), default="xyz")
