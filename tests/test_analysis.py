@@ -205,6 +205,7 @@ def _fake_frames(path) -> dict:
         "occlusion": np.where(np.arange(n) % 4 == 0, 0.7, 0.0).astype(np.float32),
         "target_px": np.full(n, 64),
         "centroid": centroid,
+        "proj": centroid.copy(),  # the label at the box top's centre projects onto its pixels' centroid
         "world": np.repeat(np.arange(8), 2),
         "episode": np.zeros(n, np.int32),
         "episode_step": np.tile([2, 4], 8).astype(np.int32),
@@ -302,14 +303,18 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     row = capsys.readouterr().out.splitlines()[2].split(" | ")
     assert len(row) == 16 and row[10:14] == ["frames.npz", "all", "1", "2"]  # a shift column: the run shifted
     assert row[15].rstrip(" |") == f"{scored['prior_rmse_mm']:.0f}"
-    # The colour view joins the depth, shifted with it.
-    assert probe.main([*geo, *g, "--rgb"]) == 0
+    # The colour view joins the depth, shifted with it; the target map may be pulled to the label's projection.
+    assert probe.main([*geo, *g, "--rgb", "--aux-at", "label", "--encoder", "geo_fine"]) == 0
     assert json.loads((tmp_path / "probe_g.json").read_text())["args"]["rgb"] is True
+    capsys.readouterr()
+    assert probe.main(["encoders", "g", "--dir", str(tmp_path)]) == 0
+    row = capsys.readouterr().out.splitlines()[2].split(" | ")
+    assert row[1] == "geo_fine" and row[12] == "1 at the label"
     with np.load(tmp_path / "frames.npz") as f:
-        np.savez(tmp_path / "depth_only.npz", **{k: f[k] for k in f.files if k != "rgb"})
-    depth_only = ["--data", str(tmp_path / "depth_only.npz"), "--rgb"]
+        np.savez(tmp_path / "depth_only.npz", **{k: f[k] for k in f.files if k not in ("rgb", "proj")})
+    depth_only = ["--data", str(tmp_path / "depth_only.npz")]
     bad_runs = (["--target", "uvz"], ["--shift", "-1"], ["--encoder", "base", "--target", "uvz", "--shift", "1"])
-    for bad in (*bad_runs, ["--rgb", "--norm", "median"], depth_only):
+    for bad in (*bad_runs, ["--rgb", "--norm", "median"], [*depth_only, "--rgb"], [*depth_only, "--aux-at", "label"]):
         with pytest.raises(SystemExit) as exit_info:
             probe.main([*geo, *bad, "--out", str(tmp_path / "x.json")])
         assert exit_info.value.code == 1

@@ -19,9 +19,8 @@ Four steps, one subcommand each:
         [--out FRAMES.npz]
     python scripts/analysis/probe.py train NAME [--data FRAMES.npz] [--encoder base] [--norm raw|median|fixed]
         [--target xyz|xyz_std|uvz] [--coord 0|1] [--lr 1e-3] [--bs 128] [--steps 5000] [--minutes M]
-        [--train-subset all|inview] [--aux-centroid W] [--shift PX] [--rgb] [--holdout-worlds 6] [--eval-every 300]
-        [--threads 1]
-        [--out FILE.json]
+        [--train-subset all|inview] [--aux-centroid W] [--aux-at centroid|label] [--shift PX] [--rgb]
+        [--holdout-worlds 6] [--eval-every 300] [--threads 1] [--out FILE.json]
     python scripts/analysis/probe.py table [NAME ...] [--dir results/perception] [--out FILE.md]
     python scripts/analysis/probe.py encoders NAME ... [--dir results/perception] [--out FILE.md]
 """
@@ -316,8 +315,13 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
     if args.shift > 0 and args.target == "uvz":
         raise ValueError("--shift moves the labels in metres: use --target xyz or xyz_std")
     pixels = torch.from_numpy(frames["target_px"])
-    # the visible pixels' centroid in normalised image coordinates (x right, y down, in [-1, 1])
-    centroid = torch.from_numpy((2 * (frames["centroid"] + 0.5) / [width, height] - 1).astype(np.float32))
+    # where the target map is pulled, in normalised image coordinates (x right, y down, in [-1, 1]): the visible
+    # pixels' centroid, or the label's own projection
+    key = {"centroid": "centroid", "label": "proj"}[args.aux_at]
+    if key not in frames:
+        raise ValueError(f"--aux-at {args.aux_at} needs the frames' {key!r}, which {args.data} lacks")
+    at = frames[key]
+    centroid = torch.from_numpy((2 * (at + 0.5) / [width, height] - 1).astype(np.float32))
     labels = Labels(args.target, frames["target"][:, :3], fit)
     fit_idx, test_idx = np.flatnonzero(fit), np.flatnonzero(test)
     encoder = ENCODERS[args.encoder](1 + 3 * args.rgb + 2 * args.coord, height, width, FEATURE_DIM)
@@ -367,7 +371,7 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
             views, moved_xyz, moved = shift_frames(views, xyz[j], offsets, args.shift)
             goal, where = goal + (moved_xyz - xyz[j]) / std, where + moved
         loss = ((model(views) - goal) ** 2).mean()
-        if args.aux_centroid > 0.0:  # the target map on the centroid of the target's visible pixels
+        if args.aux_centroid > 0.0:  # the target map on the target's visible pixels' centroid or its projection
             loss = loss + args.aux_centroid * encoder.heatmap_loss(where, pixels[j] > 0)
         optimizer.zero_grad()
         loss.backward()
@@ -473,7 +477,7 @@ def encoders_table(directory: str, names: list[str], height: int, width: int) ->
     lines = [header, "|---" * (10 + 5 * detailed + shifted) + "|"]
     for name, run in runs.items():
         a = run["args"]
-        kind, channels = a.get("encoder", "base"), 1 + 2 * a.get("coord", 0)
+        kind, channels = a.get("encoder", "base"), 1 + 3 * a.get("rgb", False) + 2 * a.get("coord", 0)
         macs = multiply_adds(ENCODERS[kind](channels, height, width, FEATURE_DIM), channels, height, width) / 1e6
         per_step = run["log"][-1]["s_per_step"]
         for e in run["log"]:
@@ -487,12 +491,18 @@ def encoders_table(directory: str, names: list[str], height: int, width: int) ->
             if detailed:
                 prior = r["inview"].get("prior_rmse_mm")
                 line += (
-                    f" {os.path.basename(a['data'])} | {a['train_subset']} | {a.get('aux_centroid', 0.0):g} | "
+                    f" {os.path.basename(a['data'])} | {a['train_subset']} | {_aux(a)} | "
                     + (f"{a.get('shift', 0)} | " if shifted else "")
                     + f"{r['inview']['median_mm']:.0f} | {'–' if prior is None else f'{prior:.0f}'} |"
                 )
             lines.append(line)
     return "\n".join(lines) + "\n"
+
+
+def _aux(args: dict) -> str:
+    """The aux. column: the target map's loss weight, and where it pulls when not the visible pixels' centroid."""
+    weight = f"{args.get('aux_centroid', 0.0):g}"
+    return weight if args.get("aux_at", "centroid") == "centroid" else f"{weight} at the label"
 
 
 def _emit(text: str, out: str | None) -> int:
@@ -545,6 +555,13 @@ def build_parser() -> ArgumentParser:
         type=float,
         default=0.0,
         help="weight of the cross-entropy of geo's target map about the target's visible pixel centroid (default: 0)",
+    )
+    t.add_argument(
+        "--aux-at",
+        choices=("centroid", "label"),
+        default="centroid",
+        help="where --aux-centroid pulls the map: the visible pixels' centroid, or the label's own projection "
+        "(a target visible in the frame either way)",
     )
     t.add_argument(
         "--shift",
