@@ -283,7 +283,8 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     # The geometric prior's and the random shift's tables, whole, from their runs.
     geo_runs = "base_inview_long geo_inview_long geo_aux_inview_long geo_heat_inview_long base_w128 geo_heat_w128"
     shift_runs = "base_inview_long base_shift4_inview_long base_w128 base_shift4_w128"
-    for table_file, runs in (("probe_geo.md", geo_runs), ("probe_shift.md", shift_runs)):
+    rgb_runs = "base_inview_long base_rgb_inview_long"
+    for table_file, runs in (("probe_geo.md", geo_runs), ("probe_shift.md", shift_runs), ("probe_rgb.md", rgb_runs)):
         assert probe.main(["encoders", *[f"enc_{r}" for r in runs.split()], "--dir", perception]) == 0
         with open(os.path.join(perception, table_file), encoding="utf-8") as f:
             assert capsys.readouterr().out == f.read(), table_file
@@ -309,7 +310,7 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     capsys.readouterr()
     assert probe.main(["encoders", "g", "--dir", str(tmp_path)]) == 0
     row = capsys.readouterr().out.splitlines()[2].split(" | ")
-    assert row[1] == "geo_fine" and row[12] == "1 at the label"
+    assert row[1] == "geo_fine (RGB-D)" and row[12] == "1 at the label"
     with np.load(tmp_path / "frames.npz") as f:
         np.savez(tmp_path / "depth_only.npz", **{k: f[k] for k in f.files if k not in ("rgb", "proj")})
     depth_only = ["--data", str(tmp_path / "depth_only.npz")]

@@ -2,11 +2,12 @@
 
 Four steps, one subcommand each:
 
-* ``collect`` steps grasp worlds (5 s episodes; the colour view too with ``--rgb``) under smooth random torques — an Ornstein–Uhlenbeck process
-  (σ 0.5, τ 20 steps) plus a weak pull towards the home pose — and keeps every camera frame: the depth view, the
-  target's pose in the camera frame, the realised occlusion, the target's pixel count and pixel centroid (from the
-  camera's shape index), the world, episode and step, the label projected with the camera's pinhole and an in-view
-  flag. Writes a ``.npz`` (``/tmp/probe/frames.npz``: ~260 MB for 32 worlds and 1,250 steps, not kept in git).
+* ``collect`` steps grasp worlds (5 s episodes) under smooth random torques — an Ornstein–Uhlenbeck process (σ 0.5,
+  τ 20 steps) plus a weak pull towards the home pose — and keeps every camera frame: the depth view (and with
+  ``--rgb`` the colour view), the target's pose in the camera frame, the realised occlusion, the target's pixel count
+  and pixel centroid (from the camera's shape index), the world, episode and step, the label projected with the
+  camera's pinhole and an in-view flag. Writes a ``.npz`` (``/tmp/probe/frames.npz``: ~260 MB for 32 worlds and 1,250
+  steps, ~600 MB with ``--rgb``; not kept in git).
 * ``train NAME`` trains an encoder (``--encoder``: ``base`` is ``arm_warp.rl.perception.VisionEncoder``, the others
   the candidates of ``probe_encoders.py``) and a pose MLP on the frames of worlds ``--holdout-worlds`` and up with
   the pose loss alone, scores the held-out worlds every ``--eval-every`` steps (RMSE against predicting the training
@@ -82,9 +83,7 @@ def collect(
     from arm_warp.sim.observations import PROPRIO
     from arm_warp.sim.tasks import HOME_Q
 
-    config = EnvConfig(
-        task="grasp", episode_length_s=episode_length_s, seed=seed, sensors=SensorConfig(camera_rgb=rgb)
-    )
+    config = EnvConfig(task="grasp", episode_length_s=episode_length_s, seed=seed, sensors=SensorConfig(camera_rgb=rgb))
     env = ArmEnv(config, worlds, device=device)
     sensing, substeps = env.sensing, env.config.substeps
     shape_body = env.model.shape_body.numpy()
@@ -478,13 +477,14 @@ def encoders_table(directory: str, names: list[str], height: int, width: int) ->
     for name, run in runs.items():
         a = run["args"]
         kind, channels = a.get("encoder", "base"), 1 + 3 * a.get("rgb", False) + 2 * a.get("coord", 0)
+        shown = kind + (" (RGB-D)" if a.get("rgb") else "")
         macs = multiply_adds(ENCODERS[kind](channels, height, width, FEATURE_DIM), channels, height, width) / 1e6
         per_step = run["log"][-1]["s_per_step"]
         for e in run["log"]:
             r = e["res"]
             ax = r["inview"]["axis_mm"]
             line = (
-                f"| {name} | {kind} | {run['encoder_params']} + {run['head_params']} | {macs:.1f} | {per_step:.3f} | "
+                f"| {name} | {shown} | {run['encoder_params']} + {run['head_params']} | {macs:.1f} | {per_step:.3f} | "
                 f"{e['step']} | {r['all']['rmse_mm']:.0f} | {r['inview']['rmse_mm']:.0f} | "
                 f"{r['inview_occ<0.2']['rmse_mm']:.0f} | {ax[0]:.0f}, {ax[1]:.0f}, {ax[2]:.0f} |"
             )

@@ -17,10 +17,9 @@ are. Method, per frame (camera frame: x right, y up, looking along -z, depth = -
 The label-centroid check back-projects the stored centroid of the target's true pixels (from the shape index) at the
 median depth of its 3x3 neighbourhood: the best this back-projection can do with a perfect segmentation; "at the
 label's depth" puts the same ray at the label's own depth, the bound of any method that finds the visible pixels and
-the depth but not the object's shape. Scores: RMSE,
-per-axis RMSE and median error [mm] on the frames with the target in view, of the held-out worlds (0 … N−1) and of all,
-and of those with occlusion < 0.2 and in [0.6, 0.8). Writes them to ``--out`` (JSON, with provenance) and a Markdown table beside it
-(~5 min on one core for 24,000 frames).
+the depth but not the object's shape. Scores: RMSE, per-axis RMSE and median error [mm] on the frames with the target
+in view, of the held-out worlds (0 … N−1) and of all, and of those with occlusion < 0.2 and in [0.6, 0.8). Writes them
+to ``--out`` (JSON, with provenance) and a Markdown table beside it (~5 min on one core for 24,000 frames).
 
     python scripts/analysis/probe_baseline.py [--data /tmp/probe/frames.npz] [--holdout-worlds 6]
                                               [--out results/perception/probe_baseline.json] [--estimates DIR]
