@@ -313,14 +313,15 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
         raise ValueError(f"--shift is a number of pixels, 0 or more, not {args.shift}")
     if args.shift > 0 and args.target == "uvz":
         raise ValueError("--shift moves the labels in metres: use --target xyz or xyz_std")
-    pixels = torch.from_numpy(frames["target_px"])
     # where the target map is pulled, in normalised image coordinates (x right, y down, in [-1, 1]): the visible
     # pixels' centroid, or the label's own projection
     key = {"centroid": "centroid", "label": "proj"}[args.aux_at]
     if key not in frames:
         raise ValueError(f"--aux-at {args.aux_at} needs the frames' {key!r}, which {args.data} lacks")
     at = frames[key]
-    centroid = torch.from_numpy((2 * (at + 0.5) / [width, height] - 1).astype(np.float32))
+    map_target = torch.from_numpy((2 * (at + 0.5) / [width, height] - 1).astype(np.float32))
+    # frames whose map is pulled: the target visible, and at the label its projection inside the view
+    pulled = torch.from_numpy((frames["target_px"] > 0) & (frames["inview"] if args.aux_at == "label" else True))
     labels = Labels(args.target, frames["target"][:, :3], fit)
     fit_idx, test_idx = np.flatnonzero(fit), np.flatnonzero(test)
     encoder = ENCODERS[args.encoder](1 + 3 * args.rgb + 2 * args.coord, height, width, FEATURE_DIM)
@@ -364,14 +365,14 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
     for step in range(1, args.steps + 1):
         tick = time.perf_counter()
         j = rng.choice(fit_idx, args.bs)
-        views, goal, where = views_of(j), labels.normalised[j], centroid[j]
+        views, goal, where = views_of(j), labels.normalised[j], map_target[j]
         if args.shift > 0:
             offsets = torch.from_numpy(shifts.integers(0, 2 * args.shift + 1, size=(args.bs, 2)))
             views, moved_xyz, moved = shift_frames(views, xyz[j], offsets, args.shift)
             goal, where = goal + (moved_xyz - xyz[j]) / std, where + moved
         loss = ((model(views) - goal) ** 2).mean()
         if args.aux_centroid > 0.0:  # the target map on the target's visible pixels' centroid or its projection
-            loss = loss + args.aux_centroid * encoder.heatmap_loss(where, pixels[j] > 0)
+            loss = loss + args.aux_centroid * encoder.heatmap_loss(where, pulled[j])
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -561,7 +562,7 @@ def build_parser() -> ArgumentParser:
         choices=("centroid", "label"),
         default="centroid",
         help="where --aux-centroid pulls the map: the visible pixels' centroid, or the label's own projection "
-        "(a target visible in the frame either way)",
+        "(over frames with the target visible, and at the label with its projection in view)",
     )
     t.add_argument(
         "--shift",
