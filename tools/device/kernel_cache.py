@@ -17,8 +17,9 @@ the module's hash: a plain launch uses 256 on CUDA (1 on the CPU), a ``block_dim
 (``wp.get_suggested_block_size``) the module's own default; a launch that asks for 1 on the CPU is Newton's
 narrow phase, which asks for 128 on CUDA. One CUDA-only path is built by hand: at 1024 worlds Newton's narrow
 phase splits GJK and MPR into four kernels (``add_split_narrow_phase``). The cache is then packed as
-``<out>/kcache.tar.xz`` (split into parts under 60 MiB if larger) for ``tools/device/run.sh kcache`` (build it after
-``../shared/device/pack.sh``, which empties ``.device/``). The CPU's own objects go to a separate cache
+``<out>/kcache.tar.xz`` (split into parts under 60 MiB if larger) for ``tools/device/run.sh kcache``
+(``tools/device/prepare.sh`` builds it beside ``../shared/device/pack.sh``'s chunks, which empty ``.device/``, and
+moves it there after them). The CPU's own objects go to a separate cache
 (``--cpu-cache``, kept between runs so that a second run skips the CPU compile).
 
 What it cannot see (the GPU compiles these itself, and ``run.sh kcache`` run again after training names them): other

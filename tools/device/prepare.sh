@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# Everything the GPU machine needs from this CPU machine, in one command from a fresh checkout: the wheels as three
+# chunks (../shared/device/pack.sh, 51 MiB each at most, so that each fits a call with the ~12 MiB tree) and the sm_90
+# Warp kernel cache of HEAD (tools/device/kernel_cache.py, in a venv with the device's Warp 1.19.0), all under
+# .device/ (git-ignored). The two run side by side (the pack's xz uses every core, the cache's build one): about
+# 11 minutes on 2 cores. Prints the calls to make, in order, with HEAD's hash in them.
+#
+#   bash tools/device/prepare.sh            # AOT_VENV (default /tmp/aotvenv) is made once and kept
+set -euo pipefail
+root=$(git rev-parse --show-toplevel)
+cd "$root"
+venv=${AOT_VENV:-/tmp/aotvenv}
+log=$(mktemp -d)
+kcache_tmp=$log/kcache
+
+if [[ ! -x $venv/bin/python ]] || ! "$venv/bin/python" -c "import warp; assert warp.__version__ == '1.19.0'" 2>/dev/null; then
+  echo "prepare: making $venv (torch==2.13.0, this tree, warp-lang==1.19.0)"
+  python3 -m venv "$venv"
+  "$venv/bin/pip" install -q torch==2.13.0 >"$log/venv.txt" 2>&1
+  "$venv/bin/pip" install -q -e . warp-lang==1.19.0 >>"$log/venv.txt" 2>&1 || { tail -n 5 "$log/venv.txt"; exit 1; }
+fi
+
+echo "prepare: packing the wheels (log $log/pack.txt) and building the kernel cache (log $log/kcache.txt) at once"
+CHUNK_MB=51 bash ../shared/device/pack.sh pytest pluggy iniconfig packaging gitpython gitdb smmap \
+  newton-usd-schemas >"$log/pack.txt" 2>&1 &
+pack=$!
+OMP_NUM_THREADS=1 "$venv/bin/python" tools/device/kernel_cache.py --out "$kcache_tmp" >"$log/kcache.txt" 2>&1 &
+kcache=$!
+failed=0
+wait "$pack" || { echo "prepare: pack.sh failed:"; grep -v "^WARNING: Location" "$log/pack.txt" | tail -n 5; failed=1; }
+wait "$kcache" || { echo "prepare: kernel_cache.py failed:"; tail -n 5 "$log/kcache.txt"; failed=1; }
+((failed)) && exit 1
+mkdir -p .device/kcache && cp "$kcache_tmp"/kcache.tar.xz* .device/kcache/  # (pack.sh empties .device/ first)
+tail -n 1 "$log/kcache.txt"
+
+tree_mb=$(git ls-files -z | du -cm --apparent-size --files0-from=- | tail -n 1 | cut -f 1)
+chunks=(.device/c*)
+last=${chunks[-1]}
+echo "prepare: $(du -sm .device/c* .device/kcache | awk '{printf "%s %s MiB, ", $2, $1}')tree ${tree_mb} MiB (a call carries 64)"
+commit=$(git rev-parse HEAD)
+[[ -z $(git status --porcelain --untracked-files=no) ]] || echo "prepare: the tree has uncommitted changes; commit them, or the cache and the hash below do not match what travels"
+echo
+echo "The calls, back to back (a warm machine waits ~30 s):"
+for c in "${chunks[@]}"; do
+  [[ $c == "$last" ]] && break
+  echo "  carry [\"$c\"]: mkdir -p ~/.arm_warp-device && cp $c/part* ~/.arm_warp-device/"
+done
+echo "  carry [\"$last\", \".device/kcache\"]: mkdir -p ~/.arm_warp-device && cp $last/part* ~/.arm_warp-device/ && source $last/install.sh && export ARM_WARP_COMMIT=$commit && bash tools/device/run.sh kcache STAGE ..."
+echo "  later: source ~/.arm_warp-device/env.sh && export ARM_WARP_COMMIT=$commit && bash tools/device/run.sh STAGE ..."
