@@ -16,8 +16,8 @@ kcache_tmp=$log/kcache
 if [[ ! -x $venv/bin/python ]] || ! "$venv/bin/python" -c "import warp; assert warp.__version__ == '1.19.0'" 2>/dev/null; then
   echo "prepare: making $venv (torch==2.13.0, this tree, warp-lang==1.19.0)"
   python3 -m venv "$venv"
-  "$venv/bin/pip" install -q torch==2.13.0 >"$log/venv.txt" 2>&1
-  "$venv/bin/pip" install -q -e . warp-lang==1.19.0 >>"$log/venv.txt" 2>&1 || { tail -n 5 "$log/venv.txt"; exit 1; }
+  { "$venv/bin/pip" install -q torch==2.13.0 && "$venv/bin/pip" install -q -e . warp-lang==1.19.0; } >"$log/venv.txt" 2>&1 \
+    || { echo "prepare: the venv's install failed:"; tail -n 5 "$log/venv.txt"; exit 1; }
 fi
 
 echo "prepare: packing the wheels (log $log/pack.txt) and building the kernel cache (log $log/kcache.txt) at once"
@@ -33,7 +33,7 @@ wait "$kcache" || { echo "prepare: kernel_cache.py failed:"; tail -n 5 "$log/kca
 mkdir -p .device/kcache && cp "$kcache_tmp"/kcache.tar.xz* .device/kcache/  # (pack.sh empties .device/ first)
 tail -n 1 "$log/kcache.txt"
 
-tree_mb=$(git ls-files -z | du -cm --apparent-size --files0-from=- | tail -n 1 | cut -f 1)
+tree_mb=$(git ls-files -z | du -cm --apparent-size --files0-from=- 2>/dev/null | tail -n 1 | cut -f 1 || true)
 chunks=(.device/c*)
 last=${chunks[-1]}
 echo "prepare: $(du -sm .device/c* .device/kcache | awk '{printf "%s %s MiB, ", $2, $1}')tree ${tree_mb} MiB (a call carries 64)"
