@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Everything the GPU machine needs from this CPU machine, in one command from a fresh checkout: the wheels as three
-# chunks (../shared/device/pack.sh, 51 MiB each at most, so that each fits a call with the ~12 MiB tree) and the sm_90
+# chunks (../shared/device/pack.sh, 51 MiB each at most, so that each fits a call with the ~11 MiB tree) and the sm_90
 # Warp kernel cache of HEAD (tools/device/kernel_cache.py, in a venv with the device's Warp 1.19.0), all under
-# .device/ (git-ignored). The two run side by side (the pack's xz uses every core, the cache's build one): about
-# 11 minutes on 2 cores. Prints the calls to make, in order, with HEAD's hash in them.
+# .device/ (git-ignored). The two run side by side (the pack's xz uses every core, the cache's build one): 7.6 minutes
+# on 2 cores, 8.9 with a new venv. Says which call would carry more than 64 MiB; prints the calls, with HEAD's hash.
 #
 #   bash tools/device/prepare.sh            # AOT_VENV (default /tmp/aotvenv) is made once and kept
 set -euo pipefail
@@ -33,10 +33,16 @@ wait "$kcache" || { echo "prepare: kernel_cache.py failed:"; tail -n 5 "$log/kca
 mkdir -p .device/kcache && cp "$kcache_tmp"/kcache.tar.xz* .device/kcache/  # (pack.sh empties .device/ first)
 tail -n 1 "$log/kcache.txt"
 
-tree_mb=$(git ls-files -z | du -cm --apparent-size --files0-from=- 2>/dev/null | tail -n 1 | cut -f 1 || true)
+tree_bytes=$(git ls-files -z | du -cb --files0-from=- 2>/dev/null | tail -n 1 | cut -f 1) || true  # (a deleted file: still a total)
+tree_mb=$(((${tree_bytes:-0} + 1048575) / 1048576))
 chunks=(.device/c*)
 last=${chunks[-1]}
 echo "prepare: $(du -sm .device/c* .device/kcache | awk '{printf "%s %s MiB, ", $2, $1}')tree ${tree_mb} MiB (a call carries 64)"
+for c in "${chunks[@]}"; do  # (the last chunk travels with the kernel cache)
+  carried=$((tree_mb + $(du -sm --apparent-size "$c" | cut -f 1)))
+  [[ $c == "$last" ]] && carried=$((carried + $(du -sm --apparent-size .device/kcache | cut -f 1)))
+  ((carried <= 64)) || echo "prepare: the call that carries $c would carry $carried MiB, more than 64: pack with a smaller CHUNK_MB"
+done
 commit=$(git rev-parse HEAD)
 [[ -z $(git status --porcelain --untracked-files=no) ]] || echo "prepare: the tree has uncommitted changes; commit them, or the cache and the hash below do not match what travels"
 echo
