@@ -166,6 +166,10 @@ class MountedSensor:
                 outputs=[self.target_pose],
                 device=self.device,
             )
+        self.count_update()
+
+    def count_update(self) -> None:
+        """Advance ``update_count`` as an update does (also for an update that covers no world)."""
         wp.launch(advance_counter_kernel, dim=1, outputs=[self.update_count], device=self.device)
 
 

@@ -270,7 +270,12 @@ class ArmEnv:
         self.episodes.finish()
         self.occluders.finish(self.done)
         self._final.keep(self.done)
-        self._reset_done()
+        # The reset launches are masked by ``done``; on the CPU, where ``done`` is read without a copy, a step in which
+        # no episode ended skips them but for the sensors' noise counters; a captured graph runs them every step.
+        if self.device.is_cuda or self.done.numpy().any():
+            self._reset_done()
+        elif self.sensing is not None:
+            self.sensing.count_restart()
         self._observe()
         # A blown-up world's last observation may hold anything: its final observation is the new episode's first.
         self._final.keep(self.unstable)

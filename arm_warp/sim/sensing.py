@@ -156,3 +156,9 @@ class Sensing:
         self.force_torque.clear(done)
         self.sense(state, (False, True, True), world_mask=done)
         self.finish_step()
+
+    def count_restart(self) -> None:
+        """What ``restart`` changes in a step that resets no world: the camera's and lidar's noise counters, which
+        run on the physics clock whichever worlds an update covers."""
+        self.camera.count_update()
+        self.lidar.count_update()
