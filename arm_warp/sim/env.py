@@ -20,8 +20,9 @@ each world's contacts with its own shapes and the shared floor), only the sensor
 the physics clock. ``config.sensors.full_frame_worlds`` renders the full frames of the env's first worlds, i.e. of
 the first run's.
 
-Nothing in ``step`` allocates or reads back to the host; on CUDA the whole step is captured as a CUDA graph, one per
-pattern of sensor updates over the substeps (a few distinct ones), chosen by host arithmetic on the step count.
+Nothing in ``step`` allocates or copies to the host; on CUDA the whole step is captured as a CUDA graph, one per
+pattern of sensor updates over the substeps (a few distinct ones), chosen by host arithmetic on the step count. On the
+CPU, ``step`` reads ``done`` in place and skips the reset launches when no episode ended.
 
 Inputs, written by the caller before ``step``: ``actions`` ``(world_count, action_dim)`` (or pass an array to
 ``step``) and ``vision_confidence`` ``(world_count,)``, the learner's c_vision for R_perception of eq. 3.
