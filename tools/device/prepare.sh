@@ -2,8 +2,8 @@
 # Everything the GPU machine needs from this CPU machine, in one command from a fresh checkout: the wheels as three
 # chunks (../shared/device/pack.sh, 51 MiB each at most, so that each fits a call with the ~11 MiB tree) and the sm_90
 # Warp kernel cache of HEAD (tools/device/kernel_cache.py, in a venv with the device's Warp 1.19.0), all under
-# .device/ (git-ignored). The two run side by side (the pack's xz uses every core, the cache's build one): 7.6 minutes
-# on 2 cores, 8.9 with a new venv. Says which call would carry more than 64 MiB; prints the calls, with HEAD's hash.
+# .device/ (git-ignored). The two run side by side (the pack's xz uses every core, the cache's build one): 7–9 minutes
+# on 2 cores, up to 11 with a new venv. Says which call would carry more than 64 MiB; prints the calls, with HEAD's hash.
 #
 #   bash tools/device/prepare.sh            # AOT_VENV (default /tmp/aotvenv) is made once and kept
 set -euo pipefail
