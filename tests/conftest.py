@@ -11,12 +11,10 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
-    # Under pytest-xdist the workers share the cores: one torch thread each, for the subprocesses they start too.
-    # torch's default of a thread a core makes the workers' threads wait on each other (the DDPG bandit then took
-    # 4x as long as alone).
+    # Under pytest-xdist the workers share the cores: one torch thread each, for the subprocesses they start too
+    # (set here, before any test imports torch). torch's default of a thread a core makes the workers' threads wait
+    # on each other (the DDPG bandit then took 4x as long as alone).
     os.environ["OMP_NUM_THREADS"] = "1"
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
 
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
