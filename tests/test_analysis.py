@@ -240,6 +240,17 @@ def test_probe_collect_keeps_every_camera_frame(tmp_path):
     assert (frames["centroid"][seen] >= 0).all() and (frames["centroid"][seen] < [80, 60]).all()
     assert "git_commit" in json.loads(str(frames["provenance"]))
 
+    # The scripted grasp's views: its approach starts above the object, so the target is in view from the first frame.
+    scripted = tmp_path / "scripted.npz"
+    assert (
+        _script("probe").main(
+            ["collect", "--worlds", "2", "--steps", "4", "--policy", "scripted", "--out", str(scripted)]
+        )
+        == 0
+    )
+    with np.load(scripted) as f:
+        assert f["world"].tolist() == [0, 1, 0, 1] and f["inview"].all() and (f["target_px"] > 0).all()
+
 
 def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     probe = _script("probe")
@@ -255,8 +266,28 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     # Worlds 0-5: 12 frames, all in view, 3 of them occluded (frames 0, 4, 8).
     assert [res[k]["n"] for k in ("all", "inview", "inview_occ<0.2", "inview_occ>=0.2")] == [12, 12, 9, 3]
     assert res["inview"]["mean_mm"] == pytest.approx(_mean_rmse_mm(frames, 6), rel=1e-5)
-    assert all(math.isfinite(res[k]["rmse_mm"]) for k in res)
+    assert all(math.isfinite(res[k]["rmse_mm"]) for k in res if res[k]["n"])
+    # Every label lies 0.45 m from the camera, in the far bin.
+    assert [res[k]["n"] for k in ("inview_dist<0.2", "inview_dist0.2-0.35", "inview_dist>=0.35")] == [0, 0, 12]
     capsys.readouterr()
+
+    # Two files joined: the held-out worlds of each score, apart too; --train-sources 1 trains on the second alone.
+    two = tmp_path / "probe_two.json"
+    joined = ["train", "two", "--data", str(tmp_path / "frames.npz"), str(tmp_path / "frames.npz"), "--steps", "2"]
+    assert probe.main([*joined, "--bs", "4", "--train-sources", "1", "--eval-every", "2", "--out", str(two)]) == 0
+    res = json.loads(two.read_text())["log"][-1]["res"]
+    assert [res[k]["n"] for k in ("all", "all@0", "all@1", "inview@0", "inview_occ<0.2@1")] == [24, 12, 12, 12, 9]
+    assert res["inview@0"]["mean_mm"] == pytest.approx(_mean_rmse_mm(frames, 6), rel=1e-5)  # the same frames' mean
+    assert res["inview@0"]["rmse_mm"] == pytest.approx(res["inview@1"]["rmse_mm"], rel=1e-5)
+    capsys.readouterr()
+    assert probe.main(["scores", "two", "--dir", str(tmp_path)]) == 0
+    rows = capsys.readouterr().out.splitlines()[2:]
+    assert len(rows) == len(res) and rows[0].startswith("| two | 2 | all | 24 | ")
+    assert probe.main(["encoders", "two", "--dir", str(tmp_path)]) == 0
+    assert " | frames.npz + frames.npz* | all | " in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_info:
+        probe.main([*joined, "--train-sources", "2", "--out", str(two)])
+    assert exit_info.value.code == 1
 
     assert probe.main(["table", "t", "--dir", str(tmp_path)]) == 0
     rows = capsys.readouterr().out.splitlines()[2:]

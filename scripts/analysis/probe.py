@@ -3,7 +3,9 @@
 Four steps, one subcommand each:
 
 * ``collect`` steps grasp worlds (5 s episodes) under smooth random torques — an Ornstein–Uhlenbeck process (σ 0.5,
-  τ 20 steps) plus a weak pull towards the home pose — and keeps every camera frame: the depth view (and with
+  τ 20 steps) plus a weak pull towards the home pose — or, with ``--policy scripted``, under the scripted grasp of
+  ``arm_warp.sim.scripted`` (approach, close, lift: the views of a policy that has learnt the task; every world starts
+  its next episode when the plan ends), and keeps every camera frame: the depth view (and with
   ``--rgb`` the colour view), the target's pose in the camera frame, the realised occlusion, the target's pixel count
   and pixel centroid (from the camera's shape index), the world, episode and step, the label projected with the
   camera's pinhole and an in-view flag. Writes a ``.npz`` (``/tmp/probe/frames.npz``: ~260 MB for 32 worlds and 1,250
@@ -12,18 +14,22 @@ Four steps, one subcommand each:
   the candidates of ``probe_encoders.py``) and a pose MLP on the frames of worlds ``--holdout-worlds`` and up with
   the pose loss alone, scores the held-out worlds every ``--eval-every`` steps (RMSE against predicting the training
   frames' mean, over all frames, those in view, and those in view by occlusion) and writes ``probe_NAME.json``;
-  ``--shift PX`` trains on DrQ's random shifts of the views by up to PX pixels, each label moved with its view.
+  ``--shift PX`` trains on DrQ's random shifts of the views by up to PX pixels, each label moved with its view;
+  several ``--data`` files are joined (the held-out worlds of each score, also apart), ``--train-sources`` picks
+  those whose frames train.
 * ``table`` prints the Markdown table of such runs (``results/perception/README.md``); ``encoders`` that of the encoder
-  comparison, with each encoder's parameters and multiply-adds a frame (``results/perception/probe_encoders.md``).
+  comparison, with each encoder's parameters and multiply-adds a frame (``results/perception/probe_encoders.md``);
+  ``scores`` every subset's scores of runs' last evaluations (by file, by camera-to-target distance).
 
     python scripts/analysis/probe.py collect [--worlds 32] [--steps 1250] [--seed 7] [--device cpu] [--rgb]
-        [--out FRAMES.npz]
-    python scripts/analysis/probe.py train NAME [--data FRAMES.npz] [--encoder base] [--norm raw|median|fixed]
-        [--target xyz|xyz_std|uvz] [--coord 0|1] [--lr 1e-3] [--bs 128] [--steps 5000] [--minutes M]
-        [--train-subset all|inview] [--aux-centroid W] [--aux-at centroid|label] [--shift PX] [--rgb]
+        [--policy random|scripted] [--out FRAMES.npz]
+    python scripts/analysis/probe.py train NAME [--data FRAMES.npz ...] [--train-sources I ...] [--encoder base]
+        [--norm raw|median|fixed] [--target xyz|xyz_std|uvz] [--coord 0|1] [--lr 1e-3] [--bs 128] [--steps 5000]
+        [--minutes M] [--train-subset all|inview] [--aux-centroid W] [--aux-at centroid|label] [--shift PX] [--rgb]
         [--holdout-worlds 6] [--eval-every 300] [--threads 1] [--out FILE.json]
     python scripts/analysis/probe.py table [NAME ...] [--dir results/perception] [--out FILE.md]
     python scripts/analysis/probe.py encoders NAME ... [--dir results/perception] [--out FILE.md]
+    python scripts/analysis/probe.py scores NAME ... [--dir results/perception] [--out FILE.md]
 """
 
 from __future__ import annotations
@@ -71,9 +77,15 @@ FEATURE_DIM = 64
 
 
 def collect(
-    worlds: int, steps: int, seed: int, episode_length_s: float, device: str, rgb: bool = False
+    worlds: int,
+    steps: int,
+    seed: int,
+    episode_length_s: float,
+    device: str,
+    rgb: bool = False,
+    policy: str = "random",
 ) -> dict[str, np.ndarray]:
-    """The camera frames of ``steps`` control steps of ``worlds`` grasp worlds under random torques (see the module
+    """The camera frames of ``steps`` control steps of ``worlds`` grasp worlds under ``policy`` (see the module
     docstring), as arrays with a row per frame; with ``rgb`` the colour view too (uint8, as the replay stores it)."""
     import warp as wp
 
@@ -81,7 +93,14 @@ def collect(
     from arm_warp.sim.config import EnvConfig, SensorConfig
     from arm_warp.sim.env import ArmEnv
     from arm_warp.sim.observations import PROPRIO
+    from arm_warp.sim.scripted import SEGMENTS, ScriptedGrasp
     from arm_warp.sim.tasks import HOME_Q
+
+    if policy not in ("random", "scripted"):
+        raise ValueError(f"policy must be 'random' or 'scripted', not {policy!r}")
+    plan_s = sum(count for _, count in SEGMENTS) * EnvConfig().control_dt
+    if policy == "scripted" and episode_length_s < plan_s:
+        raise ValueError(f"the scripted grasp's plan takes {plan_s:g} s: --episode-length-s must be at least that")
 
     config = EnvConfig(task="grasp", episode_length_s=episode_length_s, seed=seed, sensors=SensorConfig(camera_rgb=rgb))
     env = ArmEnv(config, worlds, device=device)
@@ -97,15 +116,22 @@ def collect(
     if rgb:
         kept["rgb"] = []
     kept.update(world=[], episode=[], episode_step=[])
+    controller = ScriptedGrasp(env) if policy == "scripted" else None
     start = time.time()
     for k in range(steps):
         pattern = sensing.pattern(k * substeps, substeps)  # the env's physics clock: k steps of a fresh env
-        p = env.proprio.numpy()
-        q, qd = p[:, PROPRIO["joint_pos"]], p[:, PROPRIO["joint_vel"]]
-        # Ornstein–Uhlenbeck: τ 20 steps, stationary std 0.5.
-        ou += 0.05 * (-ou) + 0.5 * math.sqrt(2 * 0.05) * rng.normal(size=(worlds, TORQUES)).astype(np.float32)
-        action[:, :TORQUES] = np.clip(ou - 1.5 * (q - home) - 0.1 * qd, -1, 1)
-        env.step(wp.array(action, dtype=float, device=device))
+        if controller is not None:
+            if controller.finished:  # every world starts its next episode at once, as scripted_grasp.py's rounds
+                env.reset()
+                controller = ScriptedGrasp(env)
+            env.step(controller.act())
+        else:
+            p = env.proprio.numpy()
+            q, qd = p[:, PROPRIO["joint_pos"]], p[:, PROPRIO["joint_vel"]]
+            # Ornstein–Uhlenbeck: τ 20 steps, stationary std 0.5.
+            ou += 0.05 * (-ou) + 0.5 * math.sqrt(2 * 0.05) * rng.normal(size=(worlds, TORQUES)).astype(np.float32)
+            action[:, :TORQUES] = np.clip(ou - 1.5 * (q - home) - 0.1 * qd, -1, 1)
+            env.step(wp.array(action, dtype=float, device=device))
         if not any(camera_due for _, camera_due, _ in pattern):
             continue
         groups = env.observations()
@@ -126,7 +152,7 @@ def collect(
         kept["world"].append(np.arange(worlds))
         kept["episode"].append(env.episode.numpy().copy())
         kept["episode_step"].append(env.episode_step.numpy().copy())
-        if k % 50 == 0:
+        if len(kept["depth"]) % 30 == 1:  # every 30 frames (the camera runs at 30 Hz: every second)
             print(
                 f"step {k}, {time.time() - start:.0f} s, target visible (px > 0) {(count > 0).mean():.2f}", flush=True
             )
@@ -143,7 +169,7 @@ def collect(
 
 
 def run_collect(args) -> int:
-    frames = collect(args.worlds, args.steps, args.seed, args.episode_length_s, args.device, args.rgb)
+    frames = collect(args.worlds, args.steps, args.seed, args.episode_length_s, args.device, args.rgb, args.policy)
     frames["provenance"] = np.array(json.dumps(provenance(args.device)))
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     partial = args.out + ".partial.npz"
@@ -170,6 +196,18 @@ def load_frames(path: str) -> dict[str, np.ndarray]:
 def frames_provenance(frames: dict[str, np.ndarray]) -> dict | None:
     """What ``collect`` recorded of its making, or None for a file written before it did."""
     return json.loads(str(frames["provenance"])) if "provenance" in frames else None
+
+
+def join_frames(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """The frames of several ``collect`` files as one set, each frame's file in ``source`` (0, 1, … in the order
+    given); the arrays all of them have. Each file keeps its own world numbers, so ``--holdout-worlds`` holds out
+    worlds 0 … N−1 of every file."""
+    if len({f["depth"].shape[1:] for f in parts}) > 1:
+        raise ValueError("the --data files' views differ in size: collect them with the same camera")
+    keys = set.intersection(*(set(f) for f in parts)) - {"provenance"}
+    frames = {k: np.concatenate([f[k] for f in parts]) for k in sorted(keys)}
+    frames["source"] = np.concatenate([np.full(len(f["world"]), i) for i, f in enumerate(parts)])
+    return frames
 
 
 class Labels:
@@ -235,16 +273,33 @@ def shift_frames(
     return views, xyz + delta, moved
 
 
+DISTANCE_BINS = (0.2, 0.35)
+"""Edges of the camera-to-target distance bins of the in-view scores [m]."""
+
+
 def subsets(frames: dict[str, np.ndarray], rows) -> dict[str, np.ndarray]:
-    """The frames ``rows`` (a mask) split as the scores are: all, in view, in view by occlusion and pixel count."""
+    """The frames ``rows`` (a mask) split as the scores are: all, in view, in view by occlusion, pixel count and
+    camera-to-target distance; with frames of several files also all, in view and in view at occlusion < 0.2 of
+    each file (``NAME@I``, I its place among ``--data``)."""
     inview, occlusion, pixels = frames["inview"], frames["occlusion"], frames["target_px"]
-    return {
+    distance = np.linalg.norm(frames["target"][:, :3], axis=1)
+    near, far = DISTANCE_BINS
+    out = {
         "all": rows,
         "inview": rows & inview,
         "inview_occ<0.2": rows & inview & (occlusion < 0.2),
         "inview_occ>=0.2": rows & inview & (occlusion >= 0.2),
         "inview_px>=30_occ<0.2": rows & inview & (occlusion < 0.2) & (pixels >= 30),
+        f"inview_dist<{near:g}": rows & inview & (distance < near),
+        f"inview_dist{near:g}-{far:g}": rows & inview & (distance >= near) & (distance < far),
+        f"inview_dist>={far:g}": rows & inview & (distance >= far),
     }
+    source = frames.get("source")
+    if source is not None and source.max() > 0:
+        for i in range(int(source.max()) + 1):
+            for name in ("all", "inview", "inview_occ<0.2"):
+                out[f"{name}@{i}"] = out[name] & (source == i)
+    return out
 
 
 def _rmse(error: np.ndarray) -> tuple[float, list[float]]:
@@ -266,7 +321,9 @@ def score(
     for name, rows in held_out.items():
         pick = rows[test]
         error = prediction[pick] - target[rows]
-        base = target[fitted[name]].mean(0) - target[rows]
+        # the mean of the training frames of the same subset; of one file's subset, of every file's
+        fit_rows = fitted[name.split("@")[0]]
+        base = (target[fit_rows].mean(0) if fit_rows.any() else np.full(3, np.nan)) - target[rows]
         rmse, axes = _rmse(error)
         mean_rmse, mean_axes = _rmse(base)
         res[name] = {
@@ -282,14 +339,15 @@ def score(
     return res
 
 
-def train(args, frames: dict[str, np.ndarray]) -> dict:
-    """Train the probe (module docstring); write ``args.out`` at every evaluation; return what it wrote."""
+def train(args, frames: dict[str, np.ndarray], sources: list | None = None) -> dict:
+    """Train the probe (module docstring) on ``frames`` (of ``sources``: what ``collect`` recorded of each
+    ``--data`` file); write ``args.out`` at every evaluation; return what it wrote."""
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     depth = torch.from_numpy(frames["depth"].astype(np.float32))[:, None]  # (N, 1, H, W)
     height, width = depth.shape[2:]
     if args.rgb and "rgb" not in frames:
-        raise ValueError(f"--rgb needs frames collected with --rgb; {args.data} has the depth alone")
+        raise ValueError(f"--rgb needs frames collected with --rgb; {' '.join(args.data)} has the depth alone")
     if args.rgb and args.norm != "raw":
         raise ValueError("--rgb gives the encoder the depth in metres, as the learner does: use --norm raw")
     colour = torch.from_numpy(frames["rgb"]) if args.rgb else None  # (N, 3, H, W) uint8
@@ -300,6 +358,10 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
 
     test = frames["world"] < args.holdout_worlds
     train_rows = ~test
+    if args.train_sources is not None:
+        if min(args.train_sources) < 0 or max(args.train_sources) >= len(args.data):
+            raise ValueError(f"--train-sources counts from 0 among the {len(args.data)} --data files")
+        train_rows &= np.isin(frames["source"], args.train_sources)
     fit = train_rows & (frames["inview"] if args.train_subset == "inview" else True)
     if not fit.any() or not test.any():
         raise ValueError(f"--holdout-worlds {args.holdout_worlds} leaves no training or no held-out frames")
@@ -317,7 +379,7 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
     # pixels' centroid, or the label's own projection
     key = {"centroid": "centroid", "label": "proj"}[args.aux_at]
     if key not in frames:
-        raise ValueError(f"--aux-at {args.aux_at} needs the frames' {key!r}, which {args.data} lacks")
+        raise ValueError(f"--aux-at {args.aux_at} needs the frames' {key!r}, which {' '.join(args.data)} lacks")
     at = frames[key]
     map_target = torch.from_numpy((2 * (at + 0.5) / [width, height] - 1).astype(np.float32))
     # frames whose map is pulled: the target visible, and at the label its projection inside the view
@@ -355,7 +417,7 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
     settings = {k: v for k, v in vars(args).items() if k not in ("func", "command")}
     out = {
         **provenance("cpu"),
-        "frames": frames_provenance(frames),
+        "frames": sources[0] if sources and len(sources) == 1 else sources or frames_provenance(frames),
         "args": settings,
         "encoder_params": n_encoder,
         "head_params": n_head,
@@ -387,6 +449,7 @@ def train(args, frames: dict[str, np.ndarray]) -> dict:
                 f"{k}: {v['rmse_mm']:.0f} (mean {v['mean_mm']:.0f}, n={v['n']}) axis "
                 f"{np.round(v['axis_mm']).astype(int).tolist()}"
                 for k, v in res.items()
+                if v["n"]
             )
             timing = f"{entry['t']:.0f}s {entry['s_per_step']:.3f}s/step"
             print(f"{args.name} step {step} {timing} loss {loss.item():.4f} | {scores}", flush=True)
@@ -400,11 +463,13 @@ def run_train(args) -> int:
     if args.out is None:
         args.out = os.path.join(RESULTS, f"probe_{args.name}.json")
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    frames = load_frames(args.data)
+    parts = [load_frames(path) for path in args.data]
+    sources = [frames_provenance(f) for f in parts]
+    frames = parts[0] if len(parts) == 1 else join_frames(parts)
     threads = torch.get_num_threads()
     torch.set_num_threads(args.threads)
     try:
-        train(args, frames)
+        train(args, frames, sources)
     finally:
         torch.set_num_threads(threads)
     return 0
@@ -492,7 +557,7 @@ def encoders_table(directory: str, names: list[str], height: int, width: int) ->
             if detailed:
                 prior = r["inview"].get("prior_rmse_mm")
                 line += (
-                    f" {os.path.basename(a['data'])} | {a['train_subset']} | {_aux(a)} | "
+                    f" {_data(a)} | {a['train_subset']} | {_aux(a)} | "
                     + (f"{a.get('shift', 0)} | " if shifted else "")
                     + f"{r['inview']['median_mm']:.0f} | {'–' if prior is None else f'{prior:.0f}'} |"
                 )
@@ -506,11 +571,36 @@ def _aux(args: dict) -> str:
     return weight if args.get("aux_at", "centroid") == "centroid" else f"{weight} at the label"
 
 
+def _data(args: dict) -> str:
+    """The frames a run read, by file name (of several, those that trained marked ``*``)."""
+    files = [args["data"]] if isinstance(args["data"], str) else args["data"]  # (one path, before several were taken)
+    if len(files) == 1:
+        return os.path.basename(files[0])
+    trained = args.get("train_sources") or range(len(files))
+    return " + ".join(os.path.basename(f) + "*" * (i in trained) for i, f in enumerate(files))
+
+
 def _emit(text: str, out: str | None) -> int:
     if out:
         write_text(out, text)
     print(text, end="")
     return 0
+
+
+def scores_table(directory: str, names: list[str]) -> str:
+    """The Markdown table of each run's last evaluation, a row per scored subset: its frames, the RMSE and median
+    error of the estimate and the RMSE of the training frames' mean [mm]."""
+    lines = ["| run | step | frames | n | RMSE | median | mean's RMSE |", "|---|---|---|---|---|---|---|"]
+    for name in names:
+        last = _load_run(directory, name)["log"][-1]
+        for subset, r in last["res"].items():
+            cells = [f"{r[k]:.0f}" if math.isfinite(r[k]) else "–" for k in ("rmse_mm", "median_mm", "mean_mm")]
+            lines.append(f"| {name} | {last['step']} | {subset} | {r['n']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def run_scores(args) -> int:
+    return _emit(scores_table(args.dir, args.names), args.out)
 
 
 def run_table(args) -> int:
@@ -536,11 +626,28 @@ def build_parser() -> ArgumentParser:
     c.add_argument("--device", type=warp_device, default="cpu")
     c.add_argument("--out", default=FRAMES, help=f"the .npz written (default: {FRAMES})")
     c.add_argument("--rgb", action="store_true", help="keep the colour view too (~3x the file)")
+    c.add_argument(
+        "--policy",
+        choices=("random", "scripted"),
+        default="random",
+        help="random torques, or the scripted grasp's approach, closing and lift (default: random)",
+    )
     c.set_defaults(func=run_collect)
 
     t = commands.add_parser("train", help="train an encoder and a pose MLP on collected frames, score held-out worlds")
     t.add_argument("name", help="the run's name (probe_NAME.json)")
-    t.add_argument("--data", default=FRAMES, help=f"the frames (default: {FRAMES})")
+    t.add_argument(
+        "--data",
+        nargs="+",
+        default=[FRAMES],
+        help=f"the frames: one collect file or several, joined (default: {FRAMES})",
+    )
+    t.add_argument(
+        "--train-sources",
+        type=int,
+        nargs="+",
+        help="the --data files (counted from 0) whose frames train; every file's held-out worlds score (default: all)",
+    )
     t.add_argument("--rgb", action="store_true", help="the colour view after the depth, as the learner's f_v reads it")
     t.add_argument("--encoder", choices=tuple(ENCODERS), default="base")
     t.add_argument("--norm", choices=("raw", "median", "fixed"), default="raw")
@@ -589,6 +696,12 @@ def build_parser() -> ArgumentParser:
     e.add_argument("--width", type=positive_int, default=80, help="the frames' width for the MACs (default: 80)")
     e.add_argument("--out", help="also write the table to this file")
     e.set_defaults(func=run_encoders)
+
+    s = commands.add_parser("scores", help="the Markdown table of runs' last evaluations, a row per scored subset")
+    s.add_argument("names", nargs="+", metavar="NAME")
+    s.add_argument("--dir", default=RESULTS, help=f"where probe_NAME.json lie (default: {RESULTS})")
+    s.add_argument("--out", help="also write the table to this file")
+    s.set_defaults(func=run_scores)
     return parser
 
 
