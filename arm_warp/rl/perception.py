@@ -35,6 +35,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -111,15 +112,22 @@ SYMMETRY_MEMBERS = torch.stack(
 assert SYMMETRY_MEMBERS[SYMMETRY_SQUARE].sum() == 8 and (SYMMETRY_NONE, SYMMETRY_CUBE) == (0, 3)
 
 
+@functools.cache
+def _symmetry_tables(device: torch.device, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    """``CUBE_GROUP`` and ``SYMMETRY_MEMBERS`` on ``device``, copied once: a copy from the host inside a CUDA graph's
+    capture is an error."""
+    return CUBE_GROUP.to(device, dtype), SYMMETRY_MEMBERS.to(device)
+
+
 def orientation_cosine(rotation: torch.Tensor, true_quaternion: torch.Tensor, symmetry: torch.Tensor) -> torch.Tensor:
     """Cosine of the orientation error (B,): of the smallest rotation angle from ``rotation`` (B, 3, 3) to the true
     orientation (B, 4) turned by any rotation of the object's symmetry ``symmetry`` (B,); for an axial object the angle
     between the axes (its z), either way round."""
     true = quaternion_matrix(true_quaternion)
     relative = rotation.transpose(1, 2) @ true
-    group = CUBE_GROUP.to(rotation)
+    group, members = _symmetry_tables(rotation.device, rotation.dtype)
     trace = torch.einsum("bij,sji->bs", relative, group)
-    members = SYMMETRY_MEMBERS.to(rotation.device)[symmetry.long()]
+    members = members[symmetry.long()]
     discrete = ((trace - 1.0) / 2.0).masked_fill(~members, -1.0).amax(dim=1)
     axial = (rotation[:, :, 2] * true[:, :, 2]).sum(-1).abs()
     return torch.where(symmetry == SYMMETRY_AXIAL, axial, discrete).clamp(-1.0, 1.0)
