@@ -19,6 +19,10 @@
 #                             updates one after another, all with the grid's learner (GRID_LEARNER); $OUT
 #                             gets bench_population.{json,md}, written after every stage, so a stage cut short by the
 #                             call's limit leaves the others
+#   profile [WORLDS] [B ...]  scripts/analysis/profile_update.py at WORLDS (default 1024) worlds and batch sizes B
+#                             (default 256 512 1024 2048), 32 steps an iteration: a gradient step as a captured graph,
+#                             eager, and its kernels' device time; $OUT gets profile_update.{json,txt}; cut at
+#                             PROFILE_WALL_S (default 300)
 #   validate [WORLDS] [TREE]  every CUDA test (tests/test_cuda.py: the env step as captured graphs for each task, the
 #                             learner's update as one graph against eager steps), then bench.py's stages (a)–(d) at
 #                             WORLDS (default 1024) without the full frame; $OUT gets test_cuda.txt and
@@ -88,6 +92,16 @@ popbench() {
   timeout -s INT -k 20 "${POPBENCH_WALL_S:-540}" python3 scripts/bench.py --num-envs "$worlds" --steps 20 \
     --repeats 3 --full-frame-max 0 --train-iterations 5 "${GRID_LEARNER[@]}" --population "${sizes[@]}" \
     --serial-updates ${POPBENCH_SERIAL-15} --device "$DEVICE" --json "$OUT/bench_population.json" --markdown "$OUT/bench_population.md" 2>&1 | tail -n 12
+  return "${PIPESTATUS[0]}"
+}
+
+profile() {
+  local worlds=${1:-1024}
+  local sizes=("${@:2}")
+  ((${#sizes[@]})) || sizes=(256 512 1024 2048)
+  timeout -s INT -k 20 "${PROFILE_WALL_S:-300}" python3 scripts/analysis/profile_update.py --num-envs "$worlds" \
+    --batch-sizes "${sizes[@]}" --updates 32 --device "$DEVICE" --json "$OUT/profile_update.json" 2>&1 \
+    | grep -v "^USDT:" | tee "$OUT/profile_update.txt" | tail -n 8
   return "${PIPESTATUS[0]}"
 }
 
@@ -321,11 +335,11 @@ while (($#)); do
   stage=$1
   shift
   args=()
-  while (($#)) && [[ ! $1 =~ ^(--|check|popbench|validate|mps|kcache|train|sweep|grid|gridsave|gridload)$ ]]; do args+=("$1"); shift; done
+  while (($#)) && [[ ! $1 =~ ^(--|check|popbench|profile|validate|mps|kcache|train|sweep|grid|gridsave|gridload)$ ]]; do args+=("$1"); shift; done
   [[ ${1:-} == -- ]] && shift
   case $stage in
-    check | popbench | validate | mps | kcache | train | sweep | grid | gridsave | gridload) "$stage" "${args[@]}" || failed=$? ;;
-    *) echo "run.sh: unknown stage '$stage' (check, popbench, validate, mps, kcache, train, sweep, grid, gridsave or gridload)" >&2; exit 2 ;;
+    check | popbench | profile | validate | mps | kcache | train | sweep | grid | gridsave | gridload) "$stage" "${args[@]}" || failed=$? ;;
+    *) echo "run.sh: unknown stage '$stage' (check, popbench, profile, validate, mps, kcache, train, sweep, grid, gridsave or gridload)" >&2; exit 2 ;;
   esac
 done
 exit "$failed"
