@@ -112,8 +112,9 @@ def test_a_population_replays_its_runs_graphs_on_streams_as_one_after_another(tm
         population = Population(
             runs, EnvConfig(task="grasp"), num_envs=8, device="cuda:0", concurrent_updates=concurrent
         )
-        summaries = population.learn(7)  # a warm-up iteration, 3 eager updates, the capture, 2 replays
-        assert all(len(r.alg._update_graphs) == 1 and r.alg.num_updates == 24 for r in population.runners)
+        # the warm-up is one step, so every iteration updates: 3 eager calls, the capture (and its first replay), 3 more
+        summaries = population.learn(7)
+        assert all(len(r.alg._update_graphs) == 1 and r.alg.num_updates == 28 for r in population.runners)
         assert [s["complete"] for s in summaries] == [True, True]
         results[concurrent] = [[p.detach().clone() for p in r.alg.policy.parameters()] for r in population.runners]
     for streams, serial in zip(results[True], results[False], strict=True):

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Everything the GPU machine needs from this CPU machine, in one command from a fresh checkout: the wheels as three
-# chunks (../shared/device/pack.sh, 51 MiB each at most, so that each fits a call with the ~11 MiB tree) and the sm_90
-# Warp kernel cache of HEAD (tools/device/kernel_cache.py, in a venv with the device's Warp 1.19.0), all under
-# .device/ (git-ignored). The two run side by side (the pack's xz uses every core, the cache's build one): 7–9 minutes
+# chunks (../shared/device/pack.sh, 51 MiB each at most, so that each fits a call with the ~11 MiB tree), Warp's CPU
+# compiler, which pack.sh leaves out (.device/clang/warp-clang.so.xz, 18 MiB: Newton colours the assembly scene's
+# collision shapes with a CPU kernel, even on a GPU), and the sm_90 Warp kernel cache of HEAD
+# (tools/device/kernel_cache.py, in a venv with the device's Warp 1.19.0), all under .device/ (git-ignored). The two run side by side (the pack's xz uses every core, the cache's build one): 7–9 minutes
 # on 2 cores, up to 11 with a new venv. Says which call would carry more than 64 MiB; prints the calls, with HEAD's hash.
 #
 #   bash tools/device/prepare.sh            # AOT_VENV (default /tmp/aotvenv) is made once and kept
@@ -31,13 +32,21 @@ wait "$pack" || { echo "prepare: pack.sh failed:"; grep -v "^WARNING: Location" 
 wait "$kcache" || { echo "prepare: kernel_cache.py failed:"; tail -n 5 "$log/kcache.txt"; failed=1; }
 ((failed)) && exit 1
 mkdir -p .device/kcache && cp "$kcache_tmp"/kcache.tar.xz* .device/kcache/  # (pack.sh empties .device/ first)
+cache=${ARM_WARP_DEVICE_CACHE:-$HOME/.cache/arm_warp-device}
+clang=$cache/slim/warp-clang.so.xz
+warp_whl=$(ls "$cache"/wheels/warp_lang-*.whl | head -n 1)
+if [[ ! -f $clang || $clang -ot $warp_whl ]]; then
+  echo "prepare: compressing Warp's warp-clang.so (~2 minutes, once)"
+  unzip -p "$warp_whl" warp/bin/warp-clang.so | xz -T0 -9 -c >"$clang.part" && mv "$clang.part" "$clang"
+fi
+mkdir -p .device/clang && cp "$clang" .device/clang/
 tail -n 1 "$log/kcache.txt"
 
 tree_bytes=$(git ls-files -z | du -cb --files0-from=- 2>/dev/null | tail -n 1 | cut -f 1) || true  # (a deleted file: still a total)
 tree_mb=$(((${tree_bytes:-0} + 1048575) / 1048576))
 chunks=(.device/c*)
 last=${chunks[-1]}
-echo "prepare: $(du -sm .device/c* .device/kcache | awk '{printf "%s %s MiB, ", $2, $1}')tree ${tree_mb} MiB (a call carries 64)"
+echo "prepare: $(du -sm .device/c* .device/clang .device/kcache | awk '{printf "%s %s MiB, ", $2, $1}')tree ${tree_mb} MiB (a call carries 64)"
 for c in "${chunks[@]}"; do  # (the last chunk travels with the kernel cache)
   carried=$((tree_mb + $(du -sm --apparent-size "$c" | cut -f 1)))
   [[ $c == "$last" ]] && carried=$((carried + $(du -sm --apparent-size .device/kcache | cut -f 1)))
@@ -51,5 +60,6 @@ for c in "${chunks[@]}"; do
   [[ $c == "$last" ]] && break
   echo "  carry [\"$c\"]: mkdir -p ~/.arm_warp-device && cp $c/part* ~/.arm_warp-device/"
 done
+echo "  carry [\".device/clang\"]: mkdir -p ~/.arm_warp-device && cp .device/clang/warp-clang.so.xz ~/.arm_warp-device/"
 echo "  carry [\"$last\", \".device/kcache\"]: mkdir -p ~/.arm_warp-device && cp $last/part* ~/.arm_warp-device/ && source $last/install.sh && export ARM_WARP_COMMIT=$commit && bash tools/device/run.sh kcache STAGE ..."
 echo "  later: source ~/.arm_warp-device/env.sh && export ARM_WARP_COMMIT=$commit && bash tools/device/run.sh STAGE ..."

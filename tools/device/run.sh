@@ -3,7 +3,8 @@
 # under $OUT. Run from the repository root on the GPU machine, after the package's wheels are there. Prepare them here
 # with `bash tools/device/prepare.sh` (../shared/device/pack.sh's three chunks of 51, 51 and 41 MiB, each with the
 # ~11 MiB tree within a call's 64 MiB, the last with room for the 4 MiB sm_90 kernel cache of .device/kcache, which it
-# builds too; it prints the calls below with HEAD's hash):
+# builds too, and Warp's CPU compiler in .device/clang, a call of its own before the last; it prints the four calls
+# with HEAD's hash):
 #
 #   first calls:    the chunk calls prepare.sh prints, the last ending with
 #                   `&& export ARM_WARP_COMMIT=<hash> && bash tools/device/run.sh STAGE ...`
@@ -32,7 +33,8 @@
 #   mps                       start CUDA's Multi-Process Service for runs side by side, if it passes a smoke test
 #   kcache [DIR]              unpack the Warp kernel cache that tools/device/kernel_cache.py builds for sm_90 on a CPU
 #                             machine (carry .device/kcache) where Warp looks, so that the runs load their CUDA modules
-#                             instead of compiling them; prints how many modules this machine still compiled itself
+#                             instead of compiling them; prints how many modules this machine still compiled itself;
+#                             puts Warp's CPU compiler (the .device/clang call's) in place first
 #   train SECONDS SPEC ...    one train.py run per SPEC = NAME:BATCH[:FLAG,FLAG...] (e.g. graph4k:4096:--cuda-graph):
 #                             grasp, $NUM_ENVS worlds, seed 42, 5 s episodes, $BUFFER replay (default 2·10⁵), SECONDS
 #                             of training; $OUT gets NAME_summary.json and NAME_log.txt.gz; PARALLEL=1 runs them side
@@ -125,7 +127,13 @@ validate() {
 
 kcache() {
   local dir=${1:-.device/kcache} base=${WARP_CACHE_PATH:-${XDG_CACHE_HOME:-$HOME/.cache}/warp}
-  local parts=("$dir"/kcache.tar.xz*)
+  local parts=("$dir"/kcache.tar.xz*) dw=${ARM_WARP_DEVICE_HOME:-$HOME/.arm_warp-device}
+  local clang=$dw/site/warp/bin/warp-clang.so
+  if [[ -f $dw/warp-clang.so.xz && ! -f $clang ]]; then  # (the .device/clang call, before the last chunk's)
+    xz -d -c "$dw/warp-clang.so.xz" >"$clang.part" && mv "$clang.part" "$clang" && echo "kcache: Warp's CPU compiler in place"
+  elif [[ ! -f $clang ]]; then
+    echo "kcache: no warp-clang.so (carry .device/clang before the last chunk): the assembly scene will not build"
+  fi
   if [[ ! -f ${parts[0]} ]]; then
     echo "kcache: no kcache.tar.xz in $dir; build it there with tools/device/kernel_cache.py and carry it"
     return 1
