@@ -288,6 +288,8 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         probe.main([*joined, "--train-sources", "2", "--out", str(two)])
     assert exit_info.value.code == 1
+    assert probe.main([*joined[:4], *joined[5:], "--bs", "4", "--train-sources", "0", "--out", str(two)]) == 0
+    capsys.readouterr()
 
     assert probe.main(["table", "t", "--dir", str(tmp_path)]) == 0
     rows = capsys.readouterr().out.splitlines()[2:]

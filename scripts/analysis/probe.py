@@ -339,7 +339,7 @@ def score(
     return res
 
 
-def train(args, frames: dict[str, np.ndarray], sources: list | None = None) -> dict:
+def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
     """Train the probe (module docstring) on ``frames`` (of ``sources``: what ``collect`` recorded of each
     ``--data`` file); write ``args.out`` at every evaluation; return what it wrote."""
     torch.manual_seed(0)
@@ -361,7 +361,7 @@ def train(args, frames: dict[str, np.ndarray], sources: list | None = None) -> d
     if args.train_sources is not None:
         if min(args.train_sources) < 0 or max(args.train_sources) >= len(args.data):
             raise ValueError(f"--train-sources counts from 0 among the {len(args.data)} --data files")
-        train_rows &= np.isin(frames["source"], args.train_sources)
+        train_rows &= np.isin(frames.get("source", np.zeros(len(train_rows), int)), args.train_sources)
     fit = train_rows & (frames["inview"] if args.train_subset == "inview" else True)
     if not fit.any() or not test.any():
         raise ValueError(f"--holdout-worlds {args.holdout_worlds} leaves no training or no held-out frames")
@@ -417,7 +417,7 @@ def train(args, frames: dict[str, np.ndarray], sources: list | None = None) -> d
     settings = {k: v for k, v in vars(args).items() if k not in ("func", "command")}
     out = {
         **provenance("cpu"),
-        "frames": sources[0] if sources and len(sources) == 1 else sources or frames_provenance(frames),
+        "frames": sources[0] if len(sources) == 1 else sources,
         "args": settings,
         "encoder_params": n_encoder,
         "head_params": n_head,
