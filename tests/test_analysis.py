@@ -97,7 +97,7 @@ def test_learnability_tables_and_plots_runs(tmp_path):
     assert Image.open(tmp_path / "oracle.png").size == (768, 480)  # no log beside the summary: one panel
 
 
-# --- count_update_ops, profile_camera: the learner's update and the camera -------------------------------------------
+# --- count_update_ops, profile_update, profile_camera: the learner's update and the camera ----------------------------
 
 
 def test_sweep_table_reads_the_sweeps_files_and_times_sr_0_5_by_hand(tmp_path, capsys):
@@ -155,6 +155,17 @@ def test_count_update_ops_counts_more_ops_with_the_actor(tmp_path):
     assert set(counts) == {"critic and actor", "critic only"}
     assert counts["critic and actor"] > counts["critic only"] > 100
     assert all(line.startswith("most frequent: ") and "aten::" in line for line in lines[1::2])
+
+
+def test_profile_update_times_the_step_at_each_batch(tmp_path):
+    out = tmp_path / "profile.json"
+    argv = ["--num-envs", "1", "--batch-sizes", "4", "8", "--updates", "2", "--fill-iterations", "1", "--device", "cpu"]
+    assert _script("profile_update").main([*argv, "--buffer-capacity", "64", "--json", str(out)]) == 0
+    run = json.loads(out.read_text())
+    assert run["git_commit"] and run["device"] == "cpu" and [r["batch_size"] for r in run["rows"]] == [4, 8]
+    for row in run["rows"]:  # on a CPU: the eager step and its op count; the graph and the kernels need CUDA
+        assert row["eager_ms"] > 0 and row["top_level_ops"] > 100
+        assert not {"graph_ms", "kernel_ms", "kernels"} & set(row)
 
 
 def test_profile_camera_times_every_stage(tmp_path):
