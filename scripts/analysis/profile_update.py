@@ -76,12 +76,15 @@ def measure(batch: int, vec, args) -> dict:
     )
     config = TrainConfig(variant=VARIANTS["dpg_ddpg"], algorithm=algorithm, steps_per_iteration=8)
     runner = DpgRunner(vec, to_rsl_rl(config), log_dir=None, device=vec.device)
-    runner.learn(args.fill_iterations)  # fills the replay; on a GPU also captures the graphs of both actor phases
+    runner.learn(args.fill_iterations)  # fills the replay (every iteration updates: the warm-up is one step)
     alg = runner.alg
     row = {"batch_size": batch, "updates": args.updates}
     if cuda:
-        for _ in range(2):  # both phases of the actor's delay captured and warm
+        # rsl_rl's graph runs eagerly num_warmup calls, then captures: enough calls for the graph of every phase of the
+        # actor's delay an iteration can start at (one phase for an even --updates) to be captured before the timing
+        for _ in range(4 * alg.cfg.policy_delay):
             alg.update()
+        assert all(g.graph is not None for g in alg._update_graphs.values())
         _synchronize(vec.device)
         tick = time.perf_counter()
         for _ in range(args.repeats):

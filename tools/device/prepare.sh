@@ -3,8 +3,9 @@
 # chunks (../shared/device/pack.sh, 51 MiB each at most, so that each fits a call with the ~11 MiB tree), Warp's CPU
 # compiler, which pack.sh leaves out (.device/clang/warp-clang.so.xz, 18 MiB: Newton colours the assembly scene's
 # collision shapes with a CPU kernel, even on a GPU), and the sm_90 Warp kernel cache of HEAD
-# (tools/device/kernel_cache.py, in a venv with the device's Warp 1.19.0), all under .device/ (git-ignored). The two run side by side (the pack's xz uses every core, the cache's build one): 7–9 minutes
-# on 2 cores, up to 11 with a new venv. Says which call would carry more than 64 MiB; prints the calls, with HEAD's hash.
+# (tools/device/kernel_cache.py, in a venv with the device's Warp 1.19.0), all under .device/ (git-ignored). The
+# pack and the cache run side by side (the pack's xz uses every core, the cache's build one): 7–9 minutes on 2 cores,
+# up to 11 with a new venv. Says which call would carry more than 64 MiB; prints the calls, with HEAD's hash.
 #
 #   bash tools/device/prepare.sh            # AOT_VENV (default /tmp/aotvenv) is made once and kept
 set -euo pipefail
