@@ -445,8 +445,9 @@ def test_foreign_and_truncated_checkpoints_get_one_clear_error(envs, tmp_path):
 
 
 def test_a_checkpoint_with_capturable_optimisers_trains_on_the_cpu(envs, tmp_path):
-    """A run with the CUDA graph saves capturable Adam states (step counts on the GPU); loaded on the CPU they are
-    made eager again, so that evaluating or resuming a GPU run here works."""
+    """A run with the CUDA graph saves capturable Adam states (step counts on the GPU) and a CUDA generator's state
+    (16 bytes, where a CPU generator's is 5,056); loaded on the CPU the optimisers are made eager again and the
+    generator keeps this run's stream, so that evaluating or resuming a GPU run here works."""
     config = TrainConfig(algorithm=TINY, steps_per_iteration=2, save_interval=1)
     runner = DpgRunner(envs["grasp"], to_rsl_rl(config), log_dir=str(tmp_path), device="cpu")
     runner.learn(2)
@@ -455,6 +456,7 @@ def test_a_checkpoint_with_capturable_optimisers_trains_on_the_cpu(envs, tmp_pat
     for key in ("actor", "critic", "curiosity"):
         for group in saved[f"{key}_optimizer_state_dict"]["param_groups"]:
             group["capturable"] = True
+    saved["generator_state"] = torch.zeros(16, dtype=torch.uint8)  # the size of a CUDA generator's state
     torch.save(saved, path)
     resumed = DpgRunner(envs["grasp"], to_rsl_rl(config), log_dir=None, device="cpu")
     resumed.load(str(path))

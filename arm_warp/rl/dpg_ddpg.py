@@ -490,8 +490,12 @@ class DpgDdpg:
         self.num_updates = int(loaded["num_updates"])
         self.episodes.fill_(float(loaded["episodes"]))
         self.successes.fill_(float(loaded.get("successes", 0.0)))
-        if "generator_state" in loaded:  # the run's stream goes on where it stopped instead of drawing its start again
-            self.generator.set_state(loaded["generator_state"].cpu())
+        state = loaded.get("generator_state")
+        # the run's stream goes on where it stopped instead of drawing its start again, on a device of the kind it
+        # was saved on (a CUDA generator's state does not fit a CPU one's: a GPU run's checkpoint evaluated or resumed
+        # on a CPU keeps this run's own stream)
+        if state is not None and state.numel() == self.generator.get_state().numel():
+            self.generator.set_state(state.cpu())
         self._configure_optimizers()
         return True
 
