@@ -2,6 +2,7 @@
 for every bad argument."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -177,3 +178,29 @@ def test_git_commit_is_the_checkout_unless_arm_warp_commit_names_the_code(monkey
     # A copy of the tree on the GPU machine carried a stale repository: the variable must win over its HEAD.
     monkeypatch.setenv("ARM_WARP_COMMIT", "3f2699b")
     assert cli.git_commit() == "3f2699b"
+
+
+def test_device_script_runs_stages_in_the_background_and_hands_their_files_over(tmp_path):
+    """`run.sh bg STAGES` returns at once and leaves its stages running in a session of their own; `bgwait` waits for
+    them, copies their files into its own OUT and returns their exit status (3 while they still run)."""
+    runs, out = tmp_path / "runs", tmp_path / "out"
+    out.mkdir()
+    path = f"{os.path.dirname(sys.executable)}:/usr/bin:/bin"  # (the stage's python3 is this one)
+    env = {"PATH": path, "HOME": os.environ["HOME"], "OUT": str(out), "ARM_WARP_COMMIT": "x", "RUNS": str(runs)}
+
+    def run_sh(*args):
+        cmd = ["bash", "tools/device/run.sh", *args]
+        return subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, check=False, timeout=120)
+
+    assert run_sh("bgwait", "0").returncode == 1  # nothing started yet
+    started = run_sh("bg", "check")  # the CUDA tests: skipped on a CPU machine, their printout a file of OUT
+    assert started.returncode == 0 and "started" in started.stdout, started.stdout + started.stderr
+    assert run_sh("bg", "check").returncode == 1  # one set of bg stages at a time
+    assert not (out / "test_cuda.txt").exists()
+    waited = run_sh("bgwait", "100")
+    assert waited.returncode == 0 and "ended with exit 0" in waited.stdout, waited.stdout
+    assert "skipped" in (out / "test_cuda.txt").read_text()
+    started = run_sh("bg", "nosuchstage")
+    assert started.returncode == 0, started.stdout + started.stderr
+    waited = run_sh("bgwait", "30")
+    assert waited.returncode == 2 and "unknown stage 'nosuchstage'" in waited.stdout

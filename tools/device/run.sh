@@ -57,8 +57,16 @@
 #                             the command) and each run's summary.json and evaluation.json: unpack it here and run
 #                             `python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME`
 #   gridsave [MAX]            the unfinished grid runs' checkpoints as $OUT/gridstate.tar.part* (15 MiB each) if they
-#                             fit MAX (default 8) parts; grid calls it with 7 (its ablation.tar.gz is the 8th file):
-#                             a population's 15 checkpoints (~8 MB each) need a call of their own
+#                             fit MAX (default 4) parts, a call bringing back 64 MiB; grid calls it with 3 (beside its
+#                             ablation.tar.gz): ~8.5 MB a run, so five runs' checkpoints come back in one call
+#   bg STAGE [ARGS ...]       the stages that follow (all of them: bg is the last word run.sh parses) in a process
+#                             session of their own, which outlives this call and runs on while calls keep the machine
+#                             warm, so that one process trains through several calls (no new env build, warm-up or
+#                             empty replay each call); their OUT is $RUNS/bgout, their printout $RUNS/bg.log; returns
+#                             at once. Set the stage's wall (e.g. GRID_WALL_S=1350) for the whole lease
+#   bgwait [SECONDS]          wait for the bg stages up to SECONDS (default 560); prints the end of their printout;
+#                             once they have ended, their files ($RUNS/bgout) come back under $OUT and the exit status
+#                             is theirs; while they still run, 3
 #   gridload [DIR]            go on with a grid an earlier machine left: unpack DIR/gridstate.tar.part* (default
 #                             .device/gridstate; carry it on a call after the chunk calls) into $RUNS/ablation and copy
 #                             the finished runs' files of results/ablation, so that grid skips those and resumes the
@@ -232,7 +240,8 @@ train() {
 
 # The grid's settings, the same for every run of it whichever machine makes it: 800 iterations of 8 steps of 1024
 # worlds (6.55 M env steps), 5 s episodes, 32 updates of batch 1024 an iteration as one CUDA graph, 10⁶ replay
-# (50 GB with RGB-D: one run a card), eq. 3's reward as written (the study's default arm).
+# (26.7 GB a run: a population of two runs fits an H100, of four an H200; pass e.g. --population --variants dpg_ddpg
+# no_dpg --seeds 42), eq. 3's reward as written (the study's default arm).
 GRID_LEARNER=(--batch-size 1024 --updates-per-iteration 32 --cuda-graph)
 GRID_SETTINGS=(--budget 800 --episode-length-s 5 "${GRID_LEARNER[@]}" --buffer-capacity 1000000 --reward paper)
 
@@ -247,7 +256,7 @@ grid() {
     2>&1 | tail -n 40
   tar -czf "$OUT/ablation.tar.gz" -C "$RUNS" results/ablation
   ls "$RUNS/results/ablation"
-  gridsave 7
+  gridsave 3
 }
 
 sweep() {
@@ -296,8 +305,9 @@ EOF
 
 gridsave() {
   # The checkpoint each unfinished run would resume from (study's own rule), and its summary, in parts of 15 MiB; at
-  # most MAX parts (a call brings back 8 files), else none and a word to call gridsave alone while the machine is warm.
-  local max=${1:-8} kept parts
+  # most MAX parts (a call brings back 8 files of 16 MiB, 64 MiB in all), else none and a word to call gridsave alone
+  # (or with the runs of a population split over several grid calls: --variants, --seeds).
+  local max=${1:-4} kept parts
   mapfile -t kept < <(python3 - "$RUNS" <<'EOF'
 import glob, os, sys
 from arm_warp.rl.study import _progress
@@ -338,16 +348,48 @@ gridload() {
   echo "gridload: $(grep -c 'model_' <<<"$unpacked") checkpoint(s) unpacked into $RUNS/ablation"
 }
 
+bg() {
+  local dir=$RUNS/bgout
+  if [[ -f $RUNS/bg.pid && ! -f $RUNS/bg.rc ]] && kill -0 "$(cat "$RUNS/bg.pid")" 2>/dev/null; then
+    echo "bg: the stages started earlier (pid $(cat "$RUNS/bg.pid")) still run: bgwait for them first"
+    return 1
+  fi
+  rm -rf "$dir" "$RUNS/bg.rc" "$RUNS/bg.log" && mkdir -p "$dir"
+  # (setsid: a process session of its own, which the tool leaves running when the call returns)
+  OUT=$dir BG_RUNS=$RUNS setsid bash -c 'bash tools/device/run.sh "$@" >"$BG_RUNS/bg.log" 2>&1; echo $? >"$BG_RUNS/bg.rc"' \
+    bg-stages "$@" </dev/null >/dev/null 2>&1 &
+  echo $! >"$RUNS/bg.pid"
+  echo "bg: $* started (pid $!), printout in $RUNS/bg.log"
+}
+
+bgwait() {
+  local seconds=${1:-560} start=$SECONDS
+  [[ -f $RUNS/bg.pid ]] || { echo "bgwait: no bg stages were started on this machine"; return 1; }
+  while [[ ! -f $RUNS/bg.rc ]] && ((SECONDS - start < seconds)); do sleep 2; done
+  tail -n 30 "$RUNS/bg.log"
+  if [[ ! -f $RUNS/bg.rc ]]; then
+    echo "bgwait: the bg stages still run after ${seconds} s: bgwait again"
+    return 3
+  fi
+  cp -r "$RUNS/bgout/." "$OUT/"
+  echo "bgwait: the bg stages ended with exit $(cat "$RUNS/bg.rc"); their files: $(ls "$RUNS/bgout" | tr '\n' ' ')"
+  return "$(cat "$RUNS/bg.rc")"
+}
+
 failed=0
 while (($#)); do
   stage=$1
   shift
+  if [[ $stage == bg ]]; then  # the rest of the line is bg's
+    bg "$@" || failed=$?
+    break
+  fi
   args=()
-  while (($#)) && [[ ! $1 =~ ^(--|check|popbench|profile|validate|mps|kcache|train|sweep|grid|gridsave|gridload)$ ]]; do args+=("$1"); shift; done
+  while (($#)) && [[ ! $1 =~ ^(--|check|popbench|profile|validate|mps|kcache|train|sweep|grid|gridsave|gridload|bg|bgwait)$ ]]; do args+=("$1"); shift; done
   [[ ${1:-} == -- ]] && shift
   case $stage in
-    check | popbench | profile | validate | mps | kcache | train | sweep | grid | gridsave | gridload) "$stage" "${args[@]}" || failed=$? ;;
-    *) echo "run.sh: unknown stage '$stage' (check, popbench, profile, validate, mps, kcache, train, sweep, grid, gridsave or gridload)" >&2; exit 2 ;;
+    check | popbench | profile | validate | mps | kcache | train | sweep | grid | gridsave | gridload | bgwait) "$stage" "${args[@]}" || failed=$? ;;
+    *) echo "run.sh: unknown stage '$stage' (check, popbench, profile, validate, mps, kcache, train, sweep, grid, gridsave, gridload, bg or bgwait)" >&2; exit 2 ;;
   esac
 done
 exit "$failed"
