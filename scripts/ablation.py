@@ -7,14 +7,17 @@ grid can be filled over several sittings and machines; then every file in ``--ou
 CSV tables and ``convergence_<task>_<reward arm>.png``, per task and reward arm (``--reward``: ``paper``, eq. 3 as
 written, by default; ``shaped`` with the staged shaping). ``--jobs K`` runs K cells at once (on one GPU, they share it).
 ``--population`` trains the runs of each task together instead, in one process over one env
-(``scripts/train_population.py``: each run as it would train alone), then evaluates each.
+(``scripts/train_population.py``: each run as it would train alone), then evaluates each; ``--population-size K``
+trains them K at a time (in the order seed, then variant), as many as the GPU holds (a run's replay of C transitions
+takes C × 26.7 kB: two runs of 10⁶ fit an H100, four an H200), one group after another.
 ``--time-limit-s T`` stops training T seconds after the start, each run with a checkpoint (every 10 iterations
 too, against a kill); called again, the script resumes every unfinished run with the iterations it still owes.
 
     python scripts/ablation.py [--tasks T ...] [--variants V ...] [--seeds S ...] [--budget ITERATIONS]
                                [--num-envs N] [--episodes E] [--sweep-episodes E] [--buffer-capacity C]
                                [--episode-length-s T] [--batch-size B] [--updates-per-iteration U]
-                               [--reward paper|shaped] [--device D] [--jobs K | --population] [--time-limit-s T]
+                               [--reward paper|shaped] [--device D] [--jobs K | --population [--population-size K]]
+                               [--time-limit-s T]
                                [--out DIR] [--runs-dir DIR] [--merge-only | --no-merge]
 """
 
@@ -57,6 +60,12 @@ def main(argv: list[str] | None = None) -> int:
         help="train the runs of each task together in one process over one env (train_population.py), then evaluate",
     )
     parser.add_argument(
+        "--population-size",
+        type=positive_int,
+        default=None,
+        help="with --population: at most this many runs a population, one group after another (default: a task's all)",
+    )
+    parser.add_argument(
         "--time-limit-s",
         type=positive_float,
         default=None,
@@ -71,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.population and args.jobs > 1:
         fail(parser.prog, "--population trains the runs of a task together in one process: it takes no --jobs", 2)
+    if args.population_size and not args.population:
+        fail(parser.prog, "--population-size sizes the populations of --population: pass both", 2)
 
     from concurrent.futures import ThreadPoolExecutor
 
@@ -101,7 +112,9 @@ def main(argv: list[str] | None = None) -> int:
             if not os.path.exists(os.path.join(args.out, f"{study.run_name(t, v, s)}.json"))
         ]
         threads = max(1, (os.cpu_count() or 1) // args.jobs) if device == "cpu" else None
-        together = "each task's together" if args.population else f"{args.jobs} at once"
+        together = f"{args.jobs} at once"
+        if args.population:
+            together = f"each task's {args.population_size or 'all'} at a time"
         print(f"{len(cells)} runs to make ({together}), budget {budget}")
         start = time.perf_counter()
         deadline = time.time() + args.time_limit_s if args.time_limit_s else None
@@ -126,17 +139,25 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{study.run_name(*cell)}: SR {sr:.3f} in {time.perf_counter() - t0:.0f} s", flush=True)
 
         def population(task):
-            together = [(v, s) for t, v, s in cells if t == task]
-            results = study.run_population(
-                task, together, budget, device=device, out_dir=args.out, runs_dir=args.runs_dir, deadline=deadline
-            )
-            for (variant, seed), result in zip(together, results, strict=True):
-                name = study.run_name(task, variant, seed)
-                if result is None:
-                    stopped.append((task, variant, seed))
-                    print(f"{name}: stopped at --time-limit-s; the next call resumes it", flush=True)
-                else:
-                    print(f"{name}: SR {result['metrics']['table3']['sr']:.3f}", flush=True)
+            runs = [(v, s) for t, v, s in cells if t == task]
+            size = args.population_size or len(runs)
+            for group in (runs[i : i + size] for i in range(0, len(runs), size)):
+                if deadline is not None and time.time() >= deadline:
+                    for variant, seed in group:
+                        stopped.append((task, variant, seed))
+                        name = study.run_name(task, variant, seed)
+                        print(f"{name}: not begun by --time-limit-s; the next call trains it", flush=True)
+                    continue
+                results = study.run_population(
+                    task, group, budget, device=device, out_dir=args.out, runs_dir=args.runs_dir, deadline=deadline
+                )
+                for (variant, seed), result in zip(group, results, strict=True):
+                    name = study.run_name(task, variant, seed)
+                    if result is None:
+                        stopped.append((task, variant, seed))
+                        print(f"{name}: stopped at --time-limit-s; the next call resumes it", flush=True)
+                    else:
+                        print(f"{name}: SR {result['metrics']['table3']['sr']:.3f}", flush=True)
 
         if args.population:
             tasks = list(dict.fromkeys(t for t, _, _ in cells))

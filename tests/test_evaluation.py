@@ -123,8 +123,9 @@ def test_contributions_are_full_minus_variant_with_welch_p_and_the_chain_beside_
 
 @pytest.mark.slow
 def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
-    """The grid's four runs trained as one population (``--population``), stopped by a time limit, resumed together,
-    evaluated and merged."""
+    """The grid's four runs trained in populations (``--population``): a first call past its time limit trains the
+    first two (``--population-size 2``) for an iteration and leaves the other two unbegun; the next trains all four
+    together, each from where it stands, then evaluates and merges."""
     out, runs = tmp_path / "results", tmp_path / "runs"
     command = [
         sys.executable,
@@ -161,24 +162,28 @@ def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
         "--runs-dir",
         str(runs),
     ]
-    # A first call past its time limit stops every run after its first iteration, with a checkpoint ...
-    first = subprocess.run([*command, "--time-limit-s", "0.001"], cwd=ROOT, capture_output=True, text=True, check=False)
+    # A first call past its time limit stops the first population's runs after their first iteration, with a
+    # checkpoint, and begins no other ...
+    first = [*command, "--population-size", "2", "--time-limit-s", "0.001"]
+    first = subprocess.run(first, cwd=ROOT, capture_output=True, text=True, check=False)
     assert first.returncode == 0, first.stdout[-2000:] + first.stderr[-2000:]
     assert "0 runs finished, 4 stopped to resume" in first.stdout and not list(out.glob("*_seed*.json"))
-    assert (runs / "grasp_no_im_seed2" / "model_0.pt").exists()
-    # ... and the next resumes each with the iteration it still owes.
+    assert (runs / "grasp_no_im_seed1" / "model_0.pt").exists() and not (runs / "grasp_dpg_ddpg_seed2").exists()
+    assert "grasp_no_im_seed2: not begun by --time-limit-s" in first.stdout
+    # ... and the next resumes each with the iterations it still owes (the first two from their checkpoints).
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, check=False)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     for variant in ("dpg_ddpg", "no_im"):
         for seed in (1, 2):
             run = json.loads((out / f"grasp_{variant}_seed{seed}.json").read_text())
             assert run["device_name"] and run["git_commit"] and run["budget"]["iterations"] == 2
-            assert run["train"]["segments"] == 2 and [p["iteration"] for p in run["train"]["curve"]] == [0, 1]
+            assert run["train"]["segments"] == 3 - seed and [p["iteration"] for p in run["train"]["curve"]] == [0, 1]
             assert run["metrics"]["table3"]["episodes"] == 2 and run["train"]["env_steps"] == 2 * 2 * 8
             assert run["train"]["curve"][-1]["env_steps"] == 2 * 2 * 8
             assert run["commands"][0].startswith("python scripts/train.py --task grasp")
-            # Trained in one population of the four runs (each as it would train alone), over the two calls.
-            assert len(run["population"]["runs"]) == 4 and len(run["population"]["commands"]) == 1
+            # The second call's population of the four runs (each as it would train alone): one process for those
+            # that stood at iteration 1, one for those at 0.
+            assert len(run["population"]["runs"]) == 4 and len(run["population"]["commands"]) == 2
             assert run["population"]["commands"][0].startswith("python scripts/train_population.py --num-envs 2")
             assert run["reward_arm"] == "paper" and "--reward.arm paper" in run["commands"][0]
             assert len(run["metrics"]["sweep"]) == 5 and "k" in run["metrics"]["decay"]

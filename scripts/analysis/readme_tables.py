@@ -27,8 +27,9 @@ SPEED = "results/bench/h100_full_frame.json"
 TRAINING_RUNS = (
     ("results/gpu/h200_oracle_fixed/oracle_summary.json", "privileged actor (diagnostic: reads the true pose)"),
     ("results/gpu/h100_dpg_ddpg_s42/dpg_ddpg_summary.json", "DPG-DDPG (the full method)"),
+    ("results/gpu/h200_base_s42/base_summary.json", "DPG-DDPG (the full method)"),
 )
-"""The GPU training runs the README shows, with what each is; both ran after the fingers of every world moved
+"""The GPU training runs the README shows, with what each is; all ran after the fingers of every world moved
 (``results/gpu/README.md`` has the earlier runs)."""
 CEILING = "results/sim/scripted_grasp.json"
 OCCLUSION = "results/sim/occlusion.json"

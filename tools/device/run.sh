@@ -9,6 +9,9 @@
 #   first calls:    the chunk calls prepare.sh prints, the last ending with
 #                   `&& export ARM_WARP_COMMIT=<hash> && bash tools/device/run.sh STAGE ...`
 #   later calls:    source ~/.arm_warp-device/env.sh && export ARM_WARP_COMMIT=<hash> && bash tools/device/run.sh STAGE ...
+#   a whole lease:  the last chunk call ending with `run.sh kcache bg STAGE ...` and the stage's wall set for the lease
+#                   (e.g. SWEEP_WALL_S=1350 ... bg sweep 1250 base enc), then `run.sh bgwait` calls back to back
+#                   until one says the stages ended: one process, one start-up, the machine's 30 minutes
 #
 # Stages (several may follow one another in one call: `run.sh kcache check grid 300 --jobs 5`; a stage's arguments
 # end at the next stage's name or at `--`; the exit status is that of the last stage that failed):
@@ -240,8 +243,8 @@ train() {
 
 # The grid's settings, the same for every run of it whichever machine makes it: 800 iterations of 8 steps of 1024
 # worlds (6.55 M env steps), 5 s episodes, 32 updates of batch 1024 an iteration as one CUDA graph, 10⁶ replay
-# (26.7 GB a run: a population of two runs fits an H100, of four an H200; pass e.g. --population --variants dpg_ddpg
-# no_dpg --seeds 42), eq. 3's reward as written (the study's default arm).
+# (26.7 GB a run: a population of two runs fits an H100, of four an H200: pass --population --population-size 2),
+# eq. 3's reward as written (the study's default arm).
 GRID_LEARNER=(--batch-size 1024 --updates-per-iteration 32 --cuda-graph)
 GRID_SETTINGS=(--budget 800 --episode-length-s 5 "${GRID_LEARNER[@]}" --buffer-capacity 1000000 --reward paper)
 
