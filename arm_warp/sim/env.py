@@ -251,7 +251,6 @@ class ArmEnv:
             device=self.device,
         )
         self.actuation.apply(self.actions, self.gripper_closed, self.control)
-        self.occluders.move(self.state_0, self.disturbances, self.episode, self.episode_step)
         for due in pattern:
             self.actuation.drive(self.state_0, self.control)
             self.pipeline.collide(self.state_0, self.contacts)
@@ -259,6 +258,9 @@ class ArmEnv:
                 self.state_0, self.state_1, self.control, self.contacts, cfg.physics_dt, observables=self.observables
             )
             self.state_0, self.state_1 = self.state_1, self.state_0
+            # The panel posed from the camera's pose of this substep (the edge where the last measure's rays put it),
+            # so that a panel far in front of the target does not lag the camera's motion in what the sensors see.
+            self.occluders.move(self.state_0, self.disturbances, self.episode, self.episode_step)
             if self.sensing is not None:
                 self.sensing.sense(self.state_0, due)
         if self.sensing is not None:

@@ -1,21 +1,25 @@
 """The occluder: Table 3's moving obstruction of the target, and the occlusion it realises in the wrist camera's view.
 
 Each world has one kinematic panel (visible to the ray-traced sensors, colliding with nothing). It stands across the
-line of sight from the wrist camera to the target, ``OCCLUDER_GAP`` in front of the target's bounding sphere or, where
-the camera is nearer than that leaves room for, ``SURFACE_GAP`` in front of the target's nearest visible point (never
-nearer the camera than ``OCCLUDER_NEAREST``: within the depth camera's near limit it reads as invalid depth, as a real
-obstruction there would), and its straight edge cuts the target's view so that the episode's drawn occlusion ratio of
-the target's visible area lies behind it. The edge turns about the
+line of sight from the wrist camera to the target, at a share of the room between ``OCCLUDER_NEAREST`` from the
+camera (within the depth camera's near limit it reads as invalid depth, as a real obstruction there would) and the
+target — ``OCCLUDER_GAP`` in front of its bounding sphere or, where the camera is nearer than that leaves room for,
+``SURFACE_GAP`` in front of its nearest visible point — the share drawn uniformly per episode, so that the panel's
+range says little of the target's (a panel at a fixed gap in front of the target would be a beacon for the lidar and
+the depth image). Its straight edge cuts the target's view so that the episode's drawn occlusion ratio of the
+target's visible area lies behind it; at a ratio of 0 the edge runs along the target's rim, hiding none of it, so
+that the panel is in every episode's scene. The edge turns about the
 line of sight at the drawn occluder speed (its crossing of the target's rim moves at that speed, in a direction and
 from a phase drawn per episode), so what it hides keeps changing while how much it hides does not.
 
 ``Occluders.measure`` casts ``OCCLUSION_RAYS``² rays from the camera across the target's bounding disc and records the
 target's visibility: a ray sees the target if it lies in the camera's field of view and reaches the target before the
 bench top or the floor (an occluder in front still counts as in view); the realised occlusion is the share of those an
-occluder stops first. The same rays, binned by their position across the edge, place the panel for the next step
-(``Occluders.move``): the edge goes where the drawn share of the visible rays lies beyond it. The panel holds that pose
-through the control step (the solver moves a kinematic body only where its coordinates are written), so the camera's
-motion within a step shows as a small error of the realised occlusion against the drawn ratio.
+occluder stops first. The same rays, binned by their position across the edge, place the panel through the next
+control step (``Occluders.move``): the edge goes where the drawn share of the visible rays lies beyond it. The env
+poses the panel anew after every physics substep from the camera's pose then (the solver moves a kinematic body only
+where its coordinates are written), so that the sensors see it where it should stand however near the camera it is;
+the rays' staleness within a step shows as a small error of the realised occlusion against the drawn ratio.
 The ``visibility`` observation group holds both numbers; it masks the pose losses and bins the evaluation's
 perception error.
 """
@@ -30,7 +34,7 @@ from ..sensors.frames import site_transform
 from ..sensors.streams import RandomStreams, stream_seed, stream_world
 from .prop_spec import OCCLUDER_SIZE
 from .raycast import RayScene, ray_hit, ray_scene
-from .scene import BACKGROUND_SHAPES, PARKED
+from .scene import BACKGROUND_SHAPES
 
 OCCLUSION_RAYS = 24
 """Rays of the visibility and occlusion test along each side of the square that holds the target's bounding disc."""
@@ -76,14 +80,30 @@ def _line_of_sight(camera: wp.vec3, center: wp.vec3, radius: float):
 
 
 @wp.func
+def _episode_state(streams: RandomStreams, world: int, episode: int):
+    """The random state of the occluder's draws of ``episode`` of ``world``: the edge's phase and turn, then the
+    panel's depth share."""
+    return wp.rand_init(stream_seed(streams, world) + 2, stream_world(streams, world) * 7919 + episode * 104729)
+
+
+@wp.func
 def _edge_angle(
     streams: RandomStreams, world: int, episode: int, step: int, speed: float, radius: float, control_dt: float
 ):
     """Direction of the occluder edge's normal about the line of sight [rad] at ``step`` of the episode."""
-    state = wp.rand_init(stream_seed(streams, world) + 2, stream_world(streams, world) * 7919 + episode * 104729)
+    state = _episode_state(streams, world, episode)
     phase = wp.randf(state, 0.0, 2.0 * wp.pi)
     turn = wp.where(wp.randf(state) < 0.5, -1.0, 1.0)
     return phase + turn * speed / wp.max(radius, wp.static(RIM_MIN)) * float(step) * control_dt
+
+
+@wp.func
+def _depth_share(streams: RandomStreams, world: int, episode: int) -> float:
+    """Where in the room between ``OCCLUDER_NEAREST`` and the target the panel stands this episode, in [0, 1]."""
+    state = _episode_state(streams, world, episode)
+    wp.randf(state)  # the edge's phase
+    wp.randf(state)  # and turn
+    return wp.randf(state)
 
 
 @wp.func
@@ -140,8 +160,9 @@ def move_occluder_kernel(
     joint_qd: wp.array[float],
     body_q: wp.array[wp.transform],
 ):
-    """Place each world's panel for the coming control step (at a reset, only the reset worlds', with the edge where
-    it would leave the drawn share of the target's bounding disc beyond it, as no rays of the new scene were cast)."""
+    """Place each world's panel from its camera's pose now and the last measure's rays (at a reset, only the reset
+    worlds', with the edge where it would leave the drawn share of the target's bounding disc beyond it, as no rays of
+    the new scene were cast)."""
     world = wp.tid()
     if at_reset == 1 and done[world] == 0:
         return
@@ -171,13 +192,11 @@ def move_occluder_kernel(
                 edge = -1.0 + width * (float(b) + 1.0 - (wanted - passed) / count)
                 break
             passed += count
-    plane = wp.max(plane, wp.static(OCCLUDER_NEAREST))
+    room = wp.max(plane - wp.static(OCCLUDER_NEAREST), 0.0)
+    plane = wp.static(OCCLUDER_NEAREST) + _depth_share(streams, world, episode[world]) * room
     half_width = wp.static(0.5 * OCCLUDER_SIZE[0])
     p = eye + plane * axis + (plane * tan_half * edge + half_width) * normal
     q = wp.quat_from_matrix(wp.matrix_from_cols(normal, wp.cross(axis, normal), axis))
-    if ratio[world] <= 0.0:
-        p = wp.vec3(wp.static(PARKED[0]), wp.static(PARKED[1]), wp.static(PARKED[2]))  # out of view
-        q = wp.quat_identity()
     qs = occluder_q_start[world]
     vs = occluder_qd_start[world]
     for i in range(3):
@@ -345,7 +364,7 @@ class Occluders:
         self._hidden_count = wp.zeros(n, dtype=wp.int32, device=dev)
 
     def move(self, state, disturbances, episode: wp.array, episode_step: wp.array, *, reset: wp.array | None = None):
-        """Place every panel for the coming control step (its coordinates and velocities in ``state``) from the last
+        """Place every panel from its camera's pose in ``state`` (its coordinates and velocities there) and the last
         ``measure``; with ``reset`` (int32, 1 where a world was just reset), only those worlds', before any measure of
         their new scene (after their forward kinematics)."""
         sc, d = self.scene, disturbances
