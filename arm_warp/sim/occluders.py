@@ -197,6 +197,8 @@ def move_occluder_kernel(
     half_width = wp.static(0.5 * OCCLUDER_SIZE[0])
     p = eye + plane * axis + (plane * tan_half * edge + half_width) * normal
     q = wp.quat_from_matrix(wp.matrix_from_cols(normal, wp.cross(axis, normal), axis))
+    if not wp.isfinite(p[0] + p[1] + p[2] + q[0] + q[1] + q[2] + q[3]):
+        return  # a world blown up within the step (the watchdog resets it): the panel keeps its last finite pose
     qs = occluder_q_start[world]
     vs = occluder_qd_start[world]
     for i in range(3):

@@ -40,7 +40,8 @@
 #                             puts Warp's CPU compiler (the .device/clang call's) in place first
 #   train SECONDS SPEC ...    one train.py run per SPEC = NAME:BATCH[:FLAG,FLAG...] (e.g. graph4k:4096:--cuda-graph):
 #                             grasp, $NUM_ENVS worlds, seed 42, 5 s episodes, $BUFFER replay (default 2·10⁵), SECONDS
-#                             of training; $OUT gets NAME_summary.json and NAME_log.txt.gz; PARALLEL=1 runs them side
+#                             of training; $OUT gets NAME_summary.json, NAME_model.pt (the last checkpoint) and
+#                             NAME_log.txt.gz (three files a run: a call brings back 8); PARALLEL=1 runs them side
 #                             by side, RESUME=1 resumes a run of an earlier call on this machine; a --cuda-graph run
 #                             that fails before its summary runs again without it; every run gets SIGINT WALL_S
 #                             (default 530) seconds after run.sh began and stops with its checkpoint and summary
@@ -228,7 +229,13 @@ train_one() {
     rc=$?
   fi
   echo "== $name: exit $rc; $(tail -n 1 "$dir.log")"
-  [[ -f $dir/summary.json ]] && cp "$dir/summary.json" "$OUT/${name}_summary.json"
+  if [[ -f $dir/summary.json ]]; then
+    cp "$dir/summary.json" "$OUT/${name}_summary.json"
+    # the last checkpoint (~8.5 MB) too, to evaluate or resume elsewhere (evaluate.py loads it on a CPU)
+    local checkpoint
+    checkpoint=$(python3 -c "import json, sys; print(json.load(open(sys.argv[1]))['checkpoint'])" "$dir/summary.json")
+    [[ -f $checkpoint ]] && cp "$checkpoint" "$OUT/${name}_model.pt"
+  fi
   gzip -c "$dir.log" >"$OUT/${name}_log.txt.gz"
 }
 
