@@ -85,8 +85,8 @@ def test_the_panel_stands_at_a_drawn_share_of_the_room_in_front_of_the_target(de
 
 def test_the_panel_keeps_up_with_a_camera_under_random_torques(device):
     """Under random torques (a camera moving fast, the panel anywhere between it and the target) the realised occlusion
-    stays near the drawn ratio: the panel is posed anew after every substep (posed once a control step, a panel near
-    the camera lagged its motion by 0.21 on the mean against 0.04)."""
+    stays near the drawn ratio: the panel is posed anew after every substep a sensor reads (posed once a control step,
+    a panel near the camera lagged its motion by 0.21 on the mean against 0.04)."""
     worlds = 32
     env = ArmEnv(EnvConfig(task="grasp", seed=3, sensors=SensorConfig(enabled=False)), worlds, device=device)
     env.reset()

@@ -251,16 +251,19 @@ class ArmEnv:
             device=self.device,
         )
         self.actuation.apply(self.actions, self.gripper_closed, self.control)
-        for due in pattern:
+        last = len(pattern) - 1
+        for i, due in enumerate(pattern):
             self.actuation.drive(self.state_0, self.control)
             self.pipeline.collide(self.state_0, self.contacts)
             self.solver.step(
                 self.state_0, self.state_1, self.control, self.contacts, cfg.physics_dt, observables=self.observables
             )
             self.state_0, self.state_1 = self.state_1, self.state_0
-            # The panel posed from the camera's pose of this substep (the edge where the last measure's rays put it),
-            # so that a panel far in front of the target does not lag the camera's motion in what the sensors see.
-            self.occluders.move(self.state_0, self.disturbances, self.episode, self.episode_step)
+            if due[1] or due[2] or i == last:
+                # The panel posed from the camera's pose of this substep (the edge where the last measure's rays put
+                # it) wherever a ray-traced sensor or the step's measure is to see it, so that a panel far in front
+                # of the target does not lag the camera's motion (it collides with nothing: no other substep needs it).
+                self.occluders.move(self.state_0, self.disturbances, self.episode, self.episode_step)
             if self.sensing is not None:
                 self.sensing.sense(self.state_0, due)
         if self.sensing is not None:

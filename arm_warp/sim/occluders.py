@@ -17,8 +17,9 @@ target's visibility: a ray sees the target if it lies in the camera's field of v
 bench top or the floor (an occluder in front still counts as in view); the realised occlusion is the share of those an
 occluder stops first. The same rays, binned by their position across the edge, place the panel through the next
 control step (``Occluders.move``): the edge goes where the drawn share of the visible rays lies beyond it. The env
-poses the panel anew after every physics substep from the camera's pose then (the solver moves a kinematic body only
-where its coordinates are written), so that the sensors see it where it should stand however near the camera it is;
+poses the panel anew after every physics substep that the camera or the lidar reads, and after the step's last,
+from the camera's pose then (the solver moves a kinematic body only where its coordinates are written), so that the
+sensors see it where it should stand however near the camera it is;
 the rays' staleness within a step shows as a small error of the realised occlusion against the drawn ratio.
 The ``visibility`` observation group holds both numbers; it masks the pose losses and bins the evaluation's
 perception error.
