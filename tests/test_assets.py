@@ -79,6 +79,23 @@ def test_forward_kinematics_matches_dh(robot, device):
         assert np.abs(tcp[:3, 3] - scripted.tcp_position(q)).max() < 1e-3
 
 
+def test_inverse_kinematics_finds_the_pose_of_known_joint_angles():
+    """``scripted.solve_ik`` of every arm at once: from 0.1 rad off, the joint angles whose TCP position and
+    top-down gripper pose forward kinematics gives (a pose made from known angles, so its root is known)."""
+    rng = np.random.default_rng(7)
+    q_true = np.array(scripted.HOME_Q) + rng.uniform(-0.3, 0.3, size=(16, 6))
+    q_true[:, 4] = -math.pi / 2  # wrist 2 at −π/2 keeps the tool's z axis straight down for these shoulders
+    q_true[:, 3] = -math.pi / 2 - q_true[:, 1] - q_true[:, 2]  # wrist 1 levels the tool with the upper arm
+    pose = scripted.tool_poses(q_true)
+    assert np.abs(pose[:, :3, 2] - [0.0, 0.0, -1.0]).max() < 1e-9  # pointing down, as the IK's goal asks
+    position = scripted.tcp_positions(q_true)
+    yaw = np.arctan2(pose[:, 1, 0], pose[:, 0, 0])
+    q = scripted.solve_ik(position, yaw, q_true + rng.uniform(-0.1, 0.1, size=q_true.shape))
+    assert np.abs(q - q_true).max() < 1e-6
+    one = scripted.solve_ik(position[3], yaw[3], q_true[3] + 0.05)  # one arm alone: the same root
+    assert one.shape == (6,) and np.abs(one - q_true[3]).max() < 1e-6
+
+
 def _pad_gap(model, state) -> float:
     """Distance between the inner faces of the two pads [m], along the closing axis."""
     left = shape_world_pose(model, state, "/ur5e/left_finger/collisions/left_inner_finger_pad_collision_0")

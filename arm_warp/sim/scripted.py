@@ -25,7 +25,6 @@ import math
 
 import numpy as np
 import warp as wp
-from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from .actuation import GAINS, TORQUES
@@ -58,34 +57,85 @@ WIDTH_TOLERANCE = 0.001
 """Closing directions whose widths are within this of the narrowest count as equally narrow [m]."""
 
 
-def tool_pose(q: np.ndarray) -> np.ndarray:
-    """The tool flange's 4×4 pose in the bench frame (UR's base frame turned by π about z) at joint angles ``q``."""
-    out = np.diag([-1.0, -1.0, 1.0, 1.0])
+def tool_poses(q: np.ndarray) -> np.ndarray:
+    """The tool flange's 4×4 poses in the bench frame (UR's base frame turned by π about z) at joint angles ``q``,
+    shape ``(N, 6)`` → ``(N, 4, 4)``."""
+    q = np.asarray(q, dtype=float)
+    out = np.broadcast_to(np.diag([-1.0, -1.0, 1.0, 1.0]), (len(q), 4, 4))
     for i in range(6):
-        ct, st = math.cos(q[i]), math.sin(q[i])
+        ct, st = np.cos(q[:, i]), np.sin(q[:, i])
         ca, sa = math.cos(UR5E_DH["alpha"][i]), math.sin(UR5E_DH["alpha"][i])
         a, d = UR5E_DH["a"][i], UR5E_DH["d"][i]
-        link = [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]]
-        out = out @ np.array(link)
+        link = np.zeros((len(q), 4, 4))
+        link[:, 0] = np.stack([ct, -st * ca, st * sa, a * ct], axis=1)
+        link[:, 1] = np.stack([st, ct * ca, -ct * sa, a * st], axis=1)
+        link[:, 2, 1:] = (sa, ca, d)
+        link[:, 3, 3] = 1.0
+        out = out @ link
     return out
+
+
+def tool_pose(q: np.ndarray) -> np.ndarray:
+    """The tool flange's 4×4 pose in the bench frame at joint angles ``q`` (one arm's ``tool_poses``)."""
+    return tool_poses(np.asarray(q, dtype=float)[None])[0]
+
+
+def tcp_positions(q: np.ndarray) -> np.ndarray:
+    """The TCPs' positions in the bench frame [m] at joint angles ``q``, ``(N, 6)`` → ``(N, 3)``."""
+    t = tool_poses(q)
+    return t[:, :3, 3] + TCP_OFFSET * t[:, :3, 2]
 
 
 def tcp_position(q: np.ndarray) -> np.ndarray:
     """The TCP's position in the bench frame [m] at joint angles ``q``."""
-    t = tool_pose(q)
-    return t[:3, 3] + TCP_OFFSET * t[:3, 2]
+    return tcp_positions(np.asarray(q, dtype=float)[None])[0]
 
 
-def solve_ik(position: np.ndarray, yaw: float, q0: np.ndarray) -> np.ndarray:
-    """Joint angles near ``q0`` putting the TCP at ``position``, the gripper pointing down and closing along ``yaw``."""
-    closing = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+def _ik_residuals(q: np.ndarray, position: np.ndarray, closing: np.ndarray) -> np.ndarray:
+    """What keeps each arm off its IK goal (``solve_ik``): the TCP's offset [m], and 0.3 × the tool's z axis off
+    straight down and its x axis off the closing direction, ``(N, 9)``."""
+    t = tool_poses(q)
+    tcp = t[:, :3, 3] + TCP_OFFSET * t[:, :3, 2]
+    down = t[:, :3, 2] - np.array([0.0, 0.0, -1.0])
+    return np.concatenate([tcp - position, 0.3 * down, 0.3 * (t[:, :3, 0] - closing)], axis=1)
 
-    def residual(q):
-        t = tool_pose(q)
-        tcp = t[:3, 3] + TCP_OFFSET * t[:3, 2]
-        return np.concatenate([tcp - position, 0.3 * (t[:3, 2] - [0, 0, -1]), 0.3 * (t[:3, 0] - closing)])
 
-    return least_squares(residual, q0).x
+def solve_ik(position: np.ndarray, yaw: np.ndarray | float, q0: np.ndarray, *, iterations: int = 50) -> np.ndarray:
+    """Joint angles near ``q0`` putting the TCP at ``position``, the gripper pointing down and closing along ``yaw``:
+    the least-squares root of ``_ik_residuals`` by Levenberg–Marquardt from ``q0`` (a numerical Jacobian), every arm
+    at once.
+
+    Args:
+        position: ``(N, 3)`` or ``(3,)`` [m]. yaw: ``(N,)`` or a number [rad]. q0: ``(N, 6)`` or ``(6,)`` [rad].
+
+    Returns:
+        The shape of ``q0``.
+    """
+    single = np.ndim(q0) == 1
+    q = np.atleast_2d(np.asarray(q0, dtype=float)).copy()
+    position = np.broadcast_to(np.asarray(position, dtype=float), (len(q), 3))
+    yaw = np.broadcast_to(np.asarray(yaw, dtype=float), (len(q),))
+    closing = np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], axis=1)
+    r = _ik_residuals(q, position, closing)
+    cost = (r * r).sum(axis=1)
+    damping = np.full(len(q), 1e-6)
+    step, eye = 1e-7, np.eye(6)
+    for _ in range(iterations):
+        jacobian = np.stack(
+            [(_ik_residuals(q + step * eye[j], position, closing) - r) / step for j in range(6)], axis=2
+        )
+        jt = np.swapaxes(jacobian, 1, 2)
+        normal = jt @ jacobian + damping[:, None, None] * eye
+        dq = -np.linalg.solve(normal, (jt @ r[:, :, None]))[:, :, 0]
+        trial = q + dq
+        r_trial = _ik_residuals(trial, position, closing)
+        cost_trial = (r_trial * r_trial).sum(axis=1)
+        better = cost_trial < cost
+        q[better], r[better], cost[better] = trial[better], r_trial[better], cost_trial[better]
+        damping = np.where(better, np.maximum(damping / 3.0, 1e-12), damping * 4.0)
+        if np.abs(dq).max() < 1e-10 or cost.max() < 1e-20:
+            break
+    return q[0] if single else q
 
 
 def home_yaw() -> float:
@@ -174,11 +224,11 @@ class ScriptedGrasp:
             self._close = segment >= CLOSE_SEGMENT
             height, count = SEGMENTS[segment]
             if k == 0:
-                self._begin = np.stack([tcp_position(q) for q in self.q_goal])
+                self._begin = tcp_positions(self.q_goal)
             target = self.grasp + np.array([0.0, 0.0, height])
             waypoint = self._begin + (target - self._begin) * min(1.0, (k + 1) / (0.8 * count))
             previous = self.q_goal
-            self.q_goal = np.stack([solve_ik(waypoint[w], self.yaw[w], self.q_goal[w]) for w in range(n)])
+            self.q_goal = solve_ik(waypoint, self.yaw, self.q_goal)
             self.qd_goal = (self.q_goal - previous) / env.config.control_dt
             self.step_count += 1
         else:
