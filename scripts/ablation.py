@@ -16,7 +16,8 @@ too, against a kill); called again, the script resumes every unfinished run with
     python scripts/ablation.py [--tasks T ...] [--variants V ...] [--seeds S ...] [--budget ITERATIONS]
                                [--num-envs N] [--episodes E] [--sweep-episodes E] [--buffer-capacity C]
                                [--episode-length-s T] [--batch-size B] [--updates-per-iteration U]
-                               [--reward paper|shaped] [--device D] [--jobs K | --population [--population-size K]]
+                               [--reward paper|shaped] [--demo-episodes E] [--device D]
+                               [--jobs K | --population [--population-size K]]
                                [--time-limit-s T]
                                [--out DIR] [--runs-dir DIR] [--merge-only | --no-merge]
 """
@@ -46,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch-size", type=positive_int, default=None, help="default: train.py's (256)")
     parser.add_argument("--updates-per-iteration", type=positive_int, default=None, help="default: train.py's (16)")
     parser.add_argument("--cuda-graph", action="store_true", help="train with train.py's --cuda-graph")
+    parser.add_argument(
+        "--demo-episodes", type=int, default=0, help="scripted grasp episodes a world in each run's demonstrations"
+    )
     parser.add_argument(
         "--reward",
         choices=REWARD_ARMS,
@@ -80,6 +84,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.population and args.jobs > 1:
         fail(parser.prog, "--population trains the runs of a task together in one process: it takes no --jobs", 2)
+    if args.demo_episodes and set(args.tasks) != {"grasp"}:
+        fail(parser.prog, "--demo-episodes records the scripted grasp: pass it with --tasks grasp alone", 2)
+    if args.demo_episodes < 0:
+        fail(parser.prog, f"--demo-episodes must be 0 or more, got {args.demo_episodes}", 2)
     if args.population_size and not args.population:
         fail(parser.prog, "--population-size sizes the populations of --population: pass both", 2)
 
@@ -103,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
             updates_per_iteration=args.updates_per_iteration,
             cuda_graph=args.cuda_graph,
             reward_arm=args.reward,
+            demo_episodes=args.demo_episodes,
         )
         cells = [
             (t, v, s)

@@ -53,12 +53,15 @@ CORE_OPTIONS = {
 """The learner-core options of issue 31 at once (``docs/learner.md``)."""
 
 
-@pytest.mark.parametrize("core", [{}, CORE_OPTIONS], ids=["ddpg", "core_options"])
+@pytest.mark.parametrize(
+    "core", [{}, CORE_OPTIONS, {"demo_share": 0.25}], ids=["ddpg", "core_options", "demonstrations"]
+)
 def test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps(core):
     """Two learners from the same seed on the same stored transitions, one eager, one captured: after the warm-up
-    calls (eager) and the capture, the graph's replays move the parameters as the eager steps do — with DDPG's core
-    and with every option of issue 31's (n-step windows, two categorical heads, target noise from the learner's
-    generator, targets every step, two clips)."""
+    calls (eager) and the capture, the graph's replays move the parameters as the eager steps do — with DDPG's core,
+    with every option of issue 31's (n-step windows, two categorical heads, target noise from the learner's
+    generator, targets every step, two clips) and with a quarter of each batch from the demonstrations (here the
+    same transitions stored there too)."""
     vec = ArmVecEnv(ArmEnv(EnvConfig(task="grasp", seed=3), 16, device="cuda:0"))
     algorithm = AlgorithmConfig(batch_size=64, updates_per_iteration=4, warmup_steps=1, buffer_capacity=2048, **core)
     learners = []
@@ -69,14 +72,20 @@ def test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps(core
     eager, captured = learners
     assert captured.use_cuda_graph and not eager.use_cuda_graph
     obs = vec.get_observations()
+    demos = "demo_share" in core
+    for learner in learners if demos else ():
+        learner.begin_demonstrations(8)
     with torch.inference_mode():
-        for _ in range(8):  # the same transitions in both buffers
+        for _ in range(8):  # the same transitions in both buffers (and both learners' demonstrations)
             actions = eager.act(obs)
-            captured.transition.observations = eager.transition.observations.clone()
-            captured.transition.actions = actions
+            stored = eager.transition.observations.clone()
             obs, rewards, dones, extras = vec.step(actions)
             for learner in learners:
+                learner.transition.observations, learner.transition.actions = stored.clone(), actions
                 learner.process_env_step(obs, rewards, dones, extras)
+                if demos:
+                    learner.transition.observations, learner.transition.actions = stored.clone(), actions
+                    learner.store_demonstration(obs, rewards, dones, extras, torch.ones_like(dones, dtype=torch.bool))
     before = [p.clone() for p in captured.policy.parameters()]
     for iteration in range(6):  # 3 warm-up calls, the capture (and its first replay), 2 more replays
         for learner in learners:  # the same replay samples: each learner draws them from its own generator

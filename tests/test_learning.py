@@ -16,12 +16,13 @@ import warp as wp
 from conftest import ROOT
 from tensordict import TensorDict
 
-from arm_warp.rl import replay
+from arm_warp.rl import demonstrations, replay
 from arm_warp.rl.config import VARIANTS, AlgorithmConfig, TrainConfig, observation_groups, to_rsl_rl
 from arm_warp.rl.models import Actor, ExplorationNoise, soft_update
 from arm_warp.rl.runner import CheckpointError, DpgRunner
-from arm_warp.rl.vec_env import ArmVecEnv
-from arm_warp.sim.config import EnvConfig
+from arm_warp.rl.vec_env import ArmVecEnv, split
+from arm_warp.sim.actuation import GAINS, TORQUES
+from arm_warp.sim.config import EnvConfig, RewardConfig
 from arm_warp.sim.env import ArmEnv
 
 TINY = AlgorithmConfig(
@@ -345,6 +346,46 @@ def test_a_step_the_watchdog_cut_short_is_stored_but_weighs_nothing(envs):
     assert valid[:3].tolist() == [[True, True], [False, False], [False, False]]
     alg.storage.observations["valid"][:3] = False
     assert alg._update_step(update_actor=False)["critic"] == 0.0
+
+
+def test_demonstrations_hold_the_scripted_grasp_and_its_success_and_fill_a_share_of_each_batch(device):
+    """One scripted episode of 4 s in each of two grasp worlds (paper arm): the learner's demonstrations hold its
+    200 steps a world with the controller's actions (equal gains; the gripper open, then shut), the grasp's +1 paid
+    once in each world it lifted, no step counted as the run's own; then each gradient step draws half its batch
+    from them."""
+    paper = EnvConfig(task="grasp", seed=11, episode_length_s=4.0, reward=RewardConfig(arm="paper"))
+    vec = ArmVecEnv(ArmEnv(paper, 2, device=device))
+    algorithm = dataclasses.replace(TINY, demo_episodes=1, demo_share=0.5, batch_size=8, warmup_steps=0)
+    runner = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=algorithm, steps_per_iteration=2)), log_dir=None)
+    alg = runner.alg
+    made = demonstrations.record(vec, split(vec, 1), [alg], 1)
+    assert made["episodes"] == 1 and made["transitions"] == 400 and made["successes"] == [2]
+    demos = alg.demos
+    assert demos.num_steps == 200 and alg.num_env_steps == 0 and int(alg.episodes) == 0
+    gains = demos.actions[:, :, TORQUES : TORQUES + GAINS]
+    assert torch.equal(gains, torch.full_like(gains, 1.0 / GAINS))
+    gripper = demos.actions[:, :, TORQUES + GAINS]
+    assert (gripper[0] == -1.0).all() and (gripper[-1] == 1.0).all()
+    paid = demos.rewards >= 0.9  # the success's +1 beside the dense terms (|r| < 0.3)
+    assert paid.sum(dim=0).tolist() == [1, 1] and (demos.rewards[~paid].abs() < 0.3).all()
+    assert demos.dones[-1].all() and not demos.dones[:-1].any() and not demos.terminated.any()
+    assert demos.observations["valid"][:200].all()
+    assert (vec.episode_length_buf == 0).all()  # the worlds start training at a new episode
+    drawn = {"storage": [], "demos": []}
+
+    def counted(buffer, seen):
+        sample = buffer.sample
+
+        def draw(count, *args, **kwargs):
+            seen.append(count)
+            return sample(count, *args, **kwargs)
+
+        return draw
+
+    for name, seen in drawn.items():
+        getattr(alg, name).sample = counted(getattr(alg, name), seen)
+    runner.learn(1, init_at_random_ep_len=False)
+    assert drawn == {"storage": [4, 4], "demos": [4, 4]}
 
 
 def test_light_noise_and_texture_reach_the_image_f_v_reads_and_move_c_vision(envs):

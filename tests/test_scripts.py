@@ -118,6 +118,8 @@ BAD_ARGUMENTS = [
     ("scripts/simulate.py", ["--num-envs", "0"], "must be at least 1"),
     ("scripts/train_population.py", ["--seed 1"], "each RUN needs its --log-dir"),
     ("scripts/train_population.py", ["--log-dir a", "--log-dir b --episode-length-s 3"], "share one env"),
+    ("scripts/train_population.py", ["--log-dir a --demo-episodes 1", "--log-dir b"], "one demo_episodes"),
+    ("scripts/train.py", ["--task", "place", "--demo-episodes", "1"], "demonstrations are of the grasp task"),
     ("scripts/simulate.py", ["--device", "cuda:7"], "not available here"),
     ("scripts/simulate.py", ["--task", "juggle"], "invalid choice: 'juggle'"),
     ("scripts/camera_frames.py", ["--out", "frames.jpg"], "must name a .png file"),
@@ -132,6 +134,7 @@ BAD_ARGUMENTS = [
     ("scripts/evaluate.py", ["--checkpoint", "x.pt", "--levels", "1.5"], "lies in [0, 1]"),
     ("scripts/ablation.py", ["--merge-only", "--out", "tests"], "there are no run files"),
     ("scripts/ablation.py", ["--variants", "full"], "invalid choice: 'full'"),
+    ("scripts/ablation.py", ["--demo-episodes", "1"], "pass it with --tasks grasp alone"),
 ]
 
 

@@ -146,6 +146,14 @@ class AlgorithmConfig:
     softmax. Not the method: a floor keeps every modality in the fused feature when the softmax saturates (α gates
     the fused feature the actor reads, ``w ∝ β α``; ``results/gpu/h100_side_by_side`` shows a saturated run)."""
 
+    demo_episodes: int = 0
+    """Episodes of the scripted grasp (``arm_warp.sim.scripted``, which reads the true object pose) recorded in every
+    world before training into a buffer of their own (``demonstrations.py``), from which every gradient step draws a
+    share ``demo_share`` of its batch (DDPG from demonstrations, Večerík et al. 2017): sparse rewards then reach the
+    critic from the first update. Grasp only; 0: none, DDPG as in §2.5."""
+    demo_share: float = 0.25
+    """Share of every batch drawn from the demonstrations (when ``demo_episodes`` recorded some) [-]."""
+
     def validate(self) -> None:
         """One ``ValueError`` sentence for a setting the learner cannot run with."""
         counts = (
@@ -160,6 +168,10 @@ class AlgorithmConfig:
         for name in counts:
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.demo_episodes < 0:
+            raise ValueError(f"demo_episodes must be 0 or more, got {self.demo_episodes}")
+        if not 0.0 <= self.demo_share < 1.0:
+            raise ValueError(f"demo_share must lie in [0, 1), got {self.demo_share}")
         if self.warmup_steps < 0:
             raise ValueError(f"warmup_steps must be 0 or more, got {self.warmup_steps}")
         if not self.hidden_dims or min(self.hidden_dims) < 1:

@@ -235,6 +235,9 @@ class DpgDdpg:
             generator=self.generator,
         )
         self.storage = replay.make_buffer(num_envs, a.buffer_capacity, device, generator=self.generator)
+        self.demos: replay.Replay | None = None
+        """The demonstrations (``begin_demonstrations``), which every batch draws ``demo_share`` of its windows from;
+        None: none recorded."""
         self.transition = replay.ReplayBuffer.Transition()
         self.num_env_steps = 0
         self.num_updates = 0
@@ -321,14 +324,15 @@ class DpgDdpg:
         )
 
     @torch.no_grad()
-    def act(self, obs: TensorDict) -> torch.Tensor:
-        """Exploratory actions (uniform during warm-up); writes c_vision into the env's ``vision_confidence`` input."""
+    def act(self, obs: TensorDict, actions: torch.Tensor | None = None) -> torch.Tensor:
+        """Exploratory actions (uniform during warm-up), or a demonstrator's ``actions`` to store in their place
+        (``demonstrations.record``); writes c_vision into the env's ``vision_confidence`` input."""
         state, out = self.policy.encode(obs)
         if self.vision_confidence is not None:
             self.vision_confidence.copy_(out["c_vision"])
-        if self.num_env_steps < self.cfg.warmup_steps:
+        if actions is None and self.num_env_steps < self.cfg.warmup_steps:
             actions = self.actor.uniform(self.num_envs, self.device, generator=self.generator)
-        else:
+        elif actions is None:
             actions = self.actor.explore(self.policy.actor_input(state, obs), self.noise.sample())
         self.transition.observations = replay.encode(obs, self.groups + self.label_groups)
         self.transition.actions = actions
@@ -336,6 +340,28 @@ class DpgDdpg:
 
     @torch.no_grad()
     def process_env_step(self, obs: TensorDict, rewards: torch.Tensor, dones: torch.Tensor, extras: dict) -> dict:
+        done = self._store(self.storage, obs, rewards, dones, extras)
+        self.noise.reset(done)  # a new episode: its world's own std and a fresh noise process
+        self.num_env_steps += 1
+        self.episodes += done.sum()
+        self.successes += (done & extras["success"].reshape(-1).bool()).sum()
+        return {"reward": rewards.float()}
+
+    def begin_demonstrations(self, steps: int) -> None:
+        """An empty buffer of ``steps`` env steps of every world for the demonstrations (``demo_episodes``)."""
+        self.demos = replay.make_buffer(self.num_envs, steps * self.num_envs, self.device, generator=self.generator)
+
+    @torch.no_grad()
+    def store_demonstration(
+        self, obs: TensorDict, rewards: torch.Tensor, dones: torch.Tensor, extras: dict, valid: torch.Tensor
+    ) -> None:
+        """``process_env_step`` of a step of the demonstrator that ``act`` was given: into the demonstrations' buffer,
+        weighing nothing where not ``valid`` (a world whose demonstrated episode has ended), and not counted among the
+        run's env steps and episodes."""
+        self._store(self.demos, obs, rewards, dones, extras, valid=valid)
+
+    def _store(self, storage, obs, rewards, dones, extras, *, valid: torch.Tensor | None = None) -> torch.Tensor:
+        """The step's transition (``act``'s s_t and action) into ``storage``; returns the done flags."""
         done = dones.reshape(-1).bool()
         time_out = extras["time_outs"].reshape(-1).bool()
         final = extras["final_obs"]
@@ -347,17 +373,13 @@ class DpgDdpg:
         self.transition.rewards = rewards.reshape(-1).float()
         # A step the watchdog cut short is stored but weighs nothing in the losses (``valid``).
         unstable = extras["unstable"].reshape(-1).bool() if "unstable" in extras else torch.zeros_like(done)
-        self.transition.observations["valid"] = ~unstable
+        self.transition.observations["valid"] = ~unstable if valid is None else ~unstable & valid
         self.transition.next_observations = replay.encode(next_obs, self.groups, copy=False)  # torch.where made it
         self.transition.dones = done
         self.transition.terminated = done & ~time_out
-        self.storage.add_transition(self.transition)
+        storage.add_transition(self.transition)
         self.transition.clear()
-        self.noise.reset(done)  # a new episode: its world's own std and a fresh noise process
-        self.num_env_steps += 1
-        self.episodes += done.sum()
-        self.successes += (done & extras["success"].reshape(-1).bool()).sum()
-        return {"reward": rewards.float()}
+        return done
 
     def compute_returns(self, obs: TensorDict) -> None:
         """TD targets are computed per sampled batch in ``update`` (no-op)."""
@@ -527,7 +549,11 @@ class DpgDdpg:
     def _update_step(self, update_actor: bool) -> dict[str, torch.Tensor]:
         a, v = self.cfg, self.variant
         # s_{t+1} apart from s_{t+m} only for the curiosity model, which predicts it
-        batch = self.storage.sample(a.batch_size, a.return_steps, with_following=self.curiosity is not None)
+        with_following = self.curiosity is not None
+        demos = round(a.demo_share * a.batch_size) if self.demos is not None else 0
+        batch = self.storage.sample(a.batch_size - demos, a.return_steps, with_following=with_following)
+        if demos:  # a share of the windows from the demonstrations
+            batch = replay.concat(batch, self.demos.sample(demos, a.return_steps, with_following=with_following))
         obs, next_obs = replay.decode(batch.observations), replay.decode(batch.next_observations)
         following = next_obs if batch.following is None or a.return_steps == 1 else replay.decode(batch.following)
         actions = batch.actions

@@ -32,7 +32,7 @@ from rsl_rl.utils import find_nonfinite, raise_if_nonfinite
 from ..cli import write_json
 from ..sim.config import EnvConfig
 from ..sim.env import ArmEnv
-from . import replay
+from . import demonstrations, replay
 from .config import TrainConfig, to_rsl_rl
 from .runner import CheckpointError, DpgRunner, read_checkpoint
 from .training import RunRecord, distributed_rank, stop_requests
@@ -89,6 +89,7 @@ class Population:
             raise ValueError("a population trains in one process: launch it without torchrun")
         for run in runs:
             run.config.validate()
+        self.demo_episodes = demonstrations.check([run.config for run in runs], env_config)
         steps = {run.config.steps_per_iteration for run in runs}
         if len(steps) > 1:
             raise ValueError(f"the runs of a population step together: they need one steps_per_iteration, not {steps}")
@@ -117,6 +118,7 @@ class Population:
         torch.manual_seed(seeds[0])
         self.env = ArmEnv(env_config, num_envs * len(runs), device=device, seeds=seeds)
         population = ArmVecEnv(self.env)
+        self.vec_env = population
         self.blocks = split(population, len(runs))
         self.runners: list[DpgRunner] = []
         self.records: list[RunRecord] = []
@@ -129,7 +131,8 @@ class Population:
             self.runners.append(runner)
             self.records.append(record)
         self.replay_bytes = [
-            replay_bytes(runner.alg, block) for runner, block in zip(self.runners, self.blocks, strict=True)
+            replay_bytes(runner.alg, block, demo_episodes=self.demo_episodes)
+            for runner, block in zip(self.runners, self.blocks, strict=True)
         ]
         """What each run's replay will take once full (allocated on its first transition) [bytes]."""
         if torch.device(device).type == "cuda":
@@ -142,6 +145,11 @@ class Population:
 
     def learn(self, max_iterations: int, time_limit_s: float | None = None) -> list[dict]:
         """``train_population``'s training, checkpoints and summaries."""
+        if self.demo_episodes:
+            learners = [runner.alg for runner in self.runners]
+            made = demonstrations.record(self.vec_env, self.blocks, learners, self.demo_episodes)
+            for record, successes in zip(self.records, made["successes"], strict=True):
+                record.demonstrations = dict(made, successes=successes)
         for record in self.records:
             record.start(self.device)
         with stop_requests() as stopped_by:
@@ -163,11 +171,13 @@ class Population:
         return summaries
 
 
-def replay_bytes(alg, env) -> int:
-    """The bytes of ``alg``'s replay when full: its slots × worlds × ``replay.bytes_per_transition``."""
+def replay_bytes(alg, env, *, demo_episodes: int = 0) -> int:
+    """The bytes of ``alg``'s replay when full, and of its ``demo_episodes`` demonstrated episodes: the slots × worlds
+    × ``replay.bytes_per_transition``."""
     obs = env.get_observations()
     per_transition = replay.bytes_per_transition(obs, alg.groups + alg.label_groups, alg.groups, alg.action_dim)
-    return int(alg.storage.num_slots * alg.num_envs * per_transition)
+    slots = alg.storage.num_slots + demo_episodes * int(env.max_episode_length)
+    return int(slots * alg.num_envs * per_transition)
 
 
 def _on_stream(stream: torch.cuda.Stream | None):

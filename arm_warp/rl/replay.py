@@ -79,6 +79,15 @@ class Batch(ReplayBuffer.Batch):
     unless asked for."""
 
 
+def concat(first: Batch, second: Batch) -> Batch:
+    """One batch of the windows of ``first`` followed by those of ``second`` (of one window length)."""
+
+    def cat(a, b):
+        return None if a is None else torch.cat([a, b])
+
+    return Batch(**{f.name: cat(getattr(first, f.name), getattr(second, f.name)) for f in dataclasses.fields(Batch)})
+
+
 class Replay(ReplayBuffer):
     """A ring buffer of rsl_rl's interface that keeps each observation once, sampling from a run's own ``generator``
     (None: torch's global one), so that runs trained side by side draw their batches as each would alone.

@@ -81,6 +81,8 @@ class Budget:
     """Train with the update as one CUDA graph (``train.py --cuda-graph``; GPU only)."""
     reward_arm: str = "paper"
     """``paper`` (eq. 3 as written) or ``shaped`` (with the staged shaping; ``RewardConfig.arm``)."""
+    demo_episodes: int = 0
+    """Scripted grasp episodes a world in each run's demonstrations (``AlgorithmConfig.demo_episodes``; grasp only)."""
 
 
 def run_name(task: str, variant: str, seed: int) -> str:
@@ -114,6 +116,7 @@ def _cell(task: str, variant: str, seed: int, budget: Budget, *, device: str, ru
         ("--episode-length-s", budget.episode_length_s),
         ("--batch-size", budget.batch_size),
         ("--updates-per-iteration", budget.updates_per_iteration),
+        ("--demo-episodes", budget.demo_episodes),
     ):
         if value:
             rest += [flag, str(value)]

@@ -29,9 +29,10 @@ import torch
 from ..cli import provenance, write_json
 from ..sim.config import EnvConfig
 from ..sim.env import ArmEnv
+from . import demonstrations
 from .config import TrainConfig, to_rsl_rl
 from .runner import CheckpointError, DpgRunner, read_checkpoint
-from .vec_env import ArmVecEnv
+from .vec_env import ArmVecEnv, split
 
 
 class _Stop(Exception):
@@ -62,6 +63,7 @@ def train(
         ValueError: A setting the run cannot go with (one sentence).
     """
     config.validate()
+    demo_episodes = demonstrations.check([config], env_config)
     world_size, rank = distributed_rank()
     if world_size > 1 and device.startswith("cuda"):
         device = f"cuda:{os.getenv('LOCAL_RANK', '0')}"
@@ -81,6 +83,9 @@ def train(
     run = RunRecord(runner, config, env.config, num_envs=num_envs, world_size=world_size)
     if resume:
         run.resume(resume, saved)
+    if demo_episodes:
+        made = demonstrations.record(vec_env, split(vec_env, 1), [runner.alg], demo_episodes)
+        run.demonstrations = dict(made, successes=made["successes"][0])
     run.start(device)
     last_iteration = run.first_iteration + max_iterations
 
@@ -146,6 +151,8 @@ class RunRecord:
         self.num_envs, self.world_size = num_envs, world_size
         # The curve and the training time so far travel in every checkpoint, so that a resumed run reports all of it.
         self.progress = {"curve": [], "train_wall_s": 0.0, "segments": 1}
+        self.demonstrations: dict | None = None
+        """What this segment's demonstrations were (``demonstrations.record``), before its training; None: none."""
         runner.run_info = {
             "task": env_config.task,
             "num_envs": num_envs,
@@ -220,5 +227,6 @@ class RunRecord:
             "batch_size": a.batch_size,
             "updates_per_iteration": a.updates_per_iteration,
             "checkpoint": os.path.join(log_dir, f"model_{runner.current_learning_iteration}.pt"),
+            "demonstrations": self.demonstrations,
             "curve": self.progress["curve"],
         }

@@ -29,6 +29,7 @@ each block what ``step`` returns (``split`` makes the blocks).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import torch
 import warp as wp
@@ -36,6 +37,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from ..sim.env import ArmEnv
+from ..sim.scripted import ScriptedGrasp
 from ..sim.tasks import REWARD_TERMS
 
 
@@ -104,6 +106,16 @@ class ArmVecEnv(VecEnv):
         self.actions_torch.copy_(actions)
         self.env.step()
         return self.obs_torch, self.reward_torch, self.done_torch, self._extras()
+
+    def reset(self) -> None:
+        """Every world to the start of a new episode, with new draws."""
+        self.env.reset()
+
+    def scripted_grasp(self) -> Callable[[], torch.Tensor]:
+        """The scripted grasp (``arm_warp.sim.scripted``) planned from every world's current episode: each call gives
+        the actions of the next control step, ``(num_envs, num_actions)``, a view of the controller's Warp array."""
+        controller = ScriptedGrasp(self.env)
+        return lambda: wp.to_torch(controller.act())
 
     # --- helpers -------------------------------------------------------------------------------------------------
 

@@ -7,6 +7,8 @@ made only from the files named below, so that no number in them is typed by hand
 * ``speed`` — ``results/bench/h100_full_frame.json`` (``scripts/bench.py`` on an H100);
 * ``training`` — the summaries of the GPU training runs (``scripts/train.py``) in ``TRAINING_RUNS``: the training
   success rate over the last fifth of each run's episodes;
+* ``sweeps`` — the learner sweeps of ``SWEEPS`` (``tools/device/run.sh sweep``, tabled by
+  ``scripts/analysis/sweep_table.py``): each run's env steps, training SR and evaluated SR;
 * ``ceiling`` — ``results/sim/scripted_grasp.json`` (``scripts/scripted_grasp.py``);
 * ``occlusion`` — ``results/sim/occlusion.json`` (``scripts/occlusion.py``): the realised occlusion by decile of the
   drawn ratio.
@@ -31,9 +33,11 @@ TRAINING_RUNS = (
 )
 """The GPU training runs the README shows, with what each is; all ran after the fingers of every world moved
 (``results/gpu/README.md`` has the earlier runs)."""
+SWEEPS = ("results/sweeps/grasp_core_1/sweep.json", "results/sweeps/grasp_paper_occluder/sweep.json")
+"""The learner sweeps the README shows (each the rows of ``sweep_table.py``), all under the ``paper`` arm."""
 CEILING = "results/sim/scripted_grasp.json"
 OCCLUSION = "results/sim/occlusion.json"
-DOCUMENTS = {"README.md": ("speed", "training", "ceiling"), "docs/fidelity.md": ("occlusion", "ceiling")}
+DOCUMENTS = {"README.md": ("speed", "training", "sweeps", "ceiling"), "docs/fidelity.md": ("occlusion", "ceiling")}
 """The tables of each document, by the path from the repository's root."""
 
 
@@ -90,6 +94,28 @@ def training_table() -> str:
     return "\n".join(lines)
 
 
+def sweeps_table() -> str:
+    lines = [
+        "Learner sweeps on grasp under the `paper` arm (eq. 3 as written), each sweep's runs trained together in one "
+        "process; SR is the deterministic evaluation under Table 3 (1024 episodes).",
+        "",
+        "| sweep | run | card | commit | worlds | training s | env steps | training SR, last fifth | SR |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for path in SWEEPS:
+        sweep = _load(path)
+        folder = os.path.dirname(path)
+        for r in sweep["rows"]:
+            if not r["trained"]:
+                continue
+            lines.append(
+                f"| [{os.path.basename(folder)}]({folder}) | {r['run']} | {r['device_name'].replace('NVIDIA ', '')} "
+                f"| `{_commit(sweep)}` | {sweep['num_envs']} | {r['train_wall_s']:.0f} | {r['env_steps'] / 1e6:.2f} M "
+                f"| {r['train_sr_last_fifth']:.2f} | {r['sr']:.2f} |"
+            )
+    return "\n".join(lines)
+
+
 def ceiling_table() -> str:
     report = _load(CEILING)
     lines = [
@@ -126,7 +152,13 @@ def occlusion_table() -> str:
     return "\n".join(lines)
 
 
-TABLES = {"speed": speed_table, "training": training_table, "ceiling": ceiling_table, "occlusion": occlusion_table}
+TABLES = {
+    "speed": speed_table,
+    "training": training_table,
+    "sweeps": sweeps_table,
+    "ceiling": ceiling_table,
+    "occlusion": occlusion_table,
+}
 
 
 def render(text: str, names=tuple(TABLES), *, folder: str = "") -> str:

@@ -5,7 +5,8 @@ and ``evaluation.json`` (``scripts/evaluate.py``, deterministic, under Table 3).
 Columns: the run's options beyond the sweep's common ones, its iterations, env steps and gradient updates, the
 training success rate over the last fifth of its iterations (with exploration noise), the training seconds until the
 success rate of 256 finished training episodes first reached 0.5, and of the evaluation the SR, SR-hard, pose RMSE
-with the target in view and the share of frames with it out of view.
+with the target in view and the share of frames with it out of view; below it, the demonstrations each run recorded
+before training, if any.
 
     python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME
 writes NAME/sweep.md (the table, with the card, commit and command), NAME/sweep.json (the rows) and
@@ -52,6 +53,7 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
                 "train_wall_s": summary["train_wall_s"],
                 "train_sr_last_fifth": wins / episodes if episodes else None,
                 "train_s_to_sr_0_5": seconds_to_success_rate(curve, 0.5),
+                "demonstrations": summary.get("demonstrations"),
             }
         if evaluation is not None:
             metrics = evaluation["table3"]
@@ -95,6 +97,15 @@ def markdown(sweep: dict, table: list[dict]) -> str:
             f"{r['gradient_updates']:,} | {_f(r['train_sr_last_fifth'])} | {_f(r['train_s_to_sr_0_5'], '.0f')} | "
             f"{_f(r.get('sr'))} | {_f(r.get('sr_hard'))} | {_f(r.get('pose_rmse_in_view_mm'), '.0f')} | "
             f"{_f(r.get('out_of_view_share'))} |"
+        )
+    shown = [r for r in table if r.get("demonstrations")]
+    if shown:
+        lines += ["", "Demonstrations before training (`--demo-episodes`; not in the training time or the env steps):"]
+    for r in shown:
+        d = r["demonstrations"]
+        lines.append(
+            f"- {r['run']}: {d['episodes']} scripted episode(s) a world, {d['transitions']:,} transitions, "
+            f"{d['successes']:,} successful episodes, {d['wall_s']:.0f} s"
         )
     return "\n".join(lines) + "\n"
 

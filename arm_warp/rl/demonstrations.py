@@ -1,0 +1,84 @@
+"""Demonstrations in the replay: the scripted grasp's episodes, recorded in a run's own worlds before it trains.
+
+Under the ``paper`` reward arm the grasp pays only its success (eq. 3's R_task, +1 once) beside the small dense
+perception and energy terms, and exploration from scratch finds no success to learn from
+(``results/sweeps/grasp_paper_occluder``: none in 19,000 training episodes of each of three learners). DDPG from
+demonstrations (Večerík et al. 2017; Nair et al. 2018) puts successful episodes in a buffer of their own and draws a
+share of every batch from it, so that the critic sees the sparse reward from its first update. Here the demonstrator
+is ``arm_warp.sim.scripted``'s controller, which reads the true object pose and lifts ~90 % of the objects a top-down
+grasp can hold (``results/sim/scripted_grasp.md``); the learner stores what its sensors give along the way — the
+disturbed camera, wrench and lidar of every Table 3 draw — and the controller's actions (its torques, equal gains,
+the gripper command), as it stores its own steps. The demonstrations are the same in every variant and seed's worlds
+of a run; each variant learns from them with its own modules.
+
+``record`` runs ``demo_episodes`` episodes of every world of an env (a population's: each run stores its block's);
+every episode starts with a reset of all worlds (new draws), lasts the env's episode length (the plan's 195 control
+steps and the hold after it), and a world's steps after its episode ended early (a termination) weigh nothing. The
+buffer is not saved in checkpoints (as the replay is not): a resumed run records the same episodes again, its env
+starting afresh from its seeds.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+
+import torch
+
+from ..sim.config import EnvConfig
+from .config import TrainConfig
+from .vec_env import ArmVecEnv, BlockVecEnv
+
+
+def check(configs: Sequence[TrainConfig], env_config: EnvConfig) -> int:
+    """The demonstrated episodes of the runs of one env (all the same); one ``ValueError`` sentence for a setting
+    that cannot be recorded."""
+    episodes = {config.algorithm.demo_episodes for config in configs}
+    if len(episodes) > 1:
+        raise ValueError(f"the runs of a population share one env: they need one demo_episodes, not {sorted(episodes)}")
+    count = episodes.pop()
+    if count and env_config.task != "grasp":
+        raise ValueError(
+            f"demonstrations are of the grasp task (the scripted controller grasps), not of {env_config.task}"
+        )
+    return count
+
+
+def record(env: ArmVecEnv, blocks: Sequence[BlockVecEnv], learners: Sequence, episodes: int) -> dict:
+    """``episodes`` scripted episodes of every world of ``env`` into the demonstrations of each block's learner.
+
+    Args:
+        env: The whole env (a solo run's, or the population's).
+        blocks: Each run's block of it (``vec_env.split``; a solo run: one block of every world).
+        learners: Each block's ``DpgDdpg``.
+        episodes: Episodes a world.
+
+    Returns:
+        For the run's summary: the episodes, the stored transitions a run, the successful episodes of each block
+        and the seconds it took.
+    """
+    start = time.perf_counter()
+    steps = int(env.max_episode_length)
+    for learner in learners:
+        learner.begin_demonstrations(episodes * steps)
+    successes = [0] * len(blocks)
+    for _ in range(episodes):
+        env.reset()
+        act = env.scripted_grasp()
+        running = [torch.ones(block.num_envs, dtype=torch.bool, device=env.device) for block in blocks]
+        for _ in range(steps):
+            actions = act()
+            for block, learner in zip(blocks, learners, strict=True):
+                block.act(learner.act(block.get_observations(), actions[block.rows]))
+            for r, (block, learner) in enumerate(zip(blocks, learners, strict=True)):
+                obs, rewards, dones, extras = block.results()
+                learner.store_demonstration(obs, rewards, dones, extras, running[r])
+                ended = running[r] & dones.reshape(-1).bool()
+                successes[r] += int((ended & extras["success"].reshape(-1).bool()).sum())
+                running[r] &= ~ended
+    return {
+        "episodes": episodes,
+        "transitions": episodes * steps * blocks[0].num_envs,
+        "successes": successes,
+        "wall_s": round(time.perf_counter() - start, 2),
+    }
