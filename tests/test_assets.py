@@ -81,7 +81,8 @@ def test_forward_kinematics_matches_dh(robot, device):
 
 def test_inverse_kinematics_finds_the_pose_of_known_joint_angles():
     """``scripted.solve_ik`` of every arm at once: from 0.1 rad off, the joint angles whose TCP position and
-    top-down gripper pose forward kinematics gives (a pose made from known angles, so its root is known)."""
+    top-down gripper pose forward kinematics gives (a pose made from known angles, so its root is known); an arm
+    solved alone gets the same answer."""
     rng = np.random.default_rng(7)
     q_true = np.array(scripted.HOME_Q) + rng.uniform(-0.3, 0.3, size=(16, 6))
     q_true[:, 4] = -math.pi / 2  # wrist 2 at −π/2 keeps the tool's z axis straight down for these shoulders
@@ -90,8 +91,11 @@ def test_inverse_kinematics_finds_the_pose_of_known_joint_angles():
     assert np.abs(pose[:, :3, 2] - [0.0, 0.0, -1.0]).max() < 1e-9  # pointing down, as the IK's goal asks
     position = scripted.tcp_positions(q_true)
     yaw = np.arctan2(pose[:, 1, 0], pose[:, 0, 0])
-    q = scripted.solve_ik(position, yaw, q_true + rng.uniform(-0.1, 0.1, size=q_true.shape))
+    start = q_true + rng.uniform(-0.1, 0.1, size=q_true.shape)
+    q = scripted.solve_ik(position, yaw, start)
     assert np.abs(q - q_true).max() < 1e-6
+    # each arm's answer is its own, bit for bit, whatever arms are solved with it
+    assert np.array_equal(scripted.solve_ik(position[5:6], yaw[5:6], start[5:6])[0], q[5])
     one = scripted.solve_ik(position[3], yaw[3], q_true[3] + 0.05)  # one arm alone: the same root
     assert one.shape == (6,) and np.abs(one - q_true[3]).max() < 1e-6
 

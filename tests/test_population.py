@@ -2,15 +2,17 @@
 same parameters, optimiser states and summary, each run with its own checkpoints; and a population resumed from its
 checkpoints goes on as each run resumed alone."""
 
+import dataclasses
 import os
 
 import pytest
 import torch
 
-from arm_warp.rl.config import VARIANTS, AlgorithmConfig, TrainConfig
+from arm_warp.rl import demonstrations
+from arm_warp.rl.config import VARIANTS, AlgorithmConfig, TrainConfig, to_rsl_rl
 from arm_warp.rl.dpg_ddpg import DpgDdpg
 from arm_warp.rl.population import PopulationRun, train_population
-from arm_warp.rl.runner import read_checkpoint
+from arm_warp.rl.runner import DpgRunner, read_checkpoint
 from arm_warp.rl.training import train
 from arm_warp.rl.vec_env import ArmVecEnv, split
 from arm_warp.sim.config import EnvConfig
@@ -207,3 +209,25 @@ def test_checkpoints_evaluated_at_once_get_the_metrics_each_gets_alone(tmp_path)
             k: b[k] for k in ("table3", "sweep", "decay", "seed")
         }
         assert b["evaluated_with"] == checkpoints
+
+
+def test_a_populations_demonstrations_are_each_runs_own():
+    """Two runs' blocks of one env record the scripted grasp (0.5 s episodes) as each run records it alone: the same
+    stored observations, actions, rewards and flags, bit for bit."""
+    env = dataclasses.replace(ENV, episode_length_s=0.5)
+    configs = [dataclasses.replace(c, algorithm=dataclasses.replace(TINY, demo_episodes=1)) for c in CONFIGS]
+    shared = ArmVecEnv(ArmEnv(env, 2 * WORLDS, device="cpu", seeds=[c.seed for c in configs]))
+    blocks = split(shared, 2)
+    pairs = zip(blocks, configs, strict=True)
+    learners = [DpgRunner(b, to_rsl_rl(c), log_dir=None, device="cpu").alg for b, c in pairs]
+    demonstrations.record(shared, blocks, learners, 1)
+    for config, learner in zip(configs, learners, strict=True):
+        vec = ArmVecEnv(ArmEnv(dataclasses.replace(env, seed=config.seed), WORLDS, device="cpu"))
+        alone = DpgRunner(vec, to_rsl_rl(config), log_dir=None, device="cpu").alg
+        demonstrations.record(vec, split(vec, 1), [alone], 1)
+        ours, theirs = learner.demos, alone.demos
+        assert ours.num_steps == theirs.num_steps == 25
+        for name in ("actions", "rewards", "dones", "terminated"):
+            assert torch.equal(getattr(ours, name), getattr(theirs, name)), name
+        for key in theirs.observations.keys():  # every stored s_t (the ring's spare slot holds no label groups)
+            assert torch.equal(ours.observations[key][:25], theirs.observations[key][:25]), key

@@ -103,7 +103,8 @@ def _ik_residuals(q: np.ndarray, position: np.ndarray, closing: np.ndarray) -> n
 def solve_ik(position: np.ndarray, yaw: np.ndarray | float, q0: np.ndarray, *, iterations: int = 50) -> np.ndarray:
     """Joint angles near ``q0`` putting the TCP at ``position``, the gripper pointing down and closing along ``yaw``:
     the least-squares root of ``_ik_residuals`` by Levenberg–Marquardt from ``q0`` (a numerical Jacobian), every arm
-    at once.
+    at once. Each arm iterates until its own step is below 1e-10 rad, so that its answer does not depend on the
+    other arms solved with it (a population's worlds move as each run's alone).
 
     Args:
         position: ``(N, 3)`` or ``(3,)`` [m]. yaw: ``(N,)`` or a number [rad]. q0: ``(N, 6)`` or ``(6,)`` [rad].
@@ -120,20 +121,22 @@ def solve_ik(position: np.ndarray, yaw: np.ndarray | float, q0: np.ndarray, *, i
     cost = (r * r).sum(axis=1)
     damping = np.full(len(q), 1e-6)
     step, eye = 1e-7, np.eye(6)
+    active = np.arange(len(q))
     for _ in range(iterations):
-        jacobian = np.stack(
-            [(_ik_residuals(q + step * eye[j], position, closing) - r) / step for j in range(6)], axis=2
-        )
+        qa, ra, pa, ca = q[active], r[active], position[active], closing[active]
+        jacobian = np.stack([(_ik_residuals(qa + step * eye[j], pa, ca) - ra) / step for j in range(6)], axis=2)
         jt = np.swapaxes(jacobian, 1, 2)
-        normal = jt @ jacobian + damping[:, None, None] * eye
-        dq = -np.linalg.solve(normal, (jt @ r[:, :, None]))[:, :, 0]
-        trial = q + dq
-        r_trial = _ik_residuals(trial, position, closing)
+        normal = jt @ jacobian + damping[active, None, None] * eye
+        dq = -np.linalg.solve(normal, jt @ ra[:, :, None])[:, :, 0]
+        trial = qa + dq
+        r_trial = _ik_residuals(trial, pa, ca)
         cost_trial = (r_trial * r_trial).sum(axis=1)
-        better = cost_trial < cost
-        q[better], r[better], cost[better] = trial[better], r_trial[better], cost_trial[better]
-        damping = np.where(better, np.maximum(damping / 3.0, 1e-12), damping * 4.0)
-        if np.abs(dq).max() < 1e-10 or cost.max() < 1e-20:
+        better = cost_trial < cost[active]
+        kept = active[better]
+        q[kept], r[kept], cost[kept] = trial[better], r_trial[better], cost_trial[better]
+        damping[active] = np.where(better, np.maximum(damping[active] / 3.0, 1e-12), damping[active] * 4.0)
+        active = active[(np.abs(dq).max(axis=1) >= 1e-10) & (cost[active] >= 1e-20)]
+        if not len(active):
             break
     return q[0] if single else q
 
