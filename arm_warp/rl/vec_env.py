@@ -108,7 +108,7 @@ class ArmVecEnv(VecEnv):
         return self.obs_torch, self.reward_torch, self.done_torch, self._extras()
 
     def reset(self) -> None:
-        """Every world to the start of a new episode, with new draws."""
+        """Every world of the env to the start of a new episode, with new draws (a block's: every block's)."""
         self.env.reset()
 
     def scripted_grasp(self) -> Callable[[], torch.Tensor]:
