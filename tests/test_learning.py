@@ -18,6 +18,7 @@ from tensordict import TensorDict
 
 from arm_warp.rl import demonstrations, replay
 from arm_warp.rl.config import VARIANTS, AlgorithmConfig, TrainConfig, observation_groups, to_rsl_rl
+from arm_warp.rl.dpg_ddpg import behaviour_cloning_loss
 from arm_warp.rl.models import Actor, ExplorationNoise, soft_update
 from arm_warp.rl.runner import CheckpointError, DpgRunner
 from arm_warp.rl.vec_env import ArmVecEnv, split
@@ -355,7 +356,9 @@ def test_demonstrations_hold_the_scripted_grasp_and_its_success_and_fill_a_share
     from them."""
     paper = EnvConfig(task="grasp", seed=11, episode_length_s=4.0, reward=RewardConfig(arm="paper"))
     vec = ArmVecEnv(ArmEnv(paper, 2, device=device))
-    algorithm = dataclasses.replace(TINY, demo_episodes=1, demo_share=0.5, batch_size=8, warmup_steps=0)
+    algorithm = dataclasses.replace(
+        TINY, demo_episodes=1, demo_share=0.5, batch_size=8, warmup_steps=0, demo_bc_weight=1.0
+    )
     runner = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=algorithm, steps_per_iteration=2)), log_dir=None)
     alg = runner.alg
     made = demonstrations.record(vec, split(vec, 1), [alg], 1)
@@ -386,6 +389,21 @@ def test_demonstrations_hold_the_scripted_grasp_and_its_success_and_fill_a_share
         getattr(alg, name).sample = counted(getattr(alg, name), seen)
     runner.learn(1, init_at_random_ep_len=False)
     assert drawn == {"storage": [4, 4], "demos": [4, 4]}
+    losses, stats = alg.update()  # the actor's step clones the demonstrations it rates above its own actions
+    assert losses["behaviour_cloning"] >= 0.0 and 0.0 <= stats["Policy/q_filter_share"] <= 1.0
+
+
+def test_behaviour_cloning_of_the_demonstrations_worked_by_hand():
+    """Three samples, the last not a demonstration: the first's demonstrated action the critic rates higher (its
+    torques 0.5 and gripper 1 against the policy's 0: 6 · 0.25 + 1 = 2.5, gains ignored), the second's lower (filtered
+    out); the mean over the two demonstrations is 1.25, half of them passing the filter."""
+    policy = torch.zeros(3, TORQUES + GAINS + 1)
+    policy[:, TORQUES : TORQUES + GAINS] = torch.tensor([0.8, 0.1, 0.1])
+    demo = torch.zeros(3, TORQUES + GAINS + 1)
+    demo[:, :TORQUES], demo[:, TORQUES : TORQUES + GAINS], demo[:, -1] = 0.5, 1.0 / 3.0, 1.0
+    q_demo, q_policy = torch.tensor([2.0, 0.0, 5.0]), torch.tensor([1.0, 1.0, 1.0])
+    loss, share = behaviour_cloning_loss(policy, demo, q_demo, q_policy, torch.tensor([1.0, 1.0, 0.0]))
+    assert loss.item() == pytest.approx(1.25) and share.item() == pytest.approx(0.5)
 
 
 def test_light_noise_and_texture_reach_the_image_f_v_reads_and_move_c_vision(envs):

@@ -153,6 +153,10 @@ class AlgorithmConfig:
     critic from the first update. Grasp only; 0: none, DDPG as in §2.5."""
     demo_share: float = 0.25
     """Share of every batch drawn from the demonstrations (when ``demo_episodes`` recorded some) [-]."""
+    demo_bc_weight: float = 0.0
+    """Weight of the Q-filtered behaviour cloning of the demonstrations in the actor's loss (Nair et al. 2018,
+    ``dpg_ddpg.behaviour_cloning_loss``: the torques and the gripper command, where the critic rates the demonstrated
+    action above the policy's); 0: none, the actor maximises Q alone."""
 
     def validate(self) -> None:
         """One ``ValueError`` sentence for a setting the learner cannot run with."""
@@ -170,6 +174,8 @@ class AlgorithmConfig:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
         if self.demo_episodes < 0:
             raise ValueError(f"demo_episodes must be 0 or more, got {self.demo_episodes}")
+        if self.demo_bc_weight < 0.0:
+            raise ValueError(f"demo_bc_weight must be 0 or more, got {self.demo_bc_weight}")
         if not 0.0 <= self.demo_share < 1.0:
             raise ValueError(f"demo_share must lie in [0, 1), got {self.demo_share}")
         if self.warmup_steps < 0:

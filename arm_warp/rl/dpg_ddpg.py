@@ -74,6 +74,30 @@ def n_step_return(
     return (rewards * weights).sum(dim=1), weights.sum(dim=1), discount
 
 
+ACTOR_STEP_TERMS = ("actor", "behaviour_cloning", "Policy/q_filter_share")
+"""The figures of the actor's steps only (every ``policy_delay``-th gradient step), averaged over those."""
+
+
+def behaviour_cloning_loss(
+    policy_actions: torch.Tensor,
+    demo_actions: torch.Tensor,
+    q_demo: torch.Tensor,
+    q_policy: torch.Tensor,
+    weight: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Nair et al. (2018)'s Q-filtered behaviour cloning on demonstrated samples: the mean over the samples of
+    ``weight`` (B,) — 1 for a valid demonstration, 0 otherwise — of ``‖π(s) − a‖²`` over the torques and the gripper
+    command (not the gains: the demonstrator holds them at 1/3, it does not choose them), counted only where the
+    critic rates the demonstrated action above the policy's (``q_demo > q_policy``); and the share of the weighted
+    samples that pass that filter."""
+    dims = torch.ones(policy_actions.shape[1], dtype=torch.bool, device=policy_actions.device)
+    dims[TORQUES : TORQUES + GAINS] = False
+    passed = weight * (q_demo > q_policy).to(weight.dtype)
+    error = (policy_actions - demo_actions)[:, dims].pow(2).sum(dim=1)
+    count = weight.sum().clamp(min=1.0)
+    return (passed * error).sum() / count, passed.sum() / count
+
+
 class Policy(nn.Module):
     """Observations → deterministic action: the perception, the state of eq. 1, the actor (which, when its inputs
     include the ``privileged`` group, also reads ``privileged_features``)."""
@@ -408,7 +432,8 @@ class DpgDdpg:
         n = self.cfg.updates_per_iteration
         self.num_updates += n
         # The actor's loss comes every policy_delay steps only; λ_t once an iteration.
-        counts = {"actor": sum((phase + i) % self.cfg.policy_delay == 0 for i in range(n)), "Curiosity/lambda_t": 1}
+        actor_steps = sum((phase + i) % self.cfg.policy_delay == 0 for i in range(n))
+        counts = {k: actor_steps for k in ACTOR_STEP_TERMS} | {"Curiosity/lambda_t": 1}
         return sums, {k: counts.get(k, n) for k in sums}
 
     @staticmethod
@@ -643,7 +668,16 @@ class DpgDdpg:
         }
         if update_actor:
             s = state.detach()
-            actor_loss = -self.critic.lowest(critic_state.detach(), self.actor(self.policy.actor_input(s, obs))).mean()
+            policy_actions = self.actor(self.policy.actor_input(s, obs))
+            q_policy = self.critic.lowest(critic_state.detach(), policy_actions)
+            actor_loss = -q_policy.mean()
+            if demos and a.demo_bc_weight > 0.0:  # the last rows of the batch are the demonstrations'
+                with torch.no_grad():
+                    q_demo = self.critic.lowest(critic_state.detach(), actions)
+                    weight = valid * (torch.arange(len(valid), device=valid.device) >= len(valid) - demos)
+                bc, passed = behaviour_cloning_loss(policy_actions, actions, q_demo, q_policy.detach(), weight)
+                actor_loss = actor_loss + a.demo_bc_weight * bc
+                losses["behaviour_cloning"], losses["Policy/q_filter_share"] = bc, passed
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward()
             self._reduce_gradients(self.actor.parameters())
