@@ -61,7 +61,7 @@ def record(env: ArmVecEnv, blocks: Sequence[BlockVecEnv], learners: Sequence, ep
     steps = int(env.max_episode_length)
     for learner in learners:
         learner.begin_demonstrations(episodes * steps)
-    successes = [0] * len(blocks)
+    successes = [torch.zeros((), dtype=torch.long, device=env.device) for _ in blocks]  # read back once, at the end
     for _ in range(episodes):
         env.reset()
         act = env.scripted_grasp()
@@ -74,11 +74,11 @@ def record(env: ArmVecEnv, blocks: Sequence[BlockVecEnv], learners: Sequence, ep
                 obs, rewards, dones, extras = block.results()
                 learner.store_demonstration(obs, rewards, dones, extras, running[r])
                 ended = running[r] & dones.reshape(-1).bool()
-                successes[r] += int((ended & extras["success"].reshape(-1).bool()).sum())
+                successes[r] += (ended & extras["success"].reshape(-1).bool()).sum()
                 running[r] &= ~ended
     return {
         "episodes": episodes,
         "transitions": episodes * steps * blocks[0].num_envs,
-        "successes": successes,
+        "successes": [int(count) for count in successes],
         "wall_s": round(time.perf_counter() - start, 2),
     }

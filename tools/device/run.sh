@@ -195,13 +195,18 @@ print(float((x @ x).sum()) == float((x @ x).sum()), a.numpy().sum() == 0)" pid
   fi
 }
 
+checkpoint_of() {
+  # the last checkpoint a run's summary.json names
+  python3 -c "import json, sys; print(json.load(open(sys.argv[1]))['checkpoint'])" "$1"
+}
+
 train_one() {
   local seconds=$1 name batch flags
   IFS=: read -r name batch flags <<<"$2"
   local dir=$RUNS/train_$name resume=() rc t0=$SECONDS
   if [[ -n ${RESUME:-} && -f $dir/summary.json ]]; then
     local checkpoint
-    checkpoint=$(python3 -c "import json, sys; print(json.load(open(sys.argv[1]))['checkpoint'])" "$dir/summary.json")
+    checkpoint=$(checkpoint_of "$dir/summary.json")
     resume=(--resume "$checkpoint")
   else  # (a resumed run's output goes on at the end of its log)
     rm -rf "$dir" "$dir.log"
@@ -233,7 +238,7 @@ train_one() {
     cp "$dir/summary.json" "$OUT/${name}_summary.json"
     # the last checkpoint (~8.5 MB) too, to evaluate or resume elsewhere (evaluate.py loads it on a CPU)
     local checkpoint
-    checkpoint=$(python3 -c "import json, sys; print(json.load(open(sys.argv[1]))['checkpoint'])" "$dir/summary.json")
+    checkpoint=$(checkpoint_of "$dir/summary.json")
     [[ -f $checkpoint ]] && cp "$checkpoint" "$OUT/${name}_model.pt"
   fi
   gzip -c "$dir.log" >"$OUT/${name}_log.txt.gz"
@@ -302,7 +307,7 @@ EOF
   echo "== sweep: training exit $?; $(tail -n 1 "$dir/train.log")"
   for name in "${names[@]}"; do
     [[ -f $dir/$name/summary.json ]] || continue
-    checkpoints+=("$(python3 -c "import json, sys; print(json.load(open(sys.argv[1]))['checkpoint'])" "$dir/$name/summary.json")")
+    checkpoints+=("$(checkpoint_of "$dir/$name/summary.json")")
     outs+=("$dir/$name/evaluation.json")
   done
   if ((${#checkpoints[@]})); then
