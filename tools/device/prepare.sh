@@ -44,14 +44,15 @@ mkdir -p .device/clang && cp "$clang" .device/clang/
 tail -n 1 "$log/kcache.txt"
 
 tree_bytes=$(git ls-files -z | du -cb --files0-from=- 2>/dev/null | tail -n 1 | cut -f 1) || true  # (a deleted file: still a total)
-tree_mb=$(((${tree_bytes:-0} + 1048575) / 1048576))
-chunks=(.device/c*)
+tree_bytes=${tree_bytes:-0}
+chunks=(.device/c[0-9]*)  # (not .device/clang)
 last=${chunks[-1]}
-echo "prepare: $(du -sm .device/c* .device/clang .device/kcache | awk '{printf "%s %s MiB, ", $2, $1}')tree ${tree_mb} MiB (a call carries 64)"
-for c in "${chunks[@]}"; do  # (the last chunk travels with the kernel cache)
-  carried=$((tree_mb + $(du -sm --apparent-size "$c" | cut -f 1)))
-  [[ $c == "$last" ]] && carried=$((carried + $(du -sm --apparent-size .device/kcache | cut -f 1)))
-  ((carried <= 64)) || echo "prepare: the call that carries $c would carry $carried MiB, more than 64: pack with a smaller CHUNK_MB"
+bytes() { du -sb --apparent-size "$@" | awk '{s += $1} END {print s}'; }
+echo "prepare: $(du -sm .device/c[0-9]* .device/clang .device/kcache | awk '{printf "%s %s MiB, ", $2, $1}')tree $((tree_bytes >> 20)) MiB (a call carries 64)"
+for c in "${chunks[@]}" .device/clang; do  # (the last chunk travels with the kernel cache)
+  carried=$((tree_bytes + $(bytes "$c")))
+  [[ $c == "$last" ]] && carried=$((carried + $(bytes .device/kcache)))
+  ((carried <= 64 << 20)) || echo "prepare: the call that carries $c would carry $((carried >> 20)) MiB, more than 64: pack with a smaller CHUNK_MB"
 done
 commit=$(git rev-parse HEAD)
 [[ -z $(git status --porcelain --untracked-files=no) ]] || echo "prepare: the tree has uncommitted changes; commit them, or the cache and the hash below do not match what travels"
