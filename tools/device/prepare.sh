@@ -47,7 +47,7 @@ tree_bytes=$(git ls-files -z | du -cb --files0-from=- 2>/dev/null | tail -n 1 | 
 tree_bytes=${tree_bytes:-0}
 chunks=(.device/c[0-9]*)  # (not .device/clang)
 last=${chunks[-1]}
-bytes() { du -sb --apparent-size "$@" | awk '{s += $1} END {print s}'; }
+bytes() { du -sb --apparent-size "$1" | cut -f 1; }
 echo "prepare: $(du -sm .device/c[0-9]* .device/clang .device/kcache | awk '{printf "%s %s MiB, ", $2, $1}')tree $((tree_bytes >> 20)) MiB (a call carries 64)"
 for c in "${chunks[@]}" .device/clang; do  # (the last chunk travels with the kernel cache)
   carried=$((tree_bytes + $(bytes "$c")))
