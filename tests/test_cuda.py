@@ -55,15 +55,20 @@ CORE_OPTIONS = {
 
 @pytest.mark.parametrize(
     "core",
-    [{}, CORE_OPTIONS, {"demo_share": 0.25, "demo_bc_weight": 1.0}],
-    ids=["ddpg", "core_options", "demonstrations"],
+    [
+        {},
+        CORE_OPTIONS,
+        {"demo_share": 0.25, "demo_bc_weight": 1.0},
+        {"demo_share": 0.25, "demo_bc_weight": 1.0, "demo_bc_filter": False},
+    ],
+    ids=["ddpg", "core_options", "demonstrations", "demonstrations_unfiltered"],
 )
 def test_learner_updates_replay_as_one_cuda_graph_and_match_the_eager_steps(core):
     """Two learners from the same seed on the same stored transitions, one eager, one captured: after the warm-up
     calls (eager) and the capture, the graph's replays move the parameters as the eager steps do — with DDPG's core,
     with every option of issue 31's (n-step windows, two categorical heads, target noise from the learner's
     generator, targets every step, two clips) and with a quarter of each batch from the demonstrations (here the
-    same transitions stored there too) and their behaviour cloning in the actor's steps."""
+    same transitions stored there too) and their behaviour cloning in the actor's steps, Q-filtered or not."""
     vec = ArmVecEnv(ArmEnv(EnvConfig(task="grasp", seed=3), 16, device="cuda:0"))
     algorithm = AlgorithmConfig(batch_size=64, updates_per_iteration=4, warmup_steps=1, buffer_capacity=2048, **core)
     learners = []

@@ -396,7 +396,7 @@ def test_demonstrations_hold_the_scripted_grasp_and_its_success_and_fill_a_share
 def test_behaviour_cloning_of_the_demonstrations_worked_by_hand():
     """Three samples, the last not a demonstration: the first's demonstrated action the critic rates higher (its
     torques 0.5 and gripper 1 against the policy's 0: 6 · 0.25 + 1 = 2.5, gains ignored), the second's lower (filtered
-    out); the mean over the two demonstrations is 1.25, half of them passing the filter."""
+    out); the mean over the two demonstrations is 1.25, half of them passing the filter; 2.5 without it."""
     policy = torch.zeros(3, TORQUES + GAINS + 1)
     policy[:, TORQUES : TORQUES + GAINS] = torch.tensor([0.8, 0.1, 0.1])
     demo = torch.zeros(3, TORQUES + GAINS + 1)
@@ -404,6 +404,9 @@ def test_behaviour_cloning_of_the_demonstrations_worked_by_hand():
     q_demo, q_policy = torch.tensor([2.0, 0.0, 5.0]), torch.tensor([1.0, 1.0, 1.0])
     loss, share = behaviour_cloning_loss(policy, demo, q_demo, q_policy, torch.tensor([1.0, 1.0, 0.0]))
     assert loss.item() == pytest.approx(1.25) and share.item() == pytest.approx(0.5)
+    # without the filter both demonstrations count (2.5 each), the share still the filter's
+    loss, share = behaviour_cloning_loss(policy, demo, q_demo, q_policy, torch.tensor([1.0, 1.0, 0.0]), filtered=False)
+    assert loss.item() == pytest.approx(2.5) and share.item() == pytest.approx(0.5)
 
 
 def test_light_noise_and_texture_reach_the_image_f_v_reads_and_move_c_vision(envs):

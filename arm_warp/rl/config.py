@@ -157,6 +157,9 @@ class AlgorithmConfig:
     """Weight of the Q-filtered behaviour cloning of the demonstrations in the actor's loss (Nair et al. 2018,
     ``dpg_ddpg.behaviour_cloning_loss``: the torques and the gripper command, where the critic rates the demonstrated
     action above the policy's); 0: none, the actor maximises Q alone."""
+    demo_bc_filter: bool = True
+    """Clone only the demonstrated actions the critic rates above the policy's (Nair et al.'s Q filter); off, every
+    demonstrated action, whatever the critic makes of it (as TD3+BC clones its data, Fujimoto & Gu 2021)."""
 
     def validate(self) -> None:
         """One ``ValueError`` sentence for a setting the learner cannot run with."""

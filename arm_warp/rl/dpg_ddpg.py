@@ -84,18 +84,19 @@ def behaviour_cloning_loss(
     q_demo: torch.Tensor,
     q_policy: torch.Tensor,
     weight: torch.Tensor,
+    *,
+    filtered: bool = True,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Nair et al. (2018)'s Q-filtered behaviour cloning on demonstrated samples: the mean over the samples of
     ``weight`` (B,) — 1 for a valid demonstration, 0 otherwise — of ``‖π(s) − a‖²`` over the torques and the gripper
     command (not the gains: the demonstrator holds them at 1/3, it does not choose them), counted only where the
-    critic rates the demonstrated action above the policy's (``q_demo > q_policy``); and the share of the weighted
-    samples that pass that filter."""
-    dims = torch.ones(policy_actions.shape[1], dtype=torch.bool, device=policy_actions.device)
-    dims[TORQUES : TORQUES + GAINS] = False
+    critic rates the demonstrated action above the policy's (``q_demo > q_policy``), or everywhere unless
+    ``filtered``; and the share of the weighted samples that pass that filter (either way)."""
+    squared = (policy_actions - demo_actions).pow(2)  # slices, not a mask: a mask's nonzero syncs with the host
+    error = squared[:, :TORQUES].sum(dim=1) + squared[:, TORQUES + GAINS :].sum(dim=1)
     passed = weight * (q_demo > q_policy).to(weight.dtype)
-    error = (policy_actions - demo_actions)[:, dims].pow(2).sum(dim=1)
     count = weight.sum().clamp(min=1.0)
-    return (passed * error).sum() / count, passed.sum() / count
+    return ((passed if filtered else weight) * error).sum() / count, passed.sum() / count
 
 
 class Policy(nn.Module):
@@ -675,7 +676,9 @@ class DpgDdpg:
                 with torch.no_grad():
                     q_demo = self.critic.lowest(critic_state.detach(), actions)
                     weight = valid * (torch.arange(len(valid), device=valid.device) >= len(valid) - demos)
-                bc, passed = behaviour_cloning_loss(policy_actions, actions, q_demo, q_policy.detach(), weight)
+                bc, passed = behaviour_cloning_loss(
+                    policy_actions, actions, q_demo, q_policy.detach(), weight, filtered=a.demo_bc_filter
+                )
                 actor_loss = actor_loss + a.demo_bc_weight * bc
                 losses["behaviour_cloning"], losses["Policy/q_filter_share"] = bc, passed
             self.actor_optimizer.zero_grad(set_to_none=True)
