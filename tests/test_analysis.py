@@ -125,6 +125,7 @@ def test_sweep_table_reads_the_sweeps_files_and_times_sr_0_5_by_hand(tmp_path, c
         summary = {"curve": curve, "last_iteration": 4, "total_gradient_updates": 80, "train_wall_s": 50.0}
         if name == "twin":
             summary["demonstrations"] = {"episodes": 1, "transitions": 800, "successes": 3, "wall_s": 36.2}
+            summary["demonstrations"] |= {"return": 2.5, "return_terms": {"task": 0.75, "perception": 1.75, "lift": 0}}
         (folder / name / "summary.json").write_text(json.dumps({**summary, "device_name": "NVIDIA H100"}))
         evaluation = {"table3": {"sr": 0.25, "sr_hard": 0.125, "pose_rmse_mm": 41.0, "out_of_view_share": 0.5}}
         (folder / name / "evaluation.json").write_text(json.dumps(evaluation))
@@ -139,7 +140,10 @@ def test_sweep_table_reads_the_sweeps_files_and_times_sr_0_5_by_hand(tmp_path, c
     table = (out / "sweep.md").read_text()
     assert "| base | `(the grid's learner)` | 5 | 0.00 M | 80 | 1.00 | 30 | 0.25 | 0.12 | 41 | 0.50 |" in table
     assert "H100" in table and (out / "README.md").is_file()
-    assert "- twin: 1 scripted episode(s) a world, 800 transitions, 3 successful episodes, 36 s" in table
+    assert (
+        "- twin: 1 scripted episode(s) a world, 800 transitions, 3 successful episodes, a return of 2.50 an episode "
+        "(task 0.75, perception 1.75), 36 s" in table
+    )
     assert "- base:" not in table
     with pytest.raises(SystemExit) as stop:
         sweep_table.main([str(tmp_path / "nothing"), "--out", str(out)])

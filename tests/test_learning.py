@@ -361,8 +361,8 @@ def test_demonstrations_hold_the_scripted_grasp_and_its_success_and_fill_a_share
     )
     runner = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=algorithm, steps_per_iteration=2)), log_dir=None)
     alg = runner.alg
-    made = demonstrations.record(vec, split(vec, 1), [alg], 1)
-    assert made["episodes"] == 1 and made["transitions"] == 400 and made["successes"] == [2]
+    (made,) = demonstrations.record(vec, split(vec, 1), [alg], 1)
+    assert made["episodes"] == 1 and made["transitions"] == 400 and made["successes"] == 2
     demos = alg.demos
     assert demos.num_steps == 200 and alg.num_env_steps == 0 and int(alg.episodes) == 0
     gains = demos.actions[:, :, TORQUES : TORQUES + GAINS]
@@ -371,9 +371,17 @@ def test_demonstrations_hold_the_scripted_grasp_and_its_success_and_fill_a_share
     assert (gripper[0] == -1.0).all() and (gripper[-1] == 1.0).all()
     paid = demos.rewards >= 0.9  # the success's +1 beside the dense terms (|r| < 0.3)
     assert paid.sum(dim=0).tolist() == [1, 1] and (demos.rewards[~paid].abs() < 0.3).all()
+    # the summary's return of a demonstrated episode: the stored rewards' sum over a world, the grasp's +1 in it
+    assert made["return"] == pytest.approx(demos.rewards[:200].sum().item() / 2, rel=1e-5)
+    assert made["return_terms"]["task"] == pytest.approx(1.0)
     assert demos.dones[-1].all() and not demos.dones[:-1].any() and not demos.terminated.any()
     assert demos.observations["valid"][:200].all()
     assert (vec.episode_length_buf == 0).all()  # the worlds start training at a new episode
+    # ... whose success starts clear where rsl_rl's random episode starts move its step counter (the demonstrated
+    # episode's latched success once carried into it and counted as the learner's at its time-out)
+    runner.randomize_episode_starts()
+    _, _, _, extras = vec.step(torch.zeros(2, vec.num_actions))
+    assert not extras["success"].any()
     drawn = {"storage": [], "demos": []}
 
     def counted(buffer, seen):

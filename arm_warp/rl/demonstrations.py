@@ -26,6 +26,7 @@ from collections.abc import Sequence
 import torch
 
 from ..sim.config import EnvConfig
+from ..sim.tasks import REWARD_TERMS
 from .config import TrainConfig
 from .vec_env import ArmVecEnv, BlockVecEnv
 
@@ -44,7 +45,7 @@ def check(configs: Sequence[TrainConfig], env_config: EnvConfig) -> int:
     return count
 
 
-def record(env: ArmVecEnv, blocks: Sequence[BlockVecEnv], learners: Sequence, episodes: int) -> dict:
+def record(env: ArmVecEnv, blocks: Sequence[BlockVecEnv], learners: Sequence, episodes: int) -> list[dict]:
     """``episodes`` scripted episodes of every world of ``env`` into the demonstrations of each block's learner.
 
     Args:
@@ -54,14 +55,16 @@ def record(env: ArmVecEnv, blocks: Sequence[BlockVecEnv], learners: Sequence, ep
         episodes: Episodes a world.
 
     Returns:
-        For the run's summary: the episodes, the stored transitions a run, the successful episodes of each block
-        and the seconds it took.
+        For each block's run summary: the episodes a world, the transitions stored, the successful episodes, the
+        mean return of a demonstrated episode (the env's reward summed over its steps, as rsl_rl's logger sums a
+        training episode's) and that return by reward term, and the seconds the recording took.
     """
     start = time.perf_counter()
     steps = int(env.max_episode_length)
     for learner in learners:
         learner.begin_demonstrations(episodes * steps)
     successes = [torch.zeros((), dtype=torch.long, device=env.device) for _ in blocks]  # read back once, at the end
+    returns = [torch.zeros(len(REWARD_TERMS), device=env.device) for _ in blocks]
     for _ in range(episodes):
         env.reset()
         act = env.scripted_grasp()
@@ -73,12 +76,22 @@ def record(env: ArmVecEnv, blocks: Sequence[BlockVecEnv], learners: Sequence, ep
             for r, (block, learner) in enumerate(zip(blocks, learners, strict=True)):
                 obs, rewards, dones, extras = block.results()
                 learner.store_demonstration(obs, rewards, dones, extras, running[r])
+                returns[r] += (block.reward_terms_torch * running[r].unsqueeze(1)).sum(dim=0)
                 ended = running[r] & dones.reshape(-1).bool()
                 successes[r] += (ended & extras["success"].reshape(-1).bool()).sum()
                 running[r] &= ~ended
-    return {
-        "episodes": episodes,
-        "transitions": episodes * steps * blocks[0].num_envs,
-        "successes": [int(count) for count in successes],
-        "wall_s": round(time.perf_counter() - start, 2),
-    }
+    wall_s = round(time.perf_counter() - start, 2)
+    made = []
+    for count, total, block in zip(successes, returns, blocks, strict=True):
+        terms = (total / (episodes * block.num_envs)).tolist()
+        made.append(
+            {
+                "episodes": episodes,
+                "transitions": episodes * steps * block.num_envs,
+                "successes": int(count),
+                "return": sum(terms),
+                "return_terms": dict(zip(REWARD_TERMS, terms, strict=True)),
+                "wall_s": wall_s,
+            }
+        )
+    return made

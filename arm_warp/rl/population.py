@@ -148,8 +148,8 @@ class Population:
         if self.demo_episodes:
             learners = [runner.alg for runner in self.runners]
             made = demonstrations.record(self.vec_env, self.blocks, learners, self.demo_episodes)
-            for record, successes in zip(self.records, made["successes"], strict=True):
-                record.demonstrations = dict(made, successes=successes)
+            for record, demonstrated in zip(self.records, made, strict=True):
+                record.demonstrations = demonstrated
         for record in self.records:
             record.start(self.device)
         with stop_requests() as stopped_by:

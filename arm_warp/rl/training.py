@@ -84,8 +84,7 @@ def train(
     if resume:
         run.resume(resume, saved)
     if demo_episodes:
-        made = demonstrations.record(vec_env, split(vec_env, 1), [runner.alg], demo_episodes)
-        run.demonstrations = dict(made, successes=made["successes"][0])
+        (run.demonstrations,) = demonstrations.record(vec_env, split(vec_env, 1), [runner.alg], demo_episodes)
     run.start(device)
     last_iteration = run.first_iteration + max_iterations
 

@@ -103,9 +103,13 @@ def markdown(sweep: dict, table: list[dict]) -> str:
         lines += ["", "Demonstrations before training (`--demo-episodes`; not in the training time or the env steps):"]
     for r in shown:
         d = r["demonstrations"]
+        earned = ""
+        if "return" in d:  # (older summaries lack it)
+            terms = ", ".join(f"{name} {value:.2f}" for name, value in d["return_terms"].items() if value)
+            earned = f", a return of {d['return']:.2f} an episode ({terms})"
         lines.append(
             f"- {r['run']}: {d['episodes']} scripted episode(s) a world, {d['transitions']:,} transitions, "
-            f"{d['successes']:,} successful episodes, {d['wall_s']:.0f} s"
+            f"{d['successes']:,} successful episodes{earned}, {d['wall_s']:.0f} s"
         )
     return "\n".join(lines) + "\n"
 

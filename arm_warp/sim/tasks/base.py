@@ -100,6 +100,7 @@ class TaskState:
     gripper_closed: wp.array[wp.int32]
     milestone: wp.array[wp.int32]
     success: wp.array[wp.int32]
+    restarted: wp.array[wp.int32]
     spawn_height: wp.array[float]
 
 
@@ -186,9 +187,12 @@ def finish_evaluation(
     ``goal_dist`` the object–goal distance [m] for the goal term (-1: the task has no goal), ``release`` whether
     the reflex opens the gripper now.
     """
-    # Success is latched for the episode (the flag of its first step starts clear) and paid once, on the step it
-    # is first reached; the episode goes on to its time limit.
-    succeeded = wp.where(s.episode_step[world] == 0, 0, s.success[world])
+    # Success is latched for the episode (the flag starts clear at the episode's first evaluation, wherever its step
+    # counter starts: rsl_rl's random episode starts move it off 0) and paid once, on the step it is first reached;
+    # the episode goes on to its time limit. The flag is cleared here, not at the reset, because the step that ends
+    # an episode reports its success after the reset that follows it.
+    succeeded = wp.where(s.restarted[world] == 1, 0, s.success[world])
+    s.restarted[world] = 0
     paid = r_task
     if reached == 1 and succeeded == 0:
         paid = paid + w.success
@@ -271,6 +275,7 @@ def reset_worlds_kernel(
         return
     s.gripper_closed[world] = 0
     s.milestone[world] = 0
+    s.restarted[world] = 1
     state = wp.rand_init(stream_seed(streams, world) + 1, stream_world(streams, world) * 7919 + episode[world] * 104729)
     for i in range(6):
         joint_q[arm_q_start[world] + i] = home_q[i] + wp.randf(state, -HOME_NOISE, HOME_NOISE)
@@ -342,11 +347,13 @@ class Task:
         n, dev = scene.world_count, scene.model.device
         self.world_count, self.device = n, dev
         self.state = TaskState()
-        """The episode's gripper command (1 closed), stage reached, latched success and the target's spawn height."""
+        """The episode's gripper command (1 closed), stage reached, latched success (and whether it awaits the
+        episode's first evaluation to clear) and the target's spawn height."""
         self.state.episode_step = episode_step
         self.state.gripper_closed = wp.zeros(n, dtype=wp.int32, device=dev)
         self.state.milestone = wp.zeros(n, dtype=wp.int32, device=dev)
         self.state.success = wp.zeros(n, dtype=wp.int32, device=dev)
+        self.state.restarted = wp.ones(n, dtype=wp.int32, device=dev)
         self.state.spawn_height = wp.zeros(n, dtype=float, device=dev)
         self.reward = wp.zeros(n, dtype=float, device=dev)
         """The step's reward, the sum of the terms."""
