@@ -48,6 +48,15 @@ def test_block_means_averages_each_label_over_blocks(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         block_means.main([str(tmp_path / "missing.txt")])
     assert exit_info.value.code == 1
+    # read as a population of two runs, the reports dealt to them in turn (a: iterations 0 and 2, b: 1); a label
+    # ending in a colon takes no unit word ("Pose rmse:" is in none of the lines)
+    assert block_means.main([str(log), "reward/reach", "Pose rmse:", "--runs", "a", "b"]) == 0
+    assert capsys.readouterr().out.splitlines()[1:] == [
+        "reward/reach [a] (2): 0.350",
+        "reward/reach [b] (1): 0.200",
+        "Pose rmse: [a] (0): ",
+        "Pose rmse: [b] (0): ",
+    ]
 
 
 def _summary(commit: str, seed: int) -> dict:
