@@ -33,7 +33,7 @@ TRAINING_RUNS = (
 )
 """The GPU training runs the README shows, with what each is; all ran after the fingers of every world moved
 (``results/gpu/README.md`` has the earlier runs)."""
-SWEEPS = ("results/sweeps/grasp_core_1/sweep.json", "results/sweeps/grasp_paper_occluder/sweep.json")
+SWEEPS = ("results/sweeps/grasp_paper_occluder/sweep.json", "results/sweeps/grasp_paper_demos/sweep.json")
 """The learner sweeps the README shows (each the rows of ``sweep_table.py``), all under the ``paper`` arm."""
 CEILING = "results/sim/scripted_grasp.json"
 OCCLUSION = "results/sim/occlusion.json"
@@ -99,7 +99,7 @@ def sweeps_table() -> str:
         "Learner sweeps on grasp under the `paper` arm (eq. 3 as written), each sweep's runs trained together in one "
         "process; SR is the deterministic evaluation under Table 3 (1024 episodes).",
         "",
-        "| sweep | run | card | commit | worlds | training s | env steps | training SR, last fifth | SR |",
+        "| sweep | run: options | card | commit | worlds | training s | env steps | training SR, last fifth | SR |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for path in SWEEPS:
@@ -109,9 +109,10 @@ def sweeps_table() -> str:
             if not r["trained"]:
                 continue
             lines.append(
-                f"| [{os.path.basename(folder)}]({folder}) | {r['run']} | {r['device_name'].replace('NVIDIA ', '')} "
-                f"| `{_commit(sweep)}` | {sweep['num_envs']} | {r['train_wall_s']:.0f} | {r['env_steps'] / 1e6:.2f} M "
-                f"| {r['train_sr_last_fifth']:.2f} | {r['sr']:.2f} |"
+                f"| [{os.path.basename(folder)}]({folder}) | {r['run']}: `{r['options']}` "
+                f"| {r['device_name'].replace('NVIDIA ', '')} | `{_commit(sweep)}` | {sweep['num_envs']} "
+                f"| {r['train_wall_s']:.0f} | {r['env_steps'] / 1e6:.2f} M | {r['train_sr_last_fifth']:.3f} "
+                f"| {r['sr']:.3f} |"
             )
     return "\n".join(lines)
 
