@@ -349,6 +349,34 @@ def test_a_step_the_watchdog_cut_short_is_stored_but_weighs_nothing(envs):
     assert alg._update_step(update_actor=False)["critic"] == 0.0
 
 
+@pytest.mark.parametrize("fresh", [True, False], ids=["fresh", "as_paid"])
+def test_the_c_vision_share_of_r_perception_is_paid_when_sampled_with_the_c_vision_of_then(envs, fresh):
+    """The env pays ω1 · 0.5 · c_vision of the c_vision the learner wrote (0.05 a unit under eq. 3); the replay holds
+    the reward less that share, and a sampled batch pays it with the learner's c_vision when sampled — here after its
+    head's bias moved by 3 — so that the extrinsic reward of the batch is the env's plus 0.05 (c_now − c_paid); with
+    ``fresh_vision_reward`` off, the env's reward as paid."""
+    vec = envs["grasp"]
+    algorithm = dataclasses.replace(TINY, batch_size=64, fresh_vision_reward=fresh)
+    alg = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=algorithm)), log_dir=None).alg
+    assert vec.vision_reward_weight == pytest.approx(0.1 * 0.5)
+    obs, rewards, dones, extras = vec.step(alg.act(vec.get_observations()))
+    paid, env_reward = vec.vision_confidence_torch.clone(), rewards.clone()
+    alg.process_env_step(obs, rewards, dones, extras)
+    torch.testing.assert_close(alg.storage.rewards[0], env_reward - 0.05 * paid if fresh else env_reward)
+    with torch.no_grad():
+        alg.perception.w_v.bias += 3.0
+        now = alg.policy.encode(replay.decode(alg.storage.observations[0]))[1]["c_vision"]
+    assert (now - paid).abs().min() > 0.05  # the learner's c_vision has moved since the step was paid
+    drawn = alg.generator.get_state()
+    sampled = alg.storage.sample(64).observations["proprio"]  # the draws the update will make
+    alg.generator.set_state(drawn)
+    world = torch.cdist(sampled, alg.storage.observations["proprio"][0]).argmin(dim=1)  # whose state each one is
+    assert 0 < world.sum() < 64
+    expected = env_reward[world] + (0.05 * (now - paid))[world] * fresh
+    logged = alg._update_step(update_actor=False)["Policy/reward_extrinsic"]
+    assert logged.item() == pytest.approx(expected.mean().item(), abs=1e-5)
+
+
 def test_demonstrations_hold_the_scripted_grasp_and_its_success_and_fill_a_share_of_each_batch(device):
     """One scripted episode of 4 s in each of two grasp worlds (paper arm): the learner's demonstrations hold its
     200 steps a world with the controller's actions (equal gains; the gripper open, then shut), the grasp's +1 paid
@@ -371,8 +399,10 @@ def test_demonstrations_hold_the_scripted_grasp_and_its_success_and_fill_a_share
     assert (gripper[0] == -1.0).all() and (gripper[-1] == 1.0).all()
     paid = demos.rewards >= 0.9  # the success's +1 beside the dense terms (|r| < 0.3)
     assert paid.sum(dim=0).tolist() == [1, 1] and (demos.rewards[~paid].abs() < 0.3).all()
-    # the summary's return of a demonstrated episode: the stored rewards' sum over a world, the grasp's +1 in it
-    assert made["return"] == pytest.approx(demos.rewards[:200].sum().item() / 2, rel=1e-5)
+    # the summary's return of a demonstrated episode: the env's rewards summed over a world, the grasp's +1 in it —
+    # the stored rewards and the c_vision share they leave out (0.05 of the c_vision paid, which each s_{t+1} holds)
+    paid_vision = demos.observations["confidence"][1:201, :, 0]
+    assert made["return"] == pytest.approx((demos.rewards[:200] + 0.05 * paid_vision).sum().item() / 2, rel=1e-5)
     assert made["return_terms"]["task"] == pytest.approx(1.0)
     assert demos.dones[-1].all() and not demos.dones[:-1].any() and not demos.terminated.any()
     assert demos.observations["valid"][:200].all()

@@ -78,6 +78,11 @@ class AlgorithmConfig:
     correlation lasts ~7 steps, 0.13 s); 1 is white Gaussian noise."""
     w_modality: float = 0.1
     """λ of eq. 5: weight of Σ α_i c_i R_modality,i in the reward."""
+    fresh_vision_reward: bool = True
+    """Pay the c_vision share of eq. 3's R_perception (ω1 · 0.5 · c_vision) when a batch is sampled, with the online
+    c_vision of s_t, as eq. 5's term is; the replay stores the rest of the env's reward. c_vision is this learner's
+    own output and rises as its pose heads improve, so the one paid when a step was taken undervalues every older
+    transition, the demonstrations (recorded by the untrained learner) most; off: the reward as the env paid it."""
     w_pose: float = 1.0
     w_orientation: float = 0.1
     """Weight of the orientation loss (1 − cos of the fused estimate's error, in [0, 2]) beside the pose loss (m²)."""

@@ -6,7 +6,8 @@ exploration noise — on the state of eq. 1 built by the perception of §2.2–2
 * the reward ``r = r_ext + λ Σ_i α_i c_i R_modality,i + λ_t R_int``: r_ext from the env (eq. 3, whose
   R_perception reads the confidences, c_vision written by this learner into the env's ``vision_confidence`` input
   at every action); the eq. 5 term with R_modality,i the accuracy of modality i's pose head; the curiosity bonus of
-  eqs. 10–13. The last two are computed when a batch is sampled, with the current heads and forward model;
+  eqs. 10–13. The last two, and r_ext's c_vision share (``fresh_vision_reward``), are computed when a batch is
+  sampled, with the current heads, forward model and c_vision;
 * an asymmetric critic (``asymmetric_critic``, on by default): Q also reads the true target pose, which only the
   simulator knows; the actor, and so the exported policy, reads the state of eq. 1 alone — unless
   ``privileged_actor``, a diagnostic: it reads the true pose as well, the ceiling of what perception could give;
@@ -202,6 +203,8 @@ class DpgDdpg:
             ``config.observation_groups(config)``.
         vision_confidence: The env's input of c_vision, ``(num_envs,)``, which ``act`` writes (eq. 3's R_perception
             reads it in the next step); None for an env that has none.
+        vision_reward_weight: What the env's reward pays per unit of that c_vision (ω1 · 0.5 under eq. 3), which
+            ``fresh_vision_reward`` takes out of the stored rewards and pays at sampling time.
     """
 
     def __init__(
@@ -214,6 +217,7 @@ class DpgDdpg:
         multi_gpu_cfg: dict | None = None,
         obs_groups: dict[str, list[str]] | None = None,
         vision_confidence: torch.Tensor | None = None,
+        vision_reward_weight: float = 0.0,
     ):
         self.config = config
         self.variant = config.variant
@@ -233,6 +237,10 @@ class DpgDdpg:
         if missing:
             raise ValueError(f"the env has no {', '.join(missing)} observation group, which this run reads")
         self.vision_confidence = vision_confidence
+        self.vision_reward = vision_reward_weight if a.fresh_vision_reward and vision_confidence is not None else 0.0
+        """The reward per unit of c_vision paid at sampling time (0: the stored reward holds all of eq. 3's)."""
+        self._vision_paid: torch.Tensor | None = None
+        """The c_vision ``act`` wrote for the coming step, whose share of the step's reward ``_store`` takes out."""
         rank = multi_gpu_cfg["global_rank"] if multi_gpu_cfg else 0
         self.seed = config.seed + rank
         """Seed of this learner's parameters and of its ``generator``."""
@@ -346,6 +354,7 @@ class DpgDdpg:
             multi_gpu_cfg=cfg.get("multi_gpu"),
             obs_groups=cfg["obs_groups"],
             vision_confidence=getattr(env, "vision_confidence_torch", None),
+            vision_reward_weight=getattr(env, "vision_reward_weight", 0.0),
         )
 
     @torch.no_grad()
@@ -355,6 +364,7 @@ class DpgDdpg:
         state, out = self.policy.encode(obs)
         if self.vision_confidence is not None:
             self.vision_confidence.copy_(out["c_vision"])
+            self._vision_paid = out["c_vision"]
         if actions is None and self.num_env_steps < self.cfg.warmup_steps:
             actions = self.actor.uniform(self.num_envs, self.device, generator=self.generator)
         elif actions is None:
@@ -396,6 +406,8 @@ class DpgDdpg:
             device=obs.device,
         )
         self.transition.rewards = rewards.reshape(-1).float()
+        if self.vision_reward:  # c_vision's share is paid when the transition is sampled, with the c_vision of then
+            self.transition.rewards = self.transition.rewards - self.vision_reward * self._vision_paid
         # A step the watchdog cut short is stored but weighs nothing in the losses (``valid``).
         unstable = extras["unstable"].reshape(-1).bool() if "unstable" in extras else torch.zeros_like(done)
         self.transition.observations["valid"] = ~unstable if valid is None else ~unstable & valid
@@ -588,7 +600,10 @@ class DpgDdpg:
         with torch.no_grad():
             next_state, _ = self.target_policy.encode(next_obs)
             reward, held, discount = n_step_return(batch.rewards, batch.valid, batch.terminated, a.gamma)
-            terms = {"Policy/reward_extrinsic": batch.rewards[:, 0].mean()}
+            # eq. 3's c_vision share with the online c_vision of s_t (held over a window as eq. 5's term is)
+            vision_share = self.vision_reward * out["c_vision"]
+            reward = reward + held * vision_share
+            terms = {"Policy/reward_extrinsic": (batch.rewards[:, 0] + vision_share).mean()}
             c = torch.cat([out["c_vision"].unsqueeze(-1), obs["confidence"][:, 1:]], dim=-1)
             gains = actions[:, TORQUES : TORQUES + GAINS]  # 1/3 each where the policy does not choose them
             modality = (gains * c * Perception.modality_rewards(out, target)).sum(-1)

@@ -2,8 +2,10 @@
 
 The learner trains its encoders, so the buffer keeps the sensor readings themselves, not features: for each
 transition the groups of s_t, the action, the extrinsic reward, the done and termination flags, and the groups of
-s_{t+1} (the final observation where the episode ended). Intrinsic rewards and the eq. 5 term are *not* stored:
-they are computed when a batch is sampled, with the current curiosity model and pose heads, so none is stale.
+s_{t+1} (the final observation where the episode ended). What the learner's own networks set is *not* stored —
+the intrinsic reward, the eq. 5 term and the c_vision share of eq. 3's R_perception (the learner stores the env's
+reward less that share, ``fresh_vision_reward``) —: they are computed when a batch is sampled, with the current
+curiosity model, pose heads and c_vision, so none is stale.
 
 ``Replay`` keeps rsl_rl's interface and ring (capacity rounded down to whole env steps, overwriting the oldest) but
 stores each observation once: s_{t+1} is read from the next step's s_t, and only the final observations of finished

@@ -86,6 +86,9 @@ class ArmVecEnv(VecEnv):
         self.watchdog_resets_torch = wp.to_torch(env.watchdog_resets)
         self.vision_confidence_torch = wp.to_torch(env.vision_confidence)
         """The env's input of c_vision for the next step (eq. 3's R_perception), which the learner writes."""
+        reward = env.config.reward
+        self.vision_reward_weight = reward.w_perception * reward.perception_weights[0]
+        """What the reward pays per unit of that c_vision (ω1 · 0.5)."""
         self._episode_step_torch = wp.to_torch(env.episode_step)
 
     # --- rsl_rl.env.VecEnv --------------------------------------------------------------------------------------
@@ -162,6 +165,7 @@ class BlockVecEnv(ArmVecEnv):
         self.device = population.device
         self.cfg = dict(population.cfg, seed=population.env.seeds[block])
         self.step_dt = population.step_dt
+        self.vision_reward_weight = population.vision_reward_weight
         self.obs_torch = population.obs_torch[rows]
         """Every observation group of the block, a view of the shared env's."""
         self.final_obs_torch = population.final_obs_torch[rows]
