@@ -81,8 +81,9 @@ class AlgorithmConfig:
     fresh_vision_reward: bool = True
     """Pay the c_vision share of eq. 3's R_perception (ω1 · 0.5 · c_vision) when a batch is sampled, with the online
     c_vision of s_t, as eq. 5's term is; the replay stores the rest of the env's reward. c_vision is this learner's
-    own output and rises as its pose heads improve, so the one paid when a step was taken undervalues every older
-    transition, the demonstrations (recorded by the untrained learner) most; off: the reward as the env paid it."""
+    own output and moves as its heads learn, so the one paid when a step was taken misprices every older
+    transition, and the demonstrations (recorded by the untrained learner) for the whole run; off: the reward as the
+    env paid it."""
     w_pose: float = 1.0
     w_orientation: float = 0.1
     """Weight of the orientation loss (1 − cos of the fused estimate's error, in [0, 2]) beside the pose loss (m²)."""
