@@ -239,8 +239,6 @@ class DpgDdpg:
         self.vision_confidence = vision_confidence
         self.vision_reward = vision_reward_weight if a.fresh_vision_reward and vision_confidence is not None else 0.0
         """The reward per unit of c_vision paid at sampling time (0: the stored reward holds all of eq. 3's)."""
-        self._vision_paid: torch.Tensor | None = None
-        """The c_vision ``act`` wrote for the coming step, whose share of the step's reward ``_store`` takes out."""
         rank = multi_gpu_cfg["global_rank"] if multi_gpu_cfg else 0
         self.seed = config.seed + rank
         """Seed of this learner's parameters and of its ``generator``."""
@@ -364,7 +362,6 @@ class DpgDdpg:
         state, out = self.policy.encode(obs)
         if self.vision_confidence is not None:
             self.vision_confidence.copy_(out["c_vision"])
-            self._vision_paid = out["c_vision"]
         if actions is None and self.num_env_steps < self.cfg.warmup_steps:
             actions = self.actor.uniform(self.num_envs, self.device, generator=self.generator)
         elif actions is None:
@@ -406,8 +403,8 @@ class DpgDdpg:
             device=obs.device,
         )
         self.transition.rewards = rewards.reshape(-1).float()
-        if self.vision_reward:  # c_vision's share is paid when the transition is sampled, with the c_vision of then
-            self.transition.rewards = self.transition.rewards - self.vision_reward * self._vision_paid
+        if self.vision_reward:  # the share of the c_vision ``act`` wrote: paid when sampled, with the c_vision of then
+            self.transition.rewards = self.transition.rewards - self.vision_reward * self.vision_confidence
         # A step the watchdog cut short is stored but weighs nothing in the losses (``valid``).
         unstable = extras["unstable"].reshape(-1).bool() if "unstable" in extras else torch.zeros_like(done)
         self.transition.observations["valid"] = ~unstable if valid is None else ~unstable & valid
