@@ -1,16 +1,16 @@
 """A scripted, perception-free grasp controller: how much of the grasp task this gripper and object set allow.
 
 UR's DH model of the UR5e and a least-squares IK give joint goals along straight TCP waypoints — 15 cm above the
-grasp point, down to it, still while the gripper closes (the controller commands it from there on, or the env's true
-reflex does), then up by 0.3 m — tracked by a joint PD on the planned joint angles and speeds, plus the back-EMF the
-motors lose at the planned speed (``actuation``), whose torques, over the UR5e's limits, are the action; without the
-speed terms the TCP lags the plan by ~3 cm at the grasp point when the fingers close. The grasp point is at the
-height of the object's centre of mass (the TCP no lower than 22 mm, to keep the pads off the bench, nor than 42 mm
-below the object's top, to keep the gripper's base off it), above it across the closing direction and midway between
-the object's faces along it. The controller reads the true object pose and
-shape (an oracle: the ceiling of what a learner can reach, not a policy), so what it fails is the physics of the
-grasp, not perception. Two ways of turning the wrist: ``aligned`` closes the fingers across the object's narrowest
-horizontal width at its pose (``target_geometry``: a box's faces, a lying cylinder's axis, a polyhedron's narrowest
+grasp point, down to it, still while the gripper closes (the controller commands it shut once the TCP is within
+``CLOSE_RADIUS`` of the grasp point, at the latest there, or the env's true reflex does), then up by 0.3 m — tracked
+by a joint PD on the planned joint angles and speeds, plus the back-EMF the motors lose at the planned speed
+(``actuation``), whose torques, over the UR5e's limits, are the action; without the speed terms the TCP lags the plan
+by ~3 cm at the grasp point when the fingers close. The grasp point is at the height of the object's centre of mass
+(the TCP no lower than 22 mm, to keep the pads off the bench, nor than 42 mm below the object's top, to keep the
+gripper's base off it), above it across the closing direction and midway between the object's faces along it. The
+controller reads the true object pose and shape (an oracle: the ceiling of what a learner can reach, not a policy), so
+what it fails is the physics of the grasp, not perception. Two ways of turning the wrist: ``aligned`` closes the
+fingers across the object's narrowest horizontal width at its pose (``target_geometry``: a box's faces, a lying cylinder's axis, a polyhedron's narrowest
 extent), of equally narrow directions the one nearest the home yaw; ``home`` keeps the wrist at its home yaw, what a
 policy gets that never learns to turn it.
 
@@ -47,7 +47,12 @@ KD = np.array([60.0, 60.0, 60.0, 6.0, 6.0, 6.0])
 SEGMENTS = ((0.15, 50), (0.0, 40), (0.0, 25), (0.3, 80))
 """The waypoints as (height above the grasp point [m], control steps to get there and stay)."""
 CLOSE_SEGMENT = 2
-"""The segment from which the controller commands the gripper shut (the still one at the grasp point)."""
+"""The segment from which the controller commands the gripper shut at the latest (the still one at the grasp point)."""
+CLOSE_RADIUS = 0.01
+"""From the descent on, the controller commands the gripper shut as soon as the TCP is this close to the grasp point
+[m]: a state a policy sees, where the plan's clock is not (a policy cloned from a timed close, which holds still at the
+grasp point with the gripper open for a few steps and then shuts it, never shuts it: ``scripts/analysis/
+clone_ceiling.py``)."""
 MIN_GRASP_HEIGHT = 0.022
 """Lowest TCP height of the grasp [m]: the pads stay off the bench."""
 PALM_CLEARANCE = 0.042
@@ -212,7 +217,9 @@ class ScriptedGrasp:
         """Control steps of the whole plan; after them the controller holds its last goal."""
         self._plan = [(segment, k) for segment in range(len(SEGMENTS)) for k in range(SEGMENTS[segment][1])]
         self._begin = None
-        self._close = False
+        self._segment = 0
+        self._close = np.zeros(n, dtype=bool)
+        """Where the gripper is commanded shut (once shut, it stays so)."""
 
     @property
     def finished(self) -> bool:
@@ -224,7 +231,7 @@ class ScriptedGrasp:
         env, n = self.env, self.env.world_count
         if advance and not self.finished:
             segment, k = self._plan[self.step_count]
-            self._close = segment >= CLOSE_SEGMENT
+            self._segment = segment
             height, count = SEGMENTS[segment]
             if k == 0:
                 self._begin = tcp_positions(self.q_goal)
@@ -237,6 +244,10 @@ class ScriptedGrasp:
         else:
             self.qd_goal = np.zeros_like(self.q_goal)
         obs = env.proprio.numpy()
+        if self._segment >= CLOSE_SEGMENT:
+            self._close[:] = True
+        elif self._segment >= 1:
+            self._close |= np.linalg.norm(obs[:, PROPRIO["tcp_pos"]] - self.grasp, axis=1) < CLOSE_RADIUS
         tau = KP * (self.q_goal - obs[:, PROPRIO["joint_pos"]]) + KD * (self.qd_goal - obs[:, PROPRIO["joint_vel"]])
         if env.config.motor_no_load_speed > 0.0:  # the back-EMF the motors lose at the planned speed
             tau += self.limits * self.qd_goal / env.config.motor_no_load_speed
@@ -244,5 +255,5 @@ class ScriptedGrasp:
         action[:, :TORQUES] = np.clip(tau / self.limits, -1.0, 1.0)
         action[:, TORQUES : TORQUES + GAINS] = 1.0 / GAINS
         if env.action_dim > TORQUES + GAINS:  # the gripper command
-            action[:, TORQUES + GAINS] = 1.0 if self._close else -1.0
+            action[:, TORQUES + GAINS] = np.where(self._close, 1.0, -1.0)
         return wp.array(action, dtype=float, device=env.device)
