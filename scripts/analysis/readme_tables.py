@@ -33,7 +33,11 @@ TRAINING_RUNS = (
 )
 """The GPU training runs the README shows, with what each is; all ran after the fingers of every world moved
 (``results/gpu/README.md`` has the earlier runs)."""
-SWEEPS = ("results/sweeps/grasp_paper_occluder/sweep.json", "results/sweeps/grasp_paper_demos/sweep.json")
+SWEEPS = (
+    "results/sweeps/grasp_paper_occluder/sweep.json",
+    "results/sweeps/grasp_paper_demos/sweep.json",
+    "results/sweeps/grasp_paper_bc_unfiltered/sweep.json",
+)
 """The learner sweeps the README shows (each the rows of ``sweep_table.py``), all under the ``paper`` arm."""
 CEILING = "results/sim/scripted_grasp.json"
 OCCLUSION = "results/sim/occlusion.json"
