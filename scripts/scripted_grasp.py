@@ -7,25 +7,38 @@ lifted 0.2 m) is set at the end of the plan. Writes, per object variant, episode
 a Markdown table beside it, with the command, the commit and the device; the share of the draws whose object some
 top-down grasp can hold (``arm_warp.sim.target_geometry.holdable``: it fits the stroke at some closing direction) and
 the share of those lifted; and the share of the approach's steps (from the start to the gripper's closing) in which
-the wrist camera's rays reach the target (the env's ``visibility``).
+the wrist camera's rays reach the target (the env's ``visibility``). With ``--noise-std``, each mode runs again with
+the learners' exploration noise of each std on its torques and gripper command: what their training episodes can lift.
 
     python scripts/scripted_grasp.py [--worlds N] [--rounds R] [--seed S] [--modes aligned home] [--device D]
-                                     [--out FILE.json]
+                                     [--noise-std STD ...] [--out FILE.json]
 """
 
 import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, positive_int, provenance, quiet_warp, warp_device, write_json, write_text
+from arm_warp.cli import (
+    ArgumentParser,
+    positive_float,
+    positive_int,
+    provenance,
+    quiet_warp,
+    warp_device,
+    write_json,
+    write_text,
+)
 
 EPISODE_S = 4.0
 """Episode length [s]: the plan's 195 control steps and a few to spare."""
 
 
-def run(worlds: int, rounds: int, mode: str, seed: int, device: str) -> dict:
-    """Successes, highest lift and closest TCP approach per object variant over ``rounds`` episodes of each world."""
+def run(worlds: int, rounds: int, mode: str, seed: int, device: str, noise_std: float = 0.0) -> dict:
+    """Successes, highest lift and closest TCP approach per object variant over ``rounds`` episodes of each world;
+    with ``noise_std``, the learners' exploration noise of that stationary std added to the torques and the gripper
+    command (``arm_warp.rl.models.ExplorationNoise``, an Ornstein–Uhlenbeck process, then clipped to [-1, 1])."""
     import numpy as np
+    import warp as wp
 
     from arm_warp.sim.config import EnvConfig, SensorConfig
     from arm_warp.sim.env import ArmEnv
@@ -39,13 +52,17 @@ def run(worlds: int, rounds: int, mode: str, seed: int, device: str) -> dict:
     episodes: dict[int, list[tuple[int, float, float]]] = {}
     approach = sum(count for _, count in SEGMENTS[:CLOSE_SEGMENT])
     in_view = []
+    noise = exploration_noise(worlds, env.action_dim, noise_std, seed) if noise_std > 0.0 else None
     for _ in range(rounds):
         variant = env.disturbances.variant.numpy().copy()
         spawn = env.spawn_height.numpy().copy()
         controller = ScriptedGrasp(env, mode=mode)
         lift, closest = np.zeros(worlds), np.full(worlds, np.inf)
         while not controller.finished:
-            env.step(controller.act())
+            action = controller.act()
+            if noise is not None:
+                action = wp.array(noised(action.numpy(), noise), dtype=float, device=env.device)
+            env.step(action)
             if controller.step_count <= approach:
                 in_view.append(env.observations()["visibility"].numpy()[:, 0] > 0.0)
             lift = np.maximum(lift, env.privileged.numpy()[:, 2] - spawn)
@@ -55,6 +72,8 @@ def run(worlds: int, rounds: int, mode: str, seed: int, device: str) -> dict:
         for w in range(worlds):
             episodes.setdefault(int(variant[w]), []).append((int(success[w]), float(lift[w]), float(closest[w])))
         env.reset()  # every world at once, with new draws (an episode whose object fell off has reset on its own)
+        if noise is not None:
+            restart(noise)
     variants = {
         str(v): {
             "kind": int(env.scene.variant_kind[v]),
@@ -80,6 +99,39 @@ def run(worlds: int, rounds: int, mode: str, seed: int, device: str) -> dict:
         "approach_steps": approach,
         "approach_in_view_share": round(float(np.mean(in_view)), 4),
     }
+
+
+def exploration_noise(worlds: int, action_dim: int, std: float, seed: int):
+    """The learners' exploration noise (their Ornstein–Uhlenbeck rate) at one stationary std in every world."""
+    import torch
+
+    from arm_warp.rl.config import AlgorithmConfig
+    from arm_warp.rl.models import ExplorationNoise
+
+    generator = torch.Generator().manual_seed(seed)
+    theta = AlgorithmConfig().noise_theta
+    return ExplorationNoise(
+        worlds, action_dim, std_min=std, std_max=std, theta=theta, device="cpu", generator=generator
+    )
+
+
+def restart(noise) -> None:
+    """A new episode in every world: a fresh draw of the noise's stationary start."""
+    import torch
+
+    noise.reset(torch.ones(noise.state.shape[0], dtype=torch.bool))
+
+
+def noised(action, noise):
+    """The scripted action with the noise's next sample on the torques and the gripper command (as a learner's
+    ``explore`` adds it), clipped to [-1, 1]; the gains as the controller set them."""
+    import numpy as np
+
+    from arm_warp.sim.actuation import GAINS, TORQUES
+
+    out = action + noise.sample().numpy()
+    out[:, TORQUES : TORQUES + GAINS] = action[:, TORQUES : TORQUES + GAINS]
+    return np.clip(out, -1.0, 1.0).astype(np.float32)
 
 
 def markdown(out: dict) -> str:
@@ -121,6 +173,21 @@ def markdown(out: dict) -> str:
             "",
             f"Target in view (the camera's rays reach it) over the approach's steps, until the gripper closes: {seen}.",
         ]
+    stds = sorted({std for m in modes.values() for std in m.get("noised", {})}, key=float)
+    if stds:
+        lines += [
+            "",
+            "Under the learners' exploration noise (an Ornstein–Uhlenbeck process of this stationary std on the "
+            "torques and the gripper command, in action units; the learners draw each world's std uniform in "
+            "[0.05, 0.3]):",
+            "",
+            "| noise std | " + " | ".join(f"{m}: successes / episodes" for m in modes) + " |",
+            "|---|" + "---|" * len(modes),
+        ]
+        for std in stds:
+            noised = [m.get("noised", {}).get(std) for m in modes.values()]
+            cells = [f"{n['successes']} / {n['episodes']}" if n else "–" for n in noised]
+            lines.append(f"| {std} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -131,6 +198,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--modes", nargs="+", default=["aligned", "home"], choices=["aligned", "home"])
     parser.add_argument("--device", type=warp_device, default="cpu")
+    parser.add_argument(
+        "--noise-std",
+        type=positive_float,
+        nargs="+",
+        default=[],
+        help="also run each mode with the learners' exploration noise of each of these stationary stds [action units]",
+    )
     parser.add_argument("--out", default=os.path.join("results", "sim", "scripted_grasp.json"))
     quiet_warp()
     args = parser.parse_args(argv)
@@ -146,6 +220,15 @@ def main(argv: list[str] | None = None) -> int:
             f"{m['approach_in_view_share']:.0%} of the approach's steps; in {m['wall_s']} s",
             flush=True,
         )
+        for std in args.noise_std:
+            start = time.perf_counter()
+            r = run(args.worlds, args.rounds, mode, args.seed, args.device, noise_std=std)
+            m.setdefault("noised", {})[f"{std:g}"] = {
+                "episodes": r["episodes"],
+                "successes": r["successes"],
+                "wall_s": round(time.perf_counter() - start, 1),
+            }
+            print(f"{mode} with noise of std {std:g}: {r['successes']}/{r['episodes']}", flush=True)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     write_json(args.out, out)
     write_text(os.path.splitext(args.out)[0] + ".md", markdown(out))

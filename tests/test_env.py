@@ -13,7 +13,7 @@ from arm_warp.sim import randomization, tasks
 from arm_warp.sim.config import EnvConfig, RewardConfig, SensorConfig
 from arm_warp.sim.env import ArmEnv
 from arm_warp.sim.observations import PROPRIO_DIM
-from arm_warp.sim.scripted import CLOSE_SEGMENT, SEGMENTS, ScriptedGrasp
+from arm_warp.sim.scripted import CLOSE_RADIUS, CLOSE_SEGMENT, SEGMENTS, ScriptedGrasp
 
 
 def _random_actions(rng, env) -> wp.array:
@@ -47,16 +47,24 @@ def test_scripted_grasp_lifts_the_object_and_success_fires_then(device):
     body = int(env.scene.target_body.numpy()[0])
     spawn_z = float(env.spawn_height.numpy()[0])
     controller = ScriptedGrasp(env)
-    fired_at, heights = None, []
+    fired_at, heights, shut_at = None, [], None
     while not controller.finished:
         before = env.privileged.numpy()[0, 2] - spawn_z
-        env.step(controller.act())
+        distance = float(np.linalg.norm(env.proprio.numpy()[0, 12:15] - controller.grasp[0]))
+        action = controller.act()
+        if shut_at is None and action.numpy()[0, -1] > 0.0:
+            shut_at = (controller.step_count, distance)
+        env.step(action)
         if env.success.numpy()[0]:
             fired_at = controller.step_count
             lift = env.privileged.numpy()[0, 2] - spawn_z
             break
         heights.append(env.privileged.numpy()[0, 2] - spawn_z)
     assert fired_at is not None, f"no success; highest lift {max(heights):.3f} m"
+    # The gripper was first commanded shut on the way down, where the TCP came within CLOSE_RADIUS of the grasp point,
+    # not on the plan's clock (the still segment at the grasp point starts after the descent's steps).
+    descent_end = sum(count for _, count in SEGMENTS[:CLOSE_SEGMENT])
+    assert shut_at is not None and shut_at[0] <= descent_end and shut_at[1] < CLOSE_RADIUS, shut_at
     # It fired on the first step that ended with the object 0.2 m up, and not before.
     assert lift >= 0.2 and before < 0.2
     assert max(heights) < 0.2
