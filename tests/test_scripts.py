@@ -135,6 +135,9 @@ BAD_ARGUMENTS = [
     ("scripts/ablation.py", ["--merge-only", "--out", "tests"], "there are no run files"),
     ("scripts/ablation.py", ["--variants", "full"], "invalid choice: 'full'"),
     ("scripts/ablation.py", ["--demo-episodes", "1"], "pass it with --tasks grasp alone"),
+    ("scripts/analysis/clone_ceiling.py", ["--inputs", "proprio,clock"], "joins proprio, gripper, closure"),
+    ("scripts/analysis/clone_ceiling.py", ["--rounds", "1"], "the last recorded round is held out"),
+    ("scripts/scripted_grasp.py", ["--noise-std", "0"], "must be above 0"),
 ]
 
 

@@ -10,9 +10,9 @@ by ~3 cm at the grasp point when the fingers close. The grasp point is at the he
 gripper's base off it), above it across the closing direction and midway between the object's faces along it. The
 controller reads the true object pose and shape (an oracle: the ceiling of what a learner can reach, not a policy), so
 what it fails is the physics of the grasp, not perception. Two ways of turning the wrist: ``aligned`` closes the
-fingers across the object's narrowest horizontal width at its pose (``target_geometry``: a box's faces, a lying cylinder's axis, a polyhedron's narrowest
-extent), of equally narrow directions the one nearest the home yaw; ``home`` keeps the wrist at its home yaw, what a
-policy gets that never learns to turn it.
+fingers across the object's narrowest horizontal width at its pose (``target_geometry``: a box's faces, a lying
+cylinder's axis, a polyhedron's narrowest extent), of equally narrow directions the one nearest the home yaw; ``home``
+keeps the wrist at its home yaw, what a policy gets that never learns to turn it.
 
     controller = ScriptedGrasp(env)          # plans from the env's current episode, every world at once
     while not controller.finished:
