@@ -97,6 +97,15 @@ def write_json(path: str, data: dict) -> None:
     write_text(path, json.dumps(data, indent=2))
 
 
+def write_result(path: str, data: dict, markdown: str) -> None:
+    """A script's result: ``data`` as JSON at ``path`` (its folder made if need be) and ``markdown`` beside it, the
+    same name ending in ``.md``, both written as ``write_text`` does; the Markdown printed."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    write_json(path, data)
+    write_text(os.path.splitext(path)[0] + ".md", markdown)
+    print(markdown, end="" if markdown.endswith("\n") else "\n")
+
+
 def git_commit() -> str:
     """The commit of the code that runs: the value of ``ARM_WARP_COMMIT`` if set — a copy of the tree on another
     machine may carry a stale git repository, whose HEAD is not the code it holds — else the commit of the checkout

@@ -14,7 +14,7 @@ import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, positive_int, provenance, quiet_warp, warp_device, write_json, write_text
+from arm_warp.cli import ArgumentParser, positive_int, provenance, quiet_warp, warp_device, write_result
 
 
 def approach(env):
@@ -112,9 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         "deciles": by_decile(drawn, realised),
         "wall_s": time.perf_counter() - start,
     }
-    write_json(args.out, out)
-    write_text(os.path.splitext(args.out)[0] + ".md", markdown(out))
-    print(markdown(out), end="")
+    write_result(args.out, out, markdown(out))
     return 0
 
 

@@ -25,8 +25,7 @@ from arm_warp.cli import (
     provenance,
     quiet_warp,
     warp_device,
-    write_json,
-    write_text,
+    write_result,
 )
 
 EPISODE_S = 4.0
@@ -229,10 +228,7 @@ def main(argv: list[str] | None = None) -> int:
                 "wall_s": round(time.perf_counter() - start, 1),
             }
             print(f"{mode} with noise of std {std:g}: {r['successes']}/{r['episodes']}", flush=True)
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    write_json(args.out, out)
-    write_text(os.path.splitext(args.out)[0] + ".md", markdown(out))
-    print(markdown(out))
+    write_result(args.out, out, markdown(out))
     return 0
 
 

@@ -28,7 +28,7 @@ import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, write_json, write_text
+from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, write_result
 
 EPISODE_S = 4.0
 """Episode length [s]: the plan's 195 control steps and a few to spare (as ``scripts/scripted_grasp.py``)."""
@@ -262,10 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         }
         out["runs"].append(run)
         print(run, flush=True)
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    write_json(args.out, out)
-    write_text(os.path.splitext(args.out)[0] + ".md", markdown(out))
-    print(markdown(out))
+    write_result(args.out, out, markdown(out))
     return 0
 
 
