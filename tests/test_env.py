@@ -12,7 +12,7 @@ from arm_warp.sensors.streams import random_streams
 from arm_warp.sim import randomization, tasks
 from arm_warp.sim.config import EnvConfig, RewardConfig, SensorConfig
 from arm_warp.sim.env import ArmEnv
-from arm_warp.sim.observations import PROPRIO_DIM
+from arm_warp.sim.observations import PROPRIO, PROPRIO_DIM
 from arm_warp.sim.scripted import CLOSE_RADIUS, CLOSE_SEGMENT, SEGMENTS, ScriptedGrasp
 
 
@@ -50,7 +50,7 @@ def test_scripted_grasp_lifts_the_object_and_success_fires_then(device):
     fired_at, heights, shut_at = None, [], None
     while not controller.finished:
         before = env.privileged.numpy()[0, 2] - spawn_z
-        distance = float(np.linalg.norm(env.proprio.numpy()[0, 12:15] - controller.grasp[0]))
+        distance = float(np.linalg.norm(env.proprio.numpy()[0, PROPRIO["tcp_pos"]] - controller.grasp[0]))
         action = controller.act()
         if shut_at is None and action.numpy()[0, -1] > 0.0:
             shut_at = (controller.step_count, distance)
@@ -79,7 +79,7 @@ def test_scripted_grasp_lifts_the_object_and_success_fires_then(device):
     # The reach term, worked by hand from the object's centre of mass and the TCP: coarse plus fine.
     pose = env.privileged.numpy()[0]
     com = pose[:3] + Rotation.from_quat(pose[3:7]).apply(env.model.body_com.numpy()[body])
-    d = float(np.linalg.norm(com - env.proprio.numpy()[0, 12:15]))
+    d = float(np.linalg.norm(com - env.proprio.numpy()[0, PROPRIO["tcp_pos"]]))
     r = env.config.reward
     expected = r.w_reach * (1 - math.tanh(d / r.reach_distance)) + r.w_reach_fine * (1 - math.tanh(d / 0.05))
     assert d < 0.05 and env.reward_terms.numpy()[0, tasks.REWARD_TERMS.index("reach")] == pytest.approx(expected)

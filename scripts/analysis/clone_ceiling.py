@@ -59,10 +59,11 @@ class Features:
         import numpy as np
 
         env, n = self.env, self.env.world_count
+        gripper = env.observations()["gripper"].numpy().astype(np.float32)
         return {
             "proprio": env.proprio.numpy().astype(np.float32),
-            "gripper": env.observations()["gripper"].numpy().astype(np.float32),
-            "closure": env.observations()["gripper"].numpy()[:, :1].astype(np.float32),
+            "gripper": gripper,
+            "closure": gripper[:, :1],
             "pose": env.privileged.numpy().astype(np.float32),
             "shape": np.eye(self.variants, dtype=np.float32)[env.disturbances.variant.numpy()],
             "phase": np.full((n, 1), step / self.plan_steps, dtype=np.float32),
