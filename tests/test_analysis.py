@@ -159,6 +159,32 @@ def test_sweep_table_reads_the_sweeps_files_and_times_sr_0_5_by_hand(tmp_path, c
     assert stop.value.code != 0
 
 
+def test_reward_ledger_sums_a_return_and_splits_it_by_success_by_hand():
+    """Three worlds' episodes (two terms, eq. 5's term beside them): the returns, their means with the standard error
+    of the mean, and the successful and failed episodes' discounted returns, worked out by hand."""
+    summarize = _script("reward_ledger").summarize
+    episode = {
+        "terms": np.array([[1.0, 2.0], [0.0, 3.0], [0.0, 4.0]]),
+        "discounted": np.array([[0.5, 1.0], [0.0, 1.5], [0.0, 2.5]]),
+        "modality": np.array([1.0, 1.0, 2.0]),
+        "modality_discounted": np.array([0.5, 0.5, 0.5]),
+        "success": np.array([True, False, False]),
+        "first_success": np.array([40, 0, 0]),
+        "pay_before": np.array([0.1, 0.2, 0.3]),
+        "pay_after": np.array([0.4, np.nan, np.nan]),
+        "in_view": np.array([1.0, 0.5, 0.0]),
+    }
+    s = summarize(episode, ("task", "perception"))
+    assert s["episodes"] == 3 and s["successes"] == 1
+    assert s["return"] == [4.6667, 0.6667]  # 4, 4, 6: mean 14/3, std √(4/3), / √3
+    assert s["return_discounted"][0] == pytest.approx((2.0 + 2.0 + 3.0) / 3, abs=1e-4)
+    assert s["return_discounted_successful"] == [2.0, None] and s["return_discounted_failed"] == [2.5, 0.5]
+    assert s["terms"]["task"][0] == pytest.approx(1 / 3, abs=1e-4)
+    assert s["terms"]["eq5"][0] == pytest.approx(4 / 3, abs=1e-4)
+    assert s["first_success_step"] == [40.0, None] and s["perception_pay_after_success"] == [0.4, None]
+    assert s["perception_pay_before_success"][0] == pytest.approx(0.2) and s["target_in_view"][0] == 0.5
+
+
 def test_count_update_ops_counts_more_ops_with_the_actor(tmp_path):
     out = tmp_path / "ops.txt"
     argv = ["--num-envs", "1", "--batch-size", "4", "--iterations", "1", "--steps-per-iteration", "2"]
