@@ -59,7 +59,10 @@
 #                             480) seconds after run.sh began; then every checkpoint evaluated at once (evaluate.py, 1024
 #                             episodes under Table 3, no level sweep); $OUT/sweep.tar.gz holds sweep.json (the runs and
 #                             the command) and each run's summary.json and evaluation.json: unpack it here and run
-#                             `python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME`
+#                             `python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME`; and each
+#                             run's last checkpoint as $OUT/NAME_model.pt while they fit SWEEP_KEEP_MB (default 48);
+#                             to go on from an earlier sweep's checkpoints, carry them (.device/resume) in a call of
+#                             their own, copy them under ~/.arm_warp-device, and give every run --resume,PATH
 #   gridsave [MAX]            the unfinished grid runs' checkpoints as $OUT/gridstate.tar.part* (15 MiB each) if they
 #                             fit MAX (default 4) parts, a call bringing back 64 MiB; grid calls it with 3 (beside its
 #                             ablation.tar.gz): ~8.5 MB a run, so five runs' checkpoints come back in one call
@@ -316,6 +319,18 @@ EOF
     echo "== sweep: evaluation exit $?; $(tail -n 1 "$dir/evaluate.log")"
   fi
   tar -czf "$OUT/sweep.tar.gz" -C "$RUNS" --exclude='*.pt' --exclude='events.out.*' sweep
+  # Each run's last checkpoint as NAME_model.pt (~8.5 MB), for the CPU's analyses and a resume on the next machine,
+  # while they stay within SWEEP_KEEP_MB (default 48) of the 64 MiB a call brings back.
+  local kept=0 size
+  for name in "${names[@]}"; do
+    [[ -f $dir/$name/summary.json ]] || continue
+    local checkpoint
+    checkpoint=$(checkpoint_of "$dir/$name/summary.json")
+    [[ -f $checkpoint ]] || continue
+    size=$(( $(stat -c %s "$checkpoint") / 1048576 + 1 ))
+    (( kept + size <= ${SWEEP_KEEP_MB:-48} )) || { echo "sweep: $name's checkpoint left behind (SWEEP_KEEP_MB)"; continue; }
+    cp "$checkpoint" "$OUT/${name}_model.pt" && kept=$((kept + size))
+  done
 }
 
 gridsave() {
