@@ -173,8 +173,14 @@ def test_reward_ledger_sums_a_return_and_splits_it_by_success_by_hand():
         "pay_before": np.array([0.1, 0.2, 0.3]),
         "pay_after": np.array([0.4, np.nan, np.nan]),
         "in_view": np.array([1.0, 0.5, 0.0]),
+        # distance, eq. 3, eq. 5, three confidences, three accuracies: two steps at 0.12 m and one at 0.6 m
+        "steps": np.array([[0.12, 0.1, 0.0, *[1.0] * 6], [0.14, 0.3, 0.2, *[0.5] * 6], [0.6, 0.05, 0.01, *[0.0] * 6]]),
     }
     s = summarize(episode, ("task", "perception"))
+    bins = {tuple(row["range_m"]): row for row in s["by_distance"]}
+    assert bins[(0.1, 0.15)]["steps"] == 2 and bins[(0.1, 0.15)]["eq3"] == 0.2 and bins[(0.1, 0.15)]["eq5"] == 0.1
+    assert bins[(0.1, 0.15)]["c_vision"] == 0.75 and bins[(0.5, 10.0)]["r_lidar"] == 0.0
+    assert bins[(0.0, 0.1)]["steps"] == 0 and bins[(0.0, 0.1)]["eq3"] is None
     assert s["episodes"] == 3 and s["successes"] == 1
     assert s["return"] == [4.6667, 0.6667]  # 4, 4, 6: mean 14/3, std √(4/3), / √3
     assert s["return_discounted"][0] == pytest.approx((2.0 + 2.0 + 3.0) / 3, abs=1e-4)

@@ -20,12 +20,15 @@ Writes ``--out`` (JSON) and a Markdown table beside it.
 
 from __future__ import annotations
 
+import itertools
 import os
 import sys
 import time
 
 from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, write_result
 
+DISTANCE_BINS = (0.0, 0.1, 0.15, 0.2, 0.3, 0.5, 10.0)
+"""Edges of the camera-to-target distance [m] by which the per-step pay is broken down."""
 BEHAVIOURS = ("policy", "scripted", "scripted, policy's gains")
 """The checkpoint's deterministic policy; the scripted grasp with its equal gains (as demonstrated); the scripted
 grasp's torques and gripper command with the gains the policy chooses at each step (the trajectory alone compared)."""
@@ -34,7 +37,9 @@ grasp's torques and gripper command with the gains the policy chooses at each st
 def run_episode(vec_env, policy, behaviour: str, gamma: float, w_modality: float) -> dict:
     """One episode of every world from a reset of all: each world's reward per term (undiscounted and discounted
     from the first step), eq. 5's term, success, the first success's step and the per-step perception pay before
-    and from it (numpy, one row a world)."""
+    and from it (numpy, one row a world); and ``steps``, the episodes' steps (one row a step of a world): the
+    camera-to-target distance of s_t, eq. 3's perception term and eq. 5's, the confidences and the modalities'
+    R_modality."""
     import numpy as np
     import torch
 
@@ -54,6 +59,7 @@ def run_episode(vec_env, policy, behaviour: str, gamma: float, w_modality: float
     first = torch.zeros(n, dtype=torch.long)
     running = torch.ones(n, dtype=torch.bool)
     in_view = torch.zeros(n)
+    steps = []
     with torch.no_grad():
         for t in range(env.max_episode_steps):
             actions, out = policy.act(obs)
@@ -64,8 +70,10 @@ def run_episode(vec_env, policy, behaviour: str, gamma: float, w_modality: float
             vec_env.vision_confidence_torch.copy_(out["c_vision"])
             c = torch.cat([out["c_vision"].unsqueeze(-1), obs["confidence"][:, 1:]], dim=-1)
             gains = actions[:, TORQUES : TORQUES + GAINS]
-            modality = w_modality * (gains * c * Perception.modality_rewards(out, obs["target_camera"][:, :3])).sum(-1)
+            accuracy = Perception.modality_rewards(out, obs["target_camera"][:, :3])
+            modality = w_modality * (gains * c * accuracy).sum(-1)
             in_view += (obs["visibility"][:, 0] > 0.0).float() * running
+            distance = obs["target_camera"][:, :3].norm(dim=-1)
             obs, _, dones, extras = vec_env.step(actions)
             live = running.float()
             r = vec_env.reward_terms_torch.cpu() * live.unsqueeze(1)
@@ -75,6 +83,9 @@ def run_episode(vec_env, policy, behaviour: str, gamma: float, w_modality: float
             modality_sum += m
             modality_discounted += gamma**t * m
             pay = r[:, perception_column] + m
+            eq3 = r[:, perception_column : perception_column + 1]
+            step = [distance.cpu().unsqueeze(1), eq3, m.unsqueeze(1), c.cpu(), accuracy.cpu()]
+            steps.append(torch.cat(step, dim=1)[running])
             succeeded = extras["success"].cpu().bool() & running
             first = torch.where(succeeded & (first == 0), torch.tensor(t + 1), first)
             after = (first > 0).float() * live
@@ -93,7 +104,26 @@ def run_episode(vec_env, policy, behaviour: str, gamma: float, w_modality: float
         "pay_before": (pay_before / steps_before.clamp(min=1)).numpy(),
         "pay_after": np.where(steps_after.numpy() > 0, (pay_after / steps_after.clamp(min=1)).numpy(), np.nan),
         "in_view": (in_view / env.max_episode_steps).numpy(),
+        "steps": torch.cat(steps).numpy(),
     }
+
+
+STEP_COLUMNS = ("distance", "eq3", "eq5", "c_vision", "c_force", "c_lidar", "r_vision", "r_force", "r_lidar")
+"""The columns of ``run_episode``'s ``steps``."""
+
+
+def by_distance(steps) -> list[dict]:
+    """The steps' means of every column but the distance, in each bin of ``DISTANCE_BINS``, with the steps counted."""
+    import numpy as np
+
+    rows = []
+    for low, high in itertools.pairwise(DISTANCE_BINS):
+        inside = steps[(steps[:, 0] >= low) & (steps[:, 0] < high)]
+        row = {"range_m": [low, high], "steps": int(len(inside))}
+        for i, name in enumerate(STEP_COLUMNS[1:], start=1):
+            row[name] = round(float(np.mean(inside[:, i])), 4) if len(inside) else None
+        rows.append(row)
+    return rows
 
 
 def mean_se(x) -> list:
@@ -132,6 +162,7 @@ def summarize(episode: dict, names: tuple[str, ...]) -> dict:
         "perception_pay_before_success": mean_se(episode["pay_before"]),
         "perception_pay_after_success": mean_se(episode["pay_after"][won]),
         "target_in_view": mean_se(episode["in_view"]),
+        "by_distance": by_distance(episode["steps"]),
     }
 
 
@@ -169,6 +200,23 @@ def markdown(out: dict) -> str:
             f"{f(s['return_discounted_failed'])} | {f(s['perception_pay_before_success'])} | "
             f"{f(s['perception_pay_after_success'])} | {f(s['first_success_step'])} | {f(s['target_in_view'])} |"
         )
+    lines += [
+        "",
+        "The pay a step by the camera-to-target distance of s_t (all the steps of the behaviour's episodes): eq. 3's "
+        "perception term and eq. 5's, the confidences c and each modality's R_modality (its pose head's accuracy, "
+        "exp(−e/0.05)).",
+        "",
+        "| behaviour | distance [m] | steps | eq. 3 perception | eq. 5 | c_vision | c_force | c_lidar | "
+        "R_vision | R_force | R_lidar |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in BEHAVIOURS:
+        for row in out["behaviours"][name]["by_distance"]:
+            if not row["steps"]:
+                continue
+            low, high = row["range_m"]
+            values = " | ".join(f"{row[k]:.3f}" for k in STEP_COLUMNS[1:])
+            lines.append(f"| {name} | {low:g}–{high:g} | {row['steps']} | {values} |")
     return "\n".join(lines) + "\n"
 
 
