@@ -45,12 +45,13 @@ def run_episode(vec_env, policy, behaviour: str, gamma: float, w_modality: float
 
     from arm_warp.rl.perception import Perception
     from arm_warp.sim.actuation import GAINS, TORQUES
+    from arm_warp.sim.tasks import REWARD_TERMS
 
     env, n = vec_env.env, vec_env.num_envs
     env.reset()
     obs = vec_env.get_observations()
     act = vec_env.scripted_grasp() if behaviour != "policy" else None
-    perception_column = 1  # REWARD_TERMS' "perception"
+    perception_column = REWARD_TERMS.index("perception")
     terms = torch.zeros(n, vec_env.reward_terms_torch.shape[1])
     discounted = torch.zeros_like(terms)
     modality_sum, modality_discounted = torch.zeros(n), torch.zeros(n)
