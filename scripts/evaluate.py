@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     import warp as wp
 
     from arm_warp.rl import evaluation
-    from arm_warp.rl.runner import CheckpointError, read_checkpoint
+    from arm_warp.rl.runner import CheckpointError, read_run_checkpoint
     from arm_warp.rl.vec_env import ArmVecEnv, split
     from arm_warp.sim.config import EnvConfig
     from arm_warp.sim.env import ArmEnv
@@ -74,11 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     checkpoints = []
     for path in args.checkpoint:
         try:
-            loaded = read_checkpoint(path, "cpu" if device == "cpu" else device)
+            loaded = read_run_checkpoint(path, "cpu" if device == "cpu" else device)
         except CheckpointError as exc:
             fail(parser.prog, str(exc))
-        if not loaded.get("run") or "train_config" not in loaded:
-            fail(parser.prog, f"{path} holds no run description; it was written before evaluate.py existed")
         checkpoints.append(loaded)
     runs = [loaded["run"] for loaded in checkpoints]
     seeds = [args.seed if args.seed is not None else run["seed"] + 10000 for run in runs]

@@ -20,7 +20,7 @@ from arm_warp.rl import demonstrations, replay
 from arm_warp.rl.config import VARIANTS, AlgorithmConfig, TrainConfig, observation_groups, to_rsl_rl
 from arm_warp.rl.dpg_ddpg import behaviour_cloning_loss
 from arm_warp.rl.models import Actor, ExplorationNoise, soft_update
-from arm_warp.rl.runner import CheckpointError, DpgRunner
+from arm_warp.rl.runner import CheckpointError, DpgRunner, read_run_checkpoint
 from arm_warp.rl.vec_env import ArmVecEnv, split
 from arm_warp.sim.actuation import GAINS, TORQUES
 from arm_warp.sim.config import EnvConfig, RewardConfig
@@ -541,6 +541,11 @@ def test_foreign_and_truncated_checkpoints_get_one_clear_error(envs, tmp_path):
     ):
         with pytest.raises(CheckpointError, match=needle):
             runner.load(str(path))
+    # A runner without train.py's run description saves none: evaluate.py cannot rebuild its env.
+    bare = tmp_path / "bare.pt"
+    runner.save(str(bare))
+    with pytest.raises(CheckpointError, match="holds no run description"):
+        read_run_checkpoint(str(bare), "cpu")
     assert not any(f.endswith(".partial") for f in os.listdir(tmp_path))
 
 

@@ -33,6 +33,15 @@ def read_checkpoint(path: str, map_location: str | None = None) -> dict:
     return loaded
 
 
+def read_run_checkpoint(path: str, map_location: str | None = None) -> dict:
+    """``read_checkpoint``, of a checkpoint that describes its run (``run``, ``train_config``: what ``evaluate.py``
+    rebuilds the env and the learner from); one ``CheckpointError`` sentence if it does not."""
+    loaded = read_checkpoint(path, map_location)
+    if not loaded.get("run") or "train_config" not in loaded:
+        raise CheckpointError(f"{path} holds no run description; it was written before evaluate.py existed")
+    return loaded
+
+
 class DpgRunner(OffPolicyRunner):
     """rsl_rl's runner with safe checkpoints (module docstring); under ``torchrun`` on the CPU it joins the ranks
     over gloo, on CUDA over NCCL on the GPU of its local rank, as rsl_rl does."""

@@ -238,18 +238,16 @@ def main(argv: list[str] | None = None) -> int:
 
     from arm_warp.rl import evaluation
     from arm_warp.rl.config import from_dict
-    from arm_warp.rl.runner import CheckpointError, read_checkpoint
+    from arm_warp.rl.runner import CheckpointError, read_run_checkpoint
     from arm_warp.rl.vec_env import ArmVecEnv
     from arm_warp.sim.config import EnvConfig
     from arm_warp.sim.env import ArmEnv
     from arm_warp.sim.tasks import REWARD_TERMS
 
     try:
-        loaded = read_checkpoint(args.checkpoint, "cpu")
+        loaded = read_run_checkpoint(args.checkpoint, "cpu")
     except CheckpointError as exc:
         fail(parser.prog, str(exc))
-    if not loaded.get("run") or "train_config" not in loaded:
-        fail(parser.prog, f"{args.checkpoint} holds no run description; it was written before evaluate.py existed")
     run = loaded["run"]
     config = EnvConfig.from_dict(run["env_config"])
     if config.task != "grasp":
