@@ -22,12 +22,12 @@ def approach(env):
     world's episode, along a scripted approach from the env's current episode until the gripper closes."""
     import numpy as np
 
-    from arm_warp.sim.scripted import CLOSE_SEGMENT, SEGMENTS, ScriptedGrasp
+    from arm_warp.sim.scripted import CLOSE_SEGMENT, ScriptedGrasp, segment_steps
 
     drawn = env.disturbances.occlusion_ratio.numpy().copy()
     controller = ScriptedGrasp(env)
     occlusion, seen = [], []
-    for _ in range(sum(count for _, count in SEGMENTS[:CLOSE_SEGMENT])):
+    for _ in range(sum(segment_steps(env.config.control_dt)[:CLOSE_SEGMENT])):
         env.step(controller.act())
         visibility = env.observations()["visibility"].numpy()
         occlusion.append(visibility[:, 1].copy())

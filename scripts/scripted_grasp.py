@@ -11,7 +11,7 @@ the wrist camera's rays reach the target (the env's ``visibility``). With ``--no
 the learners' exploration noise of each std on its torques and gripper command: what their training episodes can lift.
 
     python scripts/scripted_grasp.py [--worlds N] [--rounds R] [--seed S] [--modes aligned home] [--device D]
-                                     [--noise-std STD ...] [--out FILE.json]
+                                     [--control-dt S] [--noise-std STD ...] [--out FILE.json]
 """
 
 import os
@@ -29,10 +29,12 @@ from arm_warp.cli import (
 )
 
 EPISODE_S = 4.0
-"""Episode length [s]: the plan's 195 control steps and a few to spare."""
+"""Episode length [s]: the plan's 3.9 s and a few steps to spare."""
 
 
-def run(worlds: int, rounds: int, mode: str, seed: int, device: str, noise_std: float = 0.0) -> dict:
+def run(
+    worlds: int, rounds: int, mode: str, seed: int, device: str, noise_std: float = 0.0, control_dt: float = 0.02
+) -> dict:
     """Successes, highest lift and closest TCP approach per object variant over ``rounds`` episodes of each world;
     with ``noise_std``, the learners' exploration noise of that stationary std added to the torques and the gripper
     command (``arm_warp.rl.models.ExplorationNoise``, an Ornstein–Uhlenbeck process, then clipped to [-1, 1])."""
@@ -42,14 +44,16 @@ def run(worlds: int, rounds: int, mode: str, seed: int, device: str, noise_std: 
     from arm_warp.sim.config import EnvConfig, SensorConfig
     from arm_warp.sim.env import ArmEnv
     from arm_warp.sim.observations import PROPRIO
-    from arm_warp.sim.scripted import CLOSE_SEGMENT, SEGMENTS, ScriptedGrasp
+    from arm_warp.sim.scripted import CLOSE_SEGMENT, ScriptedGrasp, segment_steps
     from arm_warp.sim.target_geometry import holdable, variant_points
 
-    config = EnvConfig(task="grasp", seed=seed, episode_length_s=EPISODE_S, sensors=SensorConfig(enabled=False))
+    config = EnvConfig(
+        task="grasp", seed=seed, control_dt=control_dt, episode_length_s=EPISODE_S, sensors=SensorConfig(enabled=False)
+    )
     env = ArmEnv(config, worlds, device=device)
     feasible = holdable(variant_points(*env.task.target_stage, env.scene.variant_names))
     episodes: dict[int, list[tuple[int, float, float]]] = {}
-    approach = sum(count for _, count in SEGMENTS[:CLOSE_SEGMENT])
+    approach = sum(segment_steps(config.control_dt)[:CLOSE_SEGMENT])
     in_view = []
     noise = exploration_noise(worlds, env.action_dim, noise_std, seed) if noise_std > 0.0 else None
     for _ in range(rounds):
@@ -197,6 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--modes", nargs="+", default=["aligned", "home"], choices=["aligned", "home"])
     parser.add_argument("--device", type=warp_device, default="cpu")
+    parser.add_argument("--control-dt", type=positive_float, default=0.02, help="policy step [s] (EnvConfig's)")
     parser.add_argument(
         "--noise-std",
         type=positive_float,
@@ -207,10 +212,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=os.path.join("results", "sim", "scripted_grasp.json"))
     quiet_warp()
     args = parser.parse_args(argv)
-    out = {**provenance(args.device), "modes": {}}
+    from arm_warp.sim.config import EnvConfig
+
+    try:
+        EnvConfig(control_dt=args.control_dt).validate()
+    except ValueError as error:
+        parser.error(str(error))
+    out = {**provenance(args.device), "control_dt": args.control_dt, "modes": {}}
     for mode in args.modes:
         start = time.perf_counter()
-        out["modes"][mode] = run(args.worlds, args.rounds, mode, args.seed, args.device)
+        out["modes"][mode] = run(args.worlds, args.rounds, mode, args.seed, args.device, control_dt=args.control_dt)
         out["modes"][mode]["wall_s"] = round(time.perf_counter() - start, 1)
         m = out["modes"][mode]
         print(
@@ -221,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         for std in args.noise_std:
             start = time.perf_counter()
-            r = run(args.worlds, args.rounds, mode, args.seed, args.device, noise_std=std)
+            r = run(args.worlds, args.rounds, mode, args.seed, args.device, std, args.control_dt)
             m.setdefault("noised", {})[f"{std:g}"] = {
                 "episodes": r["episodes"],
                 "successes": r["successes"],

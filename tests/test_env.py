@@ -13,7 +13,7 @@ from arm_warp.sim import randomization, tasks
 from arm_warp.sim.config import EnvConfig, RewardConfig, SensorConfig
 from arm_warp.sim.env import ArmEnv
 from arm_warp.sim.observations import PROPRIO, PROPRIO_DIM
-from arm_warp.sim.scripted import CLOSE_RADIUS, CLOSE_SEGMENT, SEGMENTS, ScriptedGrasp
+from arm_warp.sim.scripted import CLOSE_RADIUS, CLOSE_SEGMENT, ScriptedGrasp, segment_steps
 
 
 def _random_actions(rng, env) -> wp.array:
@@ -40,8 +40,10 @@ def test_task_steps_200_control_steps_under_random_actions(task, device):
     assert env.occluders.occlusion_sum.numpy().max() > 0.0
 
 
-def test_scripted_grasp_lifts_the_object_and_success_fires_then(device):
-    env = ArmEnv(EnvConfig(task="grasp", seed=21), 1, device=device)
+@pytest.mark.parametrize("control_dt", [0.02, 0.04])
+def test_scripted_grasp_lifts_the_object_and_success_fires_then(device, control_dt):
+    """At 50 Hz and at 25 Hz: the plan is timed in seconds, the same motion in fewer, longer steps."""
+    env = ArmEnv(EnvConfig(task="grasp", seed=21, control_dt=control_dt), 1, device=device)
     variant = int(env.disturbances.variant.numpy()[0])
     assert env.scene.variant_kind[variant] == 0, "seed 21 gives world 0 a cube: the controller's known case"
     body = int(env.scene.target_body.numpy()[0])
@@ -63,7 +65,7 @@ def test_scripted_grasp_lifts_the_object_and_success_fires_then(device):
     assert fired_at is not None, f"no success; highest lift {max(heights):.3f} m"
     # The gripper was first commanded shut on the way down, where the TCP came within CLOSE_RADIUS of the grasp point,
     # not on the plan's clock (the still segment at the grasp point starts after the descent's steps).
-    descent_end = sum(count for _, count in SEGMENTS[:CLOSE_SEGMENT])
+    descent_end = sum(segment_steps(env.config.control_dt)[:CLOSE_SEGMENT])
     assert shut_at is not None and shut_at[0] <= descent_end and shut_at[1] < CLOSE_RADIUS, shut_at
     # It fired on the first step that ended with the object 0.2 m up, and not before.
     assert lift >= 0.2 and before < 0.2
@@ -92,7 +94,7 @@ def test_the_target_stays_in_the_cameras_view_along_a_scripted_approach(device):
     env = ArmEnv(config, 4, device=device)
     controller = ScriptedGrasp(env)
     seen = []
-    for _ in range(sum(count for _, count in SEGMENTS[:CLOSE_SEGMENT])):
+    for _ in range(sum(segment_steps(config.control_dt)[:CLOSE_SEGMENT])):
         env.step(controller.act())
         seen.append(env.observations()["visibility"].numpy()[:, 0] > 0.0)
     assert np.mean(seen) >= 0.9, np.mean(seen, axis=0)

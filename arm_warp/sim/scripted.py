@@ -44,10 +44,16 @@ KP = np.array([400.0, 400.0, 400.0, 60.0, 60.0, 60.0])
 """Joint PD stiffness [N·m/rad]."""
 KD = np.array([60.0, 60.0, 60.0, 6.0, 6.0, 6.0])
 """Joint PD damping [N·m·s/rad]."""
-SEGMENTS = ((0.15, 50), (0.0, 40), (0.0, 25), (0.3, 80))
-"""The waypoints as (height above the grasp point [m], control steps to get there and stay)."""
+SEGMENTS = ((0.15, 1.0), (0.0, 0.8), (0.0, 0.5), (0.3, 1.6))
+"""The waypoints as (height above the grasp point [m], time to get there and stay [s]): the same motion at any control
+rate (``segment_steps``)."""
 CLOSE_SEGMENT = 2
 """The segment from which the controller commands the gripper shut at the latest (the still one at the grasp point)."""
+
+
+def segment_steps(control_dt: float) -> tuple[int, ...]:
+    """Control steps of each of ``SEGMENTS`` at a policy step of ``control_dt`` [s] (at least one each)."""
+    return tuple(max(1, round(duration / control_dt)) for _, duration in SEGMENTS)
 CLOSE_RADIUS = 0.01
 """From the descent on, the controller commands the gripper shut as soon as the TCP is this close to the grasp point
 [m]: a state a policy sees, where the plan's clock is not (a policy cloned from a timed close, which holds still at the
@@ -213,9 +219,10 @@ class ScriptedGrasp:
         self.q_goal = env.proprio.numpy()[:, PROPRIO["joint_pos"]].astype(float)
         self.qd_goal = np.zeros_like(self.q_goal)
         self.step_count = 0
-        self.steps = sum(count for _, count in SEGMENTS)
+        self._counts = segment_steps(env.config.control_dt)
+        self.steps = sum(self._counts)
         """Control steps of the whole plan; after them the controller holds its last goal."""
-        self._plan = [(segment, k) for segment in range(len(SEGMENTS)) for k in range(SEGMENTS[segment][1])]
+        self._plan = [(segment, k) for segment, count in enumerate(self._counts) for k in range(count)]
         self._begin = None
         self._segment = 0
         self._close = np.zeros(n, dtype=bool)
@@ -232,7 +239,7 @@ class ScriptedGrasp:
         if advance and not self.finished:
             segment, k = self._plan[self.step_count]
             self._segment = segment
-            height, count = SEGMENTS[segment]
+            height, count = SEGMENTS[segment][0], self._counts[segment]
             if k == 0:
                 self._begin = tcp_positions(self.q_goal)
             target = self.grasp + np.array([0.0, 0.0, height])

@@ -98,7 +98,7 @@ def collect(
 
     if policy not in ("random", "scripted"):
         raise ValueError(f"policy must be 'random' or 'scripted', not {policy!r}")
-    plan_s = sum(count for _, count in SEGMENTS) * EnvConfig().control_dt
+    plan_s = sum(duration for _, duration in SEGMENTS)
     if policy == "scripted" and episode_length_s < plan_s:
         raise ValueError(f"the scripted grasp's plan takes {plan_s:g} s: --episode-length-s must be at least that")
 
