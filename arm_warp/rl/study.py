@@ -164,7 +164,7 @@ def run_one(
     if cell.resume:
         command += ["--resume", cell.resume]
     if deadline is not None:
-        command += ["--time-limit-s", f"{max(1.0, deadline - time.time()):.0f}"]
+        command += ["--time-limit-s", f"{max(0.001, deadline - time.time()):.3f}"]
     environment = {**os.environ, **({"OMP_NUM_THREADS": str(torch_threads)} if torch_threads else {})}
     if cell.done_iterations < budget.iterations:
         _call(out_dir, cell.name, "train", command, environment)
@@ -198,7 +198,7 @@ def run_population(
         command += ["--num-envs", str(budget.num_envs), "--device", device]
         command += ["--max-iterations", str(budget.iterations - done)]
         if deadline is not None:
-            command += ["--time-limit-s", f"{max(1.0, deadline - time.time()):.0f}"]
+            command += ["--time-limit-s", f"{max(0.001, deadline - time.time()):.3f}"]
         command += [shlex.join([*c.options, *(["--resume", c.resume] if c.resume else [])]) for c in group]
         population["commands"].append(_command(command))
         log = f"{task}_population_from_iteration_{done}"
