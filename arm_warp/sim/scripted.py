@@ -49,11 +49,6 @@ SEGMENTS = ((0.15, 1.0), (0.0, 0.8), (0.0, 0.5), (0.3, 1.6))
 rate (``segment_steps``)."""
 CLOSE_SEGMENT = 2
 """The segment from which the controller commands the gripper shut at the latest (the still one at the grasp point)."""
-
-
-def segment_steps(control_dt: float) -> tuple[int, ...]:
-    """Control steps of each of ``SEGMENTS`` at a policy step of ``control_dt`` [s] (at least one each)."""
-    return tuple(max(1, round(duration / control_dt)) for _, duration in SEGMENTS)
 CLOSE_RADIUS = 0.01
 """From the descent on, the controller commands the gripper shut as soon as the TCP is this close to the grasp point
 [m]: a state a policy sees, where the plan's clock is not (a policy cloned from a timed close, which holds still at the
@@ -66,6 +61,11 @@ PALM_CLEARANCE = 0.042
 pads, is 40.3 mm above the TCP, and pressing on a tall object's top tips it over."""
 WIDTH_TOLERANCE = 0.001
 """Closing directions whose widths are within this of the narrowest count as equally narrow [m]."""
+
+
+def segment_steps(control_dt: float) -> tuple[int, ...]:
+    """Control steps of each of ``SEGMENTS`` at a policy step of ``control_dt`` [s] (at least one each)."""
+    return tuple(max(1, round(duration / control_dt)) for _, duration in SEGMENTS)
 
 
 def tool_poses(q: np.ndarray) -> np.ndarray:

@@ -38,6 +38,7 @@ SWEEPS = (
     "results/sweeps/grasp_paper_demos/sweep.json",
     "results/sweeps/grasp_paper_bc_unfiltered/sweep.json",
     "results/sweeps/grasp_paper_bc_noise/sweep.json",
+    "results/sweeps/grasp_paper_25hz/sweep.json",
 )
 """The learner sweeps the README shows (each the rows of ``sweep_table.py``), all under the ``paper`` arm."""
 CEILING = "results/sim/scripted_grasp.json"
