@@ -138,6 +138,7 @@ BAD_ARGUMENTS = [
     ("scripts/analysis/clone_ceiling.py", ["--inputs", "proprio,clock"], "joins proprio, gripper, closure"),
     ("scripts/analysis/clone_ceiling.py", ["--rounds", "1"], "the last recorded round is held out"),
     ("scripts/scripted_grasp.py", ["--noise-std", "0"], "must be above 0"),
+    ("scripts/scripted_grasp.py", ["--control-dt", "0.05"], "a whole, even number, got 25"),
     ("scripts/analysis/reward_ledger.py", ["--checkpoint", "/no/such/model.pt"], "there is no checkpoint file"),
     ("scripts/analysis/reward_ledger.py", ["--checkpoint", "x.pt", "--out", "/no/such/l.json"], "does not exist"),
 ]

@@ -5,13 +5,13 @@ A checkpoint's critic learns the discounted sum of the reward its learner pays: 
 trains under that arm) plus eq. 5's term ``w_modality Σ_i α_i c_i R_modality,i`` that the learner adds when a batch
 is sampled. This script runs, in ``--worlds`` worlds of the checkpoint's env under Table 3 (the same draws for
 each), one episode of each of ``BEHAVIOURS`` — the checkpoint's deterministic policy, the scripted grasp
-(``arm_warp.sim.scripted``, equal gains: the demonstrations' controller), and the scripted grasp with the gains the
-policy chooses — the checkpoint's perception supplying c_vision and the pose heads in all, and sums what each step
-pays: per term, undiscounted and discounted from the first step at the learner's γ (what Q(s_0, ·) estimates), with
-the successes, the first success's step and the mean of the per-step perception pay (eq. 3's perception term plus
-eq. 5's) before the first success and from it on. If the scripted grasp's discounted return is not above the
-policy's, the learner's reward does not prefer the grasp its demonstrations show. The curiosity bonus (eqs. 10–13,
-which decays over training) is left out.
+(``arm_warp.sim.scripted``, equal gains: the demonstrations' controller), the scripted grasp with the gains the
+policy chooses, and the policy with its training's exploration noise — the checkpoint's perception supplying
+c_vision and the pose heads in all, and sums what each step pays: per term, undiscounted and discounted from the
+first step at the learner's γ (what Q(s_0, ·) estimates), with the successes, the first success's step and the mean
+of the per-step perception pay (eq. 3's perception term plus eq. 5's) before the first success and from it on. If
+the scripted grasp's discounted return is not above the policy's, the learner's reward does not prefer the grasp its
+demonstrations show. The curiosity bonus (eqs. 10–13, which decays over training) is left out.
 
 Writes ``--out`` (JSON) and a Markdown table beside it.
 
@@ -29,17 +29,19 @@ from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_w
 
 DISTANCE_BINS = (0.0, 0.1, 0.15, 0.2, 0.3, 0.5, 10.0)
 """Edges of the camera-to-target distance [m] by which the per-step pay is broken down."""
-BEHAVIOURS = ("policy", "scripted", "scripted, policy's gains")
+BEHAVIOURS = ("policy", "scripted", "scripted, policy's gains", "policy, exploring")
 """The checkpoint's deterministic policy; the scripted grasp with its equal gains (as demonstrated); the scripted
-grasp's torques and gripper command with the gains the policy chooses at each step (the trajectory alone compared)."""
+grasp's torques and gripper command with the gains the policy chooses at each step (the trajectory alone compared);
+the policy with its run's exploration noise (``ExplorationNoise`` at the run's std range and θ, added as in training:
+what its training episodes do)."""
 
 
-def run_episode(vec_env, policy, behaviour: str, gamma: float, w_modality: float) -> dict:
+def run_episode(vec_env, policy, behaviour: str, gamma: float, w_modality: float, noise=None) -> dict:
     """One episode of every world from a reset of all: each world's reward per term (undiscounted and discounted
     from the first step), eq. 5's term, success, the first success's step and the per-step perception pay before
     and from it (numpy, one row a world); and ``steps``, the episodes' steps (one row a step of a world): the
     camera-to-target distance of s_t, eq. 3's perception term and eq. 5's, the confidences and the modalities'
-    R_modality."""
+    R_modality. ``noise`` (an ``ExplorationNoise``) is the exploring behaviour's."""
     import numpy as np
     import torch
 
@@ -50,7 +52,7 @@ def run_episode(vec_env, policy, behaviour: str, gamma: float, w_modality: float
     env, n = vec_env.env, vec_env.num_envs
     env.reset()
     obs = vec_env.get_observations()
-    act = vec_env.scripted_grasp() if behaviour != "policy" else None
+    act = vec_env.scripted_grasp() if behaviour.startswith("scripted") else None
     perception_column = REWARD_TERMS.index("perception")
     terms = torch.zeros(n, vec_env.reward_terms_torch.shape[1])
     discounted = torch.zeros_like(terms)
@@ -63,7 +65,11 @@ def run_episode(vec_env, policy, behaviour: str, gamma: float, w_modality: float
     steps = []
     with torch.no_grad():
         for t in range(env.max_episode_steps):
-            actions, out = policy.act(obs)
+            if behaviour == "policy, exploring":
+                state, out = policy.encode(obs)
+                actions = policy.actor.explore(policy.actor_input(state, obs), noise.sample())
+            else:
+                actions, out = policy.act(obs)
             if act is not None:
                 chosen, actions = actions, act().clone()
                 if behaviour == BEHAVIOURS[2]:
@@ -176,7 +182,9 @@ def markdown(out: dict) -> str:
         "",
         f"Checkpoint `{out['checkpoint']}` (variant {out['variant']}, reward arm {out['reward_arm']}, "
         f"γ {out['gamma']}, w_modality {out['w_modality']}), {out['worlds']} worlds of its env under Table 3, "
-        f"one episode each of {out['episode_steps']} control steps, seed {out['seed']}; "
+        f"one episode each of {out['episode_steps']} control steps at {1.0 / out['control_dt']:g} Hz, "
+        f"seed {out['seed']}; "
+        f"the exploring policy's noise std in [{out['exploration_std'][0]:g}, {out['exploration_std'][1]:g}]; "
         f"commit `{out['git_commit'][:7]}`, {out['device']}.",
         "",
         "Per episode (mean ± standard error over the worlds): the return the learner pays (eq. 3's terms as the env "
@@ -238,6 +246,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from arm_warp.rl import evaluation
     from arm_warp.rl.config import from_dict
+    from arm_warp.rl.models import ExplorationNoise
     from arm_warp.rl.runner import CheckpointError, read_run_checkpoint
     from arm_warp.rl.vec_env import ArmVecEnv
     from arm_warp.sim.config import EnvConfig
@@ -276,11 +285,24 @@ def main(argv: list[str] | None = None) -> int:
         "w_modality": algorithm.w_modality,
         "worlds": args.worlds,
         "episode_steps": vec_env.env.max_episode_steps,
+        "control_dt": config.control_dt,
+        "exploration_std": [algorithm.exploration_std_min, algorithm.exploration_std],
         "seed": seed,
         "behaviours": {},
     }
+    generator = torch.Generator().manual_seed(seed)
+    noise = ExplorationNoise(
+        args.worlds,
+        vec_env.num_actions,
+        std_min=algorithm.exploration_std_min,
+        std_max=algorithm.exploration_std,
+        theta=algorithm.noise_theta,
+        device="cpu",
+        generator=generator,
+    )
     for i, name in enumerate(BEHAVIOURS):
-        episode = run_episode(vec_env if i == 0 else make_env(), policy, name, algorithm.gamma, algorithm.w_modality)
+        env = vec_env if i == 0 else make_env()
+        episode = run_episode(env, policy, name, algorithm.gamma, algorithm.w_modality, noise)
         summary = summarize(episode, REWARD_TERMS)
         if i == 0:
             reference = discounted_return(episode)
