@@ -159,6 +159,41 @@ def test_sweep_table_reads_the_sweeps_files_and_times_sr_0_5_by_hand(tmp_path, c
     assert stop.value.code != 0
 
 
+def test_the_best_saved_checkpoint_is_the_most_successful_training_window_by_hand(tmp_path, capsys):
+    """Cumulative episodes 10 20 … 60 and successes 0 1 5 9 10 11 over iterations 0–5, a window of 2: iteration 0's
+    window holds 0 of 10 (no success: never chosen), 2's 5 of 20, 4's 5 of 20 (a tie: the earlier wins), 5's 2 of 20."""
+    from arm_warp.rl.study import best_saved_iteration
+
+    curve = [
+        {"iteration": i, "env_steps": 8 * (i + 1), "episodes": 10 * (i + 1), "successes": k, "wall_s": float(i)}
+        for i, k in enumerate([0, 1, 5, 9, 10, 11])
+    ]
+    assert best_saved_iteration(curve, [0, 2, 4, 5], 2) == (2, 0.25)
+    assert best_saved_iteration(curve, [5, 4], 2) == (4, 0.25)
+    assert best_saved_iteration(curve, [0], 2) is None and best_saved_iteration(curve, [7], 2) is None
+    # The script over a run's folder, and the sweep's table with the column it feeds.
+    run = tmp_path / "sweep" / "base"
+    run.mkdir(parents=True)
+    summary = {"curve": curve, "last_iteration": 5, "checkpoint": str(run / "model_5.pt")}
+    summary |= {"total_gradient_updates": 12, "train_wall_s": 5.0, "device_name": "NVIDIA H200"}
+    (run / "summary.json").write_text(json.dumps(summary))
+    for i in (2, 4, 5):
+        (run / f"model_{i}.pt").write_bytes(b"")
+    best_checkpoint = _script("best_checkpoint")
+    assert best_checkpoint.main([str(run), "--window", "2", "--json", str(run / "best.json")]) == 0
+    assert capsys.readouterr().out.split() == [str(run / "model_2.pt"), "2", "0.25"]
+    sweep = {"git_commit": "abcdef123", "seconds": 5, "num_envs": 4, "runs": {"base": ""}, "command": "run.sh sweep"}
+    (tmp_path / "sweep" / "sweep.json").write_text(json.dumps(sweep))
+    for name, sr in (("evaluation.json", 0.125), ("evaluation_best.json", 0.5)):
+        (run / name).write_text(json.dumps({"table3": {"sr": sr, "sr_hard": sr / 2}}))
+    assert _script("sweep_table").main([str(tmp_path / "sweep"), "--out", str(tmp_path / "out")]) == 0
+    table = (tmp_path / "out" / "sweep.md").read_text()
+    assert "| 0.12 | 0.06 | — | — | 2 (2 before), 0.25 → 0.50 / 0.25 |" in table
+    with pytest.raises(SystemExit) as stop:
+        best_checkpoint.main([str(tmp_path)])
+    assert stop.value.code != 0
+
+
 def test_reward_ledger_sums_a_return_and_splits_it_by_success_by_hand():
     """Three worlds' episodes (two terms, eq. 5's term beside them): the returns, their means with the standard error
     of the mean, and the successful and failed episodes' discounted returns, worked out by hand."""

@@ -357,6 +357,25 @@ def late_success_rate(curve: list[dict]) -> tuple[int, int]:
     return end["successes"] - start["successes"], end["episodes"] - start["episodes"]
 
 
+def best_saved_iteration(curve: list[dict], saved: list[int], window: int) -> tuple[int, float] | None:
+    """Of the ``saved`` iterations (those with a checkpoint), the one whose last ``window`` iterations of a training
+    curve held the largest share of successful training episodes, and that share; the earliest of equal ones; None if
+    no saved iteration's window in the curve holds a success. Training data alone chooses it: a sweep evaluates it
+    beside the last checkpoint, since an off-policy learner's success can fall in its last iterations."""
+    index = {point["iteration"]: i for i, point in enumerate(curve)}
+    best = None
+    for iteration in sorted(saved):
+        if iteration not in index:
+            continue
+        end = curve[index[iteration]]
+        start = curve[index[iteration] - window] if index[iteration] >= window else {"episodes": 0, "successes": 0}
+        episodes = end["episodes"] - start["episodes"]
+        wins = end["successes"] - start["successes"]
+        if wins > 0 and (best is None or wins > best[1] * episodes):
+            best = (iteration, wins / episodes)
+    return best
+
+
 def seconds_to_success_rate(curve: list[dict], rate: float, episodes: int = SPAN_EPISODES) -> float | None:
     """Training seconds at the first iteration of a training curve where the success rate of the last ``episodes``
     finished episodes (or more: the span back to the latest iteration that leaves at least so many) reaches ``rate``;

@@ -5,8 +5,10 @@ and ``evaluation.json`` (``scripts/evaluate.py``, deterministic, under Table 3).
 Columns: the run's options beyond the sweep's common ones, its iterations, env steps and gradient updates, the
 training success rate over the last fifth of its iterations (with exploration noise), the training seconds until the
 success rate of 256 finished training episodes first reached 0.5, and of the evaluation the SR, SR-hard, pose RMSE
-with the target in view and the share of frames with it out of view; below it, the demonstrations each run recorded
-before training, if any.
+with the target in view and the share of frames with it out of view; where the sweep evaluated each run's best saved
+checkpoint too (its ``best.json``, ``scripts/analysis/best_checkpoint.py``: the most successful training window, and
+``evaluation_best.json``), a column of that checkpoint's iteration, window's training SR and evaluated SR; below it,
+the demonstrations each run recorded before training, if any.
 
     python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME
 writes NAME/sweep.md (the table, with the card, commit and command), NAME/sweep.json (the rows) and
@@ -64,6 +66,16 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
                 "out_of_view_share": metrics.get("out_of_view_share"),
                 "episodes": metrics.get("episodes"),
             }
+        best = _read(os.path.join(folder, name, "best.json"))
+        best_evaluation = _read(os.path.join(folder, name, "evaluation_best.json"))
+        if best is not None and best_evaluation is not None:
+            row |= {
+                "best_iteration": best["iteration"],
+                "best_train_sr": best["train_sr"],
+                "best_window": best["window"],
+                "sr_best": best_evaluation["table3"].get("sr"),
+                "sr_hard_best": best_evaluation["table3"].get("sr_hard"),
+            }
         out.append(row)
     return sweep, out
 
@@ -72,8 +84,18 @@ def _f(value, spec: str = ".2f") -> str:
     return "—" if value is None else format(value, spec)
 
 
+def _best_cell(r: dict) -> str:
+    if "sr_best" not in r:
+        return " — |"
+    return (
+        f" {r['best_iteration']} ({r['best_window']} before), {_f(r['best_train_sr'])} → "
+        f"{_f(r['sr_best'])} / {_f(r['sr_hard_best'])} |"
+    )
+
+
 def markdown(sweep: dict, table: list[dict]) -> str:
     cards = sorted({r["device_name"] for r in table if r.get("device_name")})
+    best = any("sr_best" in r for r in table)
     lines = [
         f"Learner sweep on grasp, {sweep['num_envs']} worlds a run, {sweep['seconds']:.0f} s of training, all runs in "
         f"one process on one {', '.join(cards) or 'unknown card'} (commit `{sweep['git_commit'][:7]}`).",
@@ -82,21 +104,28 @@ def markdown(sweep: dict, table: list[dict]) -> str:
         "",
         "Training SR is the share of successful training episodes (with exploration noise) over the last fifth of the "
         "iterations; s to SR 0.5 is the training time until 256 finished training episodes first held half "
-        "successes; SR, SR-hard and the pose RMSE (target in view) are the deterministic evaluation under Table 3.",
+        "successes; SR, SR-hard and the pose RMSE (target in view) are the deterministic evaluation under Table 3"
+        + (
+            " of the last checkpoint; the best checkpoint is the saved one whose last iterations (the window) held the "
+            "most successful training episodes, evaluated alike (its SR / SR-hard)."
+            if best
+            else "."
+        ),
         "",
         "| run | options | iterations | env steps | updates | training SR | s to SR 0.5 | SR | SR-hard "
-        "| pose RMSE in view [mm] | out of view |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| pose RMSE in view [mm] | out of view |"
+        + (" best checkpoint: iteration, window's training SR → SR / SR-hard |" if best else ""),
+        "|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if best else ""),
     ]
     for r in table:
         if not r["trained"]:
-            lines.append(f"| {r['run']} | `{r['options']}` | no summary: the run did not finish |" + " |" * 8)
+            lines.append(f"| {r['run']} | `{r['options']}` | no summary: the run did not finish |" + " |" * (8 + best))
             continue
         lines.append(
             f"| {r['run']} | `{r['options']}` | {r['iterations']} | {r['env_steps'] / 1e6:.2f} M | "
             f"{r['gradient_updates']:,} | {_f(r['train_sr_last_fifth'])} | {_f(r['train_s_to_sr_0_5'], '.0f')} | "
             f"{_f(r.get('sr'))} | {_f(r.get('sr_hard'))} | {_f(r.get('pose_rmse_in_view_mm'), '.0f')} | "
-            f"{_f(r.get('out_of_view_share'))} |"
+            f"{_f(r.get('out_of_view_share'))} |" + (_best_cell(r) if best else "")
         )
     shown = [r for r in table if r.get("demonstrations")]
     if shown:

@@ -61,6 +61,10 @@
 #                             the command) and each run's summary.json and evaluation.json: unpack it here and run
 #                             `python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME`; and each
 #                             run's last checkpoint as $OUT/NAME_model.pt while they fit SWEEP_KEEP_MB (default 48);
+#                             checkpoints every SWEEP_SAVE_INTERVAL (default 25) iterations, and the one that ends the
+#                             most successful such window of training episodes (scripts/analysis/best_checkpoint.py)
+#                             evaluated too (evaluation_best.json) and brought back after the last ones as
+#                             $OUT/NAME_best_model.pt while they fit;
 #                             to go on from an earlier sweep's checkpoints, carry them (.device/resume) in a call of
 #                             their own, copy them under ~/.arm_warp-device, and give every run --resume,PATH
 #   gridsave [MAX]            the unfinished grid runs' checkpoints as $OUT/gridstate.tar.part* (15 MiB each) if they
@@ -287,7 +291,7 @@ sweep() {
     opts=
     [[ $spec == *:* ]] && opts=${spec#*:}
     names+=("$name")
-    runs+=("--task grasp --episode-length-s 5 --reward.arm paper --seed 42 ${GRID_LEARNER[*]} --buffer-capacity ${BUFFER:-200000} --save-interval 100000 --log-dir $dir/$name ${opts//,/ }")
+    runs+=("--task grasp --episode-length-s 5 --reward.arm paper --seed 42 ${GRID_LEARNER[*]} --buffer-capacity ${BUFFER:-200000} --save-interval ${SWEEP_SAVE_INTERVAL:-25} --log-dir $dir/$name ${opts//,/ }")
   done
   local left=$((${SWEEP_WALL_S:-480} - SECONDS))
   ((left > 60)) || { echo "sweep: only ${left} s left of SWEEP_WALL_S"; return 1; }
@@ -308,10 +312,19 @@ EOF
   timeout --preserve-status -s INT -k 40 "$left" python3 scripts/train_population.py --num-envs "$NUM_ENVS" \
     --device "$DEVICE" --max-iterations 100000 --time-limit-s "$seconds" "${runs[@]}" >"$dir/train.log" 2>&1
   echo "== sweep: training exit $?; $(tail -n 1 "$dir/train.log")"
+  local bests=() best
   for name in "${names[@]}"; do
     [[ -f $dir/$name/summary.json ]] || continue
     checkpoints+=("$(checkpoint_of "$dir/$name/summary.json")")
     outs+=("$dir/$name/evaluation.json")
+    # and the saved checkpoint of its most successful training window, where that is not the last one
+    best=$(python3 scripts/analysis/best_checkpoint.py "$dir/$name" --window "${SWEEP_SAVE_INTERVAL:-25}" \
+      --json "$dir/$name/best.json") || continue
+    best=${best%% *}
+    [[ $best == "${checkpoints[-1]}" ]] && continue
+    bests+=("$name:$best")
+    checkpoints+=("$best")
+    outs+=("$dir/$name/evaluation_best.json")
   done
   if ((${#checkpoints[@]})); then
     timeout "${SWEEP_EVAL_S:-200}" python3 scripts/evaluate.py --checkpoint "${checkpoints[@]}" --episodes 1024 \
@@ -330,6 +343,12 @@ EOF
     size=$(( $(stat -c %s "$checkpoint") / 1048576 + 1 ))
     (( kept + size <= ${SWEEP_KEEP_MB:-48} )) || { echo "sweep: $name's checkpoint left behind (SWEEP_KEEP_MB)"; continue; }
     cp "$checkpoint" "$OUT/${name}_model.pt" && kept=$((kept + size))
+  done
+  for best in "${bests[@]}"; do  # then the best ones, while they fit
+    name=${best%%:*} best=${best#*:}
+    size=$(( $(stat -c %s "$best") / 1048576 + 1 ))
+    (( kept + size <= ${SWEEP_KEEP_MB:-48} )) || { echo "sweep: $name's best checkpoint left behind (SWEEP_KEEP_MB)"; continue; }
+    cp "$best" "$OUT/${name}_best_model.pt" && kept=$((kept + size))
   done
 }
 
