@@ -144,7 +144,8 @@ def markdown(out: dict) -> str:
         "# Scripted grasp: what a perception-free controller lifts",
         "",
         f"`{out['command']}` at `{out['git_commit']}`, {out['device_name']}. Success: the env's own flag (held, "
-        f"lifted 0.2 m) at the end of the controller's plan in a {EPISODE_S:g} s episode.",
+        f"lifted 0.2 m) at the end of the controller's plan in a {EPISODE_S:g} s episode, the policy step at "
+        f"{1.0 / out.get('control_dt', 0.02):g} Hz.",
         "",
         "| variant | kind | a top-down grasp holds it | "
         + " | ".join(f"{m}: successes / episodes" for m in modes)
