@@ -32,9 +32,7 @@ EPISODE_S = 4.0
 """Episode length [s]: the plan's 3.9 s and a few steps to spare."""
 
 
-def run(
-    worlds: int, rounds: int, mode: str, seed: int, device: str, noise_std: float = 0.0, control_dt: float = 0.02
-) -> dict:
+def run(worlds: int, rounds: int, mode: str, seed: int, device: str, noise_std: float, control_dt: float) -> dict:
     """Successes, highest lift and closest TCP approach per object variant over ``rounds`` episodes of each world;
     with ``noise_std``, the learners' exploration noise of that stationary std added to the torques and the gripper
     command (``arm_warp.rl.models.ExplorationNoise``, an Ornstein–Uhlenbeck process, then clipped to [-1, 1])."""
@@ -145,7 +143,7 @@ def markdown(out: dict) -> str:
         "",
         f"`{out['command']}` at `{out['git_commit']}`, {out['device_name']}. Success: the env's own flag (held, "
         f"lifted 0.2 m) at the end of the controller's plan in a {EPISODE_S:g} s episode, the policy step at "
-        f"{1.0 / out.get('control_dt', 0.02):g} Hz.",
+        f"{1.0 / out['control_dt']:g} Hz.",
         "",
         "| variant | kind | a top-down grasp holds it | "
         + " | ".join(f"{m}: successes / episodes" for m in modes)
@@ -202,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--modes", nargs="+", default=["aligned", "home"], choices=["aligned", "home"])
     parser.add_argument("--device", type=warp_device, default="cpu")
-    parser.add_argument("--control-dt", type=positive_float, default=0.02, help="policy step [s] (EnvConfig's)")
+    parser.add_argument("--control-dt", type=positive_float, default=None, help="policy step [s] (EnvConfig's)")
     parser.add_argument(
         "--noise-std",
         type=positive_float,
@@ -215,14 +213,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from arm_warp.sim.config import EnvConfig
 
+    config = EnvConfig() if args.control_dt is None else EnvConfig(control_dt=args.control_dt)
     try:
-        EnvConfig(control_dt=args.control_dt).validate()
+        config.validate()
     except ValueError as error:
         parser.error(str(error))
-    out = {**provenance(args.device), "control_dt": args.control_dt, "modes": {}}
+    out = {**provenance(args.device), "control_dt": config.control_dt, "modes": {}}
     for mode in args.modes:
         start = time.perf_counter()
-        out["modes"][mode] = run(args.worlds, args.rounds, mode, args.seed, args.device, control_dt=args.control_dt)
+        out["modes"][mode] = run(args.worlds, args.rounds, mode, args.seed, args.device, 0.0, config.control_dt)
         out["modes"][mode]["wall_s"] = round(time.perf_counter() - start, 1)
         m = out["modes"][mode]
         print(
@@ -233,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         for std in args.noise_std:
             start = time.perf_counter()
-            r = run(args.worlds, args.rounds, mode, args.seed, args.device, std, args.control_dt)
+            r = run(args.worlds, args.rounds, mode, args.seed, args.device, std, config.control_dt)
             m.setdefault("noised", {})[f"{std:g}"] = {
                 "episodes": r["episodes"],
                 "successes": r["successes"],

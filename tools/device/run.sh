@@ -334,21 +334,18 @@ EOF
   tar -czf "$OUT/sweep.tar.gz" -C "$RUNS" --exclude='*.pt' --exclude='events.out.*' sweep
   # Each run's last checkpoint as NAME_model.pt (~8.5 MB), for the CPU's analyses and a resume on the next machine,
   # while they stay within SWEEP_KEEP_MB (default 48) of the 64 MiB a call brings back.
-  local kept=0 size
+  local kept=0
+  keep() {  # copy $1 to $OUT/$2 while the kept files stay within SWEEP_KEEP_MB
+    [[ -f $1 ]] || return 0
+    local size=$(( $(stat -c %s "$1") / 1048576 + 1 ))
+    (( kept + size <= ${SWEEP_KEEP_MB:-48} )) || { echo "sweep: $2 left behind (SWEEP_KEEP_MB)"; return 0; }
+    cp "$1" "$OUT/$2" && kept=$((kept + size))
+  }
   for name in "${names[@]}"; do
-    [[ -f $dir/$name/summary.json ]] || continue
-    local checkpoint
-    checkpoint=$(checkpoint_of "$dir/$name/summary.json")
-    [[ -f $checkpoint ]] || continue
-    size=$(( $(stat -c %s "$checkpoint") / 1048576 + 1 ))
-    (( kept + size <= ${SWEEP_KEEP_MB:-48} )) || { echo "sweep: $name's checkpoint left behind (SWEEP_KEEP_MB)"; continue; }
-    cp "$checkpoint" "$OUT/${name}_model.pt" && kept=$((kept + size))
+    [[ -f $dir/$name/summary.json ]] && keep "$(checkpoint_of "$dir/$name/summary.json")" "${name}_model.pt"
   done
   for best in "${bests[@]}"; do  # then the best ones, while they fit
-    name=${best%%:*} best=${best#*:}
-    size=$(( $(stat -c %s "$best") / 1048576 + 1 ))
-    (( kept + size <= ${SWEEP_KEEP_MB:-48} )) || { echo "sweep: $name's best checkpoint left behind (SWEEP_KEEP_MB)"; continue; }
-    cp "$best" "$OUT/${name}_best_model.pt" && kept=$((kept + size))
+    keep "${best#*:}" "${best%%:*}_best_model.pt"
   done
 }
 
