@@ -34,13 +34,12 @@ TRAINING_RUNS = (
 """The GPU training runs the README shows, with what each is; all ran after the fingers of every world moved
 (``results/gpu/README.md`` has the earlier runs)."""
 SWEEPS = (
-    "results/sweeps/grasp_paper_occluder/sweep.json",
-    "results/sweeps/grasp_paper_demos/sweep.json",
-    "results/sweeps/grasp_paper_bc_unfiltered/sweep.json",
     "results/sweeps/grasp_paper_bc_noise/sweep.json",
     "results/sweeps/grasp_paper_25hz/sweep.json",
+    "results/sweeps/grasp_paper_25hz_seeds/sweep.json",
 )
-"""The learner sweeps the README shows (each the rows of ``sweep_table.py``), all under the ``paper`` arm."""
+"""The learner sweeps the README shows (each the rows of ``sweep_table.py``), all under the ``paper`` arm: those of
+the current recipe and the one before it; ``results/sweeps/`` holds the earlier ones."""
 CEILING = "results/sim/scripted_grasp.json"
 OCCLUSION = "results/sim/occlusion.json"
 DOCUMENTS = {"README.md": ("speed", "training", "sweeps", "ceiling"), "docs/fidelity.md": ("occlusion", "ceiling")}
@@ -103,10 +102,13 @@ def training_table() -> str:
 def sweeps_table() -> str:
     lines = [
         "Learner sweeps on grasp under the `paper` arm (eq. 3 as written), each sweep's runs trained together in one "
-        "process; SR is the deterministic evaluation under Table 3 (1024 episodes).",
+        "process; SR is the deterministic evaluation under Table 3 (1024 episodes) of the last checkpoint and, where "
+        "the sweep saved others, of the saved one that ended the most successful window of training episodes (best "
+        "saved); earlier sweeps are in [results/sweeps](results/sweeps).",
         "",
-        "| sweep | run: options | card | commit | worlds | training s | env steps | training SR, last fifth | SR |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| sweep | run: options | card | commit | worlds | training s | env steps | training SR, last fifth | SR "
+        "| best saved: iteration, SR |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for path in SWEEPS:
         sweep = _load(path)
@@ -114,11 +116,12 @@ def sweeps_table() -> str:
         for r in sweep["rows"]:
             if not r["trained"]:
                 continue
+            best = f"{r['best_iteration']}, {r['sr_best']:.3f}" if r.get("sr_best") is not None else "—"
             lines.append(
                 f"| [{os.path.basename(folder)}]({folder}) | {r['run']}: `{r['options']}` "
                 f"| {r['device_name'].replace('NVIDIA ', '')} | `{_commit(sweep)}` | {sweep['num_envs']} "
                 f"| {r['train_wall_s']:.0f} | {r['env_steps'] / 1e6:.2f} M | {r['train_sr_last_fifth']:.3f} "
-                f"| {r['sr']:.3f} |"
+                f"| {r['sr']:.3f} | {best} |"
             )
     return "\n".join(lines)
 
