@@ -10,23 +10,40 @@ written, by default; ``shaped`` with the staged shaping). ``--jobs K`` runs K ce
 (``scripts/train_population.py``: each run as it would train alone), then evaluates each; ``--population-size K``
 trains them K at a time (in the order seed, then variant), as many as the GPU holds (a run's replay of C transitions
 takes C × 26.7 kB: two runs of 10⁶ fit an H100, four an H200), one group after another.
+``--demo-episodes``, ``--demo-bc-weight``, ``--control-dt`` and ``--exploration-std[-min]`` give every run of the grid
+the same learner recipe (``results/sweeps/grasp_paper_25hz*``: one scripted episode a world, cloning at weight 1,
+25 Hz, per-world stds in [0, 0.05]); each result file records its budget.
 ``--time-limit-s T`` stops training T seconds after the start, each run with a checkpoint (every 10 iterations
 too, against a kill); called again, the script resumes every unfinished run with the iterations it still owes.
 
     python scripts/ablation.py [--tasks T ...] [--variants V ...] [--seeds S ...] [--budget ITERATIONS]
                                [--num-envs N] [--episodes E] [--sweep-episodes E] [--buffer-capacity C]
                                [--episode-length-s T] [--batch-size B] [--updates-per-iteration U]
-                               [--reward paper|shaped] [--demo-episodes E] [--device D]
+                               [--reward paper|shaped] [--demo-episodes E [--demo-bc-weight W]]
+                               [--control-dt DT] [--exploration-std S] [--exploration-std-min S] [--device D]
                                [--jobs K | --population [--population-size K]]
                                [--time-limit-s T]
                                [--out DIR] [--runs-dir DIR] [--merge-only | --no-merge]
 """
 
+import dataclasses
 import os
 import sys
 import time
 
 from arm_warp.cli import ArgumentParser, fail, positive_float, positive_int, quiet_warp, warp_device
+
+
+def _recipe_configs(args) -> None:
+    """Validate the env and learner settings the grid's runs get (``ValueError``: one sentence)."""
+    from arm_warp.rl.config import AlgorithmConfig
+    from arm_warp.sim.config import EnvConfig
+
+    env = EnvConfig() if args.control_dt is None else EnvConfig(control_dt=args.control_dt)
+    env.validate()
+    names = ("demo_bc_weight", "exploration_std", "exploration_std_min")
+    changes = {name: getattr(args, name) for name in names if getattr(args, name) is not None}
+    dataclasses.replace(AlgorithmConfig(), **changes).validate()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,6 +66,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cuda-graph", action="store_true", help="train with train.py's --cuda-graph")
     parser.add_argument(
         "--demo-episodes", type=int, default=0, help="scripted grasp episodes a world in each run's demonstrations"
+    )
+    parser.add_argument(
+        "--demo-bc-weight",
+        type=float,
+        default=None,
+        help="weight of the Q-filtered cloning of the demonstrations (default: train.py's, none)",
+    )
+    parser.add_argument("--control-dt", type=float, default=None, help="policy step [s] (default: the env's, 50 Hz)")
+    parser.add_argument(
+        "--exploration-std", type=float, default=None, help="largest per-world exploration std (default: train.py's)"
+    )
+    parser.add_argument(
+        "--exploration-std-min", type=float, default=None, help="least per-world exploration std (default: train.py's)"
     )
     parser.add_argument(
         "--reward",
@@ -88,6 +118,12 @@ def main(argv: list[str] | None = None) -> int:
         fail(parser.prog, "--demo-episodes records the scripted grasp: pass it with --tasks grasp alone", 2)
     if args.demo_episodes < 0:
         fail(parser.prog, f"--demo-episodes must be 0 or more, got {args.demo_episodes}", 2)
+    if args.demo_bc_weight is not None and not args.demo_episodes:
+        fail(parser.prog, "--demo-bc-weight clones the demonstrations: pass --demo-episodes too", 2)
+    try:  # the learner's and the env's own checks of the recipe, before any run begins
+        _recipe_configs(args)
+    except ValueError as e:
+        fail(parser.prog, str(e), 2)
     if args.population_size and not args.population:
         fail(parser.prog, "--population-size sizes the populations of --population: pass both", 2)
 
@@ -112,6 +148,10 @@ def main(argv: list[str] | None = None) -> int:
             cuda_graph=args.cuda_graph,
             reward_arm=args.reward,
             demo_episodes=args.demo_episodes,
+            demo_bc_weight=args.demo_bc_weight,
+            control_dt=args.control_dt,
+            exploration_std=args.exploration_std,
+            exploration_std_min=args.exploration_std_min,
         )
         cells = [
             (t, v, s)

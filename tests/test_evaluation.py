@@ -121,6 +121,32 @@ def test_contributions_are_full_minus_variant_with_welch_p_and_the_chain_beside_
     )
 
 
+def test_a_grid_budget_s_recipe_reaches_every_run_s_configs(tmp_path):
+    """The learner recipe of a Budget becomes its cells' train.py options, and those the configs each run trains with
+    (0 for the least exploration std is a setting, not train.py's default 0.05)."""
+    import argparse
+
+    from arm_warp.rl.options import add_run_options, run_configs
+
+    budget = study.Budget(
+        iterations=2, num_envs=2, episodes=2, sweep_episodes=0, buffer_capacity=200, demo_episodes=1,
+        demo_bc_weight=1.0, control_dt=0.04, exploration_std=0.05, exploration_std_min=0.0,
+    )  # fmt: skip
+    cell = study._cell("grasp", "no_im", 7, budget, device="cpu", runs_dir=str(tmp_path))
+    parser = argparse.ArgumentParser()
+    add_run_options(parser)
+    args = parser.parse_args(cell.options)
+    env_config, config = run_configs(args)
+    assert env_config.control_dt == 0.04 and env_config.reward.arm == "paper" and config.seed == 7
+    algorithm = config.algorithm
+    assert (algorithm.demo_episodes, algorithm.demo_bc_weight, algorithm.buffer_capacity) == (1, 1.0, 200)
+    assert (algorithm.exploration_std, algorithm.exploration_std_min) == (0.05, 0.0)
+    # Left unset, the runs get train.py's own defaults.
+    plain = study._cell("grasp", "no_im", 7, study.Budget(**{**budget.__dict__, "exploration_std_min": None}),
+                        device="cpu", runs_dir=str(tmp_path))  # fmt: skip
+    assert run_configs(parser.parse_args(plain.options))[1].algorithm.exploration_std_min == 0.05
+
+
 @pytest.mark.slow
 def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
     """The grid's four runs trained in populations (``--population``): a first call past its time limit trains the

@@ -83,6 +83,14 @@ class Budget:
     """``paper`` (eq. 3 as written) or ``shaped`` (with the staged shaping; ``RewardConfig.arm``)."""
     demo_episodes: int = 0
     """Scripted grasp episodes a world in each run's demonstrations (``AlgorithmConfig.demo_episodes``; grasp only)."""
+    demo_bc_weight: float | None = None
+    """Weight of the Q-filtered cloning of the demonstrations (``AlgorithmConfig.demo_bc_weight``); None: train.py's."""
+    control_dt: float | None = None
+    """Policy step [s] (``EnvConfig.control_dt``); None: the env's default (50 Hz)."""
+    exploration_std: float | None = None
+    """Largest per-world exploration std (``AlgorithmConfig.exploration_std``); None: train.py's."""
+    exploration_std_min: float | None = None
+    """Least per-world exploration std (``AlgorithmConfig.exploration_std_min``); None: train.py's."""
 
 
 def run_name(task: str, variant: str, seed: int) -> str:
@@ -119,6 +127,14 @@ def _cell(task: str, variant: str, seed: int, budget: Budget, *, device: str, ru
         ("--demo-episodes", budget.demo_episodes),
     ):
         if value:
+            rest += [flag, str(value)]
+    for flag, value in (  # where 0 is a setting, not the default
+        ("--demo-bc-weight", budget.demo_bc_weight),
+        ("--control-dt", budget.control_dt),
+        ("--exploration-std", budget.exploration_std),
+        ("--exploration-std-min", budget.exploration_std_min),
+    ):
+        if value is not None:
             rest += [flag, str(value)]
     if budget.cuda_graph:
         rest.append("--cuda-graph")

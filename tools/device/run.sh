@@ -263,9 +263,14 @@ train() {
 # The grid's settings, the same for every run of it whichever machine makes it: 800 iterations of 8 steps of 1024
 # worlds (6.55 M env steps), 5 s episodes, 32 updates of batch 1024 an iteration as one CUDA graph, 10⁶ replay
 # (26.7 GB a run: a population of two runs fits an H100, of four an H200: pass --population --population-size 2),
-# eq. 3's reward as written (the study's default arm).
+# eq. 3's reward as written (the study's default arm), and the learner recipe of results/sweeps/grasp_paper_25hz*
+# (GRID_RECIPE: 25 Hz, one scripted episode a world in the replay, its Q-filtered cloning at weight 1, per-world
+# exploration stds in [0, 0.05]), without which no paper-arm run of results/sweeps/grasp_paper_occluder lifted an
+# object in its ~590 iterations.
 GRID_LEARNER=(--batch-size 1024 --updates-per-iteration 32 --cuda-graph)
-GRID_SETTINGS=(--budget 800 --episode-length-s 5 "${GRID_LEARNER[@]}" --buffer-capacity 1000000 --reward paper)
+GRID_RECIPE=(--control-dt 0.04 --demo-episodes 1 --demo-bc-weight 1 --exploration-std 0.05 --exploration-std-min 0.0)
+GRID_SETTINGS=(--budget 800 --episode-length-s 5 "${GRID_LEARNER[@]}" --buffer-capacity 1000000 --reward paper
+  "${GRID_RECIPE[@]}")
 
 grid() {
   local seconds=$1
