@@ -2,6 +2,7 @@
 
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -121,6 +122,73 @@ def test_contributions_are_full_minus_variant_with_welch_p_and_the_chain_beside_
     )
 
 
+def test_the_sr_table_beside_the_last_checkpoint_s_gives_the_selected_one_s(tmp_path):
+    """Each run's selected checkpoint's SR (``selected``; None where that is the last), mean ± std over the seeds by
+    hand; a variant with a file from before the selection gets none rather than a mean over fewer seeds."""
+    for seed, sr, chosen in ((1, 0.1, 0.5), (2, 0.3, None)):
+        run = _run_file("dpg_ddpg", seed, sr, 0.0)
+        run["selected"] = None if chosen is None else {"iteration": 40, "table3": {"sr": chosen}}
+        (tmp_path / f"grasp_dpg_ddpg_seed{seed}.json").write_text(json.dumps(run))
+    (tmp_path / "grasp_no_im_seed1.json").write_text(json.dumps(_run_file("no_im", 1, 0.2, 0.0)))
+    rows = {r["variant"]: r for r in study.merge(str(tmp_path))["sr"]}
+    full = rows["dpg_ddpg"]
+    assert full["sr_mean"] == pytest.approx(0.2) and full["sr_selected_mean"] == pytest.approx((0.5 + 0.3) / 2)
+    assert full["sr_selected_std"] == pytest.approx(np.std([0.5, 0.3], ddof=1))
+    assert rows["no_im"]["sr_selected_mean"] is None
+    assert "| grasp, shaped reward | dpg_ddpg | 2 | 0.200 ± 0.141 |" in (tmp_path / "summary.md").read_text()
+
+
+def test_the_selected_checkpoint_is_the_saved_one_ending_the_most_successful_window(tmp_path):
+    """Saved at 9, 19 and 29 (the last): the ten iterations to 19 held 6 successes of 20 episodes, those to 9 and to
+    29 fewer, so 19; with no success in any window, the last checkpoint the summary names."""
+    for i in (9, 19, 29):
+        (tmp_path / f"model_{i}.pt").write_bytes(b"")
+    wins = [0] * 10 + [1 if i < 6 else 0 for i in range(10)] + [1 if i < 2 else 0 for i in range(10)]
+    curve = [{"iteration": i, "episodes": 2 * (i + 1), "successes": sum(wins[: i + 1])} for i in range(30)]
+    summary = {"curve": curve, "checkpoint": str(tmp_path / "model_29.pt"), "last_iteration": 29}
+    choice = study.selected_checkpoint(str(tmp_path), summary, 10)
+    assert choice == {"checkpoint": str(tmp_path / "model_19.pt"), "iteration": 19, "train_sr": 0.3, "window": 10}
+    idle = {**summary, "curve": [{**p, "successes": 0} for p in curve]}
+    assert study.selected_checkpoint(str(tmp_path), idle, 10)["checkpoint"] == summary["checkpoint"]
+
+
+def test_a_finished_cell_is_evaluated_at_its_last_and_its_selected_checkpoint(tmp_path, monkeypatch):
+    """One evaluate.py call takes both checkpoints, each with its own file, and the result file keeps the second's
+    metrics as ``selected`` (the evaluation stubbed: each --out gets the index of its checkpoint as its SR)."""
+    budget = study.Budget(iterations=30, num_envs=2, episodes=2, sweep_episodes=0, buffer_capacity=200)
+    cell = study._cell("grasp", "dpg_ddpg", 1, budget, device="cpu", runs_dir=str(tmp_path / "runs"))
+    os.makedirs(cell.log_dir)
+    for i in (9, 19, 29):
+        open(os.path.join(cell.log_dir, f"model_{i}.pt"), "wb").close()
+    wins = [0] * 10 + [1] * 6 + [0] * 14
+    curve = [{"iteration": i, "episodes": 2 * (i + 1), "successes": sum(wins[: i + 1])} for i in range(30)]
+    summary = {"complete": True, "curve": curve, "checkpoint": os.path.join(cell.log_dir, "model_29.pt"),
+               "last_iteration": 29, "train_wall_s": 1.0, "total_env_steps": 480, "total_gradient_updates": 60,
+               "env_steps_per_s": 1.0, "segments": 1}  # fmt: skip
+    with open(os.path.join(cell.log_dir, "summary.json"), "w") as f:
+        json.dump(summary, f)
+    calls = []
+
+    def evaluate(out_dir, name, stage, argv, environment):
+        calls.append(argv)
+        outs, checkpoints = (
+            argv[argv.index("--out") + 1 : argv.index("--checkpoint")],
+            argv[argv.index("--checkpoint") + 1 :],
+        )
+        for i, (out, _) in enumerate(zip(outs, checkpoints, strict=True)):
+            with open(out, "w") as f:
+                json.dump({"device_name": "cpu", "table3": {"sr": float(i)}, "sweep": [], "decay": None}, f)
+        return 0.5
+
+    monkeypatch.setattr(study, "_call", evaluate)
+    os.makedirs(tmp_path / "out")  # as run_one and run_population make it
+    result = study._finish(cell, budget, device="cpu", out_dir=str(tmp_path / "out"), environment={})
+    assert len(calls) == 1 and calls[0][-2:] == [summary["checkpoint"], os.path.join(cell.log_dir, "model_19.pt")]
+    assert result["metrics"]["table3"]["sr"] == 0.0
+    assert result["selected"]["iteration"] == 19 and result["selected"]["table3"]["sr"] == 1.0
+    assert result["selected"]["train_sr"] == pytest.approx(6 / 20)
+
+
 def test_a_grid_budget_s_recipe_reaches_every_run_s_configs(tmp_path):
     """The learner recipe of a Budget becomes its cells' train.py options, and those the configs each run trains with
     (0 for the least exploration std is a setting, not train.py's default 0.05)."""
@@ -212,6 +280,7 @@ def test_ablation_tiny_grid_writes_run_files_table_and_plot(tmp_path):
             assert len(run["population"]["runs"]) == 4 and len(run["population"]["commands"]) == 2
             assert run["population"]["commands"][0].startswith("python scripts/train_population.py --num-envs 2")
             assert run["reward_arm"] == "paper" and "--reward.arm paper" in run["commands"][0]
+            assert run["selected"] is None  # no training success: the last checkpoint is the selected one
             assert len(run["metrics"]["sweep"]) == 5 and "k" in run["metrics"]["decay"]
             table3 = run["metrics"]["table3"]
             assert 0.0 <= table3["drawn_occlusion_mean"] <= 0.7 and table3["realised_occlusion_mean"] is not None

@@ -1,12 +1,15 @@
 """The ablation study of §2.6: runs of the grid variants × tasks × seeds, one result file each, and their merge.
 
-A run is ``scripts/train.py`` with a stated budget, then ``scripts/evaluate.py`` on its last checkpoint; its result
-file ``<task>_<variant>_seed<seed>.json`` holds both commands, the git commit, the device, the budget, the wall
-times, the training curve and the evaluation's metrics, and the reward arm it trained under (``paper``: eq. 3 as
-written; ``shaped``: with the staged shaping). Files made on several machines merge into tables per task and reward
-arm:
+A run is ``scripts/train.py`` with a stated budget, then ``scripts/evaluate.py`` on its last checkpoint (and on its
+selected checkpoint, below); its result file ``<task>_<variant>_seed<seed>.json`` holds both commands, the git
+commit, the device, the budget, the wall times, the training curve and the evaluation's metrics, and the reward arm
+it trained under (``paper``: eq. 3 as written; ``shaped``: with the staged shaping). Files made on several machines
+merge into tables per task and reward arm:
 
-* ``sr.csv`` and the Markdown table — SR and SR-hard per task and variant, mean ± sample std over the seeds;
+* ``sr.csv`` and the Markdown table — SR and SR-hard per task and variant, mean ± sample std over the seeds, of each
+  run's last checkpoint, and beside them the SR of each run's selected checkpoint: the saved one that ends its most
+  successful ``SAVE_INTERVAL`` iterations of training episodes (``selected_checkpoint``; the last where none did
+  better), evaluated alike and kept in the result file as ``selected`` (None: the last);
 * ``contributions.csv`` — each module's contribution, SR(DPG-DDPG) − SR(the variant that lacks it), and SR-hard's,
   with their Welch p; beside them, labelled ``chain``, the differences of adjacent variants along No-IM → No-Attn →
   No-DPG → DPG-DDPG (the method's ordering of §2.6, whose steps but the last change more than one module);
@@ -27,6 +30,7 @@ import itertools
 import json
 import math
 import os
+import re
 import shlex
 import subprocess
 import sys
@@ -264,10 +268,23 @@ def _finish_together(
     complete = [(c, s) for c, s in zip(cells, summaries, strict=True) if s["complete"]]
     results: dict[str, dict] = {}
     if complete:
+        outs = [os.path.join(c.log_dir, "evaluation.json") for c, _ in complete]
+        checkpoints = [s["checkpoint"] for _, s in complete]
+        # Beside the last checkpoint, the saved one that ends the most successful window of training episodes, where
+        # that is another (training data alone chooses it: off-policy learners' success can fall late).
+        selected = {}
+        for cell, summary in complete:
+            choice = selected_checkpoint(cell.log_dir, summary, SAVE_INTERVAL)
+            best_json = os.path.join(cell.log_dir, "evaluation_selected.json")
+            if os.path.exists(best_json):
+                os.remove(best_json)
+            if os.path.realpath(choice["checkpoint"]) != os.path.realpath(summary["checkpoint"]):
+                selected[cell.name] = choice
+                outs.append(best_json)
+                checkpoints.append(choice["checkpoint"])
         evaluate = [sys.executable, os.path.join(ROOT, "scripts", "evaluate.py")]
         evaluate += ["--episodes", str(budget.episodes), "--sweep-episodes", str(budget.sweep_episodes)]
-        evaluate += ["--device", device, "--out", *(os.path.join(c.log_dir, "evaluation.json") for c, _ in complete)]
-        evaluate += ["--checkpoint", *(s["checkpoint"] for _, s in complete)]
+        evaluate += ["--device", device, "--out", *outs, "--checkpoint", *checkpoints]
         log = complete[0][0].name
         if len(complete) > 1:
             log = f"{complete[0][0].task}_evaluation_of_{len(complete)}"
@@ -276,16 +293,22 @@ def _finish_together(
                     f.write(f"evaluated with {len(complete) - 1} other runs at once: logs/{log}.log\n")
         evaluate_s = _call(out_dir, log, "evaluate", evaluate, environment)
         for cell, summary in complete:
-            results[cell.name] = _write_result(cell, summary, budget, evaluate, evaluate_s, device, out_dir, population)
+            results[cell.name] = _write_result(
+                cell, summary, budget, evaluate, evaluate_s, device, out_dir, population, selected.get(cell.name)
+            )
     return [results.get(cell.name) for cell in cells]
 
 
-def _write_result(cell, summary, budget, evaluate, evaluate_s, device, out_dir, population) -> dict:
-    """A cell's result file (see the module docstring) from its training summary and its evaluation."""
+def _write_result(cell, summary, budget, evaluate, evaluate_s, device, out_dir, population, selected) -> dict:
+    """A cell's result file (see the module docstring) from its training summary and its evaluation (and that of its
+    ``selected`` checkpoint, where one other than the last was)."""
     from ..cli import git_commit
 
     with open(os.path.join(cell.log_dir, "evaluation.json"), encoding="utf-8") as f:
         metrics = json.load(f)
+    if selected is not None:
+        with open(os.path.join(cell.log_dir, "evaluation_selected.json"), encoding="utf-8") as f:
+            selected = {**selected, "table3": json.load(f)["table3"]}
     result = {
         "task": cell.task,
         "variant": cell.variant,
@@ -303,6 +326,7 @@ def _write_result(cell, summary, budget, evaluate, evaluate_s, device, out_dir, 
             **{k: summary[k] for k in ("env_steps_per_s", "segments", "curve")},
         },
         "metrics": {k: metrics[k] for k in ("table3", "sweep", "decay")},
+        "selected": selected,
     }
     if population is not None:
         result["population"] = population
@@ -310,10 +334,31 @@ def _write_result(cell, summary, budget, evaluate, evaluate_s, device, out_dir, 
     return result
 
 
+def saved_checkpoints(log_dir: str) -> dict[int, str]:
+    """The checkpoints a run's folder holds (``model_N.pt``), by iteration."""
+    saved = {}
+    for path in glob.glob(os.path.join(log_dir, "model_*.pt")):
+        match = re.fullmatch(r"model_(\d+)\.pt", os.path.basename(path))
+        if match:
+            saved[int(match.group(1))] = path
+    return saved
+
+
+def selected_checkpoint(log_dir: str, summary: dict, window: int) -> dict:
+    """The saved checkpoint of a run (its folder and ``summary.json``) that ends its most successful ``window`` of
+    training iterations (``best_saved_iteration``), as ``{checkpoint, iteration, train_sr, window}``; the last
+    checkpoint, with ``train_sr`` None, where no saved window holds a success."""
+    saved = saved_checkpoints(log_dir)
+    best = best_saved_iteration(summary["curve"], list(saved), window)
+    if best is None:
+        return {"checkpoint": summary["checkpoint"], "iteration": summary["last_iteration"], "train_sr": None,
+                "window": window}  # fmt: skip
+    return {"checkpoint": saved[best[0]], "iteration": best[0], "train_sr": round(best[1], 4), "window": window}
+
+
 def _progress(log_dir: str) -> tuple[int, str | None]:
     """Iterations a cell's training has done, and the checkpoint to resume from (None: start afresh)."""
-    paths = glob.glob(os.path.join(log_dir, "model_*.pt"))
-    saved = {int(os.path.basename(p)[len("model_") : -len(".pt")]): p for p in paths}
+    saved = saved_checkpoints(log_dir)
     if not saved:
         return 0, None
     last = max(saved)
@@ -419,6 +464,13 @@ def merge(out_dir: str) -> dict:
     def cell(task, variant, key):
         return [r["metrics"]["table3"].get(key) for r in runs if r["setting"] == task and r["variant"] == variant]
 
+    def selected(task, variant, key):
+        """The metric at each run's selected checkpoint; none at all where a file is from before the selection."""
+        rows = [r for r in runs if r["setting"] == task and r["variant"] == variant]
+        if any("selected" not in r for r in rows):
+            return []
+        return [(r["selected"] or r["metrics"])["table3"].get(key) for r in rows]
+
     sr_rows = []
     for task in tasks:
         for variant in variants:
@@ -439,6 +491,8 @@ def merge(out_dir: str) -> dict:
                     "sr_std": _mean_std(sr)[1],
                     "sr_hard_mean": _mean_std(hard)[0],
                     "sr_hard_std": _mean_std(hard)[1],
+                    "sr_selected_mean": _mean_std(selected(task, variant, "sr"))[0],
+                    "sr_selected_std": _mean_std(selected(task, variant, "sr"))[1],
                     "episodes": sum(cell(task, variant, "episodes")),
                     "episodes_hard": sum(cell(task, variant, "episodes_hard")),
                     "decay_mean": _mean_std(decay)[0],
@@ -622,16 +676,23 @@ def markdown(runs: list[dict], tables: dict, plots: list[str]) -> str:
         "",
         "## Success rate under the disturbances of Table 3 (mean ± std over seeds)",
         "",
-        "| task | variant | seeds | SR | SR-hard (occlusion > 50 %) | episodes (hard) | decay k | pose RMSE [mm] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| task | variant | seeds | SR | SR-hard (occlusion > 50 %) | episodes (hard) | decay k | pose RMSE [mm] "
+        "| SR, selected checkpoint |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in tables["sr"]:
         rmse = "n/a" if r["pose_rmse_mm_mean"] is None else f"{r['pose_rmse_mm_mean']:.1f}"
         lines.append(
             f"| {r['task']} | {r['variant']} | {r['seeds']} | {_pm(r['sr_mean'], r['sr_std'])} | "
             f"{_pm(r['sr_hard_mean'], r['sr_hard_std'])} | {r['episodes']} ({r['episodes_hard']}) | "
-            f"{_pm(r['decay_mean'], r['decay_std'])} | {rmse} |"
+            f"{_pm(r['decay_mean'], r['decay_std'])} | {rmse} | {_pm(r['sr_selected_mean'], r['sr_selected_std'])} |"
         )
+    lines += [
+        "",
+        f"SR is that of each run's last checkpoint; the selected checkpoint is the saved one (every {SAVE_INTERVAL} "
+        f"iterations) that ends the run's most successful {SAVE_INTERVAL} iterations of training episodes, the last "
+        "where none did better (training data alone chooses it); n/a where a run's file is from before the choice.",
+    ]
     lines += [
         "",
         "## Contribution of each module: SR(DPG-DDPG) − SR(variant), Welch p",

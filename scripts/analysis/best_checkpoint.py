@@ -1,7 +1,7 @@
 """The checkpoint of a training run whose last ``--window`` iterations held the most successful training episodes.
 
 Reads the run's ``summary.json`` (its training curve: episodes and successes by iteration) and the ``model_N.pt``
-files in its folder, and prints the path of the saved checkpoint that ``arm_warp.rl.study.best_saved_iteration``
+files in its folder, and prints the path of the saved checkpoint that ``arm_warp.rl.study.selected_checkpoint``
 chooses — training data alone, with exploration noise — then its iteration and that success share. A learner sweep
 (``tools/device/run.sh sweep``) evaluates it beside the run's last checkpoint, since an off-policy learner's training
 success can fall in its last iterations. With no saved checkpoint in the curve it prints the last one the summary
@@ -10,14 +10,12 @@ names. ``--json`` also writes the choice (checkpoint, iteration, training SR of 
     python scripts/analysis/best_checkpoint.py RUN_DIR [--window W] [--json FILE]
 """
 
-import glob
 import json
 import os
-import re
 import sys
 
 from arm_warp.cli import ArgumentParser, fail, positive_int, write_json
-from arm_warp.rl.study import best_saved_iteration
+from arm_warp.rl.study import selected_checkpoint
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,17 +29,7 @@ def main(argv: list[str] | None = None) -> int:
         fail(parser.prog, f"{args.run_dir} holds no summary.json: name a training run's folder")
     with open(path, encoding="utf-8") as f:
         summary = json.load(f)
-    saved = {}
-    for name in glob.glob(os.path.join(args.run_dir, "model_*.pt")):
-        match = re.fullmatch(r"model_(\d+)\.pt", os.path.basename(name))
-        if match:
-            saved[int(match.group(1))] = name
-    best = best_saved_iteration(summary["curve"], list(saved), args.window)
-    if best is None:
-        choice = {"checkpoint": summary["checkpoint"], "iteration": summary["last_iteration"], "train_sr": None}
-    else:
-        choice = {"checkpoint": saved[best[0]], "iteration": best[0], "train_sr": round(best[1], 4)}
-    choice["window"] = args.window
+    choice = selected_checkpoint(args.run_dir, summary, args.window)
     if args.json:
         write_json(args.json, choice)
     print(f"{choice['checkpoint']} {choice['iteration']} {'-' if choice['train_sr'] is None else choice['train_sr']}")
