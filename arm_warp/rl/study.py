@@ -347,7 +347,8 @@ def saved_checkpoints(log_dir: str) -> dict[int, str]:
 def selected_checkpoint(log_dir: str, summary: dict, window: int) -> dict:
     """The saved checkpoint of a run (its folder and ``summary.json``) that ends its most successful ``window`` of
     training iterations (``best_saved_iteration``), as ``{checkpoint, iteration, train_sr, window}``; the last
-    checkpoint, with ``train_sr`` None, where no saved window holds a success."""
+    checkpoint, with ``train_sr`` None, where no saved window holds a success. Of the checkpoints the folder holds: a
+    run resumed on another machine (``run.sh gridload``) holds those saved there since and the one it resumed from."""
     saved = saved_checkpoints(log_dir)
     best = best_saved_iteration(summary["curve"], list(saved), window)
     if best is None:
