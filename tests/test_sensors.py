@@ -280,9 +280,9 @@ def _sensor_reading(load, rng, noise):
 
 
 def test_force_confidence_has_known_answers_for_noise_and_drift():
-    """At rest (a constant tool load): a reading alternating by ±a about it has second differences of 4a, a per-channel
-    noise variance of 8a²/9 and no bias; a constant offset b is a bias of b and no noise. Before the episode's first
-    reading c_force is 1."""
+    """At rest (a constant tool load): a reading alternating by ±a about it has second differences of ±4a, each of
+    squared norm 16a², so a per-channel noise variance of 16a² / (6 · median χ²₃) and no bias; a constant offset b is a
+    bias of b and no noise. Before the episode's first reading c_force is 1."""
     taps = 16
     t = np.arange(taps)
     load = np.zeros((4, taps, 3))
@@ -294,9 +294,37 @@ def test_force_confidence_has_known_answers_for_noise_and_drift():
     windows[3] = 0.0  # an empty window at the start of an episode
     q, c_force = _force_quality(windows, load, [taps, taps, taps, 0])
     noise_ref2, bias_ref2 = quality.FORCE_NOISE_REF**2, quality.FORCE_BIAS_REF**2
-    expected = [1.0, 1.0 / (1.0 + 8.0 * 0.1**2 / 9.0 / noise_ref2), 1.0 / (1.0 + 0.3**2 / bias_ref2), 1.0]
+    noise = 16.0 * 0.1**2 / (6.0 * 2.365973884)
+    expected = [1.0, 1.0 / (1.0 + noise / noise_ref2), 1.0 / (1.0 + 0.3**2 / bias_ref2), 1.0]
     np.testing.assert_allclose(c_force, expected, rtol=1e-4)
     np.testing.assert_allclose(q.force_bias.numpy(), [[0, 0, 0], [0, 0, 0], [0.3, 0, 0], [0, 0, 0]], atol=1e-5)
+
+
+def test_force_confidence_reads_white_noise_not_a_contact_made_or_broken():
+    """White noise of σ per channel: the median estimate of σ² over many windows is σ² (the median of 14 second
+    differences' χ²₃ norms, scaled by χ²₃'s median). After the tare, a clean window in which a contact is made (a 5 N
+    step) or struck (a 5 N impulse of one reading) scores as the clean window does; a sum of squares would read the
+    step as 0.45 N of noise (c_force 0.17)."""
+    taps, n = 16, 256
+    rng = np.random.default_rng(5)
+    load = np.zeros((n, taps, 3))
+    sigma = 0.3
+    windows = np.zeros((n, taps, 6))
+    windows[..., :3] = sigma * rng.standard_normal((n, taps, 3))
+    q, c_white = _force_quality(windows, load, taps)
+    c_drift = 1.0 / (1.0 + (q.force_bias.numpy() ** 2).sum(axis=1) / quality.FORCE_BIAS_REF**2)  # the noise's mean
+    estimate = quality.FORCE_NOISE_REF**2 * (c_drift / c_white - 1.0)
+    assert abs(np.median(estimate) / sigma**2 - 1.0) < 0.1, np.median(estimate)
+    # Tared on clean windows at the episode's start, then the window of readings 25–40: clean, a contact made at its
+    # reading 8, one struck for one reading.
+    zero = np.zeros((3, taps, 3))
+    q, _ = _force_quality(_sensor_reading(zero, rng, force_torque.FORCE_NOISE), zero, taps)
+    later = _sensor_reading(zero, rng, force_torque.FORCE_NOISE)
+    later[1, 8:, 2] += 5.0
+    later[2, 8, 0] += 5.0
+    _, c = _force_quality(later, zero, 40, q)
+    np.testing.assert_allclose(c[1:], c[0], atol=0.05)
+    assert c.min() > 0.85, c
 
 
 def test_force_confidence_reads_noise_and_drift_not_the_arm_moving():

@@ -25,10 +25,14 @@ learned, eq. 4). Each reads its sensor's degradation, not the arm's motion or th
   input is the compensated force ``e_t = F_t − L_t``: each reading minus the tool load ``L_t`` (the tool's own weight
   and inertia from the joint state, ``force_torque``), over the readings of the episode in the window. Two factors:
 
-  - *noise*: the per-channel white-noise variance ``σ̂² = Σ‖Δ²e − k Δ²L‖² / (6 · 3 · (m − 2))`` from the second
-    differences ``Δ²x_t = x_{t+1} − 2x_t + x_{t−1}`` of the m readings (6σ² for white noise; a load that moves
-    smoothly with the arm barely reaches them), after the least-squares share ``k Δ²L`` that a payload riding with
-    the tool (a held object, an error in the tool's mass) explains; ``c_noise = 1 / (1 + σ̂² / FORCE_NOISE_REF²)``.
+  - *noise*: the per-channel white-noise variance ``σ̂² = median_t ‖Δ²e_t − k Δ²L_t‖² / (6 · CHI2_3_MEDIAN)`` from
+    the second differences ``Δ²x_t = x_{t+1} − 2x_t + x_{t−1}`` of the m readings (white noise of σ per channel makes
+    ``‖Δ²n‖²`` 6σ² times a χ² of 3 degrees of freedom; a load that moves smoothly with the arm barely reaches them),
+    after the least-squares share ``k Δ²L`` that a payload riding with the tool (a held object, an error in the tool's
+    mass) explains; ``c_noise = 1 / (1 + σ̂² / FORCE_NOISE_REF²)``. The median, not the mean: white noise reaches
+    every reading, while a contact made or broken (the fingers on the object, the object on the table) is a step or
+    an impulse in the force, which reaches the two or three second differences around it — the scene, not the
+    sensor's degradation. A sum of squares read a 5 N contact step in a clean 16-reading window as 0.45 N of noise.
   - *drift*: the bias ``b̂`` (``force_bias``), the mean of ``e_t`` over the episode's first full window, tared then
     and held: every task starts with the gripper open in free space, where ``e_t`` is the drift plus noise; later,
     contacts and held objects would read as bias. ``c_drift = 1 / (1 + ‖b̂‖² / FORCE_BIAS_REF²)``.
@@ -64,6 +68,8 @@ STAT_COUNT = 4
 HISTOGRAM_BINS = wp.constant(16)
 FORCE_NOISE_REF = 0.2
 """Per-channel force noise σ at which c_noise is 1/2 [N]: four times the F/T sensor's nominal 0.05 N."""
+CHI2_3_MEDIAN = 2.365973884
+"""Median of the χ² distribution with 3 degrees of freedom: ‖Δ²n‖² of white noise of σ per channel is 6σ² χ²₃."""
 FORCE_BIAS_REF = 0.2
 """Force bias at which c_drift is 1/2 [N]: the mean drift of Table 3."""
 LIDAR_CONSISTENCY = 3.0
@@ -180,6 +186,33 @@ def _force_row(window: wp.array3d[float], world: int, t: int) -> wp.vec3:
     return wp.vec3(window[world, t, 0], window[world, t, 1], window[world, t, 2])
 
 
+@wp.func
+def _load_second_difference(load_window: wp.array3d[float], world: int, t: int) -> wp.vec3:
+    return (
+        _force_row(load_window, world, t + 1)
+        - 2.0 * _force_row(load_window, world, t)
+        + _force_row(load_window, world, t - 1)
+    )
+
+
+@wp.func
+def _compensated_second_difference(
+    window: wp.array3d[float], load_window: wp.array3d[float], world: int, t: int
+) -> wp.vec3:
+    """Δ²(F − L) at reading t."""
+    de = _force_row(window, world, t + 1) - 2.0 * _force_row(window, world, t) + _force_row(window, world, t - 1)
+    return de - _load_second_difference(load_window, world, t)
+
+
+@wp.func
+def _residual_sq(window: wp.array3d[float], load_window: wp.array3d[float], world: int, t: int, k: float) -> float:
+    """‖Δ²(F − L) − k Δ²L‖² at reading t: what neither the tool nor a payload riding with it explains."""
+    r = _compensated_second_difference(window, load_window, world, t) - k * _load_second_difference(
+        load_window, world, t
+    )
+    return wp.dot(r, r)
+
+
 @wp.kernel
 def force_stats_kernel(
     # Model:
@@ -237,21 +270,31 @@ def force_stats_kernel(
         for t in range(first, taps):
             bias += _force_row(window, world, t) - _force_row(load_window, world, t)
         force_bias[world] = bias / float(wp.max(m, 1))
-    s_ee = float(0.0)
+    # The payload's least-squares share k (``share``) of the second differences, over the whole window ...
     s_el = float(0.0)
     s_ll = float(0.0)
     for t in range(first + 1, taps - 1):
-        dl = _force_row(load_window, world, t + 1) - 2.0 * _force_row(load_window, world, t)
-        dl += _force_row(load_window, world, t - 1)
-        de = _force_row(window, world, t + 1) - 2.0 * _force_row(window, world, t) + _force_row(window, world, t - 1)
-        de -= dl
-        s_ee += wp.dot(de, de)
-        s_el += wp.dot(de, dl)
+        dl = _load_second_difference(load_window, world, t)
+        s_el += wp.dot(_compensated_second_difference(window, load_window, world, t), dl)
         s_ll += wp.dot(dl, dl)
-    residual = s_ee
-    if s_ll > 1.0e-12:
-        residual = wp.max(s_ee - s_el * s_el / s_ll, 0.0)
-    noise_variance = residual / (18.0 * float(wp.max(m - 2, 1)))
+    share = wp.where(s_ll > 1.0e-12, s_el / wp.max(s_ll, 1.0e-12), 0.0)
+    # ... then the median of the residuals' squared norms (the two middle ones of an even count, ranked with ties broken
+    # by time): white noise reaches every reading, a contact's transient only the two or three around it.
+    n = wp.max(m - 2, 0)
+    low = float(0.0)
+    high = float(0.0)
+    for i in range(first + 1, taps - 1):
+        qi = _residual_sq(window, load_window, world, i, share)
+        rank = int(0)
+        for j in range(first + 1, taps - 1):
+            qj = _residual_sq(window, load_window, world, j, share)
+            if qj < qi or (qj == qi and j < i):
+                rank += 1
+        if rank == (n - 1) // 2:
+            low = qi
+        if rank == n // 2:
+            high = qi
+    noise_variance = 0.5 * (low + high) / wp.static(6.0 * CHI2_3_MEDIAN)
     b = force_bias[world]
     c_noise = 1.0 / (1.0 + noise_variance / (noise_ref * noise_ref))
     c_drift = 1.0 / (1.0 + wp.dot(b, b) / (bias_ref * bias_ref))
