@@ -143,6 +143,8 @@ BAD_ARGUMENTS = [
     ("scripts/scripted_grasp.py", ["--noise-std", "0"], "must be above 0"),
     ("scripts/scripted_grasp.py", ["--control-dt", "0.05"], "a whole, even number, got 25"),
     ("scripts/analysis/reward_ledger.py", ["--checkpoint", "/no/such/model.pt"], "there is no checkpoint file"),
+    ("scripts/analysis/force_confidence.py", ["--control-dt", "0.05"], "a whole, even number, got 25"),
+    ("scripts/analysis/force_confidence.py", ["--out", "/no/such/folder/f.json"], "does not exist"),
     ("scripts/analysis/best_checkpoint.py", ["/no/such/run"], "holds no summary.json"),
     ("scripts/analysis/reward_ledger.py", ["--checkpoint", "x.pt", "--out", "/no/such/l.json"], "does not exist"),
 ]
