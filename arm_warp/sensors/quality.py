@@ -187,29 +187,16 @@ def _force_row(window: wp.array3d[float], world: int, t: int) -> wp.vec3:
 
 
 @wp.func
-def _load_second_difference(load_window: wp.array3d[float], world: int, t: int) -> wp.vec3:
-    return (
-        _force_row(load_window, world, t + 1)
-        - 2.0 * _force_row(load_window, world, t)
-        + _force_row(load_window, world, t - 1)
-    )
+def _second_difference(window: wp.array3d[float], world: int, t: int) -> wp.vec3:
+    """Δ²x at reading t of a force window: x_{t+1} − 2x_t + x_{t−1}."""
+    return _force_row(window, world, t + 1) - 2.0 * _force_row(window, world, t) + _force_row(window, world, t - 1)
 
 
 @wp.func
-def _compensated_second_difference(
-    window: wp.array3d[float], load_window: wp.array3d[float], world: int, t: int
-) -> wp.vec3:
-    """Δ²(F − L) at reading t."""
-    de = _force_row(window, world, t + 1) - 2.0 * _force_row(window, world, t) + _force_row(window, world, t - 1)
-    return de - _load_second_difference(load_window, world, t)
-
-
-@wp.func
-def _residual_sq(window: wp.array3d[float], load_window: wp.array3d[float], world: int, t: int, k: float) -> float:
-    """‖Δ²(F − L) − k Δ²L‖² at reading t: what neither the tool nor a payload riding with it explains."""
-    r = _compensated_second_difference(window, load_window, world, t) - k * _load_second_difference(
-        load_window, world, t
-    )
+def _unexplained_sq(window: wp.array3d[float], load_window: wp.array3d[float], world: int, t: int, k: float) -> float:
+    """‖Δ²(F − L) − k Δ²L‖² = ‖Δ²F − (1 + k) Δ²L‖² at reading t: what neither the tool's own load nor a payload riding
+    with it (the share k) explains."""
+    r = _second_difference(window, world, t) - (1.0 + k) * _second_difference(load_window, world, t)
     return wp.dot(r, r)
 
 
@@ -274,8 +261,8 @@ def force_stats_kernel(
     s_el = float(0.0)
     s_ll = float(0.0)
     for t in range(first + 1, taps - 1):
-        dl = _load_second_difference(load_window, world, t)
-        s_el += wp.dot(_compensated_second_difference(window, load_window, world, t), dl)
+        dl = _second_difference(load_window, world, t)
+        s_el += wp.dot(_second_difference(window, world, t) - dl, dl)
         s_ll += wp.dot(dl, dl)
     share = wp.where(s_ll > 1.0e-12, s_el / wp.max(s_ll, 1.0e-12), 0.0)
     # ... then the median of the residuals' squared norms (the two middle ones of an even count, ranked with ties broken
@@ -284,10 +271,10 @@ def force_stats_kernel(
     low = float(0.0)
     high = float(0.0)
     for i in range(first + 1, taps - 1):
-        qi = _residual_sq(window, load_window, world, i, share)
+        qi = _unexplained_sq(window, load_window, world, i, share)
         rank = int(0)
         for j in range(first + 1, taps - 1):
-            qj = _residual_sq(window, load_window, world, j, share)
+            qj = _unexplained_sq(window, load_window, world, j, share)
             if qj < qi or (qj == qi and j < i):
                 rank += 1
         if rank == (n - 1) // 2:
