@@ -352,8 +352,12 @@ def selected_checkpoint(log_dir: str, summary: dict, window: int) -> dict:
     saved = saved_checkpoints(log_dir)
     best = best_saved_iteration(summary["curve"], list(saved), window)
     if best is None:
-        return {"checkpoint": summary["checkpoint"], "iteration": summary["last_iteration"], "train_sr": None,
-                "window": window}  # fmt: skip
+        return {
+            "checkpoint": summary["checkpoint"],
+            "iteration": summary["last_iteration"],
+            "train_sr": None,
+            "window": window,
+        }
     return {"checkpoint": saved[best[0]], "iteration": best[0], "train_sr": round(best[1], 4), "window": window}
 
 
@@ -476,6 +480,7 @@ def merge(out_dir: str) -> dict:
     for task in tasks:
         for variant in variants:
             sr, hard = cell(task, variant, "sr"), cell(task, variant, "sr_hard")
+            sr_selected = _mean_std(selected(task, variant, "sr"))
             if not sr:
                 continue
             decay = [
@@ -492,8 +497,8 @@ def merge(out_dir: str) -> dict:
                     "sr_std": _mean_std(sr)[1],
                     "sr_hard_mean": _mean_std(hard)[0],
                     "sr_hard_std": _mean_std(hard)[1],
-                    "sr_selected_mean": _mean_std(selected(task, variant, "sr"))[0],
-                    "sr_selected_std": _mean_std(selected(task, variant, "sr"))[1],
+                    "sr_selected_mean": sr_selected[0],
+                    "sr_selected_std": sr_selected[1],
                     "episodes": sum(cell(task, variant, "episodes")),
                     "episodes_hard": sum(cell(task, variant, "episodes_hard")),
                     "decay_mean": _mean_std(decay)[0],

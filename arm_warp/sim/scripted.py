@@ -232,6 +232,16 @@ class ScriptedGrasp:
     def finished(self) -> bool:
         return self.step_count >= self.steps
 
+    @property
+    def segment(self) -> int:
+        """The index in ``SEGMENTS`` of the plan's segment the last action moved along."""
+        return self._segment
+
+    @property
+    def closing(self) -> np.ndarray:
+        """Where the gripper is commanded shut, per world (a copy)."""
+        return self._close.copy()
+
     def act(self, *, advance: bool = True) -> wp.array:
         """The actions of the next control step: towards the plan's next goal, or with ``advance`` off (and once the
         plan is done) towards the last one."""

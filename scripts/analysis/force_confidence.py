@@ -39,7 +39,7 @@ def run(worlds: int, seed: int, control_dt: float, closing_s: float, device: str
     from arm_warp.sensors import force_torque
     from arm_warp.sim.config import EnvConfig
     from arm_warp.sim.env import ArmEnv
-    from arm_warp.sim.scripted import ScriptedGrasp
+    from arm_warp.sim.scripted import SEGMENTS, ScriptedGrasp
 
     env = ArmEnv(EnvConfig(task="grasp", seed=seed, control_dt=control_dt, episode_length_s=5.0), worlds, device=device)
     env.sensing.force_torque.noise = wp.vec2(force_torque.FORCE_NOISE, force_torque.TORQUE_NOISE)
@@ -52,10 +52,12 @@ def run(worlds: int, seed: int, control_dt: float, closing_s: float, device: str
     while not controller.finished:
         env.step(controller.act())
         step = controller.step_count
-        closed_at = np.where((closed_at < 0) & controller._close, step, closed_at)
-        segment = controller._segment
-        names = np.full(worlds, "lift" if segment == 3 else ("approach" if segment == 0 else "descent"), dtype=object)
-        if segment in (1, 2):
+        closed_at = np.where((closed_at < 0) & controller.closing, step, closed_at)
+        if controller.segment == 0:
+            names = np.full(worlds, "approach", dtype=object)
+        elif controller.segment == len(SEGMENTS) - 1:
+            names = np.full(worlds, "lift", dtype=object)
+        else:  # down to the grasp point and the still hold there
             since = step - closed_at
             names = np.where(closed_at < 0, "descent", np.where(since < closing_steps, "closing", "held"))
         c_force.append(env.confidence.numpy()[:, 1].copy())
