@@ -269,7 +269,7 @@ def _force_quality(windows, loads, counts, q=None):
         wp.array(loads.astype(np.float32), dtype=float, device="cpu"),
         wp.array(counts, dtype=wp.int32, device="cpu"),
     )
-    return q, q.confidence.numpy()[:, 1]
+    return q, q.confidence.numpy()[:, 1].copy()
 
 
 def _sensor_reading(load, rng, noise):
@@ -302,9 +302,9 @@ def test_force_confidence_has_known_answers_for_noise_and_drift():
 
 def test_force_confidence_reads_white_noise_not_a_contact_made_or_broken():
     """White noise of σ per channel: the median estimate of σ² over many windows is σ² (the median of 14 second
-    differences' χ²₃ norms, scaled by χ²₃'s median). After the tare, a clean window in which a contact is made (a 5 N
-    step) or struck (a 5 N impulse of one reading) scores as the clean window does; a sum of squares would read the
-    step as 0.45 N of noise (c_force 0.17)."""
+    differences' χ²₃ norms, scaled by χ²₃'s median). A tare window in which a contact is made (a 5 N step) or struck
+    (a 5 N impulse of one reading) scores as the clean window does; a sum of squares would read the step as 0.45 N of
+    noise (c_force 0.17)."""
     taps, n = 16, 256
     rng = np.random.default_rng(5)
     load = np.zeros((n, taps, 3))
@@ -315,16 +315,37 @@ def test_force_confidence_reads_white_noise_not_a_contact_made_or_broken():
     c_drift = 1.0 / (1.0 + (q.force_bias.numpy() ** 2).sum(axis=1) / quality.FORCE_BIAS_REF**2)  # the noise's mean
     estimate = quality.FORCE_NOISE_REF**2 * (c_drift / c_white - 1.0)
     assert abs(np.median(estimate) / sigma**2 - 1.0) < 0.1, np.median(estimate)
-    # Tared on clean windows at the episode's start, then the window of readings 25–40: clean, a contact made at its
-    # reading 8, one struck for one reading.
+    np.testing.assert_allclose(q.force_noise.numpy(), estimate, rtol=1e-3, atol=1e-6)
+    # Clean tare windows: one as it is, one with a contact made at its reading 8, one struck for one reading. The
+    # bias the step leaves (its mean over the window) is the drift factor's; the noise factor is as clean.
     zero = np.zeros((3, taps, 3))
-    q, _ = _force_quality(_sensor_reading(zero, rng, force_torque.FORCE_NOISE), zero, taps)
+    tare = _sensor_reading(zero, rng, force_torque.FORCE_NOISE)
+    tare[1, 8:, 2] += 5.0
+    tare[2, 8, 0] += 5.0
+    q, _ = _force_quality(tare, zero, taps)
+    c_noise = 1.0 / (1.0 + q.force_noise.numpy() / quality.FORCE_NOISE_REF**2)
+    np.testing.assert_allclose(c_noise[1:], c_noise[0], atol=0.05)
+    assert c_noise.min() > 0.85, c_noise
+
+
+def test_force_confidence_is_held_after_the_tare():
+    """Tared on a clean window at the episode's start, c_force holds through what the scene does to the force later:
+    the fingers squeezing an object (a 20 N grip that chatters by 1 N per channel) or an object struck (a 5 N impulse)
+    leave it as tared; a new episode tares again (a drift of 0.5 N scores low)."""
+    taps = 16
+    rng = np.random.default_rng(6)
+    zero = np.zeros((3, taps, 3))
+    q, c_tared = _force_quality(_sensor_reading(zero, rng, force_torque.FORCE_NOISE), zero, taps)
+    assert c_tared.min() > 0.85, c_tared
     later = _sensor_reading(zero, rng, force_torque.FORCE_NOISE)
-    later[1, 8:, 2] += 5.0
+    later[0, :, 1] += 20.0 + rng.standard_normal(taps)
+    later[1] += rng.standard_normal((taps, 6))
     later[2, 8, 0] += 5.0
-    _, c = _force_quality(later, zero, 40, q)
-    np.testing.assert_allclose(c[1:], c[0], atol=0.05)
-    assert c.min() > 0.85, c
+    _, c_later = _force_quality(later, zero, 40, q)
+    np.testing.assert_allclose(c_later, c_tared, rtol=1e-6)
+    drifting = _sensor_reading(zero + np.array([0.5, 0.0, 0.0]), rng, force_torque.FORCE_NOISE)
+    _, c_new = _force_quality(drifting, zero, taps, q)
+    assert c_new.max() < 0.2, c_new
 
 
 def test_force_confidence_reads_noise_and_drift_not_the_arm_moving():

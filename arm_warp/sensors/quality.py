@@ -23,19 +23,20 @@ learned, eq. 4). Each reads its sensor's degradation, not the arm's motion or th
 
 * **c_force** — "signal variance estimation", read as the variance of what the arm's motion does not explain. The
   input is the compensated force ``e_t = F_t − L_t``: each reading minus the tool load ``L_t`` (the tool's own weight
-  and inertia from the joint state, ``force_torque``), over the readings of the episode in the window. Two factors:
+  and inertia from the joint state, ``force_torque``), over the readings of the episode in the window. The sensor's
+  two degradations, its white noise and its drift (Table 3's force shift, drawn per episode), are stationary over an
+  episode, and both are tared in the episode's first full window, where every task starts with the gripper open in
+  free space and ``e_t`` is the drift plus noise, then held: later, the fingers squeezing an object, contacts made or
+  broken and a held object moving in the grip change ``e_t`` through the scene, not through the sensor. Two factors:
 
-  - *noise*: the per-channel white-noise variance ``σ̂² = median_t ‖Δ²e_t − k Δ²L_t‖² / (6 · CHI2_3_MEDIAN)`` from
-    the second differences ``Δ²x_t = x_{t+1} − 2x_t + x_{t−1}`` of the m readings (white noise of σ per channel makes
-    ``‖Δ²n‖²`` 6σ² times a χ² of 3 degrees of freedom; a load that moves smoothly with the arm barely reaches them),
-    after the least-squares share ``k Δ²L`` that a payload riding with the tool (a held object, an error in the tool's
-    mass) explains; ``c_noise = 1 / (1 + σ̂² / FORCE_NOISE_REF²)``. The median, not the mean: white noise reaches
-    every reading, while a contact made or broken (the fingers on the object, the object on the table) is a step or
-    an impulse in the force, which reaches the two or three second differences around it — the scene, not the
-    sensor's degradation. A sum of squares read a 5 N contact step in a clean 16-reading window as 0.45 N of noise.
-  - *drift*: the bias ``b̂`` (``force_bias``), the mean of ``e_t`` over the episode's first full window, tared then
-    and held: every task starts with the gripper open in free space, where ``e_t`` is the drift plus noise; later,
-    contacts and held objects would read as bias. ``c_drift = 1 / (1 + ‖b̂‖² / FORCE_BIAS_REF²)``.
+  - *noise*: the per-channel white-noise variance ``σ̂² = median_t ‖Δ²e_t − k Δ²L_t‖² / (6 · CHI2_3_MEDIAN)``
+    (``force_noise``) from the second differences ``Δ²x_t = x_{t+1} − 2x_t + x_{t−1}`` of the m readings (white
+    noise of σ per channel makes ``‖Δ²n‖²`` 6σ² times a χ² of 3 degrees of freedom; a load that moves smoothly with
+    the arm barely reaches them), after the least-squares share ``k Δ²L`` that an error in the tool's mass explains;
+    ``c_noise = 1 / (1 + σ̂² / FORCE_NOISE_REF²)``. The median, not the mean: white noise reaches every reading,
+    while a contact's step or impulse in the tare window reaches only the two or three second differences around it.
+  - *drift*: the bias ``b̂`` (``force_bias``), the mean of ``e_t`` over the same window.
+    ``c_drift = 1 / (1 + ‖b̂‖² / FORCE_BIAS_REF²)``.
 
   ``c_force = c_noise · c_drift``; 1 before the episode's first reading. The clean sensor (0.05 N noise, 0.1 N steps)
   scores about 0.9 at rest and under random torques of half the UR5e's limits (0.8 at the full limits, where the
@@ -194,8 +195,8 @@ def _second_difference(window: wp.array3d[float], world: int, t: int) -> wp.vec3
 
 @wp.func
 def _unexplained_sq(window: wp.array3d[float], load_window: wp.array3d[float], world: int, t: int, k: float) -> float:
-    """‖Δ²(F − L) − k Δ²L‖² = ‖Δ²F − (1 + k) Δ²L‖² at reading t: what neither the tool's own load nor a payload riding
-    with it (the share k) explains."""
+    """‖Δ²(F − L) − k Δ²L‖² = ‖Δ²F − (1 + k) Δ²L‖² at reading t: what neither the tool's own load nor an error in its
+    mass (the share k) explains."""
     r = _second_difference(window, world, t) - (1.0 + k) * _second_difference(load_window, world, t)
     return wp.dot(r, r)
 
@@ -212,6 +213,7 @@ def force_stats_kernel(
     # Data out:
     stats: wp.array3d[float],
     force_bias: wp.array[wp.vec3],
+    force_noise: wp.array[float],
     confidence: wp.array2d[float],
 ):
     world = wp.tid()
@@ -257,31 +259,32 @@ def force_stats_kernel(
         for t in range(first, taps):
             bias += _force_row(window, world, t) - _force_row(load_window, world, t)
         force_bias[world] = bias / float(wp.max(m, 1))
-    # The payload's least-squares share k (``share``) of the second differences, over the whole window ...
-    s_el = float(0.0)
-    s_ll = float(0.0)
-    for t in range(first + 1, taps - 1):
-        dl = _second_difference(load_window, world, t)
-        s_el += wp.dot(_second_difference(window, world, t) - dl, dl)
-        s_ll += wp.dot(dl, dl)
-    share = wp.where(s_ll > 1.0e-12, s_el / wp.max(s_ll, 1.0e-12), 0.0)
-    # ... then the median of the residuals' squared norms (the two middle ones of an even count, ranked with ties broken
-    # by time): white noise reaches every reading, a contact's transient only the two or three around it.
-    n = wp.max(m - 2, 0)
-    low = float(0.0)
-    high = float(0.0)
-    for i in range(first + 1, taps - 1):
-        qi = _unexplained_sq(window, load_window, world, i, share)
-        rank = int(0)
-        for j in range(first + 1, taps - 1):
-            qj = _unexplained_sq(window, load_window, world, j, share)
-            if qj < qi or (qj == qi and j < i):
-                rank += 1
-        if rank == (n - 1) // 2:
-            low = qi
-        if rank == n // 2:
-            high = qi
-    noise_variance = 0.5 * (low + high) / wp.static(6.0 * CHI2_3_MEDIAN)
+        # The least-squares share k (``share``) of the load's second differences, over the whole window ...
+        s_el = float(0.0)
+        s_ll = float(0.0)
+        for t in range(first + 1, taps - 1):
+            dl = _second_difference(load_window, world, t)
+            s_el += wp.dot(_second_difference(window, world, t) - dl, dl)
+            s_ll += wp.dot(dl, dl)
+        share = wp.where(s_ll > 1.0e-12, s_el / wp.max(s_ll, 1.0e-12), 0.0)
+        # ... then the median of the residuals' squared norms (the two middle ones of an even count, ranked with ties
+        # broken by time): white noise reaches every reading, a contact's transient only the two or three around it.
+        n = wp.max(m - 2, 0)
+        low = float(0.0)
+        high = float(0.0)
+        for i in range(first + 1, taps - 1):
+            qi = _unexplained_sq(window, load_window, world, i, share)
+            rank = int(0)
+            for j in range(first + 1, taps - 1):
+                qj = _unexplained_sq(window, load_window, world, j, share)
+                if qj < qi or (qj == qi and j < i):
+                    rank += 1
+            if rank == (n - 1) // 2:
+                low = qi
+            if rank == n // 2:
+                high = qi
+        force_noise[world] = 0.5 * (low + high) / wp.static(6.0 * CHI2_3_MEDIAN)
+    noise_variance = force_noise[world]
     b = force_bias[world]
     c_noise = 1.0 / (1.0 + noise_variance / (noise_ref * noise_ref))
     c_drift = 1.0 / (1.0 + wp.dot(b, b) / (bias_ref * bias_ref))
@@ -385,6 +388,9 @@ class SignalQuality:
         self.force_bias = wp.zeros(world_count, dtype=wp.vec3, device=device)
         """The F/T sensor's force bias [N] tared in the episode's first window (c_force's drift), sensor frame,
         shape ``(world_count,)``."""
+        self.force_noise = wp.zeros(world_count, dtype=float, device=device)
+        """The F/T sensor's per-channel white-noise variance [N²] tared in the same window (c_force's noise),
+        shape ``(world_count,)``."""
         self._structure = wp.array(_structure_laplacian(), dtype=float, device=device)
         self._sums = wp.zeros((world_count, 4), dtype=float, device=device)
         self._histogram = wp.zeros((world_count, HISTOGRAM_BINS), dtype=float, device=device)
@@ -416,7 +422,7 @@ class SignalQuality:
             force_stats_kernel,
             dim=self.world_count,
             inputs=[self.force_noise_ref, self.force_bias_ref, window, load_window, reading_count],
-            outputs=[self.stats, self.force_bias, self.confidence],
+            outputs=[self.stats, self.force_bias, self.force_noise, self.confidence],
             device=self.device,
         )
 
