@@ -285,9 +285,11 @@ def _fake_frames(path) -> dict:
     target = np.zeros((n, 7), np.float32)
     target[:, 6] = 1.0
     centroid = np.zeros((n, 2))
+    mask = np.zeros((n, height, width), bool)
     for i in range(n):
         c0, r0 = 10 + 4 * i, 15 + 2 * (i % 5)
         depth[i, r0 : r0 + 8, c0 : c0 + 8] = 0.45
+        mask[i, r0 : r0 + 8, c0 : c0 + 8] = True
         rgb[i, :, r0 : r0 + 8, c0 : c0 + 8] = np.array([200, 30, 30], np.uint8)[:, None, None]
         d = float(depth[i, r0, c0])
         c, r = c0 + 3.5, r0 + 3.5
@@ -300,6 +302,7 @@ def _fake_frames(path) -> dict:
         "occlusion": np.where(np.arange(n) % 4 == 0, 0.7, 0.0).astype(np.float32),
         "target_px": np.full(n, 64),
         "centroid": centroid,
+        "mask": np.packbits(mask, axis=-1),
         "proj": centroid.copy(),  # the label at the box top's centre projects onto its pixels' centroid
         "world": np.repeat(np.arange(8), 2),
         "episode": np.zeros(n, np.int32),
@@ -333,6 +336,11 @@ def test_probe_collect_keeps_every_camera_frame(tmp_path):
     assert (frames["inview"] == inside).all()  # the in-view flag is the label projected into the image
     seen = frames["target_px"] > 0
     assert (frames["centroid"][seen] >= 0).all() and (frames["centroid"][seen] < [80, 60]).all()
+    # The target's mask, bit-packed along its rows: its pixels are those counted, their centroid the one kept.
+    mask = np.unpackbits(frames["mask"], axis=-1, count=80).astype(bool)
+    assert mask.shape == (4, 60, 80) and (mask.sum((1, 2)) == frames["target_px"]).all()
+    rows, cols = np.nonzero(mask[0])
+    assert not seen[0] or np.allclose([cols.mean(), rows.mean()], frames["centroid"][0])
     assert "git_commit" in json.loads(str(frames["provenance"]))
 
     # The scripted grasp's views: its approach starts above the object, so the target is in view from the first frame.
@@ -448,11 +456,19 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     assert probe.main(["encoders", "g", "--dir", str(tmp_path)]) == 0
     row = capsys.readouterr().out.splitlines()[2].split(" | ")
     assert row[1] == "geo_fine (RGB-D)" and row[12] == "1 at the label"
+    # The mask loss trains the target map on the camera's mask, shifted with the views.
+    assert probe.main([*geo, *g, "--aux-mask", "1", "--encoder", "seg"]) == 0
+    capsys.readouterr()
+    assert probe.main(["encoders", "g", "--dir", str(tmp_path)]) == 0
+    row = capsys.readouterr().out.splitlines()[2].split(" | ")
+    assert row[1] == "seg" and row[12] == "1; mask 1"
     with np.load(tmp_path / "frames.npz") as f:
-        np.savez(tmp_path / "depth_only.npz", **{k: f[k] for k in f.files if k not in ("rgb", "proj")})
+        np.savez(tmp_path / "depth_only.npz", **{k: f[k] for k in f.files if k not in ("rgb", "proj", "mask")})
     depth_only = ["--data", str(tmp_path / "depth_only.npz")]
     bad_runs = (["--target", "uvz"], ["--shift", "-1"], ["--encoder", "base", "--target", "uvz", "--shift", "1"])
-    for bad in (*bad_runs, ["--rgb", "--norm", "median"], [*depth_only, "--rgb"], [*depth_only, "--aux-at", "label"]):
+    bad_masks = (["--aux-mask", "-1"], ["--aux-mask", "1", "--encoder", "base"], [*depth_only, "--aux-mask", "1"])
+    bad_views = (["--rgb", "--norm", "median"], [*depth_only, "--rgb"], [*depth_only, "--aux-at", "label"])
+    for bad in (*bad_runs, *bad_masks, *bad_views):
         with pytest.raises(SystemExit) as exit_info:
             probe.main([*geo, *bad, "--out", str(tmp_path / "x.json")])
         assert exit_info.value.code == 1
@@ -485,11 +501,12 @@ def test_a_shifted_view_moves_its_label_to_where_the_pinhole_now_projects_it():
     assert (flat == 0.5).all()
 
 
-@pytest.mark.parametrize("name", ["geo", "geo_fine"])
+@pytest.mark.parametrize("name", ["geo", "geo_fine", "seg"])
 def test_geo_encoder_back_projects_the_keypoint_at_the_depth_under_it(name):
     """A bench 0.5 m away with a box top 5 cm above it on the 2x2 cells of rows 5-6, columns 8-9 of the 20x15 map
-    (pixels 20-27, 32-39); the target map (geo's 20x15 cells or geo_fine's pixels) made to peak there: the prior is the
-    top's centre through the pinhole, δ behind it. Worked by hand: (u, v) = (-0.1, -0.2), d = 0.45 m."""
+    (pixels 20-27, 32-39); the target map (geo's 20x15 cells, geo_fine's and seg's pixels) made to peak there, its
+    logits +50 on the box and −50 elsewhere: the prior is the top's centre through the pinhole, δ behind it, under
+    the softmax and under seg's mask alike. Worked by hand: (u, v) = (-0.1, -0.2), d = 0.45 m."""
     import torch
     from torch import nn
 
@@ -505,7 +522,7 @@ def test_geo_encoder_back_projects_the_keypoint_at_the_depth_under_it(name):
 
     class Peak(nn.Module):
         def forward(self, x):
-            logits = torch.zeros(x.shape[0], 1, 60 // cell, 80 // cell)
+            logits = torch.full((x.shape[0], 1, 60 // cell, 80 // cell), -50.0)
             logits[:, :, 20 // cell : 28 // cell, 32 // cell : 40 // cell] = 50.0
             return logits
 
@@ -525,6 +542,12 @@ def test_geo_encoder_back_projects_the_keypoint_at_the_depth_under_it(name):
     seen = torch.tensor([True])
     near, far = (encoder.heatmap_loss(torch.tensor([c]), seen) for c in ([-0.1, -0.2], [0.5, 0.5]))
     assert near < far and encoder.heatmap_loss(torch.tensor([[0.5, 0.5]]), ~seen) == 0
+    # The mask loss is nil against the box's own mask and 50 (the logits' size) against its complement, on the box's
+    # cells and off them alike.
+    box = torch.zeros(1, 1, 60, 80)
+    box[:, :, 20:28, 32:40] = 1.0
+    assert encoder.mask_loss(box) < 1e-6
+    assert encoder.mask_loss(1 - box).item() == pytest.approx(50.0, rel=1e-4)
 
 
 def test_probe_baseline_finds_a_box_on_a_flat_bench(tmp_path):

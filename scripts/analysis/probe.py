@@ -6,13 +6,14 @@ Four steps, one subcommand each:
   τ 20 steps) plus a weak pull towards the home pose — or, with ``--policy scripted``, under the scripted grasp of
   ``arm_warp.sim.scripted`` (approach, close, lift: the views of a policy that has learnt the task; every world starts
   its next episode when the plan ends), and keeps every camera frame: the depth view (and with
-  ``--rgb`` the colour view), the target's pose in the camera frame, the realised occlusion, the target's pixel count
-  and pixel centroid (from the camera's shape index), the world, episode and step, the label projected with the
-  camera's pinhole and an in-view flag. Writes a ``.npz`` (``/tmp/probe/frames.npz``: ~260 MB for 32 worlds and 1,250
-  steps, ~600 MB with ``--rgb``; not kept in git).
+  ``--rgb`` the colour view), the target's pose in the camera frame, the realised occlusion, the target's pixel count,
+  pixel centroid and mask (from the camera's shape index; the mask bit-packed along each row), the world, episode
+  and step, the label projected with the camera's pinhole and an in-view flag. Writes a ``.npz``
+  (``/tmp/probe/frames.npz``: ~250 MB for 32 worlds and 1,250 steps, ~600 MB with ``--rgb``; not kept in git).
 * ``train NAME`` trains an encoder (``--encoder``: ``base`` is ``arm_warp.rl.perception.VisionEncoder``, the others
   the candidates of ``probe_encoders.py``) and a pose MLP on the frames of worlds ``--holdout-worlds`` and up with
-  the pose loss alone, scores the held-out worlds every ``--eval-every`` steps (RMSE against predicting the training
+  the pose loss alone (``--aux-mask W`` adds a per-pixel loss of a target map against the camera's mask of the
+  target), scores the held-out worlds every ``--eval-every`` steps (RMSE against predicting the training
   frames' mean, over all frames, those in view, and those in view by occlusion) and writes ``probe_NAME.json``;
   ``--shift PX`` trains on DrQ's random shifts of the views by up to PX pixels, each label moved with its view;
   several ``--data`` files are joined (the held-out worlds of each score, also apart), ``--train-sources`` picks
@@ -25,8 +26,8 @@ Four steps, one subcommand each:
         [--policy random|scripted] [--out FRAMES.npz]
     python scripts/analysis/probe.py train NAME [--data FRAMES.npz ...] [--train-sources I ...] [--encoder base]
         [--norm raw|median|fixed] [--target xyz|xyz_std|uvz] [--coord 0|1] [--lr 1e-3] [--bs 128] [--steps 5000]
-        [--minutes M] [--train-subset all|inview] [--aux-centroid W] [--aux-at centroid|label] [--shift PX] [--rgb]
-        [--holdout-worlds 6] [--eval-every 300] [--threads 1] [--out FILE.json]
+        [--minutes M] [--train-subset all|inview] [--aux-centroid W] [--aux-at centroid|label] [--aux-mask W]
+        [--shift PX] [--rgb] [--holdout-worlds 6] [--eval-every 300] [--threads 1] [--out FILE.json]
     python scripts/analysis/probe.py table [NAME ...] [--dir results/perception] [--out FILE.md]
     python scripts/analysis/probe.py encoders NAME ... [--dir results/perception] [--out FILE.md]
     python scripts/analysis/probe.py scores NAME ... [--dir results/perception] [--out FILE.md]
@@ -112,7 +113,9 @@ def collect(
     ou = np.zeros((worlds, TORQUES), np.float32)
     action = np.zeros((worlds, env.action_dim), np.float32)
     action[:, TORQUES : TORQUES + GAINS] = 1 / 3
-    kept: dict[str, list[np.ndarray]] = {k: [] for k in ("depth", "target", "occlusion", "target_px", "centroid")}
+    kept: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("depth", "target", "occlusion", "target_px", "centroid", "mask")
+    }
     if rgb:
         kept["rgb"] = []
     kept.update(world=[], episode=[], episode_step=[])
@@ -149,6 +152,7 @@ def collect(
         kept["occlusion"].append(env.occlusion.numpy().copy())
         kept["target_px"].append(count)
         kept["centroid"].append(centroid)
+        kept["mask"].append(np.packbits(mask, axis=-1))
         kept["world"].append(np.arange(worlds))
         kept["episode"].append(env.episode.numpy().copy())
         kept["episode_step"].append(env.episode_step.numpy().copy())
@@ -351,6 +355,8 @@ def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
     if args.rgb and args.norm != "raw":
         raise ValueError("--rgb gives the encoder the depth in metres, as the learner does: use --norm raw")
     colour = torch.from_numpy(frames["rgb"]) if args.rgb else None  # (N, 3, H, W) uint8
+    if args.aux_mask > 0.0 and "mask" in frames:  # (N, 1, H, W) uint8, 1 where a pixel shows the target
+        target_mask = torch.from_numpy(np.unpackbits(frames["mask"], axis=-1, count=width)[:, None])
 
     def views_of(j):
         """The encoder's views of frames ``j``: the depth [m], then with ``--rgb`` the colour in [0, 1]."""
@@ -365,12 +371,19 @@ def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
     fit = train_rows & (frames["inview"] if args.train_subset == "inview" else True)
     if not fit.any() or not test.any():
         raise ValueError(f"--holdout-worlds {args.holdout_worlds} leaves no training or no held-out frames")
-    if args.encoder.startswith("geo") and args.target == "uvz":
+    if hasattr(ENCODERS[args.encoder], "mask_loss") and args.target == "uvz":
         raise ValueError(f"--encoder {args.encoder} gives a position prior in metres: use --target xyz or xyz_std")
     if args.aux_centroid < 0.0:
         raise ValueError(f"--aux-centroid is a loss weight, 0 or more, not {args.aux_centroid}")
-    if args.aux_centroid > 0.0 and not args.encoder.startswith("geo"):
-        raise ValueError("--aux-centroid trains the target map of --encoder geo or geo_fine")
+    maps = [name for name, encoder in ENCODERS.items() if hasattr(encoder, "mask_loss")]
+    if args.aux_centroid > 0.0 and args.encoder not in maps:
+        raise ValueError(f"--aux-centroid trains a target map: --encoder {' or '.join(maps)}")
+    if args.aux_mask < 0.0:
+        raise ValueError(f"--aux-mask is a loss weight, 0 or more, not {args.aux_mask}")
+    if args.aux_mask > 0.0 and args.encoder not in maps:
+        raise ValueError(f"--aux-mask trains a target map: --encoder {' or '.join(maps)}")
+    if args.aux_mask > 0.0 and "mask" not in frames:
+        raise ValueError(f"--aux-mask needs the frames' 'mask', which {' '.join(args.data)} lacks: collect them again")
     if args.shift < 0:
         raise ValueError(f"--shift is a number of pixels, 0 or more, not {args.shift}")
     if args.shift > 0 and args.target == "uvz":
@@ -428,13 +441,19 @@ def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
         tick = time.perf_counter()
         j = rng.choice(fit_idx, args.bs)
         views, goal, where = views_of(j), labels.normalised[j], map_target[j]
+        if args.aux_mask > 0.0:  # the mask rides behind the views' channels, shifted with them
+            views = torch.cat([views, target_mask[j].float()], dim=1)
         if args.shift > 0:
             offsets = torch.from_numpy(shifts.integers(0, 2 * args.shift + 1, size=(args.bs, 2)))
             views, moved_xyz, moved = shift_frames(views, xyz[j], offsets, args.shift)
             goal, where = goal + (moved_xyz - xyz[j]) / std, where + moved
+        if args.aux_mask > 0.0:
+            views, seen_mask = views[:, :-1], views[:, -1:]
         loss = ((model(views) - goal) ** 2).mean()
         if args.aux_centroid > 0.0:  # the target map on the target's visible pixels' centroid or its projection
             loss = loss + args.aux_centroid * encoder.heatmap_loss(where, pulled[j])
+        if args.aux_mask > 0.0:
+            loss = loss + args.aux_mask * encoder.mask_loss(seen_mask)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -566,9 +585,11 @@ def encoders_table(directory: str, names: list[str], height: int, width: int) ->
 
 
 def _aux(args: dict) -> str:
-    """The aux. column: the target map's loss weight, and where it pulls when not the visible pixels' centroid."""
+    """The aux. column: the target map's loss weight, and where it pulls when not the visible pixels' centroid; the
+    mask loss's weight where a run had one."""
     weight = f"{args.get('aux_centroid', 0.0):g}"
-    return weight if args.get("aux_at", "centroid") == "centroid" else f"{weight} at the label"
+    shown = weight if args.get("aux_at", "centroid") == "centroid" else f"{weight} at the label"
+    return shown + (f"; mask {args['aux_mask']:g}" if args.get("aux_mask", 0.0) else "")
 
 
 def _data(args: dict) -> str:
@@ -670,6 +691,13 @@ def build_parser() -> ArgumentParser:
         default="centroid",
         help="where --aux-centroid pulls the map: the visible pixels' centroid, or the label's own projection "
         "(over frames with the target visible, and at the label with its projection in view)",
+    )
+    t.add_argument(
+        "--aux-mask",
+        type=float,
+        default=0.0,
+        help="weight of the per-pixel cross-entropy of the target map against the camera's mask of the target "
+        "(default: 0)",
     )
     t.add_argument(
         "--shift",

@@ -22,6 +22,12 @@ unchanged:
 * ``geo_fine`` — ``geo`` with the target map at the view's own 80x60 pixels: the 20x15 map reduced to
   ``FINE_CHANNELS`` by a 1x1 convolution, upsampled bilinearly, joined with the input and refined by two 3x3
   convolutions (a cell of ``geo`` is 30 mm at 0.55 m; a pixel is 7.5), the depth under it read pixel by pixel.
+* ``seg`` — ``geo_fine`` whose target map is a mask: each pixel's logit, through a sigmoid, is the probability that
+  the pixel shows the target, and the keypoint and its depth are the means under that mask normalised (the predicted
+  mask's centroid), not under a softmax; ``probe.py train --aux-mask`` trains it on the camera's own mask of the
+  target (its shape index), a label for each pixel where the pose gives three numbers a frame.
+
+``--aux-mask`` works on every target map (``geo``'s cells read the share of each cell the target covers).
 """
 
 from __future__ import annotations
@@ -158,6 +164,8 @@ class GeoEncoder(nn.Module):
 
     cell = 4
     """Pixels a side of one cell of the target map: 4 (the 20x15 map) or 1 (``geo_fine``: the view's own pixels)."""
+    mask_readout = False
+    """Read the keypoint under the map's sigmoid normalised (``seg``), not under its softmax."""
 
     def __init__(self, channels: int, height: int, width: int, feature_dim: int):
         super().__init__()
@@ -195,7 +203,9 @@ class GeoEncoder(nn.Module):
         self.uv: torch.Tensor | None = None
         """The target map's keypoint of the batch (B, 2), x right and y down in [-1, 1]."""
         self.log_attention: torch.Tensor | None = None
-        """The log of the target map's softmax over the cells of the batch (B, cells)."""
+        """The log of the target map's attention over the cells of the batch (B, cells)."""
+        self.map_logits: torch.Tensor | None = None
+        """The target map's logits of the batch (B, 1, rows, cols), before the softmax's inverse temperature."""
 
     def heatmap_loss(self, centroid: torch.Tensor, seen: torch.Tensor) -> torch.Tensor:
         """Cross-entropy of the last batch's target map against a Gaussian of one cell's std about ``centroid`` (B, 2),
@@ -204,6 +214,17 @@ class GeoEncoder(nn.Module):
         wanted = torch.softmax(-0.5 * offset.pow(2).sum(-1), dim=-1)  # (B, cells)
         loss = -(wanted * self.log_attention).sum(-1)
         return loss[seen].sum() / seen.sum().clamp(min=1)
+
+    def mask_loss(self, mask: torch.Tensor) -> torch.Tensor:
+        """Binary cross-entropy of the last batch's target map, a logit per cell, against the share of each cell that
+        ``mask`` (B, 1, H, W), 1 where a pixel shows the target, covers; class-balanced: the mean over the target's
+        cells plus that over the rest, halved. The target fills ~1 % of a view (a median 39 of 4,800 pixels in view),
+        so a plain mean is all background: it stayed at a constant guess's 0.068 for 500 steps."""
+        covered = F.avg_pool2d(mask.float(), self.cell)
+        logits = self.map_logits
+        on = (covered * F.softplus(-logits)).sum() / covered.sum().clamp(min=1e-6)  # −log σ(l) on the target
+        off = ((1 - covered) * F.softplus(logits)).sum() / (1 - covered).sum().clamp(min=1e-6)  # −log(1 − σ(l))
+        return 0.5 * (on + off)
 
     def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x, level = _relief_input(self, image)
@@ -215,9 +236,14 @@ class GeoEncoder(nn.Module):
             logits = self.refine(torch.cat([up, x], dim=1))
         else:
             logits = self.target_logits(mid)
-        logits = logits.flatten(1) * self.log_beta.exp()  # (B, cells)
-        self.log_attention = torch.log_softmax(logits, dim=-1)
-        attention = self.log_attention.exp()
+        self.map_logits = logits
+        if self.mask_readout:  # the predicted mask, normalised: its centroid and mean depth
+            mask = torch.sigmoid(logits.flatten(1))
+            attention = mask / mask.sum(-1, keepdim=True).clamp(min=1e-6)
+            self.log_attention = torch.log(attention.clamp(min=1e-12))
+        else:
+            self.log_attention = torch.log_softmax(logits.flatten(1) * self.log_beta.exp(), dim=-1)  # (B, cells)
+            attention = self.log_attention.exp()
         uv = attention @ self.centres  # (B, 2)
         self.uv = uv
         depth = image[:, :1]
@@ -241,6 +267,12 @@ class FineGeoEncoder(GeoEncoder):
     cell = 1
 
 
+class SegEncoder(FineGeoEncoder):
+    """``seg``: ``geo_fine`` with its map read as a mask (module docstring)."""
+
+    mask_readout = True
+
+
 ENCODERS = {
     "base": VisionEncoder,
     "temp": TempEncoder,
@@ -249,5 +281,6 @@ ENCODERS = {
     "hires_d_gn": HiResReadoutNormEncoder,
     "geo": GeoEncoder,
     "geo_fine": FineGeoEncoder,
+    "seg": SegEncoder,
 }
 """The encoders ``train --encoder`` chooses from, by name."""
