@@ -422,12 +422,14 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     rgb_runs = "base_inview_long base_rgb_inview_long"
     fine_runs = "base_inview_long geo_heat_inview_long geo_fine_heat_inview_long geo_fine_label_inview_long"
     long_runs = "base_w128 base_w128_long geo_heat_w128 geo_fine_label_w128_long"
+    mask_runs = "base_now geo_fine_mask_now seg_mask_now"
     tables = {
         "probe_geo.md": geo_runs,
         "probe_shift.md": shift_runs,
         "probe_rgb.md": rgb_runs,
         "probe_fine.md": fine_runs,
         "probe_long.md": long_runs,
+        "probe_mask.md": mask_runs,
     }
     for table_file, runs in tables.items():
         assert probe.main(["encoders", *[f"enc_{r}" for r in runs.split()], "--dir", perception]) == 0
