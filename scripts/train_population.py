@@ -19,6 +19,20 @@ from arm_warp.cli import ArgumentParser, fail, positive_float, positive_int, qui
 from arm_warp.rl.options import add_run_options, run_configs
 
 
+def _differences(a, b, prefix: str = "") -> list[tuple[str, object, object]]:
+    """The fields (dotted names) in which the dataclasses ``a`` and ``b`` of one type differ, with both values."""
+    out = []
+    for field in dataclasses.fields(a):
+        x, y = getattr(a, field.name), getattr(b, field.name)
+        if x == y:
+            continue
+        if dataclasses.is_dataclass(x) and type(x) is type(y):
+            out += _differences(x, y, f"{prefix}{field.name}.")
+        else:
+            out.append((prefix + field.name, x, y))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(prog="train_population.py", description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", metavar="RUN", help="one run's train.py options, quoted")
@@ -51,8 +65,17 @@ def main(argv: list[str] | None = None) -> int:
             fail(parser.prog, f"{text!r}: {exc}", 2)
         members.append((config, options))
         env_configs.append(dataclasses.replace(env_config, seed=0))
-    if any(e != env_configs[0] for e in env_configs):
-        fail(parser.prog, "the runs of a population share one env: their env options (all but --seed) must agree", 2)
+    for i, env_config in enumerate(env_configs[1:], start=2):
+        if env_config != env_configs[0]:
+            first = ", ".join(
+                f"{name} {b!r} against run 1's {a!r}" for name, a, b in _differences(env_configs[0], env_config)
+            )
+            fail(
+                parser.prog,
+                "the runs of a population share one env: their env options (all but --seed) must agree; "
+                f"run {i} has {first}",
+                2,
+            )
 
     import warp as wp
 

@@ -117,7 +117,16 @@ BAD_ARGUMENTS = [
     ("scripts/export_usd.py", ["--out", "/no/such/folder/x.usda"], "does not exist"),
     ("scripts/simulate.py", ["--num-envs", "0"], "must be at least 1"),
     ("scripts/train_population.py", ["--seed 1"], "each RUN needs its --log-dir"),
-    ("scripts/train_population.py", ["--log-dir a", "--log-dir b --episode-length-s 3"], "share one env"),
+    (
+        "scripts/train_population.py",
+        ["--log-dir a", "--log-dir b --episode-length-s 3"],
+        "must agree; run 2 has episode_length_s 3.0 against run 1's",
+    ),
+    (
+        "scripts/train_population.py",
+        ["--log-dir a --reward.arm paper", "--log-dir b --reward.arm shaped"],
+        "reward.arm 'shaped' against",
+    ),
     ("scripts/train_population.py", ["--log-dir a --demo-episodes 1", "--log-dir b"], "one demo_episodes"),
     ("scripts/train.py", ["--task", "place", "--demo-episodes", "1"], "demonstrations are of the grasp task"),
     ("scripts/simulate.py", ["--device", "cuda:7"], "not available here"),
