@@ -67,13 +67,13 @@ def main(argv: list[str] | None = None) -> int:
         env_configs.append(dataclasses.replace(env_config, seed=0))
     for i, env_config in enumerate(env_configs[1:], start=2):
         if env_config != env_configs[0]:
-            first = ", ".join(
+            differing = ", ".join(
                 f"{name} {b!r} against run 1's {a!r}" for name, a, b in _differences(env_configs[0], env_config)
             )
             fail(
                 parser.prog,
                 "the runs of a population share one env: their env options (all but --seed) must agree; "
-                f"run {i} has {first}",
+                f"run {i} has {differing}",
                 2,
             )
 

@@ -371,11 +371,11 @@ def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
     fit = train_rows & (frames["inview"] if args.train_subset == "inview" else True)
     if not fit.any() or not test.any():
         raise ValueError(f"--holdout-worlds {args.holdout_worlds} leaves no training or no held-out frames")
-    if hasattr(ENCODERS[args.encoder], "mask_loss") and args.target == "uvz":
+    maps = [name for name, encoder in ENCODERS.items() if hasattr(encoder, "mask_loss")]  # those with a target map
+    if args.encoder in maps and args.target == "uvz":
         raise ValueError(f"--encoder {args.encoder} gives a position prior in metres: use --target xyz or xyz_std")
     if args.aux_centroid < 0.0:
         raise ValueError(f"--aux-centroid is a loss weight, 0 or more, not {args.aux_centroid}")
-    maps = [name for name, encoder in ENCODERS.items() if hasattr(encoder, "mask_loss")]
     if args.aux_centroid > 0.0 and args.encoder not in maps:
         raise ValueError(f"--aux-centroid trains a target map: --encoder {' or '.join(maps)}")
     if args.aux_mask < 0.0:
