@@ -85,3 +85,17 @@ def test_bench_scaling_times_training_with_one_and_two_ranks(tmp_path):
         two["env_steps_per_s"] / (2 * one["env_steps_per_s"]), abs=1e-3
     )
     assert "| 2 | 1 |" in (tmp_path / "scaling.md").read_text()
+
+
+@pytest.mark.slow
+def test_a_failed_scaling_run_shows_the_ranks_own_last_words(tmp_path):
+    """A rank that stops is reported by its own sentence, not only by torchrun's summary of its exit code."""
+    from arm_warp.rl.benchmark import _scaling_run
+
+    with pytest.raises(RuntimeError) as error:
+        _scaling_run("grasp", 2, 2, 1, 1, "cpu", 1, str(tmp_path / "run"), ("--batch-size", "0"))
+    message = str(error.value)
+    # (the first rank to stop has torchrun end the other, which may not have said it yet)
+    said = [f"[default{rank}]:train.py: batch_size must be at least 1, got 0" in message for rank in (0, 1)]
+    assert any(said), message
+    assert "exitcode" in message, message

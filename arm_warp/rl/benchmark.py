@@ -565,6 +565,7 @@ def _scaling_run(
         "torch.distributed.run",
         "--standalone",
         f"--nproc_per_node={processes}",
+        "--tee=3",  # each rank's lines prefixed [defaultK]:, so that a failure can show the ranks' own last words
         train,
         "--task",
         task,
@@ -584,8 +585,10 @@ def _scaling_run(
     result = subprocess.run(command, capture_output=True, text=True, env=environment, check=False)
     summary_path = os.path.join(log_dir, "summary.json")
     if result.returncode != 0 or not os.path.exists(summary_path):
-        tail = (result.stdout + result.stderr).strip().splitlines()[-12:]
-        raise RuntimeError(f"train.py under torchrun with {processes} processes failed:\n" + "\n".join(tail))
+        lines = (result.stdout + result.stderr).splitlines()
+        ranks = [line for line in lines if line.startswith("[default")][-12:]
+        exits = [line.strip() for line in lines if line.strip().startswith(("rank ", "exitcode "))]
+        raise RuntimeError(f"train.py under torchrun with {processes} processes failed:\n" + "\n".join(ranks + exits))
     with open(summary_path) as f:
         summary = json.load(f)
     first, last = summary["curve"][warmup - 1], summary["curve"][-1]
