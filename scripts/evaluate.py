@@ -7,8 +7,8 @@ checkpoint's own (its task, world count and configuration) unless ``--task`` or 
 seed of the evaluation's draws is the run's seed + 10000, so that no evaluation episode repeats a training one.
 
 Several checkpoints (``--checkpoint C1 C2 …``, ``--out F1 F2 …``) are evaluated at once over one env, each on its
-own block of worlds drawing as its solo evaluation would (their task, worlds and env config must agree): each gets
-the metrics it gets alone.
+own block of worlds drawing and rewarded as its solo evaluation would (their task, worlds and env config must agree,
+but for the seed and the reward arm): each gets the metrics it gets alone.
 
     python scripts/evaluate.py --checkpoint CKPT [CKPT ...] [--task T] [--num-envs N] [--episodes E]
                                [--sweep-episodes E] [--levels X ...] [--device D] [--seed S] [--out FILE.json ...]
@@ -85,12 +85,19 @@ def main(argv: list[str] | None = None) -> int:
         for run in runs
     ]
     sizes = [args.num_envs or run["num_envs"] for run in runs]
-    if any(c != configs[0] for c in configs) or len(set(sizes)) > 1:
-        fail(parser.prog, "checkpoints evaluated at once share one env: their task, worlds and env config must agree")
+    if any(c.shared() != configs[0].shared() for c in configs) or len(set(sizes)) > 1:
+        fail(
+            parser.prog,
+            "checkpoints evaluated at once share one env: their task, worlds and env config (but for the seed and "
+            "the reward arm) must agree",
+        )
     config, num_envs = dataclasses.replace(configs[0], seed=seeds[0]), sizes[0]
     torch.manual_seed(seeds[0])
     together = len(checkpoints) > 1
-    env = ArmEnv(config, num_envs * len(checkpoints), device=device, seeds=seeds if together else None)
+    arms = [c.reward.arm for c in configs] if together else None
+    env = ArmEnv(
+        config, num_envs * len(checkpoints), device=device, seeds=seeds if together else None, reward_arms=arms
+    )
     vec_env = ArmVecEnv(env)
     blocks = split(vec_env, len(checkpoints)) if together else [vec_env]
     policies = []

@@ -1,8 +1,9 @@
 """Train several runs at once, in one process over one env (``arm_warp.rl.population``): each RUN a quoted list of
 train.py's run options (its config fields, ``--log-dir``, ``--resume``), each trained on its own ``--num-envs``
-worlds as train.py would train it alone with its seed, with its own checkpoints and ``summary.json``. The runs share
-the env (every env option but the seed must agree), the device, the iterations and the stop: a time limit or a
-signal stops them all with their checkpoints, and they resume together (``--resume`` in every RUN, or in none).
+worlds as train.py would train it alone with its seed and reward arm, with its own checkpoints and ``summary.json``.
+The runs share the env (every env option but the seed and ``--reward.arm`` must agree), the device, the iterations
+and the stop: a time limit or a signal stops them all with their checkpoints, and they resume together
+(``--resume`` in every RUN, or in none).
 ``scripts/ablation.py --population`` runs the cells of a grid this way.
 
     python scripts/train_population.py [--num-envs N] [--device D] [--max-iterations K] [--time-limit-s T]
@@ -64,16 +65,17 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             fail(parser.prog, f"{text!r}: {exc}", 2)
         members.append((config, options))
-        env_configs.append(dataclasses.replace(env_config, seed=0))
+        env_configs.append(env_config)
+    first = env_configs[0].shared()
     for i, env_config in enumerate(env_configs[1:], start=2):
-        if env_config != env_configs[0]:
+        if env_config.shared() != first:
             differing = ", ".join(
-                f"{name} {b!r} against run 1's {a!r}" for name, a, b in _differences(env_configs[0], env_config)
+                f"{name} {b!r} against run 1's {a!r}" for name, a, b in _differences(first, env_config.shared())
             )
             fail(
                 parser.prog,
-                "the runs of a population share one env: their env options (all but --seed) must agree; "
-                f"run {i} has {differing}",
+                "the runs of a population share one env: their env options (all but --seed and --reward.arm) must "
+                f"agree; run {i} has {differing}",
                 2,
             )
 
@@ -85,7 +87,10 @@ def main(argv: list[str] | None = None) -> int:
 
     device = args.device or ("cuda:0" if wp.is_cuda_available() else "cpu")
     num_envs = args.num_envs or (1024 if device.startswith("cuda") else 16)
-    runs = [PopulationRun(config=c, log_dir=o.log_dir, resume=o.resume) for c, o in members]
+    runs = [
+        PopulationRun(config=c, log_dir=o.log_dir, resume=o.resume, reward_arm=e.reward.arm)
+        for (c, o), e in zip(members, env_configs, strict=True)
+    ]
     try:
         summaries = train_population(
             runs,

@@ -1,6 +1,7 @@
 """A population of runs over one env trains each run as it would alone: the same losses at every gradient step, the
 same parameters, optimiser states and summary, each run with its own checkpoints; and a population resumed from its
-checkpoints goes on as each run resumed alone."""
+checkpoints goes on as each run resumed alone. The two runs here differ in variant, seed and reward arm (the second
+is ``shaped``), so that a block rewarded under the other run's arm would show."""
 
 import dataclasses
 import os
@@ -15,7 +16,7 @@ from arm_warp.rl.population import PopulationRun, train_population
 from arm_warp.rl.runner import DpgRunner, read_checkpoint
 from arm_warp.rl.training import train
 from arm_warp.rl.vec_env import ArmVecEnv, split
-from arm_warp.sim.config import EnvConfig
+from arm_warp.sim.config import EnvConfig, RewardConfig
 from arm_warp.sim.env import ArmEnv
 
 TINY = AlgorithmConfig(
@@ -29,6 +30,8 @@ CONFIGS = [
     TrainConfig(variant=VARIANTS["dpg_ddpg"], algorithm=TINY, steps_per_iteration=2, save_interval=1, seed=1),
     TrainConfig(variant=VARIANTS["no_im"], algorithm=TINY, steps_per_iteration=2, save_interval=1, seed=2),
 ]
+ARMS = ("paper", "shaped")
+"""The reward arm of each of ``CONFIGS``."""
 TIMING = {"wall_s", "env_steps_per_s", "gradient_updates_per_s", "train_wall_s", "checkpoint", "command", "date"}
 """Summary keys that differ between two runs of the same numbers: seconds, rates, the file's own path."""
 
@@ -48,9 +51,20 @@ def losses(monkeypatch):
     return recorded
 
 
+def own_env(config, env=ENV):
+    """``env`` under the reward arm of ``config`` (one of ``CONFIGS``)."""
+    return dataclasses.replace(env, reward=RewardConfig(arm=ARMS[CONFIGS.index(config)]))
+
+
 def solo(config, log_dir, iterations, resume=None):
     return train(
-        config, ENV, num_envs=WORLDS, device="cpu", max_iterations=iterations, log_dir=str(log_dir), resume=resume
+        config,
+        own_env(config),
+        num_envs=WORLDS,
+        device="cpu",
+        max_iterations=iterations,
+        log_dir=str(log_dir),
+        resume=resume,
     )
 
 
@@ -62,8 +76,9 @@ def population(tmp_path, name, iterations, resume_iteration=None, time_limit_s=N
             resume=None
             if resume_iteration is None
             else str(tmp_path / f"{name}_first" / c.variant.name / f"model_{resume_iteration}.pt"),
+            reward_arm=arm,
         )
-        for c in CONFIGS
+        for c, arm in zip(CONFIGS, ARMS, strict=True)
     ]
     return train_population(
         runs, ENV, num_envs=WORLDS, device="cpu", max_iterations=iterations, time_limit_s=time_limit_s
@@ -145,7 +160,8 @@ def test_a_population_trains_each_run_as_it_would_alone(tmp_path, losses):
         assert_same_state(tmp_path / "solo" / c.variant.name / last, log_dir / last)
         assert_same_summary(a, b)
         assert b["checkpoint"] == str(log_dir / last) and b["env_steps"] == ITERATIONS * 2 * WORLDS
-        assert read_checkpoint(str(log_dir / last), "cpu")["run"]["env_config"]["seed"] == c.seed
+        saved = read_checkpoint(str(log_dir / last), "cpu")["run"]["env_config"]
+        assert (saved["seed"], saved["reward"]["arm"]) == (c.seed, ARMS[CONFIGS.index(c)])
 
 
 def test_a_resumed_population_goes_on_as_each_run_resumed_alone(tmp_path, losses):
@@ -193,7 +209,10 @@ def test_checkpoints_evaluated_at_once_get_the_metrics_each_gets_alone(tmp_path)
     import evaluate
 
     short = dataclasses.replace(ENV, episode_length_s=0.2)
-    runs = [PopulationRun(config=c, log_dir=str(tmp_path / c.variant.name)) for c in CONFIGS]
+    runs = [
+        PopulationRun(config=c, log_dir=str(tmp_path / c.variant.name), reward_arm=arm)
+        for c, arm in zip(CONFIGS, ARMS, strict=True)
+    ]
     summaries = train_population(runs, short, num_envs=WORLDS, device="cpu", max_iterations=1)
     checkpoints = [s["checkpoint"] for s in summaries]
     common = ["--episodes", "3", "--sweep-episodes", "2", "--levels", "0", "1", "--device", "cpu"]
@@ -216,13 +235,14 @@ def test_a_populations_demonstrations_are_each_runs_own():
     stored observations, actions, rewards and flags, bit for bit."""
     env = dataclasses.replace(ENV, episode_length_s=0.5)
     configs = [dataclasses.replace(c, algorithm=dataclasses.replace(TINY, demo_episodes=1)) for c in CONFIGS]
-    shared = ArmVecEnv(ArmEnv(env, 2 * WORLDS, device="cpu", seeds=[c.seed for c in configs]))
+    shared = ArmVecEnv(ArmEnv(env, 2 * WORLDS, device="cpu", seeds=[c.seed for c in configs], reward_arms=ARMS))
     blocks = split(shared, 2)
     pairs = zip(blocks, configs, strict=True)
     learners = [DpgRunner(b, to_rsl_rl(c), log_dir=None, device="cpu").alg for b, c in pairs]
     demonstrations.record(shared, blocks, learners, 1)
-    for config, learner in zip(configs, learners, strict=True):
-        vec = ArmVecEnv(ArmEnv(dataclasses.replace(env, seed=config.seed), WORLDS, device="cpu"))
+    for config, learner, arm in zip(configs, learners, ARMS, strict=True):
+        own = dataclasses.replace(env, seed=config.seed, reward=RewardConfig(arm=arm))
+        vec = ArmVecEnv(ArmEnv(own, WORLDS, device="cpu"))
         alone = DpgRunner(vec, to_rsl_rl(config), log_dir=None, device="cpu").alg
         demonstrations.record(vec, split(vec, 1), [alone], 1)
         ours, theirs = learner.demos, alone.demos

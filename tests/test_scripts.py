@@ -124,8 +124,8 @@ BAD_ARGUMENTS = [
     ),
     (
         "scripts/train_population.py",
-        ["--log-dir a --reward.arm paper", "--log-dir b --reward.arm shaped"],
-        "reward.arm 'shaped' against",
+        ["--log-dir a --reward.arm shaped", "--log-dir b --reward.arm paper --control-dt 0.04"],
+        "run 2 has control_dt 0.04 against run 1's 0.02",
     ),
     ("scripts/train_population.py", ["--log-dir a --demo-episodes 1", "--log-dir b"], "one demo_episodes"),
     ("scripts/train.py", ["--task", "place", "--demo-episodes", "1"], "demonstrations are of the grasp task"),

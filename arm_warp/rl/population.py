@@ -1,11 +1,12 @@
 """A population: R runs (the variant × seed cells of a task) trained together in one process over one env.
 
-``train_population`` builds one ``ArmEnv`` of R·N worlds (``seeds``: block r draws as a solo env of run r's seed) and
-gives each run a ``BlockVecEnv``, the rows of its block, and its own runner, learner, replay, optimisers, random
-stream (``DpgDdpg.generator``), checkpoints and ``summary.json``. Each iteration is rsl_rl's (``OnPolicyRunner.learn``)
-for all runs at once: every control step, each run acts on its block, the env steps once, each run processes its step;
-then each run's gradient steps. No run draws from another's stream or from the global one, so that each run trains
-as it would alone with its seed (``train``) — bit for bit on the CPU.
+``train_population`` builds one ``ArmEnv`` of R·N worlds (``seeds``: block r draws as a solo env of run r's seed and
+is rewarded under run r's reward arm) and gives each run a ``BlockVecEnv``, the rows of its block, and its own
+runner, learner, replay, optimisers, random stream (``DpgDdpg.generator``), checkpoints and ``summary.json``. Each
+iteration is rsl_rl's (``OnPolicyRunner.learn``) for all runs at once: every control step, each run acts on its
+block, the env steps once, each run processes its step; then each run's gradient steps. No run draws from
+another's stream or from the global one, so that each run trains as it would alone with its seed (``train``) — bit
+for bit on the CPU.
 
 On a GPU each run's gradient steps of an iteration are launched on a CUDA stream of its own, and none is read back
 before all are launched, so that the runs' small kernels (or captured graphs) run side by side.
@@ -49,6 +50,9 @@ class PopulationRun:
     """Where its checkpoints ``model_<it>.pt``, TensorBoard events and ``summary.json`` go."""
     resume: str | None = None
     """A checkpoint of this run to go on from (every run of a population resumes, or none)."""
+    reward_arm: str | None = None
+    """The reward arm of its block (``RewardConfig.arm``); None: the env config's. The rest of the env config is
+    shared."""
 
 
 def train_population(
@@ -60,7 +64,7 @@ def train_population(
     max_iterations: int,
     time_limit_s: float | None = None,
 ) -> list[dict]:
-    """Train ``runs`` together, each on ``num_envs`` worlds of ``env_config`` (with the run's seed), for
+    """Train ``runs`` together, each on ``num_envs`` worlds of ``env_config`` (with the run's seed and reward arm), for
     ``max_iterations`` iterations (after their checkpoints', if resumed); returns each run's summary, which is also
     written to its ``log_dir/summary.json`` in the format of ``train``'s.
 
@@ -116,15 +120,17 @@ class Population:
         random.seed(seeds[0])  # nothing of a run draws from the global streams; seeded for whatever else might
         np.random.seed(seeds[0])  # noqa: NPY002
         torch.manual_seed(seeds[0])
-        self.env = ArmEnv(env_config, num_envs * len(runs), device=device, seeds=seeds)
+        arms = [run.reward_arm or env_config.reward.arm for run in runs]
+        self.env = ArmEnv(env_config, num_envs * len(runs), device=device, seeds=seeds, reward_arms=arms)
         population = ArmVecEnv(self.env)
         self.vec_env = population
         self.blocks = split(population, len(runs))
         self.runners: list[DpgRunner] = []
         self.records: list[RunRecord] = []
-        for run, block, checkpoint in zip(runs, self.blocks, saved, strict=True):
+        for run, block, checkpoint, arm in zip(runs, self.blocks, saved, arms, strict=True):
             runner = DpgRunner(block, to_rsl_rl(run.config), log_dir=run.log_dir, device=population.device)
-            env = dataclasses.replace(self.env.config, seed=run.config.seed)
+            reward = dataclasses.replace(env_config.reward, arm=arm)
+            env = dataclasses.replace(self.env.config, seed=run.config.seed, reward=reward)
             record = RunRecord(runner, run.config, env, num_envs=num_envs, world_size=1)
             if checkpoint is not None:
                 record.resume(run.resume, checkpoint)

@@ -139,6 +139,11 @@ class EnvConfig:
         reward = {"w_reach_fine": 0.0, **saved, "perception_weights": tuple(saved["perception_weights"])}
         return EnvConfig(**{**data, "reward": RewardConfig(**reward), "sensors": SensorConfig(**data["sensors"])})
 
+    def shared(self) -> EnvConfig:
+        """What the runs of one env must agree on: this config without the seed and the reward arm, which a
+        population (``ArmEnv(seeds=…, reward_arms=…)``) sets for each run's block of worlds (the arm blanked)."""
+        return dataclasses.replace(self, seed=0, reward=dataclasses.replace(self.reward, arm=""))
+
     @property
     def substeps(self) -> int:
         return round(self.control_dt / self.physics_dt)

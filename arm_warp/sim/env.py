@@ -14,11 +14,11 @@ The env orchestrates the stages of a control step, each a module with its own ke
 
 A population of R runs is one env of R·N worlds (``seeds``): block r, the worlds ``[r·N, (r+1)·N)``, draws its
 disturbances, start poses, occluder phases and sensor noise from the streams of ``seeds[r]``
-(``arm_warp.sensors.streams``), and behaves as a solo env of N worlds with that seed given the same actions and
-vision confidences: the worlds share no state (MuJoCo solves each world on its own, Newton's collision pipeline finds
-each world's contacts with its own shapes and the shared floor), only the sensors' update counters, which advance on
-the physics clock. ``config.sensors.full_frame_worlds`` renders the full frames of the env's first worlds, i.e. of
-the first run's.
+(``arm_warp.sensors.streams``), is rewarded under its run's reward arm (``reward_arms``), and behaves as a solo env
+of N worlds with that seed and arm given the same actions and vision confidences: the worlds share no state (MuJoCo
+solves each world on its own, Newton's collision pipeline finds each world's contacts with its own shapes and the
+shared floor), only the sensors' update counters, which advance on the physics clock.
+``config.sensors.full_frame_worlds`` renders the full frames of the env's first worlds, i.e. of the first run's.
 
 Nothing in ``step`` allocates or copies to the host; on CUDA the whole step is captured as a CUDA graph, one per
 pattern of sensor updates over the substeps (a few distinct ones), chosen by host arithmetic on the step count. On the
@@ -43,6 +43,7 @@ Observation groups (``observations()``, each ``(world_count, …)``, float32, th
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import newton
@@ -79,15 +80,28 @@ class ArmEnv:
         device: Warp device (default: Warp's).
         seeds: One seed a run of a population: ``world_count`` splits into ``len(seeds)`` blocks of equal size, block r
             drawing from ``seeds[r]``. ``None``: one run of ``config.seed``.
+        reward_arms: One reward arm a run of a population (``RewardConfig.arm``), block r rewarded under
+            ``reward_arms[r]``, the rest of ``config.reward`` shared. ``None``: ``config.reward.arm`` in every world.
     """
 
     def __init__(
-        self, config: EnvConfig, world_count: int, *, device: str | None = None, seeds: Sequence[int] | None = None
+        self,
+        config: EnvConfig,
+        world_count: int,
+        *,
+        device: str | None = None,
+        seeds: Sequence[int] | None = None,
+        reward_arms: Sequence[str] | None = None,
     ):
         config.validate()
         if world_count < 1:
             raise ValueError(f"world_count must be at least 1, got {world_count}")
         seeds = (config.seed,) if seeds is None else tuple(seeds)
+        if reward_arms is not None:
+            for arm in reward_arms:
+                dataclasses.replace(config, reward=dataclasses.replace(config.reward, arm=arm)).validate()
+            if len(reward_arms) != len(seeds):
+                raise ValueError(f"{len(reward_arms)} reward arms for {len(seeds)} runs: give one arm a run")
         streams = random_streams(seeds, world_count, wp.get_device(device))
         if config.sensors.full_frame_worlds > world_count:
             raise ValueError(f"full_frame_worlds ({config.sensors.full_frame_worlds}) exceeds the {world_count} worlds")
@@ -141,8 +155,16 @@ class ArmEnv:
         self.occluders = Occluders(sc, control_dt=config.control_dt, streams=streams)
         e = self.episodes
         self.task = task_class(config.task)(
-            config, sc, episode_step=e.step, terminated=e.terminated, time_out=e.time_out, streams=streams
+            config,
+            sc,
+            episode_step=e.step,
+            terminated=e.terminated,
+            time_out=e.time_out,
+            streams=streams,
+            reward_arms=reward_arms,
         )
+        self.reward_arms = self.task.reward_arms
+        """Reward arm of each run (block of consecutive worlds), as ``seeds``."""
         self.watchdog = Watchdog(model, world_count=n, max_joint_speed=config.max_joint_speed)
         self.physics_restart = PhysicsRestart(model, self.solver, world_count=n)
         self.shape_surface = surface_classes(model)

@@ -56,7 +56,7 @@
 #                             grasp, seed 42, 5 s episodes, the paper reward, the grid's learner (GRID_LEARNER), $BUFFER
 #                             replay (default 2·10⁵) and its train.py OPTS (commas for spaces, e.g.
 #                             twin:--critics,2,--target-noise,0.2; the runs share one env, so their env options,
-#                             --reward.arm and --control-dt among them, must agree), SECONDS of training, cut at
+#                             --control-dt among them, must agree, all but --reward.arm), SECONDS of training, cut at
 #                             SWEEP_WALL_S (default 480) seconds after run.sh began; then every checkpoint evaluated at
 #                             once (evaluate.py, 1024 episodes under Table 3, no level sweep); $OUT/sweep.tar.gz holds
 #                             sweep.json (the runs and the command) and each run's summary.json and evaluation.json:

@@ -26,6 +26,7 @@ and, in the ``shaped`` reward arm, ``reach`` (a coarse and a fine term), ``grasp
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import ClassVar
 
 import warp as wp
@@ -82,7 +83,8 @@ class RewardWeights:
     w_perception: float
     perception: wp.vec3
     w_energy: float
-    dense: int
+    dense: wp.array[wp.int32]
+    """1 in the worlds under the ``shaped`` reward arm (the staged shaping on), 0 under ``paper``."""
     w_reach: float
     reach_distance: float
     w_reach_fine: float
@@ -219,7 +221,7 @@ def finish_evaluation(
     r_grasped = float(0.0)
     r_lift = float(0.0)
     r_goal = float(0.0)
-    if w.dense == 1:
+    if w.dense[world] == 1:
         r_reach = w.w_reach * (1.0 - wp.tanh(g.d_tcp / w.reach_distance)) + w.w_reach_fine * (
             1.0 - wp.tanh(g.d_tcp / w.reach_distance_fine)
         )
@@ -340,6 +342,7 @@ class Task:
         terminated: wp.array,
         time_out: wp.array,
         streams: RandomStreams,
+        reward_arms: Sequence[str] | None = None,
     ):
         self.config = config
         self.scene = scene
@@ -382,7 +385,14 @@ class Task:
         self.weights.w_perception = r.w_perception
         self.weights.perception = wp.vec3(*r.perception_weights)
         self.weights.w_energy = r.w_energy
-        self.weights.dense = int(r.arm == "shaped")
+        arms = (r.arm,) if reward_arms is None else tuple(reward_arms)
+        if n % len(arms):
+            raise ValueError(f"{n} worlds do not split into {len(arms)} blocks of reward arms")
+        self.reward_arms = arms
+        """The reward arm of each block of ``world_count / len(reward_arms)`` consecutive worlds."""
+        per_block = n // len(arms)
+        dense = [int(arm == "shaped") for arm in arms for _ in range(per_block)]
+        self.weights.dense = wp.array(dense, dtype=wp.int32, device=dev)
         for name in (
             "w_reach",
             "reach_distance",
