@@ -116,7 +116,7 @@ def test_sweep_table_reads_the_sweeps_files_and_times_sr_0_5_by_hand(tmp_path, c
 
     sweep_table = _script("sweep_table")
     folder = tmp_path / "sweep"
-    runs = {"base": "", "twin": "--critics 2", "late": "--return-steps 3"}
+    runs = {"base": "", "twin": "--critics 2 --reward.arm shaped", "late": "--return-steps 3"}
     folder.mkdir()
     (folder / "sweep.json").write_text(
         json.dumps({"git_commit": "abcdef123", "seconds": 60, "num_envs": 4, "runs": runs, "command": "run.sh sweep"})
@@ -146,6 +146,7 @@ def test_sweep_table_reads_the_sweeps_files_and_times_sr_0_5_by_hand(tmp_path, c
     # The last fifth of five iterations is the last one: 200 successes of 200 episodes for 'base', 20 of 200.
     assert rows["base"]["train_sr_last_fifth"] == 1.0 and rows["twin"]["train_sr_last_fifth"] == 0.1
     assert rows["late"]["trained"] is False and rows["base"]["sr"] == 0.25
+    assert (rows["base"]["reward_arm"], rows["twin"]["reward_arm"]) == ("paper", "shaped")
     table = (out / "sweep.md").read_text()
     assert "| base | `(the grid's learner)` | 5 | 0.00 M | 80 | 1.00 | 30 | 0.25 | 0.12 | 41 | 0.50 |" in table
     assert "H100" in table and (out / "README.md").is_file()
@@ -182,6 +183,7 @@ def test_the_best_saved_checkpoint_is_the_most_successful_training_window_by_han
     best_checkpoint = _script("best_checkpoint")
     assert best_checkpoint.main([str(run), "--window", "2", "--json", str(run / "best.json")]) == 0
     assert capsys.readouterr().out.split() == [str(run / "model_2.pt"), "2", "0.25"]
+    window = {"train_sr": 0.1, "window": 2}  # (iteration 5's: 2 successes of 20 episodes)
     sweep = {"git_commit": "abcdef123", "seconds": 5, "num_envs": 4, "runs": {"base": ""}, "command": "run.sh sweep"}
     (tmp_path / "sweep" / "sweep.json").write_text(json.dumps(sweep))
     for name, sr in (("evaluation.json", 0.125), ("evaluation_best.json", 0.5)):
@@ -189,6 +191,11 @@ def test_the_best_saved_checkpoint_is_the_most_successful_training_window_by_han
     assert _script("sweep_table").main([str(tmp_path / "sweep"), "--out", str(tmp_path / "out")]) == 0
     table = (tmp_path / "out" / "sweep.md").read_text()
     assert "| 0.12 | 0.06 | — | — | 2 (2 before), 0.25 → 0.50 / 0.25 |" in table
+    # A best checkpoint that is the last one: the sweep evaluates it once, and the column shows that evaluation.
+    (run / "best.json").write_text(json.dumps({"checkpoint": str(run / "model_5.pt"), "iteration": 5} | window))
+    (run / "evaluation_best.json").unlink()
+    assert _script("sweep_table").main([str(tmp_path / "sweep"), "--out", str(tmp_path / "out")]) == 0
+    assert "| 0.12 | 0.06 | — | — | 5 (2 before), 0.10 → 0.12 / 0.06 |" in (tmp_path / "out" / "sweep.md").read_text()
     with pytest.raises(SystemExit) as stop:
         best_checkpoint.main([str(tmp_path)])
     assert stop.value.code != 0

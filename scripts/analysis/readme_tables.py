@@ -21,6 +21,8 @@ import os
 import re
 import sys
 
+from sweep_table import reward_arm  # beside this script (the script's folder is first on sys.path)
+
 from arm_warp.cli import ArgumentParser, fail, write_text
 from arm_warp.rl.study import late_success_rate
 
@@ -34,12 +36,12 @@ TRAINING_RUNS = (
 """The GPU training runs the README shows, with what each is; all ran after the fingers of every world moved
 (``results/gpu/README.md`` has the earlier runs)."""
 SWEEPS = (
-    "results/sweeps/grasp_paper_bc_noise/sweep.json",
     "results/sweeps/grasp_paper_25hz/sweep.json",
     "results/sweeps/grasp_paper_25hz_seeds/sweep.json",
+    "results/sweeps/grasp_arms_25hz/sweep.json",
 )
-"""The learner sweeps the README shows (each the rows of ``sweep_table.py``), all under the ``paper`` arm: those of
-the current recipe and the one before it; ``results/sweeps/`` holds the earlier ones."""
+"""The learner sweeps the README shows (each the rows of ``sweep_table.py``): those of the current recipe (25 Hz,
+one scripted episode a world, one small exploration std); ``results/sweeps/`` holds the earlier ones."""
 CEILING = "results/sim/scripted_grasp.json"
 OCCLUSION = "results/sim/occlusion.json"
 DOCUMENTS = {"README.md": ("speed", "training", "sweeps", "ceiling"), "docs/fidelity.md": ("occlusion", "ceiling")}
@@ -101,14 +103,15 @@ def training_table() -> str:
 
 def sweeps_table() -> str:
     lines = [
-        "Learner sweeps on grasp under the `paper` arm (eq. 3 as written), each sweep's runs trained together in one "
-        "process; SR is the deterministic evaluation under Table 3 (1024 episodes) of the last checkpoint and, where "
-        "the sweep saved others, of the saved one that ended the most successful window of training episodes (best "
-        "saved); earlier sweeps are in [results/sweeps](results/sweeps).",
+        "Learner sweeps on grasp, each sweep's runs trained together in one process, under the `paper` reward arm "
+        "(eq. 3 as written) or the `shaped` one (with the staged shaping); SR is the deterministic evaluation under "
+        "Table 3 (1024 episodes) of the last checkpoint and, where the sweep saved others, of the saved one that "
+        "ended the most successful window of training episodes (best saved); earlier sweeps are in "
+        "[results/sweeps](results/sweeps).",
         "",
-        "| sweep | run: options | card | commit | worlds | training s | env steps | training SR, last fifth | SR "
-        "| best saved: iteration, SR |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| sweep | run: options | reward arm | card | commit | worlds | training s | env steps "
+        "| training SR, last fifth | SR | best saved: iteration, SR |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for path in SWEEPS:
         sweep = _load(path)
@@ -118,7 +121,7 @@ def sweeps_table() -> str:
                 continue
             best = f"{r['best_iteration']}, {r['sr_best']:.3f}" if r.get("sr_best") is not None else "—"
             lines.append(
-                f"| [{os.path.basename(folder)}]({folder}) | {r['run']}: `{r['options']}` "
+                f"| [{os.path.basename(folder)}]({folder}) | {r['run']}: `{r['options']}` | {reward_arm(r['options'])} "
                 f"| {r['device_name'].replace('NVIDIA ', '')} | `{_commit(sweep)}` | {sweep['num_envs']} "
                 f"| {r['train_wall_s']:.0f} | {r['env_steps'] / 1e6:.2f} M | {r['train_sr_last_fifth']:.3f} "
                 f"| {r['sr']:.3f} | {best} |"

@@ -43,7 +43,12 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
     for name, options in sweep["runs"].items():
         summary = _read(os.path.join(folder, name, "summary.json"))
         evaluation = _read(os.path.join(folder, name, "evaluation.json"))
-        row = {"run": name, "options": options or "(the grid's learner)", "trained": summary is not None}
+        row = {
+            "run": name,
+            "options": options or "(the grid's learner)",
+            "reward_arm": reward_arm(options),
+            "trained": summary is not None,
+        }
         if summary is not None:
             curve = summary["curve"]
             wins, episodes = late_success_rate(curve)
@@ -68,6 +73,8 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
             }
         best = _read(os.path.join(folder, name, "best.json"))
         best_evaluation = _read(os.path.join(folder, name, "evaluation_best.json"))
+        if best is not None and summary is not None and best["iteration"] == summary["last_iteration"]:
+            best_evaluation = evaluation  # (the sweep evaluates a best checkpoint that is the last one once)
         if best is not None and best_evaluation is not None:
             row |= {
                 "best_iteration": best["iteration"],
@@ -78,6 +85,13 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
             }
         out.append(row)
     return sweep, out
+
+
+def reward_arm(options: str) -> str:
+    """The reward arm of a sweep's run: the last ``--reward.arm`` of its options, else ``run.sh sweep``'s ``paper``."""
+    words = options.split()
+    arms = [words[i + 1] for i, word in enumerate(words[:-1]) if word == "--reward.arm"]
+    return arms[-1] if arms else "paper"
 
 
 def _f(value, spec: str = ".2f") -> str:
