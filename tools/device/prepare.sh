@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# Everything the GPU machine needs from this CPU machine, in one command from a fresh checkout: the wheels as three
-# chunks (../shared/device/pack.sh, 51 MiB each at most, so that each fits a call with the ~11 MiB tree), Warp's CPU
-# compiler, which pack.sh leaves out (.device/clang/warp-clang.so.xz, 18 MiB: Newton colours the assembly scene's
-# collision shapes with a CPU kernel, even on a GPU), and the sm_90 Warp kernel cache of HEAD
+# Everything the GPU machine needs from this CPU machine, in one command from a fresh checkout: the wheels as four
+# chunks (../shared/device/pack.sh, CHUNK_MB = 46 MiB each at most, so that each fits a call with the ~13 MiB tree
+# and a margin: the tool refused 51 MiB beside it), Warp's CPU compiler, which pack.sh leaves out
+# (.device/clang/warp-clang.so.xz, 18 MiB: Newton colours the assembly scene's collision shapes with a CPU kernel,
+# even on a GPU; it travels with the small last chunk), and the sm_90 Warp kernel cache of HEAD
 # (tools/device/kernel_cache.py, in a venv with the device's Warp 1.19.0), all under .device/ (git-ignored). The
 # pack and the cache run side by side (the pack's xz uses every core, the cache's build one): 7–9 minutes on 2 cores,
-# up to 11 with a new venv. Says which call would carry more than 64 MiB; prints the calls, with HEAD's hash.
+# up to 11 with a new venv. Says which call would carry more than 60 MiB; prints the calls, with HEAD's hash.
 #
 #   bash tools/device/prepare.sh            # AOT_VENV (default /tmp/aotvenv) is made once and kept
 set -euo pipefail
@@ -23,7 +24,7 @@ if [[ ! -x $venv/bin/python ]] || ! "$venv/bin/python" -c "import warp; assert w
 fi
 
 echo "prepare: packing the wheels (log $log/pack.txt) and building the kernel cache (log $log/kcache.txt) at once"
-CHUNK_MB=51 bash ../shared/device/pack.sh pytest pluggy iniconfig packaging gitpython gitdb smmap \
+CHUNK_MB=${CHUNK_MB:-46} bash ../shared/device/pack.sh pytest pluggy iniconfig packaging gitpython gitdb smmap \
   newton-usd-schemas >"$log/pack.txt" 2>&1 &
 pack=$!
 OMP_NUM_THREADS=1 "$venv/bin/python" tools/device/kernel_cache.py --out "$kcache_tmp" >"$log/kcache.txt" 2>&1 &
@@ -49,10 +50,10 @@ chunks=(.device/c[0-9]*)  # (not .device/clang)
 last=${chunks[-1]}
 bytes() { du -sb --apparent-size "$1" | cut -f 1; }
 echo "prepare: $(du -sm .device/c[0-9]* .device/clang .device/kcache | awk '{printf "%s %s MiB, ", $2, $1}')tree $((tree_bytes >> 20)) MiB (a call carries 64)"
-for c in "${chunks[@]}" .device/clang; do  # (the last chunk travels with the kernel cache)
+for c in "${chunks[@]}"; do  # (the last chunk travels with Warp's CPU compiler and the kernel cache)
   carried=$((tree_bytes + $(bytes "$c")))
-  [[ $c == "$last" ]] && carried=$((carried + $(bytes .device/kcache)))
-  ((carried <= 64 << 20)) || echo "prepare: the call that carries $c would carry $((carried >> 20)) MiB, more than 64: pack with a smaller CHUNK_MB"
+  [[ $c == "$last" ]] && carried=$((carried + $(bytes .device/clang) + $(bytes .device/kcache)))
+  ((carried <= 60 << 20)) || echo "prepare: the call that carries $c would carry $((carried >> 20)) MiB, more than 60 (64 less a margin): pack with a smaller CHUNK_MB"
 done
 commit=$(git rev-parse HEAD)
 [[ -z $(git status --porcelain --untracked-files=no) ]] || echo "prepare: the tree has uncommitted changes; commit them, or the cache and the hash below do not match what travels"
@@ -62,6 +63,5 @@ for c in "${chunks[@]}"; do
   [[ $c == "$last" ]] && break
   echo "  carry [\"$c\"]: mkdir -p ~/.arm_warp-device && cp $c/part* ~/.arm_warp-device/"
 done
-echo "  carry [\".device/clang\"]: mkdir -p ~/.arm_warp-device && cp .device/clang/warp-clang.so.xz ~/.arm_warp-device/"
-echo "  carry [\"$last\", \".device/kcache\"]: mkdir -p ~/.arm_warp-device && cp $last/part* ~/.arm_warp-device/ && source $last/install.sh && export ARM_WARP_COMMIT=$commit && bash tools/device/run.sh kcache STAGE ..."
+echo "  carry [\"$last\", \".device/clang\", \".device/kcache\"]: mkdir -p ~/.arm_warp-device && cp $last/part* ~/.arm_warp-device/ && cp .device/clang/warp-clang.so.xz ~/.arm_warp-device/ && source $last/install.sh && export ARM_WARP_COMMIT=$commit && bash tools/device/run.sh kcache STAGE ..."
 echo "  later: source ~/.arm_warp-device/env.sh && export ARM_WARP_COMMIT=$commit && bash tools/device/run.sh STAGE ..."
