@@ -385,9 +385,7 @@ class Task:
         self.weights.w_perception = r.w_perception
         self.weights.perception = wp.vec3(*r.perception_weights)
         self.weights.w_energy = r.w_energy
-        arms = (r.arm,) if reward_arms is None else tuple(reward_arms)
-        if n % len(arms):
-            raise ValueError(f"{n} worlds do not split into {len(arms)} blocks of reward arms")
+        arms = (r.arm,) if reward_arms is None else tuple(reward_arms)  # (``ArmEnv`` checks them against its blocks)
         self.reward_arms = arms
         """The reward arm of each block of ``world_count / len(reward_arms)`` consecutive worlds."""
         per_block = n // len(arms)
