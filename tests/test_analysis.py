@@ -132,6 +132,7 @@ def test_sweep_table_reads_the_sweeps_files_and_times_sr_0_5_by_hand(tmp_path, c
             for i, (e, k, w) in enumerate(curve)
         ]
         summary = {"curve": curve, "last_iteration": 4, "total_gradient_updates": 80, "train_wall_s": 50.0}
+        summary["resumed_from_iteration"] = 2 if name == "twin" else 0
         if name == "twin":
             summary["demonstrations"] = {"episodes": 1, "transitions": 800, "successes": 3, "wall_s": 36.2}
             summary["demonstrations"] |= {"return": 2.5, "return_terms": {"task": 0.75, "perception": 1.75, "lift": 0}}
@@ -155,6 +156,7 @@ def test_sweep_table_reads_the_sweeps_files_and_times_sr_0_5_by_hand(tmp_path, c
         "(task 0.75, perception 1.75), 36 s" in table
     )
     assert "- base:" not in table
+    assert "Resumed (`--resume`): twin from iteration 2 (50 s of training in all)." in table
     with pytest.raises(SystemExit) as stop:
         sweep_table.main([str(tmp_path / "nothing"), "--out", str(out)])
     assert stop.value.code != 0

@@ -8,7 +8,7 @@ success rate of 256 finished training episodes first reached 0.5, and of the eva
 with the target in view and the share of frames with it out of view; where the sweep evaluated each run's best saved
 checkpoint too (its ``best.json``, ``scripts/analysis/best_checkpoint.py``: the most successful training window, and
 ``evaluation_best.json``), a column of that checkpoint's iteration, window's training SR and evaluated SR; below it,
-the demonstrations each run recorded before training, if any.
+the demonstrations each run recorded before training, if any, and which runs went on from an earlier checkpoint.
 
     python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME
 writes NAME/sweep.md (the table, with the card, commit and command), NAME/sweep.json (the rows) and
@@ -60,6 +60,7 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
                 "train_wall_s": summary["train_wall_s"],
                 "train_sr_last_fifth": wins / episodes if episodes else None,
                 "train_s_to_sr_0_5": seconds_to_success_rate(curve, 0.5),
+                "resumed_from_iteration": summary.get("resumed_from_iteration") or None,
                 "demonstrations": summary.get("demonstrations"),
             }
         if evaluation is not None:
@@ -141,6 +142,18 @@ def markdown(sweep: dict, table: list[dict]) -> str:
             f"{_f(r.get('sr'))} | {_f(r.get('sr_hard'))} | {_f(r.get('pose_rmse_in_view_mm'), '.0f')} | "
             f"{_f(r.get('out_of_view_share'))} |" + (_best_cell(r) if best else "")
         )
+    resumed = [r for r in table if r.get("resumed_from_iteration")]
+    if resumed:
+        which = ", ".join(
+            f"{r['run']} from iteration {r['resumed_from_iteration']} ({r['train_wall_s']:,.0f} s of training in all)"
+            for r in resumed
+        )
+        lines += [
+            "",
+            f"Resumed (`--resume`): {which}. Their iterations, env steps, updates and s to SR 0.5 count every segment "
+            "of training, their training SR the last fifth of all iterations; a resumed run's replay starts again "
+            "with only its demonstrations.",
+        ]
     shown = [r for r in table if r.get("demonstrations")]
     if shown:
         lines += ["", "Demonstrations before training (`--demo-episodes`; not in the training time or the env steps):"]
