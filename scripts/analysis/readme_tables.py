@@ -36,9 +36,9 @@ TRAINING_RUNS = (
 """The GPU training runs the README shows, with what each is; all ran after the fingers of every world moved
 (``results/gpu/README.md`` has the earlier runs)."""
 SWEEPS = (
-    "results/sweeps/grasp_paper_25hz/sweep.json",
     "results/sweeps/grasp_paper_25hz_seeds/sweep.json",
     "results/sweeps/grasp_arms_25hz/sweep.json",
+    "results/sweeps/grasp_resume_25hz/sweep.json",
 )
 """The learner sweeps the README shows (each the rows of ``sweep_table.py``): those of the current recipe (25 Hz,
 one scripted episode a world, one small exploration std); ``results/sweeps/`` holds the earlier ones."""
@@ -106,7 +106,8 @@ def sweeps_table() -> str:
         "Learner sweeps on grasp, each sweep's runs trained together in one process, under the `paper` reward arm "
         "(eq. 3 as written) or the `shaped` one (with the staged shaping); SR is the deterministic evaluation under "
         "Table 3 (1024 episodes) of the last checkpoint and, where the sweep saved others, of the saved one that "
-        "ended the most successful window of training episodes (best saved); earlier sweeps are in "
+        "ended the most successful window of training episodes (best saved); a resumed run's training s and env steps "
+        "count both its segments; earlier sweeps are in "
         "[results/sweeps](results/sweeps).",
         "",
         "| sweep | run: options | reward arm | card | commit | worlds | training s | env steps "
@@ -120,8 +121,14 @@ def sweeps_table() -> str:
             if not r["trained"]:
                 continue
             best = f"{r['best_iteration']}, {r['sr_best']:.3f}" if r.get("sr_best") is not None else "—"
+            words = r["options"].split()
+            if "--resume" in words:  # (a path on the GPU machine: the run's cell says where it went on from)
+                at = words.index("--resume")
+                words = words[:at] + words[at + 2 :]
+            resumed = f" (resumed at {r['resumed_from_iteration']})" if r.get("resumed_from_iteration") else ""
             lines.append(
-                f"| [{os.path.basename(folder)}]({folder}) | {r['run']}: `{r['options']}` | {reward_arm(r['options'])} "
+                f"| [{os.path.basename(folder)}]({folder}) | {r['run']}{resumed}: `{' '.join(words)}` "
+                f"| {reward_arm(r['options'])} "
                 f"| {r['device_name'].replace('NVIDIA ', '')} | `{_commit(sweep)}` | {sweep['num_envs']} "
                 f"| {r['train_wall_s']:.0f} | {r['env_steps'] / 1e6:.2f} M | {r['train_sr_last_fifth']:.3f} "
                 f"| {r['sr']:.3f} | {best} |"
