@@ -198,6 +198,13 @@ def test_the_best_saved_checkpoint_is_the_most_successful_training_window_by_han
     (run / "evaluation_best.json").unlink()
     assert _script("sweep_table").main([str(tmp_path / "sweep"), "--out", str(tmp_path / "out")]) == 0
     assert "| 0.12 | 0.06 | — | — | 5 (2 before), 0.10 → 0.12 / 0.06 |" in (tmp_path / "out" / "sweep.md").read_text()
+    # The saved checkpoints before the last, evaluated too: their SR and the last's, (0.5 + 0.25 + 0.125) / 3.
+    for i, sr in ((4, 0.25), (2, 0.5)):
+        (run / f"evaluation_at_{i}.json").write_text(json.dumps({"table3": {"sr": sr}}))
+    assert _script("sweep_table").main([str(tmp_path / "sweep"), "--out", str(tmp_path / "out")]) == 0
+    table = (tmp_path / "out" / "sweep.md").read_text()
+    assert "| — | — | 0.292 (0.125–0.500), 3 from 2 to 5 | 5 (2 before), 0.10 → 0.12 / 0.06 |" in table
+    assert "late SR: mean (min–max), checkpoints |" in table and table.count("|---") == 13
     with pytest.raises(SystemExit) as stop:
         best_checkpoint.main([str(tmp_path)])
     assert stop.value.code != 0

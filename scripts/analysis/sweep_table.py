@@ -5,18 +5,22 @@ and ``evaluation.json`` (``scripts/evaluate.py``, deterministic, under Table 3).
 Columns: the run's options beyond the sweep's common ones, its iterations, env steps and gradient updates, the
 training success rate over the last fifth of its iterations (with exploration noise), the training seconds until the
 success rate of 256 finished training episodes first reached 0.5, and of the evaluation the SR, SR-hard, pose RMSE
-with the target in view and the share of frames with it out of view; where the sweep evaluated each run's best saved
-checkpoint too (its ``best.json``, ``scripts/analysis/best_checkpoint.py``: the most successful training window, and
-``evaluation_best.json``), a column of that checkpoint's iteration, window's training SR and evaluated SR; below it,
-the demonstrations each run recorded before training, if any, and which runs went on from an earlier checkpoint.
+with the target in view and the share of frames with it out of view; where the sweep evaluated the saved
+checkpoints before the last too (``evaluation_at_N.json``), the mean, least and greatest SR of those and the last;
+where it evaluated each run's best saved checkpoint (its ``best.json``, ``scripts/analysis/best_checkpoint.py``: the
+most successful training window, and ``evaluation_best.json``), that checkpoint's iteration, window's training SR and
+evaluated SR; below the table, the demonstrations each run recorded before training, if any, and which runs went on
+from an earlier checkpoint.
 
     python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME
 writes NAME/sweep.md (the table, with the card, commit and command), NAME/sweep.json (the rows) and
 NAME/README.md (what made them).
 """
 
+import glob
 import json
 import os
+import re
 import sys
 
 from arm_warp.cli import ArgumentParser, fail, write_json, write_text
@@ -72,6 +76,11 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
                 "out_of_view_share": metrics.get("out_of_view_share"),
                 "episodes": metrics.get("episodes"),
             }
+        late = _late_evaluations(os.path.join(folder, name))
+        if late and summary is not None and evaluation is not None:
+            late.append({"iteration": summary["last_iteration"], "sr": evaluation["table3"].get("sr")})
+            srs = [e["sr"] for e in late]
+            row |= {"late": late, "late_sr_mean": sum(srs) / len(srs), "late_sr_min": min(srs), "late_sr_max": max(srs)}
         best = _read(os.path.join(folder, name, "best.json"))
         best_evaluation = _read(os.path.join(folder, name, "evaluation_best.json"))
         if best is not None and summary is not None and best["iteration"] == summary["last_iteration"]:
@@ -88,6 +97,16 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
     return sweep, out
 
 
+def _late_evaluations(run_dir: str) -> list[dict]:
+    """The evaluations of the saved checkpoints before a run's last (``evaluation_at_N.json``), by iteration."""
+    late = []
+    for path in glob.glob(os.path.join(run_dir, "evaluation_at_*.json")):
+        match = re.fullmatch(r"evaluation_at_(\d+)\.json", os.path.basename(path))
+        if match:
+            late.append({"iteration": int(match.group(1)), "sr": _read(path)["table3"].get("sr")})
+    return sorted(late, key=lambda e: e["iteration"])
+
+
 def reward_arm(options: str) -> str:
     """The reward arm of a sweep's run: the last ``--reward.arm`` of its options, else ``run.sh sweep``'s ``paper``."""
     words = options.split()
@@ -97,6 +116,16 @@ def reward_arm(options: str) -> str:
 
 def _f(value, spec: str = ".2f") -> str:
     return "—" if value is None else format(value, spec)
+
+
+def _late_cell(r: dict) -> str:
+    if "late" not in r:
+        return " — |"
+    first, last = r["late"][0]["iteration"], r["late"][-1]["iteration"]
+    return (
+        f" {_f(r['late_sr_mean'], '.3f')} ({_f(r['late_sr_min'], '.3f')}–{_f(r['late_sr_max'], '.3f')}), "
+        f"{len(r['late'])} from {first} to {last} |"
+    )
 
 
 def _best_cell(r: dict) -> str:
@@ -111,6 +140,7 @@ def _best_cell(r: dict) -> str:
 def markdown(sweep: dict, table: list[dict]) -> str:
     cards = sorted({r["device_name"] for r in table if r.get("device_name")})
     best = any("sr_best" in r for r in table)
+    late = any("late" in r for r in table)
     lines = [
         f"Learner sweep on grasp, {sweep['num_envs']} worlds a run, {sweep['seconds']:.0f} s of training, all runs in "
         f"one process on one {', '.join(cards) or 'unknown card'} (commit `{sweep['git_commit'][:7]}`).",
@@ -125,22 +155,31 @@ def markdown(sweep: dict, table: list[dict]) -> str:
             "most successful training episodes, evaluated alike (its SR / SR-hard)."
             if best
             else "."
+        )
+        + (
+            " The late SR is the mean (min–max) of the evaluated SR of the last saved checkpoints, the last among them, "
+            "on the same draws."
+            if late
+            else ""
         ),
         "",
         "| run | options | iterations | env steps | updates | training SR | s to SR 0.5 | SR | SR-hard "
         "| pose RMSE in view [mm] | out of view |"
+        + (" late SR: mean (min–max), checkpoints |" if late else "")
         + (" best checkpoint: iteration, window's training SR → SR / SR-hard |" if best else ""),
-        "|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if best else ""),
+        "|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if late else "") + ("---|" if best else ""),
     ]
     for r in table:
         if not r["trained"]:
-            lines.append(f"| {r['run']} | `{r['options']}` | no summary: the run did not finish |" + " |" * (8 + best))
+            lines.append(
+                f"| {r['run']} | `{r['options']}` | no summary: the run did not finish |" + " |" * (8 + late + best)
+            )
             continue
         lines.append(
             f"| {r['run']} | `{r['options']}` | {r['iterations']} | {r['env_steps'] / 1e6:.2f} M | "
             f"{r['gradient_updates']:,} | {_f(r['train_sr_last_fifth'])} | {_f(r['train_s_to_sr_0_5'], '.0f')} | "
             f"{_f(r.get('sr'))} | {_f(r.get('sr_hard'))} | {_f(r.get('pose_rmse_in_view_mm'), '.0f')} | "
-            f"{_f(r.get('out_of_view_share'))} |" + (_best_cell(r) if best else "")
+            f"{_f(r.get('out_of_view_share'))} |" + (_late_cell(r) if late else "") + (_best_cell(r) if best else "")
         )
     resumed = [r for r in table if r.get("resumed_from_iteration")]
     if resumed:

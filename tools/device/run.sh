@@ -57,15 +57,15 @@
 #                             twin:--critics,2,--target-noise,0.2; the runs share one env, so their env options,
 #                             --control-dt among them, must agree, all but --reward.arm), SECONDS of training, cut at
 #                             SWEEP_WALL_S (default 480) seconds after run.sh began; then every checkpoint evaluated at
-#                             once (evaluate.py, 1024 episodes under Table 3, no level sweep); $OUT/sweep.tar.gz holds
-#                             sweep.json (the runs and the command) and each run's summary.json and evaluation.json:
-#                             unpack it here and run
-#                             `python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME`; and each
+#                             once (evaluate.py, SWEEP_EPISODES (default 1024) under Table 3, no level sweep);
+#                             $OUT/sweep.tar.gz holds sweep.json (the runs and the command) and each run's
+#                             summary.json and evaluation.json: unpack it here and run `python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME`; and each
 #                             run's last checkpoint as $OUT/NAME_model.pt while they fit SWEEP_KEEP_MB (default 48);
 #                             checkpoints every SWEEP_SAVE_INTERVAL (default 25) iterations, and the one that ends the
 #                             most successful such window of training episodes (scripts/analysis/best_checkpoint.py)
 #                             evaluated too (evaluation_best.json) and brought back after the last ones as
-#                             $OUT/NAME_best_model.pt while they fit;
+#                             $OUT/NAME_best_model.pt while they fit; the SWEEP_LATE (default 2) saved before the
+#                             last evaluated too (evaluation_at_N.json, the spread of the late checkpoints' SR);
 #                             to go on from an earlier sweep's checkpoints, carry them (.device/resume) in a call of
 #                             their own, copy them under ~/.arm_warp-device, and give every run --resume,PATH
 #   gridsave [MAX]            the unfinished grid runs' checkpoints as $OUT/gridstate.tar.part* (15 MiB each) if they
@@ -319,21 +319,30 @@ EOF
     --device "$DEVICE" --max-iterations 100000 --time-limit-s "$seconds" "${runs[@]}" >"$dir/train.log" 2>&1
   echo "== sweep: training exit $?; $(tail -n 1 "$dir/train.log")"
   local bests=() best
+  local last saved
   for name in "${names[@]}"; do
     [[ -f $dir/$name/summary.json ]] || continue
-    checkpoints+=("$(checkpoint_of "$dir/$name/summary.json")")
+    last=$(checkpoint_of "$dir/$name/summary.json")
+    checkpoints+=("$last")
     outs+=("$dir/$name/evaluation.json")
+    # the SWEEP_LATE (default 2) saved checkpoints before the last: how far the deterministic policy swings between
+    # neighbouring checkpoints (sweep_table.py's late-SR column)
+    for saved in $(ls "$dir/$name"/model_*.pt 2>/dev/null | sort -V | grep -vxF "$last" | tail -n "${SWEEP_LATE:-2}"); do
+      saved=${saved##*/model_}
+      checkpoints+=("$dir/$name/model_$saved")
+      outs+=("$dir/$name/evaluation_at_${saved%.pt}.json")
+    done
     # and the saved checkpoint of its most successful training window, where that is not the last one
     best=$(python3 scripts/analysis/best_checkpoint.py "$dir/$name" --window "${SWEEP_SAVE_INTERVAL:-25}" \
       --json "$dir/$name/best.json") || continue
     best=${best%% *}
-    [[ $best == "${checkpoints[-1]}" ]] && continue
+    [[ $best == "$last" ]] && continue
     bests+=("$name:$best")
     checkpoints+=("$best")
     outs+=("$dir/$name/evaluation_best.json")
   done
   if ((${#checkpoints[@]})); then
-    timeout "${SWEEP_EVAL_S:-200}" python3 scripts/evaluate.py --checkpoint "${checkpoints[@]}" --episodes 1024 \
+    timeout "${SWEEP_EVAL_S:-200}" python3 scripts/evaluate.py --checkpoint "${checkpoints[@]}" --episodes "${SWEEP_EPISODES:-1024}" \
       --sweep-episodes 0 --device "$DEVICE" --out "${outs[@]}" >"$dir/evaluate.log" 2>&1
     echo "== sweep: evaluation exit $?; $(tail -n 1 "$dir/evaluate.log")"
   fi
