@@ -157,8 +157,8 @@ def markdown(sweep: dict, table: list[dict]) -> str:
             else "."
         )
         + (
-            " The late SR is the mean (min–max) of the evaluated SR of the last saved checkpoints, the last among them, "
-            "on the same draws."
+            " The late SR is the mean (min–max) of the evaluated SR of the last saved checkpoints, the last among "
+            "them, on the same draws."
             if late
             else ""
         ),

@@ -327,7 +327,8 @@ EOF
     outs+=("$dir/$name/evaluation.json")
     # the SWEEP_LATE (default 2) saved checkpoints before the last: how far the deterministic policy swings between
     # neighbouring checkpoints (sweep_table.py's late-SR column)
-    for saved in $(ls "$dir/$name"/model_*.pt 2>/dev/null | sort -V | grep -vxF "$last" | tail -n "${SWEEP_LATE:-2}"); do
+    for saved in $(ls "$dir/$name"/model_*.pt 2>/dev/null | sort -V | grep -vxF "$last" \
+      | tail -n "${SWEEP_LATE:-2}"); do
       saved=${saved##*/model_}
       checkpoints+=("$dir/$name/model_$saved")
       outs+=("$dir/$name/evaluation_at_${saved%.pt}.json")
@@ -342,8 +343,9 @@ EOF
     outs+=("$dir/$name/evaluation_best.json")
   done
   if ((${#checkpoints[@]})); then
-    timeout "${SWEEP_EVAL_S:-200}" python3 scripts/evaluate.py --checkpoint "${checkpoints[@]}" --episodes "${SWEEP_EPISODES:-1024}" \
-      --sweep-episodes 0 --device "$DEVICE" --out "${outs[@]}" >"$dir/evaluate.log" 2>&1
+    timeout "${SWEEP_EVAL_S:-200}" python3 scripts/evaluate.py --checkpoint "${checkpoints[@]}" \
+      --episodes "${SWEEP_EPISODES:-1024}" --sweep-episodes 0 --device "$DEVICE" --out "${outs[@]}" \
+      >"$dir/evaluate.log" 2>&1
     echo "== sweep: evaluation exit $?; $(tail -n 1 "$dir/evaluate.log")"
   fi
   tar -czf "$OUT/sweep.tar.gz" -C "$RUNS" --exclude='*.pt' --exclude='events.out.*' sweep
