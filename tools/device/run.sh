@@ -59,15 +59,17 @@
 #                             SWEEP_WALL_S (default 480) seconds after run.sh began; then every checkpoint evaluated at
 #                             once (evaluate.py, SWEEP_EPISODES (default 1024) under Table 3, no level sweep);
 #                             $OUT/sweep.tar.gz holds sweep.json (the runs and the command) and each run's
-#                             summary.json and evaluation.json: unpack it here and run `python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME`; and each
+#                             summary.json and evaluation.json: unpack it here and run
+#                             `python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME`; and each
 #                             run's last checkpoint as $OUT/NAME_model.pt while they fit SWEEP_KEEP_MB (default 48);
 #                             checkpoints every SWEEP_SAVE_INTERVAL (default 25) iterations, and the one that ends the
 #                             most successful such window of training episodes (scripts/analysis/best_checkpoint.py)
 #                             evaluated too (evaluation_best.json) and brought back after the last ones as
 #                             $OUT/NAME_best_model.pt while they fit; the SWEEP_LATE (default 2) saved before the
 #                             last evaluated too (evaluation_at_N.json, the spread of the late checkpoints' SR);
-#                             to go on from an earlier sweep's checkpoints, carry them (.device/resume) in a call of
-#                             their own, copy them under ~/.arm_warp-device, and give every run --resume,PATH
+#                             to go on from an earlier sweep's checkpoints, carry them (.device/resume; two fit the
+#                             last chunk's call, 56 MiB with the tree), copy them under ~/.arm_warp-device, and give
+#                             every run --resume,PATH
 #   gridsave [MAX]            the unfinished grid runs' checkpoints as $OUT/gridstate.tar.part* (15 MiB each) if they
 #                             fit MAX (default 4) parts, a call bringing back 64 MiB; grid calls it with 3 (beside its
 #                             ablation.tar.gz): ~8.5 MB a run, so five runs' checkpoints come back in one call
