@@ -6,12 +6,16 @@ the metrics, each with its episode count, and the decay coefficient of SR over t
 checkpoint's own (its task, world count and configuration) unless ``--task`` or ``--num-envs`` say otherwise; the
 seed of the evaluation's draws is the run's seed + 10000, so that no evaluation episode repeats a training one.
 
+``--target-policy`` evaluates each checkpoint's target policy (the Polyak average, ``tau``, of its perception and
+actor that its TD targets read) in place of its online one.
+
 Several checkpoints (``--checkpoint C1 C2 …``, ``--out F1 F2 …``) are evaluated at once over one env, each on its
 own block of worlds drawing and rewarded as its solo evaluation would (their task, worlds and env config must agree,
 but for the seed and the reward arm): each gets the metrics it gets alone.
 
     python scripts/evaluate.py --checkpoint CKPT [CKPT ...] [--task T] [--num-envs N] [--episodes E]
                                [--sweep-episodes E] [--levels X ...] [--device D] [--seed S] [--out FILE.json ...]
+                               [--target-policy]
 """
 
 import os
@@ -46,6 +50,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", type=warp_device, default=None, help="default: cuda:0 if present, else cpu")
     parser.add_argument("--seed", type=int, default=None, help="default: the run's seed + 10000")
     parser.add_argument("--out", default=None, nargs="+", help="JSON file, one a checkpoint (default: print only)")
+    parser.add_argument(
+        "--target-policy",
+        action="store_true",
+        help="evaluate each checkpoint's target policy (the Polyak average of its perception and actor that its TD "
+        "targets read) instead of its online one",
+    )
     quiet_warp()
     args = parser.parse_args(argv)
     outs = args.out or [None] * len(args.checkpoint)
@@ -103,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     policies = []
     for path, loaded, block in zip(args.checkpoint, checkpoints, blocks, strict=True):
         try:
-            policies.append(evaluation.load_policy(loaded, block))
+            policies.append(evaluation.load_policy(loaded, block, target=args.target_policy))
         except (KeyError, RuntimeError, ValueError) as exc:
             fail(parser.prog, f"{path} does not fit this env: {exc}")
     policy = evaluation.BlockPolicies(policies, num_envs) if together else policies[0]
@@ -138,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         report = {
             **provenance(device),
             "checkpoint": path,
+            "policy": "target" if args.target_policy else "online",
             "run": {k: v for k, v in loaded["run"].items() if k != "env_config"},
             "variant": loaded["variant"],
             "task": config.task,

@@ -549,6 +549,27 @@ def test_foreign_and_truncated_checkpoints_get_one_clear_error(envs, tmp_path):
     assert not any(f.endswith(".partial") for f in os.listdir(tmp_path))
 
 
+def test_a_checkpoints_online_or_target_policy_is_the_one_it_was_saved_with(envs, tmp_path):
+    """``evaluation.load_policy`` gives the saved online policy, or with ``target`` the saved target policy: after an
+    iteration's updates the two differ (τ = 0.005), and each acts as its saved original."""
+    from arm_warp.rl import evaluation
+    from arm_warp.rl.runner import read_checkpoint
+
+    runner = DpgRunner(envs["grasp"], to_rsl_rl(TrainConfig(algorithm=TINY, steps_per_iteration=2)), None, "cpu")
+    runner.learn(1)
+    runner.save(str(tmp_path / "model.pt"))
+    loaded = read_checkpoint(str(tmp_path / "model.pt"), "cpu")
+    online, target = (evaluation.load_policy(loaded, envs["grasp"], target=t) for t in (False, True))
+    obs = envs["grasp"].get_observations()
+    runner.alg.eval_mode()
+    runner.alg.target_policy.eval()
+    with torch.no_grad():
+        assert torch.equal(online(obs), runner.alg.policy(obs))
+        assert torch.equal(target(obs), runner.alg.target_policy(obs))
+        assert not torch.equal(online(obs), target(obs))
+    assert not target.training and runner.alg.num_updates == TINY.updates_per_iteration
+
+
 def test_a_checkpoint_with_capturable_optimisers_trains_on_the_cpu(envs, tmp_path):
     """A run with the CUDA graph saves capturable Adam states (step counts on the GPU) and a CUDA generator's state
     (16 bytes, where a CPU generator's is 5,056); loaded on the CPU the optimisers are made eager again and the

@@ -227,7 +227,10 @@ def test_checkpoints_evaluated_at_once_get_the_metrics_each_gets_alone(tmp_path)
         assert {k: a[k] for k in ("table3", "sweep", "decay", "seed")} == {
             k: b[k] for k in ("table3", "sweep", "decay", "seed")
         }
-        assert b["evaluated_with"] == checkpoints
+        assert b["evaluated_with"] == checkpoints and b["policy"] == "online"
+    target = tmp_path / "target.json"
+    assert evaluate.main([*common, "--checkpoint", checkpoints[0], "--out", str(target), "--target-policy"]) == 0
+    assert json.loads(target.read_text())["policy"] == "target"
 
 
 def test_a_populations_demonstrations_are_each_runs_own():

@@ -253,8 +253,10 @@ class BlockPolicies:
         return actions, {k: torch.cat([o[k] for _, o in outs]) for k in ("pose", "orientation", "c_vision")}
 
 
-def load_policy(loaded: dict, vec_env):
-    """The deterministic policy of a checkpoint read by ``runner.read_checkpoint``, built for ``vec_env``."""
+def load_policy(loaded: dict, vec_env, target: bool = False):
+    """The deterministic policy of a checkpoint read by ``runner.read_checkpoint``, built for ``vec_env``: its online
+    policy, or with ``target`` its target policy (the Polyak average, ``tau``, of the perception and the actor that
+    its TD targets read)."""
     from .config import from_dict
     from .dpg_ddpg import DpgDdpg
 
@@ -263,4 +265,4 @@ def load_policy(loaded: dict, vec_env):
     alg = DpgDdpg(vec_env.get_observations(), vec_env.num_envs, vec_env.num_actions, config, vec_env.device)
     alg.load(loaded, None, True)
     alg.eval_mode()
-    return alg.policy
+    return alg.target_policy.eval() if target else alg.policy
