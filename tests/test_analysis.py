@@ -205,6 +205,14 @@ def test_the_best_saved_checkpoint_is_the_most_successful_training_window_by_han
     table = (tmp_path / "out" / "sweep.md").read_text()
     assert "| — | — | 0.292 (0.125–0.500), 3 from 2 to 5 | 5 (2 before), 0.10 → 0.12 / 0.06 |" in table
     assert "late SR: mean (min–max), checkpoints |" in table and table.count("|---") == 13
+    # And their target policies: (0.75 + 0.5 + 0.25) / 3 by hand, beside the last's 0.25.
+    for name, sr in (("evaluation_target.json", 0.25), ("evaluation_at_4_target.json", 0.5)):
+        (run / name).write_text(json.dumps({"table3": {"sr": sr}}))
+    (run / "evaluation_at_2_target.json").write_text(json.dumps({"table3": {"sr": 0.75}}))
+    assert _script("sweep_table").main([str(tmp_path / "sweep"), "--out", str(tmp_path / "out")]) == 0
+    table = (tmp_path / "out" / "sweep.md").read_text()
+    assert "| 0.292 (0.125–0.500), 3 from 2 to 5 | 0.25 | 0.500 (0.250–0.750), 3 from 2 to 5 | 5 (2 before)" in table
+    assert table.count("|---") == 15
     with pytest.raises(SystemExit) as stop:
         best_checkpoint.main([str(tmp_path)])
     assert stop.value.code != 0

@@ -7,10 +7,11 @@ training success rate over the last fifth of its iterations (with exploration no
 success rate of 256 finished training episodes first reached 0.5, and of the evaluation the SR, SR-hard, pose RMSE
 with the target in view and the share of frames with it out of view; where the sweep evaluated the saved
 checkpoints before the last too (``evaluation_at_N.json``), the mean, least and greatest SR of those and the last;
-where it evaluated each run's best saved checkpoint (its ``best.json``, ``scripts/analysis/best_checkpoint.py``: the
-most successful training window, and ``evaluation_best.json``), that checkpoint's iteration, window's training SR and
-evaluated SR; below the table, the demonstrations each run recorded before training, if any, and which runs went on
-from an earlier checkpoint.
+where it evaluated the same checkpoints' target policies (``*_target.json``), the last's SR and the late mean and
+range of those; where it evaluated each run's best saved checkpoint (its ``best.json``,
+``scripts/analysis/best_checkpoint.py``: the most successful training window, and ``evaluation_best.json``), that
+checkpoint's iteration, window's training SR and evaluated SR; below the table, the demonstrations each run
+recorded before training, if any, and which runs went on from an earlier checkpoint.
 
     python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME
 writes NAME/sweep.md (the table, with the card, commit and command), NAME/sweep.json (the rows) and
@@ -76,11 +77,20 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
                 "out_of_view_share": metrics.get("out_of_view_share"),
                 "episodes": metrics.get("episodes"),
             }
-        late = _late_evaluations(os.path.join(folder, name))
-        if late and summary is not None and evaluation is not None:
-            late.append({"iteration": summary["last_iteration"], "sr": evaluation["table3"].get("sr")})
-            srs = [e["sr"] for e in late]
-            row |= {"late": late, "late_sr_mean": sum(srs) / len(srs), "late_sr_min": min(srs), "late_sr_max": max(srs)}
+        for suffix in ("", "_target"):  # (the online policies, then the target ones, where the sweep evaluated them)
+            last = evaluation if not suffix else _read(os.path.join(folder, name, "evaluation_target.json"))
+            if suffix and last is not None:
+                row["sr_target"] = last["table3"].get("sr")
+            late = _late_evaluations(os.path.join(folder, name), suffix)
+            if late and summary is not None and last is not None:
+                late.append({"iteration": summary["last_iteration"], "sr": last["table3"].get("sr")})
+                srs = [e["sr"] for e in late]
+                row |= {
+                    f"late{suffix}": late,
+                    f"late{suffix}_sr_mean": sum(srs) / len(srs),
+                    f"late{suffix}_sr_min": min(srs),
+                    f"late{suffix}_sr_max": max(srs),
+                }
         best = _read(os.path.join(folder, name, "best.json"))
         best_evaluation = _read(os.path.join(folder, name, "evaluation_best.json"))
         if best is not None and summary is not None and best["iteration"] == summary["last_iteration"]:
@@ -97,11 +107,12 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
     return sweep, out
 
 
-def _late_evaluations(run_dir: str) -> list[dict]:
-    """The evaluations of the saved checkpoints before a run's last (``evaluation_at_N.json``), by iteration."""
+def _late_evaluations(run_dir: str, suffix: str = "") -> list[dict]:
+    """The evaluations of the saved checkpoints before a run's last (``evaluation_at_N{suffix}.json``; suffix
+    ``_target``: of their target policies), by iteration."""
     late = []
-    for path in glob.glob(os.path.join(run_dir, "evaluation_at_*.json")):
-        match = re.fullmatch(r"evaluation_at_(\d+)\.json", os.path.basename(path))
+    for path in glob.glob(os.path.join(run_dir, f"evaluation_at_*{suffix}.json")):
+        match = re.fullmatch(rf"evaluation_at_(\d+){suffix}\.json", os.path.basename(path))
         if match:
             late.append({"iteration": int(match.group(1)), "sr": _read(path)["table3"].get("sr")})
     return sorted(late, key=lambda e: e["iteration"])
@@ -118,14 +129,19 @@ def _f(value, spec: str = ".2f") -> str:
     return "—" if value is None else format(value, spec)
 
 
-def _late_cell(r: dict) -> str:
-    if "late" not in r:
+def _late_cell(r: dict, suffix: str = "") -> str:
+    key = f"late{suffix}"
+    if key not in r:
         return " — |"
-    first, last = r["late"][0]["iteration"], r["late"][-1]["iteration"]
+    first, last = r[key][0]["iteration"], r[key][-1]["iteration"]
     return (
-        f" {_f(r['late_sr_mean'], '.3f')} ({_f(r['late_sr_min'], '.3f')}–{_f(r['late_sr_max'], '.3f')}), "
-        f"{len(r['late'])} from {first} to {last} |"
+        f" {_f(r[f'{key}_sr_mean'], '.3f')} ({_f(r[f'{key}_sr_min'], '.3f')}–{_f(r[f'{key}_sr_max'], '.3f')}), "
+        f"{len(r[key])} from {first} to {last} |"
     )
+
+
+def _target_cell(r: dict) -> str:
+    return f" {_f(r.get('sr_target'))} |" + _late_cell(r, "_target")
 
 
 def _best_cell(r: dict) -> str:
@@ -141,6 +157,7 @@ def markdown(sweep: dict, table: list[dict]) -> str:
     cards = sorted({r["device_name"] for r in table if r.get("device_name")})
     best = any("sr_best" in r for r in table)
     late = any("late" in r for r in table)
+    target = any("sr_target" in r for r in table)
     lines = [
         f"Learner sweep on grasp, {sweep['num_envs']} worlds a run, {sweep['seconds']:.0f} s of training, all runs in "
         f"one process on one {', '.join(cards) or 'unknown card'} (commit `{sweep['git_commit'][:7]}`).",
@@ -161,25 +178,39 @@ def markdown(sweep: dict, table: list[dict]) -> str:
             "them, on the same draws."
             if late
             else ""
+        )
+        + (
+            " The target policy's columns evaluate the same checkpoints' target policies (the Polyak averages of "
+            "perception and actor that the TD targets read; `evaluate.py --target-policy`) alike."
+            if target
+            else ""
         ),
         "",
         "| run | options | iterations | env steps | updates | training SR | s to SR 0.5 | SR | SR-hard "
         "| pose RMSE in view [mm] | out of view |"
         + (" late SR: mean (min–max), checkpoints |" if late else "")
+        + (" target policy: SR | target policy: late SR |" if target else "")
         + (" best checkpoint: iteration, window's training SR → SR / SR-hard |" if best else ""),
-        "|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if late else "") + ("---|" if best else ""),
+        "|---|---|---|---|---|---|---|---|---|---|---|"
+        + ("---|" if late else "")
+        + ("---|---|" if target else "")
+        + ("---|" if best else ""),
     ]
     for r in table:
         if not r["trained"]:
             lines.append(
-                f"| {r['run']} | `{r['options']}` | no summary: the run did not finish |" + " |" * (8 + late + best)
+                f"| {r['run']} | `{r['options']}` | no summary: the run did not finish |"
+                + " |" * (8 + late + 2 * target + best)
             )
             continue
         lines.append(
             f"| {r['run']} | `{r['options']}` | {r['iterations']} | {r['env_steps'] / 1e6:.2f} M | "
             f"{r['gradient_updates']:,} | {_f(r['train_sr_last_fifth'])} | {_f(r['train_s_to_sr_0_5'], '.0f')} | "
             f"{_f(r.get('sr'))} | {_f(r.get('sr_hard'))} | {_f(r.get('pose_rmse_in_view_mm'), '.0f')} | "
-            f"{_f(r.get('out_of_view_share'))} |" + (_late_cell(r) if late else "") + (_best_cell(r) if best else "")
+            f"{_f(r.get('out_of_view_share'))} |"
+            + (_late_cell(r) if late else "")
+            + (_target_cell(r) if target else "")
+            + (_best_cell(r) if best else "")
         )
     resumed = [r for r in table if r.get("resumed_from_iteration")]
     if resumed:

@@ -67,6 +67,8 @@
 #                             evaluated too (evaluation_best.json) and brought back after the last ones as
 #                             $OUT/NAME_best_model.pt while they fit; the SWEEP_LATE (default 2) saved before the
 #                             last evaluated too (evaluation_at_N.json, the spread of the late checkpoints' SR);
+#                             then, unless SWEEP_TARGET=0, all of them again as their target policies (evaluate.py
+#                             --target-policy, *_target.json; a second pass of up to SWEEP_EVAL_S);
 #                             to go on from an earlier sweep's checkpoints, carry them (.device/resume; two fit the
 #                             last chunk's call, 56 MiB with the tree), copy them under ~/.arm_warp-device, and give
 #                             every run --resume,PATH
@@ -349,6 +351,13 @@ EOF
       --episodes "${SWEEP_EPISODES:-1024}" --sweep-episodes 0 --device "$DEVICE" --out "${outs[@]}" \
       >"$dir/evaluate.log" 2>&1
     echo "== sweep: evaluation exit $?; $(tail -n 1 "$dir/evaluate.log")"
+    # the same checkpoints' target policies (the Polyak averages their TD targets read), unless SWEEP_TARGET=0
+    if ((${SWEEP_TARGET:-1})); then
+      timeout "${SWEEP_EVAL_S:-200}" python3 scripts/evaluate.py --checkpoint "${checkpoints[@]}" --target-policy \
+        --episodes "${SWEEP_EPISODES:-1024}" --sweep-episodes 0 --device "$DEVICE" \
+        --out "${outs[@]/%.json/_target.json}" >"$dir/evaluate_target.log" 2>&1
+      echo "== sweep: target policies' evaluation exit $?; $(tail -n 1 "$dir/evaluate_target.log")"
+    fi
   fi
   tar -czf "$OUT/sweep.tar.gz" -C "$RUNS" --exclude='*.pt' --exclude='events.out.*' sweep
   # Each run's last checkpoint as NAME_model.pt (~8.5 MB), for the CPU's analyses and a resume on the next machine,
