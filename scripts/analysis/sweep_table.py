@@ -77,20 +77,12 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
                 "out_of_view_share": metrics.get("out_of_view_share"),
                 "episodes": metrics.get("episodes"),
             }
-        for suffix in ("", "_target"):  # (the online policies, then the target ones, where the sweep evaluated them)
-            last = evaluation if not suffix else _read(os.path.join(folder, name, "evaluation_target.json"))
-            if suffix and last is not None:
-                row["sr_target"] = last["table3"].get("sr")
-            late = _late_evaluations(os.path.join(folder, name), suffix)
-            if late and summary is not None and last is not None:
-                late.append({"iteration": summary["last_iteration"], "sr": last["table3"].get("sr")})
-                srs = [e["sr"] for e in late]
-                row |= {
-                    f"late{suffix}": late,
-                    f"late{suffix}_sr_mean": sum(srs) / len(srs),
-                    f"late{suffix}_sr_min": min(srs),
-                    f"late{suffix}_sr_max": max(srs),
-                }
+        target = _read(os.path.join(folder, name, "evaluation_target.json"))
+        if target is not None:
+            row["sr_target"] = target["table3"].get("sr")
+        if summary is not None:  # (the online policies' late SR, then the target policies', where evaluated)
+            for suffix, last in (("", evaluation), ("_target", target)):
+                row |= _late(os.path.join(folder, name), suffix, summary["last_iteration"], last)
         best = _read(os.path.join(folder, name, "best.json"))
         best_evaluation = _read(os.path.join(folder, name, "evaluation_best.json"))
         if best is not None and summary is not None and best["iteration"] == summary["last_iteration"]:
@@ -107,15 +99,21 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
     return sweep, out
 
 
-def _late_evaluations(run_dir: str, suffix: str = "") -> list[dict]:
-    """The evaluations of the saved checkpoints before a run's last (``evaluation_at_N{suffix}.json``; suffix
-    ``_target``: of their target policies), by iteration."""
+def _late(run_dir: str, suffix: str, last_iteration: int, last: dict | None) -> dict:
+    """The row's ``late{suffix}`` fields: the SR of the saved checkpoints before the run's last
+    (``evaluation_at_N{suffix}.json``; suffix ``_target``: their target policies') and of the last (``last``, its
+    evaluation), by iteration, with their mean, least and greatest; none where the sweep evaluated no earlier one."""
     late = []
     for path in glob.glob(os.path.join(run_dir, f"evaluation_at_*{suffix}.json")):
         match = re.fullmatch(rf"evaluation_at_(\d+){suffix}\.json", os.path.basename(path))
         if match:
             late.append({"iteration": int(match.group(1)), "sr": _read(path)["table3"].get("sr")})
-    return sorted(late, key=lambda e: e["iteration"])
+    if not late or last is None:
+        return {}
+    late = [*sorted(late, key=lambda e: e["iteration"]), {"iteration": last_iteration, "sr": last["table3"].get("sr")}]
+    srs = [e["sr"] for e in late]
+    key = f"late{suffix}"
+    return {key: late, f"{key}_sr_mean": sum(srs) / len(srs), f"{key}_sr_min": min(srs), f"{key}_sr_max": max(srs)}
 
 
 def reward_arm(options: str) -> str:
