@@ -592,6 +592,23 @@ def test_a_checkpoint_with_capturable_optimisers_trains_on_the_cpu(envs, tmp_pat
     assert any(not torch.equal(a, b) for a, b in zip(before, resumed.alg.actor.parameters(), strict=True))
 
 
+def test_a_resume_trains_at_this_runs_learning_rates_with_the_saved_moments():
+    """A checkpoint's Adam states carry the rates they trained at; loaded into a run with other rates, the moments and
+    step counts are the saved ones and every parameter group has this run's rate."""
+    saved_from = _small_learner("dpg_ddpg")
+    _collect(saved_from, 3)
+    saved_from.update()
+    saved = saved_from.save()
+    rates = {"actor_learning_rate": 3e-5, "critic_learning_rate": 3e-4, "perception_learning_rate": 1e-4}
+    resumed = _small_learner("dpg_ddpg", **rates, curiosity_learning_rate=2e-4)
+    resumed.load(saved, None, strict=True)
+    want = [[3e-5], [3e-4, 1e-4], [2e-4]]
+    assert [[g["lr"] for g in o.param_groups] for o in resumed._optimizers()] == want
+    for o, key in zip(resumed._optimizers(), ("actor", "critic", "curiosity"), strict=True):
+        moments, loaded = saved[f"{key}_optimizer_state_dict"]["state"], o.state_dict()["state"]
+        assert moments and all(torch.equal(loaded[i]["exp_avg"], m["exp_avg"]) for i, m in moments.items())
+
+
 @pytest.mark.slow
 def test_train_script_smoke_run_and_resume(tmp_path):
     log_dir = tmp_path / "smoke"

@@ -539,10 +539,10 @@ class DpgDdpg:
                 raise ValueError(f"the checkpoint has {kinds[theirs]} {part}, this run {kinds[ours]} one")
         for name, m in self._named_modules():
             m.load_state_dict(loaded[f"{name}_state_dict"], strict=strict)
-        self.actor_optimizer.load_state_dict(loaded["actor_optimizer_state_dict"])
-        self.critic_optimizer.load_state_dict(loaded["critic_optimizer_state_dict"])
+        _load_optimizer(self.actor_optimizer, loaded["actor_optimizer_state_dict"])
+        _load_optimizer(self.critic_optimizer, loaded["critic_optimizer_state_dict"])
         if self.curiosity is not None:
-            self.curiosity.optimizer.load_state_dict(loaded["curiosity_optimizer_state_dict"])
+            _load_optimizer(self.curiosity.optimizer, loaded["curiosity_optimizer_state_dict"])
         self.num_env_steps = int(loaded["num_env_steps"])
         self.num_updates = int(loaded["num_updates"])
         self.episodes.fill_(float(loaded["episodes"]))
@@ -731,3 +731,12 @@ class DpgDdpg:
         """Polyak averaging of the target perception, actor and critic toward the online ones."""
         soft_update(self.target_policy, self.policy, self.cfg.tau)
         soft_update(self.target_critic, self.critic, self.cfg.tau)
+
+
+def _load_optimizer(optimizer: torch.optim.Optimizer, state: dict) -> None:
+    """Adam's moments and step counts from ``state``, this run's learning rates: ``load_state_dict`` would restore the
+    saved run's, so that a resume with other rates went on with the old ones."""
+    rates = [group["lr"] for group in optimizer.param_groups]
+    optimizer.load_state_dict(state)
+    for group, rate in zip(optimizer.param_groups, rates, strict=True):
+        group["lr"] = rate
