@@ -72,6 +72,11 @@
 #                             to go on from an earlier sweep's checkpoints, carry them (.device/resume; two fit the
 #                             last chunk's call, 56 MiB with the tree), copy them under ~/.arm_warp-device, and give
 #                             every run --resume,PATH
+#   evaluate CKPT ...         evaluate.py on each checkpoint (carried, e.g. copied from .device/resume under
+#                             ~/.arm_warp-device), deterministic, SWEEP_EPISODES (default 1024) under Table 3, no level
+#                             sweep, its online policy and then its target policy (--target-policy); $OUT/evaluation
+#                             gets NAME.json and NAME_target.json for each checkpoint NAME.pt; cut at SWEEP_EVAL_S
+#                             (default 200) a pass
 #   gridsave [MAX]            the unfinished grid runs' checkpoints as $OUT/gridstate.tar.part* (15 MiB each) if they
 #                             fit MAX (default 4) parts, a call bringing back 64 MiB; grid calls it with 3 (beside its
 #                             ablation.tar.gz): ~8.5 MB a run, so five runs' checkpoints come back in one call
@@ -377,6 +382,23 @@ EOF
   done
 }
 
+evaluate() {
+  (($#)) || { echo "evaluate: name the checkpoints"; return 2; }
+  local dir=$OUT/evaluation outs=() target rc=0 c
+  mkdir -p "$dir"
+  for c in "$@"; do
+    [[ -f $c ]] || { echo "evaluate: no checkpoint $c"; return 2; }
+    outs+=("$dir/$(basename "${c%.pt}").json")
+  done
+  for target in "" --target-policy; do
+    timeout "${SWEEP_EVAL_S:-200}" python3 scripts/evaluate.py --checkpoint "$@" $target \
+      --episodes "${SWEEP_EPISODES:-1024}" --sweep-episodes 0 --device "$DEVICE" \
+      --out "${outs[@]/%.json/${target:+_target}.json}" >"$dir/evaluate${target:+_target}.log" 2>&1 || rc=$?
+    echo "== evaluate${target:+ $target}: exit $rc; $(tail -n 1 "$dir/evaluate${target:+_target}.log")"
+  done
+  return "$rc"
+}
+
 gridsave() {
   # The checkpoint each unfinished run would resume from (study's own rule), and its summary, in parts of 15 MiB; at
   # most MAX parts (a call brings back 8 files of 16 MiB, 64 MiB in all), else none and a word to call gridsave alone
@@ -459,11 +481,11 @@ while (($#)); do
     break
   fi
   args=()
-  while (($#)) && [[ ! $1 =~ ^(--|check|popbench|profile|validate|mps|kcache|train|sweep|grid|gridsave|gridload|bg|bgwait)$ ]]; do args+=("$1"); shift; done
+  while (($#)) && [[ ! $1 =~ ^(--|check|popbench|profile|validate|mps|kcache|train|sweep|evaluate|grid|gridsave|gridload|bg|bgwait)$ ]]; do args+=("$1"); shift; done
   [[ ${1:-} == -- ]] && shift
   case $stage in
-    check | popbench | profile | validate | mps | kcache | train | sweep | grid | gridsave | gridload | bgwait) "$stage" "${args[@]}" || failed=$? ;;
-    *) echo "run.sh: unknown stage '$stage' (check, popbench, profile, validate, mps, kcache, train, sweep, grid, gridsave, gridload, bg or bgwait)" >&2; exit 2 ;;
+    check | popbench | profile | validate | mps | kcache | train | sweep | evaluate | grid | gridsave | gridload | bgwait) "$stage" "${args[@]}" || failed=$? ;;
+    *) echo "run.sh: unknown stage '$stage' (check, popbench, profile, validate, mps, kcache, train, sweep, evaluate, grid, gridsave, gridload, bg or bgwait)" >&2; exit 2 ;;
   esac
 done
 exit "$failed"
