@@ -250,6 +250,42 @@ def test_reward_ledger_sums_a_return_and_splits_it_by_success_by_hand():
     assert s["perception_pay_before_success"][0] == pytest.approx(0.2) and s["target_in_view"][0] == 0.5
 
 
+def test_failure_anatomy_tables_phases_draws_and_the_script_by_hand():
+    """Four worlds' episodes of a policy and the script on the same draws: the phases counted, the success by object
+    and by Table 3's occlusion ranges, the worlds only the script won with where the policy stopped, by hand; and a
+    quarter turn about z that takes x to y."""
+    import torch
+
+    anatomy = _script("failure_anatomy")
+    drawn = {"object": np.array(["cube", "cube", "cone", "cone"]), "occlusion": np.array([0.05, 0.2, 0.6, 0.65])}
+    policy = {
+        "draws": drawn,
+        "success": np.array([True, False, False, False]),
+        "phase": np.array(["success", "near, never shut", "lifted, dropped", "never near"]),
+        "first_success": np.array([50, 0, 0, 0]),
+    }
+    script = {
+        "draws": drawn,
+        "success": np.array([True, True, True, False]),
+        "phase": np.array(["success", "success", "success", "shut, not lifted"]),
+        "first_success": np.array([70, 90, 80, 0]),
+    }
+    t = anatomy.tabulate({"target": policy, "scripted": script})
+    assert t["phases"]["target"]["near, never shut"] == 1 and t["phases"]["scripted"]["success"] == 3
+    assert t["first_success_step"] == {"target": 50.0, "scripted": 80.0}
+    assert t["by_draw"]["object"]["cube"] == {"target": [1, 2, 0.5], "scripted": [2, 2, 1.0]}
+    assert t["by_draw"]["occlusion"]["0.5–0.7"]["scripted"] == [1, 2, 0.5]
+    assert t["by_draw"]["occlusion"]["0.3–0.5"]["target"] == [0, 0, None]
+    row = t["against_script"]["target"]
+    assert (row["both"], row["policy only"], row["script only"], row["neither"]) == (1, 0, 2, 1)
+    assert row["objects where only the script succeeds"] == {"cube": 1, "cone": 1}
+    assert row["phases where only the script succeeds"]["lifted, dropped"] == 1
+    assert row["phases where only the script succeeds"]["never near"] == 0
+    half = math.sqrt(0.5)
+    turned = anatomy.rotate(torch.tensor([[0.0, 0.0, half, half]]), torch.tensor([[1.0, 0.0, 0.0]]))
+    torch.testing.assert_close(turned, torch.tensor([[0.0, 1.0, 0.0]]))
+
+
 def test_count_update_ops_counts_more_ops_with_the_actor(tmp_path):
     out = tmp_path / "ops.txt"
     argv = ["--num-envs", "1", "--batch-size", "4", "--iterations", "1", "--steps-per-iteration", "2"]

@@ -1,0 +1,328 @@
+"""Where a grasp policy fails under Table 3, and whether the scripted grasp, which reads the true pose, fails there too.
+
+In ``--worlds`` worlds of the checkpoint's env under Table 3 (the same draws for each behaviour: one env seed), one
+episode each of every behaviour of ``--behaviours``: ``target`` (the checkpoint's target policy, deterministic),
+``online`` (its online policy) and ``scripted`` (``arm_warp.sim.scripted``: the demonstrations' controller, planned
+from the true object pose, equal gains). For each episode: its draws (the object, its material, mass, friction and
+pose; light, occlusion, texture, visual noise, force drift), its success (the env's flag) and where a failure stopped:
+
+* ``never near``: the TCP never came within 5 cm (the hold radius) of the object's centre of mass;
+* ``near, never shut``: it did, but the gripper was never commanded shut there;
+* ``shut, not lifted``: shut there, the object never rose 2 cm;
+* ``lifted, dropped``: the object's frame rose 2 cm or more and its centre was not within 5 cm of the TCP at the end;
+* ``lifted, still held``: it rose and stayed in hand, short of 0.2 m at the time limit.
+
+Tables the success rate of each behaviour by each draw (the categorical ones by value, the continuous ones by thirds
+of their draws, light by lux and occlusion by Table 3's ranges) and, world by world, where the policies fail that the
+script does not. Writes ``--out`` (JSON) and a Markdown table beside it.
+
+    python scripts/analysis/failure_anatomy.py --checkpoint CKPT [--worlds N] [--behaviours target scripted] [--out F]
+"""
+
+from __future__ import annotations
+
+import collections
+import itertools
+import os
+import sys
+import time
+
+from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, write_result
+
+BEHAVIOURS = ("target", "online", "scripted")
+NEAR_M = 0.05
+"""The hold radius of the grasp's success (``tasks.base.HOLD_RADIUS``): the TCP this close to the object's centre of
+mass."""
+LIFTED_M = 0.02
+"""A rise of the object's frame [m] that counts as lifted off the bench."""
+PHASES = ("success", "never near", "near, never shut", "shut, not lifted", "lifted, dropped", "lifted, still held")
+LUX_EDGES = (0.0, 500.0, 2000.0, 5000.0, 10000.0)
+OCCLUSION_EDGES = (0.0, 0.1, 0.3, 0.5, 0.7)
+CONTINUOUS = ("mass_scale", "friction", "visual_noise", "force_drift_n", "light_elevation", "object_x", "object_y")
+"""Draws binned by thirds of their values over the worlds."""
+
+
+def draws(env) -> dict:
+    """The per-world draws of the episodes that ``env.reset()`` just began (numpy, one entry a world)."""
+    import numpy as np
+
+    from arm_warp.sensors.camera import TEXTURES
+    from arm_warp.sim.randomization import MATERIAL_NAMES
+
+    d = env.disturbances
+    pose = d.object_pose.numpy()
+    names = env.scene.variant_names
+    return {
+        "object": np.array([names[i] for i in d.variant.numpy()]),
+        "material": np.array([MATERIAL_NAMES[i] for i in d.material.numpy()]),
+        "texture": np.array([TEXTURES[i] for i in d.texture.numpy()]),
+        "lux": d.lux.numpy().copy(),
+        "occlusion": d.occlusion_ratio.numpy().copy(),
+        "mass_scale": d.mass_scale.numpy().copy(),
+        "friction": d.friction.numpy().copy(),
+        "visual_noise": d.visual_noise.numpy().copy(),
+        "force_drift_n": np.linalg.norm(d.force_drift.numpy(), axis=1),
+        "light_elevation": d.light_elevation.numpy().copy(),
+        "object_x": pose[:, 0].copy(),
+        "object_y": pose[:, 1].copy(),
+    }
+
+
+def rotate(q, v):
+    """Vectors ``v`` (…, 3) rotated by unit quaternions ``q`` (…, 4; x, y, z, w)."""
+    import torch
+
+    u, w = q[:, :3], q[:, 3:4]
+    t = 2.0 * torch.linalg.cross(u, v)
+    return v + w * t + torch.linalg.cross(u, t)
+
+
+def run_episode(vec_env, act) -> dict:
+    """One episode of every world from a reset of all under ``act`` (observations → actions): the draws, each world's
+    success, its phase (``PHASES``), closest TCP distance, highest rise and the step of its first success."""
+    import numpy as np
+    import torch
+
+    from arm_warp.sim.observations import PROPRIO
+
+    env, n = vec_env.env, vec_env.num_envs
+    env.reset()
+    drawn = draws(env)
+    obs = vec_env.get_observations()
+    start_z = obs["privileged"][:, 2].clone()
+    # the object's centre of mass in its body frame: the grasp's hold radius counts from it
+    com = torch.as_tensor(env.model.body_com.numpy()[env.scene.target_body.numpy()])
+    closest = torch.full((n,), float("inf"))
+    highest = torch.zeros(n)
+    shut_near = torch.zeros(n, dtype=torch.bool)
+    first = torch.zeros(n, dtype=torch.long)
+    end_near = torch.zeros(n, dtype=torch.bool)
+    running = torch.ones(n, dtype=torch.bool)
+    with torch.no_grad():
+        for t in range(env.max_episode_steps):
+            target = obs["privileged"].cpu()
+            centre = target[:, :3] + rotate(target[:, 3:7], com)
+            near = (centre - obs["proprio"][:, PROPRIO["tcp_pos"]].cpu()).norm(dim=-1)
+            rise = (obs["privileged"][:, 2] - start_z).cpu()
+            closest = torch.where(running, torch.minimum(closest, near), closest)
+            highest = torch.where(running, torch.maximum(highest, rise), highest)
+            end_near = torch.where(running, near < NEAR_M, end_near)
+            actions = act(obs)
+            shut_near |= running & (near < NEAR_M) & (obs["gripper"][:, 1].cpu() > 0.5)
+            obs, _, dones, extras = vec_env.step(actions)
+            succeeded = extras["success"].cpu().bool() & running
+            first = torch.where(succeeded & (first == 0), torch.tensor(t + 1), first)
+            running &= ~dones.cpu().bool()
+            if not bool(running.any()):
+                break
+    success = (first > 0).numpy()
+    phase = np.select(
+        [
+            success,
+            closest.numpy() >= NEAR_M,
+            ~shut_near.numpy(),
+            highest.numpy() < LIFTED_M,
+            ~end_near.numpy(),
+        ],
+        PHASES[:5],
+        PHASES[5],
+    )
+    return {
+        "draws": drawn,
+        "success": success,
+        "phase": phase,
+        "closest_m": closest.numpy(),
+        "highest_m": highest.numpy(),
+        "first_success": first.numpy(),
+    }
+
+
+def actor(vec_env, policy, scripted: bool):
+    """Observations → actions: ``policy``'s deterministic ones, or with ``scripted`` the scripted grasp's, planned
+    at the first call (after the episode's reset). The policy's perception feeds the env's c_vision either way, as
+    in training."""
+    plan = None
+
+    def act(obs):
+        nonlocal plan
+        actions, out = policy.act(obs)
+        vec_env.vision_confidence_torch.copy_(out["c_vision"])
+        if not scripted:
+            return actions
+        plan = plan or vec_env.scripted_grasp()
+        return plan().clone()
+
+    return act
+
+
+def bins(name: str, values) -> tuple[list[str], object]:
+    """The bin labels of draw ``name`` and each world's label."""
+    import numpy as np
+
+    if values.dtype.kind in "US":
+        labels = sorted(set(values.tolist()))
+        return labels, values
+    edges = {"lux": LUX_EDGES, "occlusion": OCCLUSION_EDGES}.get(name)
+    if edges is None:
+        edges = tuple(np.quantile(values, [0.0, 1 / 3, 2 / 3, 1.0]))
+    labels = [f"{lo:.3g}–{hi:.3g}" for lo, hi in itertools.pairwise(edges)]
+    index = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, len(labels) - 1)
+    return labels, np.array(labels)[index]
+
+
+def rate(flags) -> list:
+    """[successes, episodes, rate]"""
+    return [int(flags.sum()), int(flags.size), round(float(flags.mean()), 3) if flags.size else None]
+
+
+def tabulate(episodes: dict[str, dict]) -> dict:
+    """Each behaviour's phases, success by draw, and where the policies fail that the script does not."""
+
+    names = list(episodes)
+    drawn = episodes[names[0]]["draws"]
+    out = {
+        "phases": {b: {p: int((e["phase"] == p).sum()) for p in PHASES} for b, e in episodes.items()},
+        "first_success_step": {
+            b: round(float(e["first_success"][e["success"]].mean()), 1) if e["success"].any() else None
+            for b, e in episodes.items()
+        },
+        "by_draw": {},
+    }
+    for name, values in drawn.items():
+        labels, label_of = bins(name, values)
+        out["by_draw"][name] = {
+            label: {b: rate(e["success"][label_of == label]) for b, e in episodes.items()} for label in labels
+        }
+    if "scripted" in episodes:
+        script = episodes["scripted"]["success"]
+        out["against_script"] = {}
+        for b in names:
+            if b == "scripted":
+                continue
+            won = episodes[b]["success"]
+            lost_alone = ~won & script
+            out["against_script"][b] = {
+                "both": int((won & script).sum()),
+                "policy only": int((won & ~script).sum()),
+                "script only": int(lost_alone.sum()),
+                "neither": int((~won & ~script).sum()),
+                "phases where only the script succeeds": {
+                    p: int((episodes[b]["phase"][lost_alone] == p).sum()) for p in PHASES[1:]
+                },
+                "objects where only the script succeeds": dict(
+                    collections.Counter(drawn["object"][lost_alone].tolist()).most_common()
+                ),
+            }
+    return out
+
+
+def markdown(out: dict) -> str:
+    names = out["behaviours"]
+    t = out["tables"]
+    lines = [
+        "# Where the grasp fails under Table 3",
+        "",
+        f"Checkpoint `{out['checkpoint']}` (variant {out['variant']}, reward arm {out['reward_arm']}), {out['worlds']} "
+        f"worlds of its env under Table 3, one episode each of {out['episode_steps']} control steps, seed "
+        f"{out['seed']}, the same draws for every behaviour ({', '.join(names)}); commit `{out['git_commit'][:7]}`, "
+        f"{out['device']}, {out['wall_s']:.0f} s.",
+        "",
+        "| behaviour | " + " | ".join(PHASES) + " | first success step |",
+        "|---" * (len(PHASES) + 2) + "|",
+    ]
+    for b in names:
+        lines.append(
+            f"| {b} | " + " | ".join(str(t["phases"][b][p]) for p in PHASES) + f" | {t['first_success_step'][b]} |"
+        )
+    for b, row in t.get("against_script", {}).items():
+        lines += [
+            "",
+            f"World by world, {b} against the script: both succeed {row['both']}, {b} alone {row['policy only']}, "
+            f"the script alone {row['script only']}, neither {row['neither']}. Where the script alone succeeds, "
+            f"{b} stopped at: "
+            + ", ".join(f"{p} {c}" for p, c in row["phases where only the script succeeds"].items() if c)
+            + "; on the objects: "
+            + ", ".join(f"{k} {v}" for k, v in row["objects where only the script succeeds"].items())
+            + ".",
+        ]
+    lines += ["", "Success by draw (successes / episodes, rate):", ""]
+    lines += ["| draw | value | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
+    for name, table in t["by_draw"].items():
+        for label, row in table.items():
+            cells = " | ".join(f"{s}/{e} ({r:.2f})" if e else "—" for s, e, r in (row[b] for b in names))
+            lines.append(f"| {name} | {label} | {cells} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = ArgumentParser(prog="failure_anatomy.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--worlds", type=positive_int, default=256)
+    parser.add_argument("--behaviours", nargs="+", choices=BEHAVIOURS, default=["target", "scripted"])
+    parser.add_argument("--seed", type=int, default=None, help="default: the run's seed + 20000")
+    parser.add_argument("--out", default=os.path.join("results", "train", "failure_anatomy.json"))
+    quiet_warp()
+    args = parser.parse_args(argv)
+    if not os.path.isdir(os.path.dirname(os.path.abspath(args.out))):
+        fail(parser.prog, f"--out: the folder of {args.out} does not exist")
+
+    import dataclasses
+
+    import numpy as np
+    import torch
+
+    from arm_warp.rl import evaluation
+    from arm_warp.rl.runner import CheckpointError, read_run_checkpoint
+    from arm_warp.rl.vec_env import ArmVecEnv
+    from arm_warp.sim.config import EnvConfig
+    from arm_warp.sim.env import ArmEnv
+
+    try:
+        loaded = read_run_checkpoint(args.checkpoint, "cpu")
+    except CheckpointError as exc:
+        fail(parser.prog, str(exc))
+    run = loaded["run"]
+    config = EnvConfig.from_dict(run["env_config"])
+    if config.task != "grasp":
+        fail(parser.prog, f"the scripted controller grasps: {args.checkpoint} was trained on {config.task}")
+    seed = args.seed if args.seed is not None else run["seed"] + 20000
+    torch.set_num_threads(max(1, os.cpu_count() or 1))
+
+    def make_env() -> ArmVecEnv:
+        """The env of the same seed for each behaviour: every behaviour meets the same Table 3 draws."""
+        return ArmVecEnv(ArmEnv(dataclasses.replace(config, seed=seed), args.worlds, device="cpu"))
+
+    vec_env = make_env()
+    try:
+        policies = {b: evaluation.load_policy(loaded, vec_env, target=b == "target") for b in ("target", "online")}
+    except (KeyError, RuntimeError, ValueError) as exc:
+        fail(parser.prog, f"{args.checkpoint} does not fit this env: {exc}")
+    start = time.perf_counter()
+    episodes = {}
+    for b in args.behaviours:
+        env = vec_env if not episodes else make_env()
+        act = actor(env, policies["online" if b == "scripted" else b], scripted=b == "scripted")
+        episodes[b] = run_episode(env, act)
+        print(b, "successes", int(episodes[b]["success"].sum()), "of", args.worlds, flush=True)
+    first = episodes[args.behaviours[0]]["draws"]
+    for b, e in episodes.items():  # the same seed must have drawn the same episodes
+        if not all(np.array_equal(first[k], e["draws"][k]) for k in first):
+            fail(parser.prog, f"the {b} episodes met other draws than the {args.behaviours[0]} ones")
+    out = {
+        **provenance("cpu"),
+        "checkpoint": os.path.basename(args.checkpoint),
+        "variant": loaded["variant"],
+        "reward_arm": config.reward.arm,
+        "worlds": args.worlds,
+        "episode_steps": vec_env.env.max_episode_steps,
+        "seed": seed,
+        "behaviours": list(episodes),
+        "tables": tabulate(episodes),
+        "wall_s": round(time.perf_counter() - start, 1),
+    }
+    write_result(args.out, out, markdown(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
