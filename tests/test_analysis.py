@@ -193,6 +193,11 @@ def test_the_best_saved_checkpoint_is_the_most_successful_training_window_by_han
     assert _script("sweep_table").main([str(tmp_path / "sweep"), "--out", str(tmp_path / "out")]) == 0
     table = (tmp_path / "out" / "sweep.md").read_text()
     assert "| 0.12 | 0.06 | — | — | 2 (2 before), 0.25 → 0.50 / 0.25 |" in table
+    # The best checkpoint's target policy evaluated too: its SR beside the online one's.
+    (run / "evaluation_best_target.json").write_text(json.dumps({"table3": {"sr": 0.75, "sr_hard": 0.5}}))
+    assert _script("sweep_table").main([str(tmp_path / "sweep"), "--out", str(tmp_path / "out")]) == 0
+    assert "2 (2 before), 0.25 → 0.50 / 0.25, target policy 0.75 |" in (tmp_path / "out" / "sweep.md").read_text()
+    (run / "evaluation_best_target.json").unlink()
     # A best checkpoint that is the last one: the sweep evaluates it once, and the column shows that evaluation.
     (run / "best.json").write_text(json.dumps({"checkpoint": str(run / "model_5.pt"), "iteration": 5} | window))
     (run / "evaluation_best.json").unlink()

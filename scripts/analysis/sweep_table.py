@@ -10,8 +10,9 @@ checkpoints before the last too (``evaluation_at_N.json``), the mean, least and 
 where it evaluated the same checkpoints' target policies (``*_target.json``), the last's SR and the late mean and
 range of those; where it evaluated each run's best saved checkpoint (its ``best.json``,
 ``scripts/analysis/best_checkpoint.py``: the most successful training window, and ``evaluation_best.json``), that
-checkpoint's iteration, window's training SR and evaluated SR; below the table, the demonstrations each run
-recorded before training, if any, and which runs went on from an earlier checkpoint.
+checkpoint's iteration, window's training SR and evaluated SR (and its target policy's,
+``evaluation_best_target.json``); below the table, the demonstrations each run recorded before training, if any, and
+which runs went on from an earlier checkpoint.
 
     python scripts/analysis/sweep_table.py DIR --out results/sweeps/NAME
 writes NAME/sweep.md (the table, with the card, commit and command), NAME/sweep.json (the rows) and
@@ -85,8 +86,10 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
                 row |= _late(os.path.join(folder, name), suffix, summary["last_iteration"], last)
         best = _read(os.path.join(folder, name, "best.json"))
         best_evaluation = _read(os.path.join(folder, name, "evaluation_best.json"))
+        best_target = _read(os.path.join(folder, name, "evaluation_best_target.json"))
         if best is not None and summary is not None and best["iteration"] == summary["last_iteration"]:
-            best_evaluation = evaluation  # (the sweep evaluates a best checkpoint that is the last one once)
+            # (the sweep evaluates a best checkpoint that is the last one once)
+            best_evaluation, best_target = evaluation, target
         if best is not None and best_evaluation is not None:
             row |= {
                 "best_iteration": best["iteration"],
@@ -95,6 +98,8 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
                 "sr_best": best_evaluation["table3"].get("sr"),
                 "sr_hard_best": best_evaluation["table3"].get("sr_hard"),
             }
+            if best_target is not None:
+                row["sr_best_target"] = best_target["table3"].get("sr")
         out.append(row)
     return sweep, out
 
@@ -147,7 +152,9 @@ def _best_cell(r: dict) -> str:
         return " — |"
     return (
         f" {r['best_iteration']} ({r['best_window']} before), {_f(r['best_train_sr'])} → "
-        f"{_f(r['sr_best'])} / {_f(r['sr_hard_best'])} |"
+        f"{_f(r['sr_best'])} / {_f(r['sr_hard_best'])}"
+        + (f", target policy {_f(r['sr_best_target'])}" if "sr_best_target" in r else "")
+        + " |"
     )
 
 
@@ -188,7 +195,7 @@ def markdown(sweep: dict, table: list[dict]) -> str:
         "| pose RMSE in view [mm] | out of view |"
         + (" late SR: mean (min–max), checkpoints |" if late else "")
         + (" target policy: SR | target policy: late SR |" if target else "")
-        + (" best checkpoint: iteration, window's training SR → SR / SR-hard |" if best else ""),
+        + (" best checkpoint: iteration, window's training SR → SR / SR-hard, target policy's SR |" if best else ""),
         "|---|---|---|---|---|---|---|---|---|---|---|"
         + ("---|" if late else "")
         + ("---|---|" if target else "")
