@@ -36,9 +36,9 @@ TRAINING_RUNS = (
 """The GPU training runs the README shows, with what each is; all ran after the fingers of every world moved
 (``results/gpu/README.md`` has the earlier runs)."""
 SWEEPS = (
-    "results/sweeps/grasp_paper_25hz_seeds/sweep.json",
     "results/sweeps/grasp_arms_25hz/sweep.json",
     "results/sweeps/grasp_resume_25hz/sweep.json",
+    "results/sweeps/grasp_finetune_25hz/sweep.json",
 )
 """The learner sweeps the README shows (each the rows of ``sweep_table.py``): those of the current recipe (25 Hz,
 one scripted episode a world, one small exploration std); ``results/sweeps/`` holds the earlier ones."""
@@ -101,17 +101,23 @@ def training_table() -> str:
     return "\n".join(lines)
 
 
+def _target(row: dict, key: str) -> str:
+    """ ", the target policy's SR" where the sweep evaluated it, else nothing."""
+    return f", {row[key]:.3f}" if row.get(key) is not None else ""
+
+
 def sweeps_table() -> str:
     lines = [
         "Learner sweeps on grasp, each sweep's runs trained together in one process, under the `paper` reward arm "
         "(eq. 3 as written) or the `shaped` one (with the staged shaping); SR is the deterministic evaluation under "
         "Table 3 (1024 episodes) of the last checkpoint and, where the sweep saved others, of the saved one that "
-        "ended the most successful window of training episodes (best saved); a resumed run's training s and env steps "
-        "count both its segments; earlier sweeps are in "
+        "ended the most successful window of training episodes (best saved), each checkpoint's online policy and, "
+        "where the sweep evaluated it, its target policy (the Polyak average the TD targets read); a resumed run's "
+        "training s and env steps count all its segments; earlier sweeps are in "
         "[results/sweeps](results/sweeps).",
         "",
         "| sweep | run: options | reward arm | card | commit | worlds | training s | env steps "
-        "| training SR, last fifth | SR | best saved: iteration, SR |",
+        "| training SR, last fifth | SR: online, target | best saved: iteration, SR online, target |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for path in SWEEPS:
@@ -120,7 +126,7 @@ def sweeps_table() -> str:
         for r in sweep["rows"]:
             if not r["trained"]:
                 continue
-            best = f"{r['best_iteration']}, {r['sr_best']:.3f}" if r.get("sr_best") is not None else "—"
+            best = f"{r['best_iteration']}, {r['sr_best']:.3f}{_target(r, 'sr_best_target')}" if "sr_best" in r else "—"
             words = r["options"].split()
             if "--resume" in words:  # (a path on the GPU machine: the run's cell says where it went on from)
                 at = words.index("--resume")
@@ -131,7 +137,7 @@ def sweeps_table() -> str:
                 f"| {reward_arm(r['options'])} "
                 f"| {r['device_name'].replace('NVIDIA ', '')} | `{_commit(sweep)}` | {sweep['num_envs']} "
                 f"| {r['train_wall_s']:.0f} | {r['env_steps'] / 1e6:.2f} M | {r['train_sr_last_fifth']:.3f} "
-                f"| {r['sr']:.3f} | {best} |"
+                f"| {r['sr']:.3f}{_target(r, 'sr_target')} | {best} |"
             )
     return "\n".join(lines)
 
