@@ -27,7 +27,9 @@ import os
 import sys
 import time
 
-from arm_warp.cli import ArgumentParser, fail, positive_int, provenance, quiet_warp, write_result
+from reward_ledger import grasp_parser, grasp_run, load_policy, parse  # beside this script (first on sys.path)
+
+from arm_warp.cli import fail, provenance, write_result
 
 BEHAVIOURS = ("target", "online", "scripted")
 NEAR_M = 0.05
@@ -255,48 +257,15 @@ def markdown(out: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = ArgumentParser(prog="failure_anatomy.py", description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", required=True)
-    parser.add_argument("--worlds", type=positive_int, default=256)
+    parser = grasp_parser("failure_anatomy.py", __doc__, worlds=256)
     parser.add_argument("--behaviours", nargs="+", choices=BEHAVIOURS, default=["target", "scripted"])
-    parser.add_argument("--seed", type=int, default=None, help="default: the run's seed + 20000")
-    parser.add_argument("--out", default=os.path.join("results", "train", "failure_anatomy.json"))
-    quiet_warp()
-    args = parser.parse_args(argv)
-    if not os.path.isdir(os.path.dirname(os.path.abspath(args.out))):
-        fail(parser.prog, f"--out: the folder of {args.out} does not exist")
-
-    import dataclasses
+    args = parse(parser, argv)
 
     import numpy as np
-    import torch
 
-    from arm_warp.rl import evaluation
-    from arm_warp.rl.runner import CheckpointError, read_run_checkpoint
-    from arm_warp.rl.vec_env import ArmVecEnv
-    from arm_warp.sim.config import EnvConfig
-    from arm_warp.sim.env import ArmEnv
-
-    try:
-        loaded = read_run_checkpoint(args.checkpoint, "cpu")
-    except CheckpointError as exc:
-        fail(parser.prog, str(exc))
-    run = loaded["run"]
-    config = EnvConfig.from_dict(run["env_config"])
-    if config.task != "grasp":
-        fail(parser.prog, f"the scripted controller grasps: {args.checkpoint} was trained on {config.task}")
-    seed = args.seed if args.seed is not None else run["seed"] + 20000
-    torch.set_num_threads(max(1, os.cpu_count() or 1))
-
-    def make_env() -> ArmVecEnv:
-        """The env of the same seed for each behaviour: every behaviour meets the same Table 3 draws."""
-        return ArmVecEnv(ArmEnv(dataclasses.replace(config, seed=seed), args.worlds, device="cpu"))
-
+    loaded, config, seed, make_env = grasp_run(parser.prog, args.checkpoint, args.worlds, args.seed)
     vec_env = make_env()
-    try:
-        policies = {b: evaluation.load_policy(loaded, vec_env, target=b == "target") for b in ("target", "online")}
-    except (KeyError, RuntimeError, ValueError) as exc:
-        fail(parser.prog, f"{args.checkpoint} does not fit this env: {exc}")
+    policies = {b: load_policy(parser.prog, args.checkpoint, loaded, vec_env, b == "target") for b in BEHAVIOURS[:2]}
     start = time.perf_counter()
     episodes = {}
     for b in args.behaviours:

@@ -229,51 +229,81 @@ def markdown(out: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = ArgumentParser(prog="reward_ledger.py", description=__doc__.splitlines()[0])
+def grasp_parser(prog: str, doc: str, worlds: int) -> ArgumentParser:
+    """The options of an analysis of a grasp checkpoint on the CPU: ``--checkpoint``, ``--worlds`` (default
+    ``worlds``), ``--seed`` and ``--out`` (default ``results/train/<prog's name>.json``)."""
+    parser = ArgumentParser(prog=prog, description=doc.splitlines()[0])
     parser.add_argument("--checkpoint", required=True)
-    parser.add_argument("--worlds", type=positive_int, default=64)
+    parser.add_argument("--worlds", type=positive_int, default=worlds)
     parser.add_argument("--seed", type=int, default=None, help="default: the run's seed + 20000")
-    parser.add_argument("--out", default=os.path.join("results", "train", "reward_ledger.json"))
+    parser.add_argument("--out", default=os.path.join("results", "train", os.path.splitext(prog)[0] + ".json"))
+    return parser
+
+
+def parse(parser: ArgumentParser, argv: list[str] | None):
+    """``parser``'s arguments, with one sentence and exit 2 where ``--out``'s folder does not exist."""
     quiet_warp()
     args = parser.parse_args(argv)
     if not os.path.isdir(os.path.dirname(os.path.abspath(args.out))):
         fail(parser.prog, f"--out: the folder of {args.out} does not exist")
+    return args
 
+
+def grasp_run(prog: str, checkpoint: str, worlds: int, seed: int | None):
+    """A grasp run's checkpoint read for an analysis on the CPU: the checkpoint, its env config, the analysis's seed
+    (``seed``, else the run's + 20000) and a maker of its env of ``worlds`` worlds at that seed, so that every env it
+    makes meets the same Table 3 draws. A checkpoint that does not read, or is not a grasp run's, gets one sentence
+    and exit 2 (``cli.fail``)."""
     import dataclasses
 
     import torch
 
-    from arm_warp.rl import evaluation
-    from arm_warp.rl.config import from_dict
-    from arm_warp.rl.models import ExplorationNoise
     from arm_warp.rl.runner import CheckpointError, read_run_checkpoint
     from arm_warp.rl.vec_env import ArmVecEnv
     from arm_warp.sim.config import EnvConfig
     from arm_warp.sim.env import ArmEnv
-    from arm_warp.sim.tasks import REWARD_TERMS
 
     try:
-        loaded = read_run_checkpoint(args.checkpoint, "cpu")
+        loaded = read_run_checkpoint(checkpoint, "cpu")
     except CheckpointError as exc:
-        fail(parser.prog, str(exc))
+        fail(prog, str(exc))
     run = loaded["run"]
     config = EnvConfig.from_dict(run["env_config"])
     if config.task != "grasp":
-        fail(parser.prog, f"the scripted controller grasps: {args.checkpoint} was trained on {config.task}")
-    seed = args.seed if args.seed is not None else run["seed"] + 20000
-    torch.manual_seed(seed)
+        fail(prog, f"the scripted controller grasps: {checkpoint} was trained on {config.task}")
+    seed = seed if seed is not None else run["seed"] + 20000
     torch.set_num_threads(max(1, os.cpu_count() or 1))
 
     def make_env() -> ArmVecEnv:
-        """The env of the same seed for each behaviour: every behaviour meets the same Table 3 draws."""
-        return ArmVecEnv(ArmEnv(dataclasses.replace(config, seed=seed), args.worlds, device="cpu"))
+        return ArmVecEnv(ArmEnv(dataclasses.replace(config, seed=seed), worlds, device="cpu"))
 
-    vec_env = make_env()
+    return loaded, config, seed, make_env
+
+
+def load_policy(prog: str, checkpoint: str, loaded: dict, vec_env, target: bool = False):
+    """``evaluation.load_policy``, or one sentence and exit 2 where the checkpoint does not fit ``vec_env``."""
+    from arm_warp.rl import evaluation
+
     try:
-        policy = evaluation.load_policy(loaded, vec_env)
+        return evaluation.load_policy(loaded, vec_env, target=target)
     except (KeyError, RuntimeError, ValueError) as exc:
-        fail(parser.prog, f"{args.checkpoint} does not fit this env: {exc}")
+        fail(prog, f"{checkpoint} does not fit this env: {exc}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = grasp_parser("reward_ledger.py", __doc__, worlds=64)
+    args = parse(parser, argv)
+
+    import torch
+
+    from arm_warp.rl.config import from_dict
+    from arm_warp.rl.models import ExplorationNoise
+    from arm_warp.sim.tasks import REWARD_TERMS
+
+    loaded, config, seed, make_env = grasp_run(parser.prog, args.checkpoint, args.worlds, args.seed)
+    torch.manual_seed(seed)
+    vec_env = make_env()
+    policy = load_policy(parser.prog, args.checkpoint, loaded, vec_env)
     algorithm = from_dict(loaded["train_config"]).algorithm
     start = time.perf_counter()
     out = {
