@@ -74,8 +74,9 @@
 #                             every run --resume,PATH
 #   evaluate CKPT ...         evaluate.py on each checkpoint (carried, e.g. copied from .device/resume under
 #                             ~/.arm_warp-device), deterministic, SWEEP_EPISODES (default 1024) under Table 3, no level
-#                             sweep, its online policy and then its target policy (--target-policy); $OUT/evaluation
-#                             gets NAME.json and NAME_target.json for each checkpoint NAME.pt; cut at SWEEP_EVAL_S
+#                             sweep, its online policy and then its target policy (--target-policy);
+#                             $OUT/evaluation.tar.gz holds evaluation/NAME.json and NAME_target.json for each
+#                             checkpoint NAME.pt, and the logs (one file: a call brings back 8); cut at SWEEP_EVAL_S
 #                             (default 200) a pass
 #   gridsave [MAX]            the unfinished grid runs' checkpoints as $OUT/gridstate.tar.part* (15 MiB each) if they
 #                             fit MAX (default 4) parts, a call bringing back 64 MiB; grid calls it with 3 (beside its
@@ -384,8 +385,8 @@ EOF
 
 evaluate() {
   (($#)) || { echo "evaluate: name the checkpoints"; return 2; }
-  local dir=$OUT/evaluation outs=() target rc=0 c
-  mkdir -p "$dir"
+  local dir=$RUNS/evaluation outs=() target rc=0 c
+  rm -rf "$dir" && mkdir -p "$dir"
   for c in "$@"; do
     [[ -f $c ]] || { echo "evaluate: no checkpoint $c"; return 2; }
     outs+=("$dir/$(basename "${c%.pt}").json")
@@ -396,6 +397,8 @@ evaluate() {
       --out "${outs[@]/%.json/${target:+_target}.json}" >"$dir/evaluate${target:+_target}.log" 2>&1 || rc=$?
     echo "== evaluate${target:+ $target}: exit $rc; $(tail -n 1 "$dir/evaluate${target:+_target}.log")"
   done
+  # one file (a call brings back 8): the reports and the logs
+  tar -czf "$OUT/evaluation.tar.gz" -C "$RUNS" evaluation
   return "$rc"
 }
 
