@@ -13,8 +13,10 @@ pose; light, occlusion, texture, visual noise, force drift), its success (the en
 * ``lifted, still held``: it rose and stayed in hand, short of 0.2 m at the time limit.
 
 Tables the success rate of each behaviour by each draw (the categorical ones by value, the continuous ones by thirds
-of their draws, light by lux and occlusion by Table 3's ranges) and, world by world, where the policies fail that the
-script does not. Writes ``--out`` (JSON) and a Markdown table beside it.
+of their draws, light by lux and occlusion by Table 3's ranges); world by world, where the policies fail that the
+script does not; and the grasp's centring, the TCP's horizontal distance from the object's centre of mass when the
+gripper was first commanded shut near it, its median by object. Writes ``--out`` (JSON) and a Markdown table beside
+it.
 
     python scripts/analysis/failure_anatomy.py --checkpoint CKPT [--worlds N] [--behaviours target scripted] [--out F]
 """
@@ -97,6 +99,7 @@ def run_episode(vec_env, act) -> dict:
     closest = torch.full((n,), float("inf"))
     highest = torch.zeros(n)
     shut_near = torch.zeros(n, dtype=torch.bool)
+    offset_at_shut = torch.full((n,), float("nan"))  # the TCP's horizontal distance from the centre when first shut
     first = torch.zeros(n, dtype=torch.long)
     end_near = torch.zeros(n, dtype=torch.bool)
     running = torch.ones(n, dtype=torch.bool)
@@ -110,7 +113,10 @@ def run_episode(vec_env, act) -> dict:
             highest = torch.where(running, torch.maximum(highest, rise), highest)
             end_near = torch.where(running, near < NEAR_M, end_near)
             actions = act(obs)
-            shut_near |= running & (near < NEAR_M) & (obs["gripper"][:, 1].cpu() > 0.5)
+            shut_now = running & (near < NEAR_M) & (obs["gripper"][:, 1].cpu() > 0.5)
+            offset = (centre - obs["proprio"][:, PROPRIO["tcp_pos"]].cpu())[:, :2].norm(dim=-1)
+            offset_at_shut = torch.where(shut_now & ~shut_near, offset, offset_at_shut)
+            shut_near |= shut_now
             obs, _, dones, extras = vec_env.step(actions)
             succeeded = extras["success"].cpu().bool() & running
             first = torch.where(succeeded & (first == 0), torch.tensor(t + 1), first)
@@ -136,6 +142,7 @@ def run_episode(vec_env, act) -> dict:
         "closest_m": closest.numpy(),
         "highest_m": highest.numpy(),
         "first_success": first.numpy(),
+        "offset_at_shut_mm": 1000.0 * offset_at_shut.numpy(),
     }
 
 
@@ -177,6 +184,14 @@ def rate(flags) -> list:
     return [int(flags.sum()), int(flags.size), round(float(flags.mean()), 3) if flags.size else None]
 
 
+def _median(values) -> float | None:
+    """The median of the finite ``values`` (rounded to 0.1), None where there are none."""
+    import numpy as np
+
+    values = values[np.isfinite(values)]
+    return round(float(np.median(values)), 1) if values.size else None
+
+
 def tabulate(episodes: dict[str, dict]) -> dict:
     """Each behaviour's phases, success by draw, and where the policies fail that the script does not."""
 
@@ -195,6 +210,14 @@ def tabulate(episodes: dict[str, dict]) -> dict:
         out["by_draw"][name] = {
             label: {b: rate(e["success"][label_of == label]) for b, e in episodes.items()} for label in labels
         }
+    out["offset_at_shut_mm"] = {
+        b: {
+            label: _median(e["offset_at_shut_mm"][(drawn["object"] == label) | (label == "all")])
+            for label in ["all", *sorted(set(drawn["object"].tolist()))]
+        }
+        for b, e in episodes.items()
+        if "offset_at_shut_mm" in e
+    }
     if "scripted" in episodes:
         script = episodes["scripted"]["success"]
         out["against_script"] = {}
@@ -247,6 +270,23 @@ def markdown(out: dict) -> str:
             + ", ".join(f"{k} {v}" for k, v in row["objects where only the script succeeds"].items())
             + ".",
         ]
+    offsets = t.get("offset_at_shut_mm", {})
+    if offsets:
+        shown = list(offsets)
+        lines += [
+            "",
+            "The TCP's horizontal distance from the object's centre of mass when the gripper was first commanded shut "
+            "within 5 cm of it (median over the episodes that did, mm):",
+            "",
+            "| object | " + " | ".join(shown) + " |",
+            "|---|" + "---|" * len(shown),
+        ]
+        for label in offsets[shown[0]]:
+            lines.append(
+                f"| {label} | "
+                + " | ".join(str(offsets[b][label] if offsets[b][label] is not None else "—") for b in shown)
+                + " |"
+            )
     lines += ["", "Success by draw (successes / episodes, rate):", ""]
     lines += ["| draw | value | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
     for name, table in t["by_draw"].items():
