@@ -268,16 +268,21 @@ def test_failure_anatomy_tables_phases_draws_and_the_script_by_hand():
         "success": np.array([True, False, False, False]),
         "phase": np.array(["success", "near, never shut", "lifted, dropped", "never near"]),
         "first_success": np.array([50, 0, 0, 0]),
+        "offset_at_shut_mm": np.array([4.0, np.nan, 20.0, np.nan]),
     }
     script = {
         "draws": drawn,
         "success": np.array([True, True, True, False]),
         "phase": np.array(["success", "success", "success", "shut, not lifted"]),
         "first_success": np.array([70, 90, 80, 0]),
+        "offset_at_shut_mm": np.array([1.0, 3.0, 2.0, 6.0]),
     }
     t = anatomy.tabulate({"target": policy, "scripted": script})
     assert t["phases"]["target"]["near, never shut"] == 1 and t["phases"]["scripted"]["success"] == 3
     assert t["first_success_step"] == {"target": 50.0, "scripted": 80.0}
+    # the centring's medians over the episodes that shut near the object (never shut: NaN, left out)
+    assert t["offset_at_shut_mm"]["target"] == {"all": 12.0, "cone": 20.0, "cube": 4.0}
+    assert t["offset_at_shut_mm"]["scripted"] == {"all": 2.5, "cone": 4.0, "cube": 2.0}
     assert t["by_draw"]["object"]["cube"] == {"target": [1, 2, 0.5], "scripted": [2, 2, 1.0]}
     assert t["by_draw"]["occlusion"]["0.5–0.7"]["scripted"] == [1, 2, 0.5]
     assert t["by_draw"]["occlusion"]["0.3–0.5"]["target"] == [0, 0, None]
@@ -286,6 +291,11 @@ def test_failure_anatomy_tables_phases_draws_and_the_script_by_hand():
     assert row["objects where only the script succeeds"] == {"cube": 1, "cone": 1}
     assert row["phases where only the script succeeds"]["lifted, dropped"] == 1
     assert row["phases where only the script succeeds"]["never near"] == 0
+    out = {"behaviours": ["target", "scripted"], "tables": t, "checkpoint": "c.pt", "variant": "dpg_ddpg"}
+    out |= {"reward_arm": "shaped", "worlds": 4, "episode_steps": 125, "seed": 1, "git_commit": "abc1234"}
+    text = anatomy.markdown(out | {"device": "cpu", "wall_s": 1.0})
+    assert "| target | 1 | 1 | 1 | 0 | 1 | 0 | 50.0 |" in text and "| cube | 4.0 | 2.0 |" in text
+    assert "| occlusion | 0.5–0.7 | 0/2 (0.00) | 1/2 (0.50) |" in text
     half = math.sqrt(0.5)
     turned = anatomy.rotate(torch.tensor([[0.0, 0.0, half, half]]), torch.tensor([[1.0, 0.0, 0.0]]))
     torch.testing.assert_close(turned, torch.tensor([[0.0, 1.0, 0.0]]))
