@@ -107,15 +107,15 @@ def run_episode(vec_env, act) -> dict:
         for t in range(env.max_episode_steps):
             target = obs["privileged"].cpu()
             centre = target[:, :3] + rotate(target[:, 3:7], com)
-            near = (centre - obs["proprio"][:, PROPRIO["tcp_pos"]].cpu()).norm(dim=-1)
+            gap = centre - obs["proprio"][:, PROPRIO["tcp_pos"]].cpu()
+            near = gap.norm(dim=-1)
             rise = (obs["privileged"][:, 2] - start_z).cpu()
             closest = torch.where(running, torch.minimum(closest, near), closest)
             highest = torch.where(running, torch.maximum(highest, rise), highest)
             end_near = torch.where(running, near < NEAR_M, end_near)
             actions = act(obs)
             shut_now = running & (near < NEAR_M) & (obs["gripper"][:, 1].cpu() > 0.5)
-            offset = (centre - obs["proprio"][:, PROPRIO["tcp_pos"]].cpu())[:, :2].norm(dim=-1)
-            offset_at_shut = torch.where(shut_now & ~shut_near, offset, offset_at_shut)
+            offset_at_shut = torch.where(shut_now & ~shut_near, gap[:, :2].norm(dim=-1), offset_at_shut)
             shut_near |= shut_now
             obs, _, dones, extras = vec_env.step(actions)
             succeeded = extras["success"].cpu().bool() & running

@@ -353,16 +353,10 @@ EOF
     outs+=("$dir/$name/evaluation_best.json")
   done
   if ((${#checkpoints[@]})); then
-    timeout "${SWEEP_EVAL_S:-200}" python3 scripts/evaluate.py --checkpoint "${checkpoints[@]}" \
-      --episodes "${SWEEP_EPISODES:-1024}" --sweep-episodes 0 --device "$DEVICE" --out "${outs[@]}" \
-      >"$dir/evaluate.log" 2>&1
-    echo "== sweep: evaluation exit $?; $(tail -n 1 "$dir/evaluate.log")"
+    evaluate_pass "$dir/evaluate.log" online "${checkpoints[@]}" -- "${outs[@]}"
     # the same checkpoints' target policies (the Polyak averages their TD targets read), unless SWEEP_TARGET=0
     if ((${SWEEP_TARGET:-1})); then
-      timeout "${SWEEP_EVAL_S:-200}" python3 scripts/evaluate.py --checkpoint "${checkpoints[@]}" --target-policy \
-        --episodes "${SWEEP_EPISODES:-1024}" --sweep-episodes 0 --device "$DEVICE" \
-        --out "${outs[@]/%.json/_target.json}" >"$dir/evaluate_target.log" 2>&1
-      echo "== sweep: target policies' evaluation exit $?; $(tail -n 1 "$dir/evaluate_target.log")"
+      evaluate_pass "$dir/evaluate_target.log" target "${checkpoints[@]}" -- "${outs[@]}"
     fi
   fi
   tar -czf "$OUT/sweep.tar.gz" -C "$RUNS" --exclude='*.pt' --exclude='events.out.*' sweep
@@ -383,20 +377,32 @@ EOF
   done
 }
 
+evaluate_pass() {
+  # evaluate_pass LOG POLICY CKPT ... -- OUT ...: one evaluate.py run over the checkpoints, deterministic,
+  # SWEEP_EPISODES (default 1024) under Table 3, no level sweep, cut at SWEEP_EVAL_S (default 200); POLICY online, or
+  # target (--target-policy, each OUT.json as OUT_target.json); prints its exit and its last line
+  local log=$1 policy=$2 checkpoints=() flag=() rc=0
+  shift 2
+  while [[ $1 != -- ]]; do checkpoints+=("$1"); shift; done
+  shift
+  local outs=("$@")
+  if [[ $policy == target ]]; then flag=(--target-policy) && outs=("${outs[@]/%.json/_target.json}"); fi
+  timeout "${SWEEP_EVAL_S:-200}" python3 scripts/evaluate.py --checkpoint "${checkpoints[@]}" "${flag[@]}" \
+    --episodes "${SWEEP_EPISODES:-1024}" --sweep-episodes 0 --device "$DEVICE" --out "${outs[@]}" >"$log" 2>&1 || rc=$?
+  echo "== $policy policies' evaluation: exit $rc; $(tail -n 1 "$log")"
+  return "$rc"
+}
+
 evaluate() {
   (($#)) || { echo "evaluate: name the checkpoints"; return 2; }
-  local dir=$RUNS/evaluation outs=() target rc=0 c
+  local dir=$RUNS/evaluation outs=() rc=0 c
   rm -rf "$dir" && mkdir -p "$dir"
   for c in "$@"; do
     [[ -f $c ]] || { echo "evaluate: no checkpoint $c"; return 2; }
     outs+=("$dir/$(basename "${c%.pt}").json")
   done
-  for target in "" --target-policy; do
-    timeout "${SWEEP_EVAL_S:-200}" python3 scripts/evaluate.py --checkpoint "$@" $target \
-      --episodes "${SWEEP_EPISODES:-1024}" --sweep-episodes 0 --device "$DEVICE" \
-      --out "${outs[@]/%.json/${target:+_target}.json}" >"$dir/evaluate${target:+_target}.log" 2>&1 || rc=$?
-    echo "== evaluate${target:+ $target}: exit $rc; $(tail -n 1 "$dir/evaluate${target:+_target}.log")"
-  done
+  evaluate_pass "$dir/evaluate.log" online "$@" -- "${outs[@]}" || rc=$?
+  evaluate_pass "$dir/evaluate_target.log" target "$@" -- "${outs[@]}" || rc=$?
   # one file (a call brings back 8): the reports and the logs
   tar -czf "$OUT/evaluation.tar.gz" -C "$RUNS" evaluation
   return "$rc"
