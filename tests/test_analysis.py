@@ -269,6 +269,8 @@ def test_failure_anatomy_tables_phases_draws_and_the_script_by_hand():
         "phase": np.array(["success", "near, never shut", "lifted, dropped", "never near"]),
         "first_success": np.array([50, 0, 0, 0]),
         "offset_at_shut_mm": np.array([4.0, np.nan, 20.0, np.nan]),
+        "turn_at_shut_deg": np.array([10.0, np.nan, 40.0, np.nan]),
+        "width_at_shut_mm": np.array([60.0, np.nan, 90.0, np.nan]),
     }
     script = {
         "draws": drawn,
@@ -276,13 +278,20 @@ def test_failure_anatomy_tables_phases_draws_and_the_script_by_hand():
         "phase": np.array(["success", "success", "success", "shut, not lifted"]),
         "first_success": np.array([70, 90, 80, 0]),
         "offset_at_shut_mm": np.array([1.0, 3.0, 2.0, 6.0]),
+        "turn_at_shut_deg": np.array([0.0, 0.5, 0.0, 1.0]),
+        "width_at_shut_mm": np.array([50.0, 50.0, 80.0, 82.0]),
     }
     t = anatomy.tabulate({"target": policy, "scripted": script})
     assert t["phases"]["target"]["near, never shut"] == 1 and t["phases"]["scripted"]["success"] == 3
     assert t["first_success_step"] == {"target": 50.0, "scripted": 80.0}
     # the centring's medians over the episodes that shut near the object (never shut: NaN, left out)
-    assert t["offset_at_shut_mm"]["target"] == {"all": 12.0, "cone": 20.0, "cube": 4.0}
-    assert t["offset_at_shut_mm"]["scripted"] == {"all": 2.5, "cone": 4.0, "cube": 2.0}
+    at_shut = t["at_shut"]
+    assert at_shut["offset_at_shut_mm"]["target"] == {"all": 12.0, "cone": 20.0, "cube": 4.0}
+    assert at_shut["offset_at_shut_mm"]["scripted"] == {"all": 2.5, "cone": 4.0, "cube": 2.0}
+    assert at_shut["turn_at_shut_deg"]["target"] == {"all": 25.0, "cone": 40.0, "cube": 10.0}
+    # wider than the fingers hold: over HOLD_WIDTH (81 mm), of the closes that happened
+    assert at_shut["too wide"]["target"] == {"all": [1, 2], "cone": [1, 1], "cube": [0, 1]}
+    assert at_shut["too wide"]["scripted"] == {"all": [1, 4], "cone": [1, 2], "cube": [0, 2]}
     assert t["by_draw"]["object"]["cube"] == {"target": [1, 2, 0.5], "scripted": [2, 2, 1.0]}
     assert t["by_draw"]["occlusion"]["0.5–0.7"]["scripted"] == [1, 2, 0.5]
     assert t["by_draw"]["occlusion"]["0.3–0.5"]["target"] == [0, 0, None]
@@ -295,10 +304,29 @@ def test_failure_anatomy_tables_phases_draws_and_the_script_by_hand():
     out |= {"reward_arm": "shaped", "worlds": 4, "episode_steps": 125, "seed": 1, "git_commit": "abc1234"}
     text = anatomy.markdown(out | {"device": "cpu", "wall_s": 1.0})
     assert "| target | 1 | 1 | 1 | 0 | 1 | 0 | 50.0 |" in text and "| cube | 4.0 | 2.0 |" in text
+    assert "| cone | 1/1 | 1/2 |" in text
     assert "| occlusion | 0.5–0.7 | 0/2 (0.00) | 1/2 (0.50) |" in text
     half = math.sqrt(0.5)
     turned = anatomy.rotate(torch.tensor([[0.0, 0.0, half, half]]), torch.tensor([[1.0, 0.0, 0.0]]))
     torch.testing.assert_close(turned, torch.tensor([[0.0, 1.0, 0.0]]))
+
+
+def test_failure_anatomy_grasp_yaw_of_a_cube_across_a_turned_closing_axis_by_hand():
+    """An 80 mm cube turned 10° about z, fingers closing along a TCP x axis at 40°: 30° off the nearest face normal,
+    the width across them 80 (cos 30° + sin 30°) = 109.3 mm; a TCP turned to 100° closes across a face, 80 mm."""
+    anatomy = _script("failure_anatomy")
+    corners = np.array([[x, y, z] for x in (-0.04, 0.04) for y in (-0.04, 0.04) for z in (0.0, 0.08)])
+
+    def about_z(deg):
+        return [0.0, 0.0, math.sin(math.radians(deg) / 2), math.cos(math.radians(deg) / 2)]
+
+    pose = np.array([[0.5, 0.1, 0.0, *about_z(10.0)]] * 2)
+    tcp = np.array([about_z(40.0), about_z(100.0)])
+    out = anatomy.grasp_yaw(np.stack([corners, corners]), pose, tcp)
+    # to the nearest direction within 1 mm of the narrowest width (WIDTH_TOLERANCE): 0.5° of the face normal
+    np.testing.assert_allclose(out["turn_deg"], [29.5, 0.0], atol=1e-6)
+    np.testing.assert_allclose(out["width_m"], [0.08 * (math.cos(math.pi / 6) + 0.5), 0.08], atol=1e-3)
+    np.testing.assert_allclose(out["narrowest_m"], [0.08, 0.08], atol=1e-6)
 
 
 def test_count_update_ops_counts_more_ops_with_the_actor(tmp_path):

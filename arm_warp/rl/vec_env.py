@@ -114,10 +114,11 @@ class ArmVecEnv(VecEnv):
         """Every world of the env to the start of a new episode, with new draws (a block's: every block's)."""
         self.env.reset()
 
-    def scripted_grasp(self) -> Callable[[], torch.Tensor]:
-        """The scripted grasp (``arm_warp.sim.scripted``) planned from every world's current episode: each call gives
-        the actions of the next control step, ``(num_envs, num_actions)``, a view of the controller's Warp array."""
-        controller = ScriptedGrasp(self.env)
+    def scripted_grasp(self, mode: str = "aligned") -> Callable[[], torch.Tensor]:
+        """The scripted grasp (``arm_warp.sim.scripted``, its ``mode`` of turning the wrist) planned from every world's
+        current episode: each call gives the actions of the next control step, ``(num_envs, num_actions)``, a view of
+        the controller's Warp array."""
+        controller = ScriptedGrasp(self.env, mode=mode)
         return lambda: wp.to_torch(controller.act())
 
     # --- helpers -------------------------------------------------------------------------------------------------

@@ -2,9 +2,11 @@
 
 In ``--worlds`` worlds of the checkpoint's env under Table 3 (the same draws for each behaviour: one env seed), one
 episode each of every behaviour of ``--behaviours``: ``target`` (the checkpoint's target policy, deterministic),
-``online`` (its online policy) and ``scripted`` (``arm_warp.sim.scripted``: the demonstrations' controller, planned
-from the true object pose, equal gains). For each episode: its draws (the object, its material, mass, friction and
-pose; light, occlusion, texture, visual noise, force drift), its success (the env's flag) and where a failure stopped:
+``online`` (its online policy), ``scripted`` (``arm_warp.sim.scripted``: the demonstrations' controller, planned
+from the true object pose, equal gains, the fingers closing across the object's narrowest width) and ``home`` (the
+same controller with the wrist kept at its home yaw: what a policy gets that never turns it). For each episode: its
+draws (the object, its material, mass, friction and pose; light, occlusion, texture, visual noise, force drift), its
+success (the env's flag) and where a failure stopped:
 
 * ``never near``: the TCP never came within 5 cm (the hold radius) of the object's centre of mass;
 * ``near, never shut``: it did, but the gripper was never commanded shut there;
@@ -14,8 +16,11 @@ pose; light, occlusion, texture, visual noise, force drift), its success (the en
 
 Tables the success rate of each behaviour by each draw (the categorical ones by value, the continuous ones by thirds
 of their draws, light by lux and occlusion by Table 3's ranges); world by world, where the policies fail that the
-script does not; and the grasp's centring, the TCP's horizontal distance from the object's centre of mass when the
-gripper was first commanded shut near it, its median by object. Writes ``--out`` (JSON) and a Markdown table beside
+script does not; and, when the gripper was first commanded shut near the object, the grasp's centring (the TCP's
+horizontal distance from the object's centre of mass) and its yaw: the object's width across the fingers there (its
+extent along the TCP's closing axis, at its pose of that step), how far the closing axis is turned from the nearest
+of the object's narrowest directions, and the share of the closes whose width exceeds what the fingers can hold
+(``target_geometry.HOLD_WIDTH``), each by object. Writes ``--out`` (JSON) and a Markdown table beside
 it.
 
     python scripts/analysis/failure_anatomy.py --checkpoint CKPT [--worlds N] [--behaviours target scripted] [--out F]
@@ -33,7 +38,9 @@ from reward_ledger import grasp_parser, grasp_run, load_policy, parse  # beside 
 
 from arm_warp.cli import fail, provenance, write_result
 
-BEHAVIOURS = ("target", "online", "scripted")
+BEHAVIOURS = ("target", "online", "scripted", "home")
+SCRIPTED = {"scripted": "aligned", "home": "home"}
+"""The scripted behaviours and their ``ScriptedGrasp`` mode."""
 NEAR_M = 0.05
 """The hold radius of the grasp's success (``tasks.base.HOLD_RADIUS``): the TCP this close to the object's centre of
 mass."""
@@ -44,6 +51,12 @@ LUX_EDGES = (0.0, 500.0, 2000.0, 5000.0, 10000.0)
 OCCLUSION_EDGES = (0.0, 0.1, 0.3, 0.5, 0.7)
 CONTINUOUS = ("mass_scale", "friction", "visual_noise", "force_drift_n", "light_elevation", "object_x", "object_y")
 """Draws binned by thirds of their values over the worlds."""
+AT_SHUT = {
+    "offset_at_shut_mm": "the TCP's horizontal distance from the object's centre of mass [mm]",
+    "turn_at_shut_deg": "the closing axis's turn from the nearest of the object's narrowest directions [deg]",
+    "width_at_shut_mm": "the object's width across the fingers [mm]",
+}
+"""The figures of the first close near the object, tabled as medians by object."""
 
 
 def draws(env) -> dict:
@@ -81,17 +94,49 @@ def rotate(q, v):
     return v + w * t + torch.linalg.cross(u, t)
 
 
+def grasp_yaw(points, pose, tcp_quat) -> dict:
+    """Where the fingers close across an object: its width along the TCP's closing axis (the tool's x axis, as
+    ``scripted.solve_ik`` turns it) [m], its narrowest width [m], and the closing axis's turn from the nearest of the
+    directions within ``scripted.WIDTH_TOLERANCE`` of the narrowest [deg], for objects of collider ``points`` (k, P, 3)
+    in their body frames at world ``pose`` (k, 7; position, quaternion x, y, z, w) and TCPs at ``tcp_quat`` (k, 4)."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from arm_warp.sim.scripted import WIDTH_TOLERANCE
+    from arm_warp.sim.target_geometry import CLOSING_ANGLES, closing_widths
+
+    pose, tcp_quat = np.asarray(pose, dtype=float), np.asarray(tcp_quat, dtype=float)
+    world = np.einsum("kij,kpj->kpi", Rotation.from_quat(pose[:, 3:7]).as_matrix(), points) + pose[:, None, :3]
+    width, _ = closing_widths(world)  # (k, len(CLOSING_ANGLES))
+    axis = Rotation.from_quat(tcp_quat).apply([1.0, 0.0, 0.0])
+    yaw = np.arctan2(axis[:, 1], axis[:, 0]) % np.pi
+    step = CLOSING_ANGLES[1] - CLOSING_ANGLES[0]
+    across = width[np.arange(len(width)), np.rint(yaw / step).astype(int) % len(CLOSING_ANGLES)]
+    narrowest = width.min(axis=1)
+    turn = (CLOSING_ANGLES[None] - yaw[:, None] + np.pi / 2) % np.pi - np.pi / 2  # a line has two directions
+    narrow = width <= narrowest[:, None] + WIDTH_TOLERANCE
+    return {
+        "width_m": across,
+        "narrowest_m": narrowest,
+        "turn_deg": np.degrees(np.where(narrow, np.abs(turn), np.inf).min(axis=1)),
+    }
+
+
 def run_episode(vec_env, act) -> dict:
     """One episode of every world from a reset of all under ``act`` (observations → actions): the draws, each world's
-    success, its phase (``PHASES``), closest TCP distance, highest rise and the step of its first success."""
+    success, its phase (``PHASES``), closest TCP distance, highest rise, the step of its first success, and at the
+    first close near the object the TCP's offset from its centre and ``grasp_yaw``'s figures (NaN where none)."""
     import numpy as np
     import torch
 
     from arm_warp.sim.observations import PROPRIO
+    from arm_warp.sim.target_geometry import variant_points
 
     env, n = vec_env.env, vec_env.num_envs
     env.reset()
     drawn = draws(env)
+    shapes = variant_points(*env.task.target_stage, env.scene.variant_names)[env.disturbances.variant.numpy()]
+    at_shut = {k: np.full(n, np.nan) for k in ("width_m", "narrowest_m", "turn_deg")}
     obs = vec_env.get_observations()
     start_z = obs["privileged"][:, 2].clone()
     # the object's centre of mass in its body frame: the grasp's hold radius counts from it
@@ -115,7 +160,13 @@ def run_episode(vec_env, act) -> dict:
             end_near = torch.where(running, near < NEAR_M, end_near)
             actions = act(obs)
             shut_now = running & (near < NEAR_M) & (obs["gripper"][:, 1].cpu() > 0.5)
-            offset_at_shut = torch.where(shut_now & ~shut_near, gap[:, :2].norm(dim=-1), offset_at_shut)
+            first_shut = shut_now & ~shut_near
+            offset_at_shut = torch.where(first_shut, gap[:, :2].norm(dim=-1), offset_at_shut)
+            if bool(first_shut.any()):
+                k = first_shut.nonzero().squeeze(1).numpy()
+                tcp_quat = obs["proprio"][:, PROPRIO["tcp_quat"]].cpu().numpy()[k]
+                for key, value in grasp_yaw(shapes[k], target.numpy()[k], tcp_quat).items():
+                    at_shut[key][k] = value
             shut_near |= shut_now
             obs, _, dones, extras = vec_env.step(actions)
             succeeded = extras["success"].cpu().bool() & running
@@ -143,13 +194,16 @@ def run_episode(vec_env, act) -> dict:
         "highest_m": highest.numpy(),
         "first_success": first.numpy(),
         "offset_at_shut_mm": 1000.0 * offset_at_shut.numpy(),
+        "width_at_shut_mm": 1000.0 * at_shut["width_m"],
+        "narrowest_mm": 1000.0 * at_shut["narrowest_m"],
+        "turn_at_shut_deg": at_shut["turn_deg"],
     }
 
 
-def actor(vec_env, policy, scripted: bool):
-    """Observations → actions: ``policy``'s deterministic ones, or with ``scripted`` the scripted grasp's, planned
-    at the first call (after the episode's reset). The policy's perception feeds the env's c_vision either way, as
-    in training."""
+def actor(vec_env, policy, scripted: str | None):
+    """Observations → actions: ``policy``'s deterministic ones, or with ``scripted`` (a ``ScriptedGrasp`` mode) the
+    scripted grasp's, planned at the first call (after the episode's reset). The policy's perception feeds the env's
+    c_vision either way, as in training."""
     plan = None
 
     def act(obs):
@@ -158,7 +212,7 @@ def actor(vec_env, policy, scripted: bool):
         vec_env.vision_confidence_torch.copy_(out["c_vision"])
         if not scripted:
             return actions
-        plan = plan or vec_env.scripted_grasp()
+        plan = plan or vec_env.scripted_grasp(scripted)
         return plan().clone()
 
     return act
@@ -192,6 +246,16 @@ def _median(values) -> float | None:
     return round(float(np.median(values)), 1) if values.size else None
 
 
+def _too_wide(width_mm) -> list:
+    """[closes wider than the fingers hold, closes] of the finite widths ``width_mm``."""
+    import numpy as np
+
+    from arm_warp.sim.target_geometry import HOLD_WIDTH
+
+    width_mm = width_mm[np.isfinite(width_mm)]
+    return [int((width_mm > 1000.0 * HOLD_WIDTH).sum()), int(width_mm.size)]
+
+
 def tabulate(episodes: dict[str, dict]) -> dict:
     """Each behaviour's phases, success by draw, and where the policies fail that the script does not."""
 
@@ -210,14 +274,17 @@ def tabulate(episodes: dict[str, dict]) -> dict:
         out["by_draw"][name] = {
             label: {b: rate(e["success"][label_of == label]) for b, e in episodes.items()} for label in labels
         }
-    out["offset_at_shut_mm"] = {
-        b: {
-            label: _median(e["offset_at_shut_mm"][(drawn["object"] == label) | (label == "all")])
-            for label in ["all", *sorted(set(drawn["object"].tolist()))]
-        }
-        for b, e in episodes.items()
-        if "offset_at_shut_mm" in e
+    objects = ["all", *sorted(set(drawn["object"].tolist()))]
+    of = {label: (drawn["object"] == label) | (label == "all") for label in objects}
+    out["at_shut"] = {
+        figure: {b: {label: _median(e[figure][of[label]]) for label in objects} for b, e in episodes.items()}
+        for figure in AT_SHUT
+        if all(figure in e for e in episodes.values())
     }
+    if all("width_at_shut_mm" in e for e in episodes.values()):
+        out["at_shut"]["too wide"] = {
+            b: {label: _too_wide(e["width_at_shut_mm"][of[label]]) for label in objects} for b, e in episodes.items()
+        }
     if "scripted" in episodes:
         script = episodes["scripted"]["success"]
         out["against_script"] = {}
@@ -239,6 +306,12 @@ def tabulate(episodes: dict[str, dict]) -> dict:
                 ),
             }
     return out
+
+
+def _cell(value) -> str:
+    if value is None:
+        return "—"
+    return f"{value[0]}/{value[1]}" if isinstance(value, list) else str(value)
 
 
 def markdown(out: dict) -> str:
@@ -270,23 +343,21 @@ def markdown(out: dict) -> str:
             + ", ".join(f"{k} {v}" for k, v in row["objects where only the script succeeds"].items())
             + ".",
         ]
-    offsets = t.get("offset_at_shut_mm", {})
-    if offsets:
-        shown = list(offsets)
+    for figure, table in t.get("at_shut", {}).items():
+        shown = list(table)
+        what = AT_SHUT.get(figure, "closes wider than the fingers hold / closes")
         lines += [
             "",
-            "The TCP's horizontal distance from the object's centre of mass when the gripper was first commanded shut "
-            "within 5 cm of it (median over the episodes that did, mm):",
+            f"When the gripper was first commanded shut within 5 cm of the object, {what}"
+            + (" (median over the episodes that did)" if figure in AT_SHUT else "")
+            + ":",
             "",
             "| object | " + " | ".join(shown) + " |",
             "|---|" + "---|" * len(shown),
         ]
-        for label in offsets[shown[0]]:
-            lines.append(
-                f"| {label} | "
-                + " | ".join(str(offsets[b][label] if offsets[b][label] is not None else "—") for b in shown)
-                + " |"
-            )
+        for label in table[shown[0]]:
+            cells = (_cell(table[b][label]) for b in shown)
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines += ["", "Success by draw (successes / episodes, rate):", ""]
     lines += ["| draw | value | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
     for name, table in t["by_draw"].items():
@@ -310,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
     episodes = {}
     for b in args.behaviours:
         env = vec_env if not episodes else make_env()
-        act = actor(env, policies["online" if b == "scripted" else b], scripted=b == "scripted")
+        act = actor(env, policies.get(b, policies["online"]), scripted=SCRIPTED.get(b))
         episodes[b] = run_episode(env, act)
         print(b, "successes", int(episodes[b]["success"].sum()), "of", args.worlds, flush=True)
     first = episodes[args.behaviours[0]]["draws"]
