@@ -39,6 +39,7 @@ SWEEPS = (
     "results/sweeps/grasp_arms_25hz/sweep.json",
     "results/sweeps/grasp_resume_25hz/sweep.json",
     "results/sweeps/grasp_finetune_25hz/sweep.json",
+    "results/sweeps/grasp_priv_25hz/sweep.json",
 )
 """The learner sweeps the README shows (each the rows of ``sweep_table.py``): those of the current recipe (25 Hz,
 one scripted episode a world, one small exploration std); ``results/sweeps/`` holds the earlier ones."""
