@@ -411,6 +411,7 @@ def _fake_frames(path) -> dict:
         "episode": np.zeros(n, np.int32),
         "episode_step": np.tile([2, 4], 8).astype(np.int32),
         "inview": np.arange(n) < n - 1,
+        "symmetry": np.zeros(n, np.int32),  # scene.SYMMETRY_NONE: every box top at the identity orientation
     }
     np.savez(path, **frames)
     return frames
@@ -423,6 +424,28 @@ def _mean_rmse_mm(frames: dict, holdout: int) -> float:
     return 1000 * math.sqrt((error**2).sum(1).mean())
 
 
+def test_probe_fixed_orientation_is_the_rotation_the_frames_share_under_their_symmetry():
+    """Targets turned 30° about z, without symmetry: the best fixed rotation is that turn. Cubes turned 0° and 90°
+    about z are the same cube: one rotation fits both, with no error."""
+    import torch
+
+    from arm_warp.rl.perception import orientation_error_deg
+    from arm_warp.sim.scene import SYMMETRY_CUBE, SYMMETRY_NONE
+
+    probe = _script("probe")
+
+    def about_z(deg):
+        return [0.0, 0.0, math.sin(math.radians(deg) / 2), math.cos(math.radians(deg) / 2)]
+
+    q = torch.tensor([about_z(30.0)] * 8)
+    fixed = probe.fixed_orientation(q, torch.full((8,), SYMMETRY_NONE))
+    error = orientation_error_deg(fixed.expand(8, 3, 3), q, torch.full((8,), SYMMETRY_NONE))
+    assert float(error.max()) < 1.0
+    q = torch.tensor([about_z(0.0), about_z(90.0)] * 4)
+    fixed = probe.fixed_orientation(q, torch.full((8,), SYMMETRY_CUBE))
+    assert float(orientation_error_deg(fixed.expand(8, 3, 3), q, torch.full((8,), SYMMETRY_CUBE)).max()) < 1.0
+
+
 def test_probe_collect_keeps_every_camera_frame(tmp_path):
     out = tmp_path / "frames.npz"
     assert _script("probe").main(["collect", "--worlds", "2", "--steps", "4", "--out", str(out)]) == 0
@@ -433,6 +456,7 @@ def test_probe_collect_keeps_every_camera_frame(tmp_path):
     assert frames["episode_step"].tolist() == [2, 2, 4, 4]
     assert frames["depth"].shape == (4, 60, 80) and frames["depth"].dtype == np.float16
     assert frames["target"].shape == (4, 7) and frames["proj"].shape == (4, 2)
+    assert frames["symmetry"].shape == (4,) and frames["symmetry"].dtype == np.int32
     assert ((frames["depth"] == 0) | (frames["depth"] > 0.05)).all()
     u, v = frames["proj"].T
     inside = (u > -0.5) & (u < 79.5) & (v > -0.5) & (v < 59.5) & (frames["target"][:, 2] < 0)
@@ -475,6 +499,15 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     assert all(math.isfinite(res[k]["rmse_mm"]) for k in res if res[k]["n"])
     # Every label lies 0.45 m from the camera, in the far bin.
     assert [res[k]["n"] for k in ("inview_dist<0.2", "inview_dist0.2-0.35", "inview_dist>=0.35")] == [0, 0, 12]
+    capsys.readouterr()
+
+    # An orientation head beside the pose: scored in degrees in view, against the best fixed rotation, which for
+    # targets all at the identity is the identity (0°).
+    turned = tmp_path / "probe_o.json"
+    assert probe.main([*argv[:6], "--steps", "2", "--bs", "4", "--orientation", "1", "--out", str(turned)]) == 0
+    res = json.loads(turned.read_text())["log"][-1]["res"]
+    assert res["inview"]["orientation_fixed_deg"] == pytest.approx(0.0, abs=0.5)
+    assert 0.0 <= res["inview"]["orientation_deg"] <= 180.0 and "orientation_deg" not in res["all"]
     capsys.readouterr()
 
     # Two files joined: the held-out worlds of each score, apart too; --train-sources 1 trains on the second alone.

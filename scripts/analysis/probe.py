@@ -5,8 +5,8 @@ Four steps, one subcommand each:
 * ``collect`` steps grasp worlds (5 s episodes) under smooth random torques — an Ornstein–Uhlenbeck process (σ 0.5,
   τ 20 steps) plus a weak pull towards the home pose — or, with ``--policy scripted``, under the scripted grasp of
   ``arm_warp.sim.scripted`` (approach, close, lift: the views of a policy that has learnt the task; every world starts
-  its next episode when the plan ends), and keeps every camera frame: the depth view (and with
-  ``--rgb`` the colour view), the target's pose in the camera frame, the realised occlusion, the target's pixel count,
+  its next episode when the plan ends), and keeps every camera frame: the depth view (and with ``--rgb`` the colour
+  view), the target's pose in the camera frame and its symmetry, the realised occlusion, the target's pixel count,
   pixel centroid and mask (from the camera's shape index; the mask bit-packed along each row), the world, episode
   and step, the label projected with the camera's pinhole and an in-view flag. Writes a ``.npz``
   (``/tmp/probe/frames.npz``: ~250 MB for 32 worlds and 1,250 steps, ~600 MB with ``--rgb``; not kept in git).
@@ -16,6 +16,8 @@ Four steps, one subcommand each:
   target), scores the held-out worlds every ``--eval-every`` steps (RMSE against predicting the training
   frames' mean, over all frames, those in view, and those in view by occlusion) and writes ``probe_NAME.json``;
   ``--shift PX`` trains on DrQ's random shifts of the views by up to PX pixels, each label moved with its view;
+  ``--orientation W`` adds an orientation head and its loss (the learner's: ``1 − cos`` of the error under the
+  object's symmetry, over the frames in view), scored in degrees against the best fixed rotation;
   several ``--data`` files are joined (the held-out worlds of each score, also apart), ``--train-sources`` picks
   those whose frames train.
 * ``table`` prints the Markdown table of such runs (``results/perception/README.md``); ``encoders`` that of the encoder
@@ -27,7 +29,7 @@ Four steps, one subcommand each:
     python scripts/analysis/probe.py train NAME [--data FRAMES.npz ...] [--train-sources I ...] [--encoder base]
         [--norm raw|median|fixed] [--target xyz|xyz_std|uvz] [--coord 0|1] [--lr 1e-3] [--bs 128] [--steps 5000]
         [--minutes M] [--train-subset all|inview] [--aux-centroid W] [--aux-at centroid|label] [--aux-mask W]
-        [--shift PX] [--rgb] [--holdout-worlds 6] [--eval-every 300] [--threads 1] [--out FILE.json]
+        [--shift PX] [--orientation W] [--rgb] [--holdout-worlds 6] [--eval-every 300] [--threads 1] [--out FILE.json]
     python scripts/analysis/probe.py table [NAME ...] [--dir results/perception] [--out FILE.md]
     python scripts/analysis/probe.py encoders NAME ... [--dir results/perception] [--out FILE.md]
     python scripts/analysis/probe.py scores NAME ... [--dir results/perception] [--out FILE.md]
@@ -57,7 +59,7 @@ from arm_warp.cli import (
     write_json,
     write_text,
 )
-from arm_warp.rl.perception import _mlp
+from arm_warp.rl.perception import _mlp, orientation_cosine, rotation_from_6d
 from arm_warp.sensors.camera import FOV_DEG
 
 TAN_HALF_FOV = tuple(math.tan(math.radians(f / 2)) for f in FOV_DEG)
@@ -114,7 +116,7 @@ def collect(
     action = np.zeros((worlds, env.action_dim), np.float32)
     action[:, TORQUES : TORQUES + GAINS] = 1 / 3
     kept: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("depth", "target", "occlusion", "target_px", "centroid", "mask")
+        k: [] for k in ("depth", "target", "symmetry", "occlusion", "target_px", "centroid", "mask")
     }
     if rgb:
         kept["rgb"] = []
@@ -149,6 +151,7 @@ def collect(
         if rgb:
             kept["rgb"].append(np.round(groups["rgb"].numpy() * 255).astype(np.uint8))
         kept["target"].append(groups["target_camera"].numpy().copy())
+        kept["symmetry"].append(env.object_symmetry.numpy().copy())
         kept["occlusion"].append(env.occlusion.numpy().copy())
         kept["target_px"].append(count)
         kept["centroid"].append(centroid)
@@ -343,6 +346,35 @@ def score(
     return res
 
 
+def fixed_orientation(quaternion: torch.Tensor, symmetry: torch.Tensor, steps: int = 300) -> torch.Tensor:
+    """The one rotation (3, 3) that minimises the mean orientation loss (``1 − orientation_cosine``) over frames of
+    targets at ``quaternion`` (N, 4) with ``symmetry`` (N,): the orientation score's baseline, as the training frames'
+    mean is the position's. Adam from the identity's 6-D vector, on up to 4,096 of the frames."""
+    pick = torch.randperm(len(quaternion), generator=torch.Generator().manual_seed(0))[:4096]
+    q, sym = quaternion[pick], symmetry[pick]
+    x = torch.tensor([[1.0, 0.0, 0.0, 0.0, 1.0, 0.0]], requires_grad=True)
+    optimizer = torch.optim.Adam([x], lr=0.05)
+    for _ in range(steps):
+        loss = (1.0 - orientation_cosine(rotation_from_6d(x).expand(len(q), 3, 3), q, sym)).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    return rotation_from_6d(x.detach())[0]
+
+
+def score_orientation(res: dict, degrees: np.ndarray, frames: dict, test: np.ndarray, constant: torch.Tensor) -> None:
+    """Add to each in-view subset of ``res`` the mean orientation error [deg] of its held-out frames (``degrees``, of
+    the ``test`` frames in order) and that of the fixed rotation ``constant`` (``fixed_orientation``)."""
+    quaternion = torch.from_numpy(frames["target"][:, 3:7].astype(np.float32))
+    symmetry = torch.from_numpy(frames["symmetry"].astype(np.int64))
+    for name, rows in subsets(frames, test).items():
+        if not name.startswith("inview") or not rows.any():
+            continue
+        cosine = orientation_cosine(constant.expand(int(rows.sum()), 3, 3), quaternion[rows], symmetry[rows])
+        res[name]["orientation_deg"] = float(degrees[rows[test]].mean())
+        res[name]["orientation_fixed_deg"] = float(torch.rad2deg(torch.acos(cosine)).mean())
+
+
 def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
     """Train the probe (module docstring) on ``frames`` (of ``sources``: what ``collect`` recorded of each
     ``--data`` file); write ``args.out`` at every evaluation; return what it wrote."""
@@ -397,32 +429,53 @@ def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
     map_target = torch.from_numpy((2 * (at + 0.5) / [width, height] - 1).astype(np.float32))
     # frames whose map is pulled: the target visible, and at the label its projection inside the view
     pulled = torch.from_numpy((frames["target_px"] > 0) & (frames["inview"] if args.aux_at == "label" else True))
+    if args.orientation < 0.0:
+        raise ValueError(f"--orientation is a loss weight, 0 or more, not {args.orientation}")
+    if args.orientation > 0.0 and "symmetry" not in frames:
+        raise ValueError(
+            f"--orientation needs the frames' 'symmetry', which {' '.join(args.data)} lacks: collect again"
+        )
     labels = Labels(args.target, frames["target"][:, :3], fit)
     fit_idx, test_idx = np.flatnonzero(fit), np.flatnonzero(test)
     encoder = ENCODERS[args.encoder](1 + 3 * args.rgb + 2 * args.coord, height, width, FEATURE_DIM)
     head = _mlp(FEATURE_DIM, FEATURE_DIM, 3)
-    optimizer = torch.optim.Adam([*encoder.parameters(), *head.parameters()], lr=args.lr)
+    orient = _mlp(FEATURE_DIM, FEATURE_DIM, 6)
+    """The orientation head (``--orientation``): a rotation from the 6-D representation, as the learner's."""
+    parameters = [*encoder.parameters(), *head.parameters(), *(orient.parameters() if args.orientation else [])]
+    optimizer = torch.optim.Adam(parameters, lr=args.lr)
+    if args.orientation:
+        quaternion = torch.from_numpy(frames["target"][:, 3:7].astype(np.float32))
+        symmetry = torch.from_numpy(frames["symmetry"].astype(np.int64))
+        inview = torch.from_numpy(frames["inview"])
+        constant = fixed_orientation(quaternion[fit & frames["inview"]], symmetry[fit & frames["inview"]])
     mean, std = torch.from_numpy(labels.mean.astype(np.float32)), torch.from_numpy(labels.std.astype(np.float32))
     xyz = torch.from_numpy(frames["target"][:, :3].astype(np.float32))
     shifts = np.random.default_rng(1)  # apart from the batches' stream: --shift 0 draws the batches it always drew
 
-    def model(x):
-        """The normalised estimate: the pose MLP on the feature, plus an encoder's own position prior (``geo``)."""
+    def model(x, with_feature: bool = False):
+        """The normalised estimate: the pose MLP on the feature, plus an encoder's own position prior (``geo``); with
+        ``with_feature`` the feature too."""
         feature, _ = encoder(preprocess(x, args.norm, args.coord))
         y = head(feature)
         prior = getattr(encoder, "xyz", None)
-        return y if prior is None else y + (prior - mean) / std
+        y = y if prior is None else y + (prior - mean) / std
+        return (y, feature) if with_feature else y
 
     def predict(idx):
         """The decoded estimates of frames ``idx``, and the encoder's own prior of them (None without one)."""
-        out, priors = [], []
+        out, priors, degrees = [], [], []
         with torch.no_grad():
             for i in range(0, len(idx), 512):
                 j = idx[i : i + 512]
-                out.append(model(views_of(j)).numpy())
+                y, feature = model(views_of(j), with_feature=True)
+                out.append(y.numpy())
+                if args.orientation:
+                    cosine = orientation_cosine(rotation_from_6d(orient(feature)), quaternion[j], symmetry[j])
+                    degrees.append(torch.rad2deg(torch.acos(cosine)).numpy())
                 if getattr(encoder, "xyz", None) is not None:
                     priors.append(encoder.xyz.numpy())
-        return labels.decode(np.concatenate(out)), np.concatenate(priors) if priors else None
+        self_prior = np.concatenate(priors) if priors else None
+        return labels.decode(np.concatenate(out)), self_prior, np.concatenate(degrees) if degrees else None
 
     n_encoder = sum(p.numel() for p in encoder.parameters())
     n_head = sum(p.numel() for p in head.parameters())
@@ -449,7 +502,12 @@ def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
             goal, where = goal + (moved_xyz - xyz[j]) / std, where + moved
         if args.aux_mask > 0.0:
             views, seen_mask = views[:, :-1], views[:, -1:]
-        loss = ((model(views) - goal) ** 2).mean()
+        y, feature = model(views, with_feature=True)
+        loss = ((y - goal) ** 2).mean()
+        if args.orientation:  # over the batch's frames in view, as the learner's orientation loss
+            cosine = orientation_cosine(rotation_from_6d(orient(feature)), quaternion[j], symmetry[j])
+            weight = inview[j].float()
+            loss = loss + args.orientation * ((1.0 - cosine) * weight).sum() / weight.sum().clamp(min=1.0)
         if args.aux_centroid > 0.0:  # the target map on the target's visible pixels' centroid or its projection
             loss = loss + args.aux_centroid * encoder.heatmap_loss(where, pulled[j])
         if args.aux_mask > 0.0:
@@ -460,13 +518,20 @@ def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
         train_s += time.perf_counter() - tick
         out_of_time = time.time() - start > args.minutes * 60
         if step % args.eval_every == 0 or step == args.steps or out_of_time:
-            prediction, prior = predict(test_idx)
+            prediction, prior, degrees = predict(test_idx)
             res = score(prediction, frames, test, train_rows, prior=prior)
+            if degrees is not None:
+                score_orientation(res, degrees, frames, test, constant)
             entry = {"step": step, "t": time.time() - start, "train_s": train_s, "s_per_step": train_s / step}
             out["log"].append({**entry, "loss": loss.item(), "res": res})
             scores = " | ".join(
                 f"{k}: {v['rmse_mm']:.0f} (mean {v['mean_mm']:.0f}, n={v['n']}) axis "
                 f"{np.round(v['axis_mm']).astype(int).tolist()}"
+                + (
+                    f" {v['orientation_deg']:.1f}° (fixed {v['orientation_fixed_deg']:.1f}°)"
+                    if "orientation_deg" in v
+                    else ""
+                )
                 for k, v in res.items()
                 if v["n"]
             )
@@ -704,6 +769,13 @@ def build_parser() -> ArgumentParser:
         type=int,
         default=0,
         help="random shift of the training views by up to this many pixels, the labels moved along (default: 0)",
+    )
+    t.add_argument(
+        "--orientation",
+        type=float,
+        default=0.0,
+        help="weight of an orientation head's loss (1 − cos of its error under the object's symmetry, over the frames "
+        "in view), scored in degrees against the best fixed rotation (default: 0)",
     )
     t.add_argument("--holdout-worlds", type=positive_int, default=6, help="worlds 0 … N−1 are held out (default: 6)")
     t.add_argument("--eval-every", type=positive_int, default=300, help="steps between evaluations (default: 300)")
