@@ -21,9 +21,9 @@ from arm_warp.sim.tasks.base import SPAWN_HEIGHT
 CONFIG = EnvConfig(task="grasp", seed=4, episode_length_s=4.0, sensors=SensorConfig(enabled=False))
 
 
-def _env_drawing(monkeypatch, device, names: list[str], yaws_deg: list[float] | None = None) -> ArmEnv:
+def _env_drawing(monkeypatch, device, names: list[str], yaws_deg: list[float] | None = None, config=CONFIG) -> ArmEnv:
     """A grasp env of one world per name whose episodes draw that object (at the yaws given) and all else as usual."""
-    env = ArmEnv(CONFIG, len(names), device=device)
+    env = ArmEnv(config, len(names), device=device)
     variants = np.array([env.scene.variant_names.index(name) for name in names], dtype=np.int32)
     draw = env.randomization.draw
 
@@ -116,6 +116,55 @@ def test_the_scripted_grasp_lifts_the_wide_objects_at_any_yaw(monkeypatch, devic
     while not controller.finished:
         env.step(controller.act())
     assert env.success.numpy().tolist() == [1] * len(names)
+
+
+def test_narrow_sides_of_boxes_by_hand():
+    """An 80 mm square box: narrowest across its faces (0°), as narrow 90° away (fold 4); a 100 × 60 mm box: narrowest
+    along y (90°), one narrow direction (fold 2); a 40 mm box fits the fingers across every direction (fold 0)."""
+
+    def box(x, y):
+        return np.array([[sx * x / 2, sy * y / 2, z] for sx in (-1, 1) for sy in (-1, 1) for z in (0.0, 0.05)])
+
+    angle, fold = target_geometry.narrow_sides(np.stack([box(0.08, 0.08), box(0.1, 0.06), box(0.04, 0.04)]))
+    assert fold.tolist() == [4, 2, 0]
+    assert angle[0] == pytest.approx(0.0) and angle[1] == pytest.approx(math.pi / 2)
+
+
+def test_the_align_term_pays_the_fingers_turned_to_the_narrow_side(monkeypatch, device):
+    """``w_align`` under the shaped arm, worked by hand at the start pose (the fine length scale stretched to 10 m so
+    that the distance factor is well away from 0): an 80 mm cube at 30° pays ``(1 + cos 4Δ) / 2`` of Δ between its
+    faces and the fingers' closing axis, a cylinder lying at 20° ``(1 + cos 2Δ) / 2`` of Δ from its axis (its body's
+    y), a 30 mm cube the whole term (any yaw holds it); 0 without the term and under the paper arm."""
+    import dataclasses
+
+    from arm_warp.sim import tasks
+    from arm_warp.sim.config import RewardConfig
+    from arm_warp.sim.observations import PROPRIO
+
+    names, yaws = ["cube_80mm", "cylinder_r50_h80", "cube_30mm"], [30.0, 20.0, 10.0]
+    reward = RewardConfig(w_align=0.5, reach_distance_fine=10.0)
+    env = _env_drawing(monkeypatch, device, names, yaws, dataclasses.replace(CONFIG, reward=reward))
+    env.step(wp.zeros((env.world_count, env.action_dim), dtype=float, device=env.device))
+    com, _ = _com(env)
+    tcp = env.proprio.numpy()
+    near = 1.0 - np.tanh(np.linalg.norm(com - tcp[:, PROPRIO["tcp_pos"]], axis=1) / 10.0)
+    axis = Rotation.from_quat(tcp[:, PROPRIO["tcp_quat"]]).apply([1.0, 0.0, 0.0])
+    closing = np.arctan2(axis[:, 1], axis[:, 0])
+    narrow = np.radians([30.0, 20.0 + 90.0, 0.0])
+    expected = (
+        0.5
+        * near
+        * np.array(
+            [(1 + math.cos(4 * (narrow[0] - closing[0]))) / 2, (1 + math.cos(2 * (narrow[1] - closing[1]))) / 2, 1.0]
+        )
+    )
+    align = env.reward_terms.numpy()[:, tasks.REWARD_TERMS.index("align")]
+    np.testing.assert_allclose(align, expected, rtol=1e-3)
+    assert 0.05 < align[0] / expected[2] < 0.95  # the cube's faces are well off the fingers at the home yaw
+    for config in (CONFIG, dataclasses.replace(CONFIG, reward=dataclasses.replace(reward, arm="paper"))):
+        other = _env_drawing(monkeypatch, device, names, yaws, config)
+        other.step(wp.zeros((other.world_count, other.action_dim), dtype=float, device=other.device))
+        assert (other.reward_terms.numpy()[:, tasks.REWARD_TERMS.index("align")] == 0.0).all()
 
 
 @pytest.mark.slow

@@ -55,6 +55,11 @@ class RewardConfig:
     """Per step, times the lift height divided by 0.2 m, clipped to [0, 1], while held."""
     w_goal: float = 0.5
     """Per step while held (place, assembly), times 1 - tanh(10 d), d the object–goal distance [m]."""
+    w_align: float = 0.0
+    """Per step, times 1 - tanh(d / reach_distance_fine) and the fingers' alignment with the target's narrow side:
+    ``(1 + cos kΔ) / 2``, Δ the angle in the bench plane between the TCP's closing axis and the target's narrowest
+    horizontal direction, k = 4 for a footprint with two narrowest directions 90° apart (a box), 2 otherwise, and 1 in
+    place of it for a target that fits the fingers across every direction (``tasks.alignment``). 0: off (no term)."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

@@ -109,6 +109,28 @@ def rest_records(stage_name: str, root: str, names: list[str]) -> list[dict[str,
     return out
 
 
+def narrow_sides(points: np.ndarray, tolerance: float = 0.001) -> tuple[np.ndarray, np.ndarray]:
+    """Each object's narrowest horizontal direction in its body frame at rest, and how the fingers' alignment with it
+    repeats (the fold k of the reward's alignment term, ``RewardConfig.w_align``).
+
+    Args:
+        points: Collider points [m] of each object in its body frame, shape ``(V, P, 3)``.
+        tolerance: Widths within this of the narrowest count as equally narrow [m].
+
+    Returns:
+        The directions [rad] in [0, π) and the folds, each of shape ``(V,)``: 0 where the object fits within
+        ``HOLD_WIDTH`` across every direction (any yaw holds it), 4 where the direction 90° away is as narrow (a
+        box's footprint), 2 otherwise (one narrow direction, as a lying cylinder's axis).
+    """
+    width, _ = closing_widths(points)
+    rows = np.arange(len(width))
+    k = np.argmin(width, axis=1)
+    quarter = (k + len(CLOSING_ANGLES) // 2) % len(CLOSING_ANGLES)  # the angles span π: half of them is π/2
+    square = width[rows, quarter] <= width[rows, k] + tolerance
+    fold = np.where(width.max(axis=1) <= HOLD_WIDTH, 0, np.where(square, 4, 2))
+    return CLOSING_ANGLES[k], fold
+
+
 def holdable(points: np.ndarray) -> np.ndarray:
     """Whether some top-down grasp can hold each object at rest in its body frame (the frame on the bench).
 

@@ -20,8 +20,8 @@ with the TCP more than ``reflex_radius`` from the object, so that a missed grasp
 
 Reward terms, in the order of ``REWARD_TERMS`` and logged by these names: ``task`` (the sparse payments),
 ``perception`` (ω1 R_perception of eq. 3, from the confidences the caller supplies), ``energy`` (−ω2 ‖τ/τ_max‖²),
-and, in the ``shaped`` reward arm, ``reach`` (a coarse and a fine term), ``grasped``, ``lift`` and ``goal`` (see
-``RewardConfig``).
+and, in the ``shaped`` reward arm, ``reach`` (a coarse and a fine term), ``grasped``, ``lift``, ``goal`` and ``align``
+(the fingers turned to the target's narrow side near it; see ``RewardConfig``).
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import ClassVar
 
+import numpy as np
 import warp as wp
 
 from ...sensors.frames import site_transform
@@ -37,7 +38,7 @@ from ..actuation import FINGER_LIMIT, GAINS, TORQUES
 from ..config import EnvConfig
 from ..scene import Scene
 
-REWARD_TERMS = ("task", "perception", "energy", "reach", "grasped", "lift", "goal")
+REWARD_TERMS = ("task", "perception", "energy", "reach", "grasped", "lift", "goal", "align")
 """The reward's terms, in the columns of ``reward_terms``."""
 HOME_Q = (-0.27, -1.577, 1.381, -1.375, -1.571, -0.27)
 """Arm configuration at reset [rad]: the TCP 0.42 m above the bench centre (0.5, 0), the gripper pointing down and
@@ -92,6 +93,11 @@ class RewardWeights:
     w_grasped: float
     w_lift: float
     w_goal: float
+    w_align: float
+    align_direction: wp.array[wp.vec3]
+    """Each target variant's narrowest horizontal direction in its body frame (``target_geometry.narrow_sides``)."""
+    align_fold: wp.array[wp.int32]
+    """Each variant's fold k of the alignment (0: any yaw holds it)."""
 
 
 @wp.struct
@@ -144,6 +150,10 @@ class Grip:
     """Height of the target's frame above where it spawned [m]."""
     speed: float
     """The target's linear speed [m/s]."""
+    closing: wp.vec3
+    """The TCP's closing axis (its x axis) in the world frame."""
+    target_rot: wp.quat
+    """The target's orientation in the world frame."""
 
 
 @wp.func
@@ -166,7 +176,27 @@ def grip_state(m: TaskModel, data: StepData, s: TaskState, world: int) -> Grip:
     g.held = wp.where(s.gripper_closed[world] == 1 and g.d_tcp < HOLD_RADIUS and stalled, 1, 0)
     g.lift = wp.transform_get_translation(target)[2] - s.spawn_height[world]
     g.speed = wp.length(wp.spatial_top(data.body_qd[m.target_body[world]]))
+    g.closing = wp.quat_rotate(wp.transform_get_rotation(tcp), wp.vec3(1.0, 0.0, 0.0))
+    g.target_rot = wp.transform_get_rotation(target)
     return g
+
+
+@wp.func
+def alignment(closing: wp.vec3, narrow: wp.vec3, fold: int) -> float:
+    """``(1 + cos kΔ) / 2`` of the angle Δ in the bench plane between the closing axis and the narrow direction (both
+    in the world frame), k = ``fold`` (2 or 4); 1 for fold 0 (any yaw holds the target); 0 where either has no
+    horizontal extent."""
+    if fold == 0:
+        return 1.0
+    a = wp.vec2(closing[0], closing[1])
+    b = wp.vec2(narrow[0], narrow[1])
+    norm = wp.length(a) * wp.length(b)
+    if norm < 1.0e-6:
+        return 0.0
+    c = wp.dot(a, b) / norm
+    c2 = 2.0 * c * c - 1.0  # cos 2Δ
+    ck = wp.where(fold == 4, 2.0 * c2 * c2 - 1.0, c2)
+    return 0.5 * (1.0 + ck)
 
 
 @wp.func
@@ -221,10 +251,14 @@ def finish_evaluation(
     r_grasped = float(0.0)
     r_lift = float(0.0)
     r_goal = float(0.0)
+    r_align = float(0.0)
     if w.dense[world] == 1:
-        r_reach = w.w_reach * (1.0 - wp.tanh(g.d_tcp / w.reach_distance)) + w.w_reach_fine * (
-            1.0 - wp.tanh(g.d_tcp / w.reach_distance_fine)
-        )
+        near = 1.0 - wp.tanh(g.d_tcp / w.reach_distance_fine)
+        r_reach = w.w_reach * (1.0 - wp.tanh(g.d_tcp / w.reach_distance)) + w.w_reach_fine * near
+        if w.w_align > 0.0:
+            v = data.variant[world]
+            narrow = wp.quat_rotate(g.target_rot, w.align_direction[v])
+            r_align = w.w_align * near * alignment(g.closing, narrow, w.align_fold[v])
         if g.held == 1:
             r_grasped = w.w_grasped
             r_lift = w.w_lift * wp.clamp(g.lift / m.lift_height, 0.0, 1.0)
@@ -237,7 +271,8 @@ def finish_evaluation(
     out.reward_terms[world, 4] = r_grasped
     out.reward_terms[world, 5] = r_lift
     out.reward_terms[world, 6] = r_goal
-    out.reward[world] = paid + r_perception + r_energy + r_reach + r_grasped + r_lift + r_goal
+    out.reward_terms[world, 7] = r_align
+    out.reward[world] = paid + r_perception + r_energy + r_reach + r_grasped + r_lift + r_goal + r_align
 
     step = s.episode_step[world] + 1
     s.episode_step[world] = step
@@ -399,9 +434,20 @@ class Task:
             "w_grasped",
             "w_lift",
             "w_goal",
+            "w_align",
         ):
             setattr(self.weights, name, getattr(r, name))
+        angle, fold = self._narrow_sides() if r.w_align > 0.0 else (np.zeros(1), np.zeros(1, dtype=np.int32))
+        direction = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=1)
+        self.weights.align_direction = wp.array(direction, dtype=wp.vec3, device=dev)
+        self.weights.align_fold = wp.array(fold.astype(np.int32), dtype=wp.int32, device=dev)
         self._home_q = wp.array(HOME_Q, dtype=float, device=dev)
+
+    def _narrow_sides(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each target variant's narrow direction and fold (``target_geometry.narrow_sides``), in the scene's order."""
+        from ..target_geometry import narrow_sides, variant_points  # (target_geometry reads this module's margin)
+
+        return narrow_sides(variant_points(*self.target_stage, self.scene.variant_names))
 
     @staticmethod
     def success_reward(config: EnvConfig) -> float:
