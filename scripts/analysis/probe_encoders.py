@@ -27,6 +27,9 @@ unchanged:
   mask's centroid), not under a softmax; ``probe.py train --aux-mask`` trains it on the camera's own mask of the
   target (its shape index), a label for each pixel where the pose gives three numbers a frame.
 
+* ``flat`` — the base encoder whose feature also reads its last 10x8 map flattened (DrQ's head: linear, LayerNorm,
+  tanh), so that the arrangement of the responses around the object (its edges' directions) reaches the feature.
+
 ``--aux-mask`` works on every target map (``geo``'s cells read the share of each cell the target covers).
 """
 
@@ -273,6 +276,28 @@ class SegEncoder(FineGeoEncoder):
     mask_readout = True
 
 
+class FlatEncoder(VisionEncoder):
+    """VisionEncoder whose feature also reads its whole last map, flattened through a linear layer, LayerNorm and
+    tanh (DrQ's encoder head, Yarats et al. 2021): where on the map each response lies beside its neighbours', which
+    the keypoints and the channel means pool away."""
+
+    def __init__(self, channels: int, height: int, width: int, feature_dim: int):
+        super().__init__(channels, height, width, feature_dim)
+        rows, cols = _halved(height, width, 3)[-1]
+        self.flat = nn.Sequential(
+            nn.Linear(rows * cols * feature_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh()
+        )
+        self.out = nn.Linear(4 * feature_dim + 1, feature_dim)
+
+    def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x, level = _relief_input(self, image)
+        maps = self.conv(x)
+        tokens = maps.flatten(2).transpose(1, 2)  # (B, tokens, d)
+        keypoints = torch.softmax(tokens, dim=1).transpose(1, 2) @ self.grid
+        summary = [keypoints.flatten(1), tokens.mean(dim=1), level.unsqueeze(-1), self.flat(maps.flatten(1))]
+        return self.out(torch.cat(summary, dim=-1)), tokens
+
+
 ENCODERS = {
     "base": VisionEncoder,
     "temp": TempEncoder,
@@ -282,5 +307,6 @@ ENCODERS = {
     "geo": GeoEncoder,
     "geo_fine": FineGeoEncoder,
     "seg": SegEncoder,
+    "flat": FlatEncoder,
 }
 """The encoders ``train --encoder`` chooses from, by name."""
