@@ -359,22 +359,25 @@ def test_the_paper_reward_arm_is_eq_3_alone_and_the_shaped_arm_adds_the_staging(
 
 
 def test_each_block_of_a_population_env_is_rewarded_under_its_runs_arm():
-    """An env of two blocks of one seed, the first ``shaped``, the second ``paper``, given one action twice: each
+    """An env of three blocks of one seed, ``shaped``, ``paper`` and ``aligned``, given one action thrice: each
     block's reward terms are those of a solo env of its arm."""
     config = EnvConfig(task="grasp", seed=4, sensors=SensorConfig(enabled=False))
-    alone, actions = {}, None
-    for arm in ("shaped", "paper"):
+    alone, actions, arms = {}, None, ("shaped", "paper", "aligned")
+    for arm in arms:
         env = ArmEnv(dataclasses.replace(config, reward=RewardConfig(arm=arm)), 2, device="cpu")
         actions = _random_actions(np.random.default_rng(0), env).numpy() if actions is None else actions
         env.vision_confidence.fill_(0.5)
         env.step(wp.array(actions, dtype=float, device="cpu"))
         alone[arm] = env.reward_terms.numpy()
-    both = ArmEnv(config, 4, device="cpu", seeds=[4, 4], reward_arms=["shaped", "paper"])
-    both.vision_confidence.fill_(0.5)
-    both.step(wp.array(np.concatenate([actions] * 2), dtype=float, device="cpu"))
-    assert both.reward_arms == ("shaped", "paper")
-    np.testing.assert_array_equal(both.reward_terms.numpy(), np.concatenate([alone["shaped"], alone["paper"]]))
+    blocks = ArmEnv(config, 6, device="cpu", seeds=[4, 4, 4], reward_arms=list(arms))
+    blocks.vision_confidence.fill_(0.5)
+    blocks.step(wp.array(np.concatenate([actions] * 3), dtype=float, device="cpu"))
+    assert blocks.reward_arms == arms
+    np.testing.assert_array_equal(blocks.reward_terms.numpy(), np.concatenate([alone[arm] for arm in arms]))
     assert (alone["shaped"] != alone["paper"]).any()
+    align = tasks.REWARD_TERMS.index("align")
+    assert (alone["aligned"][:, align] > 0.0).all() and (alone["shaped"][:, align] == 0.0).all()
+    np.testing.assert_array_equal(alone["aligned"][:, :align], alone["shaped"][:, :align])
     with pytest.raises(ValueError, match="2 reward arms for 1 runs"):
         ArmEnv(config, 2, device="cpu", reward_arms=["paper", "shaped"])
     with pytest.raises(ValueError, match="unknown reward arm 'sparse'"):

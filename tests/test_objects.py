@@ -131,10 +131,10 @@ def test_narrow_sides_of_boxes_by_hand():
 
 
 def test_the_align_term_pays_the_fingers_turned_to_the_narrow_side(monkeypatch, device):
-    """``w_align`` under the shaped arm, worked by hand at the start pose (the fine length scale stretched to 10 m so
+    """The ``aligned`` arm's term, worked by hand at the start pose (the fine length scale stretched to 10 m so
     that the distance factor is well away from 0): an 80 mm cube at 30° pays ``(1 + cos 4Δ) / 2`` of Δ between its
     faces and the fingers' closing axis, a cylinder lying at 20° ``(1 + cos 2Δ) / 2`` of Δ from its axis (its body's
-    y), a 30 mm cube the whole term (any yaw holds it); 0 without the term and under the paper arm."""
+    y), a 30 mm cube the whole term (any yaw holds it); 0 under the shaped and the paper arms."""
     import dataclasses
 
     from arm_warp.sim import tasks
@@ -142,7 +142,7 @@ def test_the_align_term_pays_the_fingers_turned_to_the_narrow_side(monkeypatch, 
     from arm_warp.sim.observations import PROPRIO
 
     names, yaws = ["cube_80mm", "cylinder_r50_h80", "cube_30mm"], [30.0, 20.0, 10.0]
-    reward = RewardConfig(w_align=0.5, reach_distance_fine=10.0)
+    reward = RewardConfig(arm="aligned", w_align=0.5, reach_distance_fine=10.0)
     env = _env_drawing(monkeypatch, device, names, yaws, dataclasses.replace(CONFIG, reward=reward))
     env.step(wp.zeros((env.world_count, env.action_dim), dtype=float, device=env.device))
     com, _ = _com(env)
@@ -161,7 +161,8 @@ def test_the_align_term_pays_the_fingers_turned_to_the_narrow_side(monkeypatch, 
     align = env.reward_terms.numpy()[:, tasks.REWARD_TERMS.index("align")]
     np.testing.assert_allclose(align, expected, rtol=1e-3)
     assert 0.05 < align[0] / expected[2] < 0.95  # the cube's faces are well off the fingers at the home yaw
-    for config in (CONFIG, dataclasses.replace(CONFIG, reward=dataclasses.replace(reward, arm="paper"))):
+    for arm in ("shaped", "paper"):
+        config = dataclasses.replace(CONFIG, reward=dataclasses.replace(reward, arm=arm))
         other = _env_drawing(monkeypatch, device, names, yaws, config)
         other.step(wp.zeros((other.world_count, other.action_dim), dtype=float, device=other.device))
         assert (other.reward_terms.numpy()[:, tasks.REWARD_TERMS.index("align")] == 0.0).all()

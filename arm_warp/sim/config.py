@@ -7,7 +7,7 @@ import math
 
 from .robot_spec import UR5E_JOINT_SPEED_DEG
 
-REWARD_ARMS = ("paper", "shaped")
+REWARD_ARMS = ("paper", "shaped", "aligned")
 """The reward arms (``RewardConfig.arm``)."""
 GRIPPER_MODES = ("policy", "true_reflex")
 """Who commands the gripper (``EnvConfig.gripper``)."""
@@ -36,7 +36,8 @@ class RewardConfig:
     """ω2 of eq. 3 [-]."""
     arm: str = "shaped"
     """``paper``: eq. 3 as written, its task term sparse; ``shaped``: eq. 3 plus the staged shaping terms below (reach,
-    grasped, lift, goal). The same for every variant of an experiment; every result file records it."""
+    grasped, lift, goal); ``aligned``: ``shaped`` plus the align term (``w_align``). The same for every variant of an
+    experiment; every result file records it."""
     w_reach: float = 0.1
     """Per step, times 1 - tanh(d / reach_distance), d the TCP–object distance [m]."""
     reach_distance: float = 0.4
@@ -55,11 +56,12 @@ class RewardConfig:
     """Per step, times the lift height divided by 0.2 m, clipped to [0, 1], while held."""
     w_goal: float = 0.5
     """Per step while held (place, assembly), times 1 - tanh(10 d), d the object–goal distance [m]."""
-    w_align: float = 0.0
-    """Per step, times 1 - tanh(d / reach_distance_fine) and the fingers' alignment with the target's narrow side:
-    ``(1 + cos kΔ) / 2``, Δ the angle in the bench plane between the TCP's closing axis and the target's narrowest
-    horizontal direction, k = 4 for a footprint with two narrowest directions 90° apart (a box), 2 otherwise, and 1 in
-    place of it for a target that fits the fingers across every direction (``tasks.alignment``). 0: off (no term)."""
+    w_align: float = 0.2
+    """Under the ``aligned`` arm, per step, times 1 - tanh(d / reach_distance_fine) and the fingers' alignment with the
+    target's narrow side: ``(1 + cos kΔ) / 2``, Δ the angle in the bench plane between the TCP's closing axis and the
+    target's narrowest horizontal direction, k = 4 for a footprint with two narrowest directions 90° apart (a box), 2
+    otherwise, and 1 in place of it for a target that fits the fingers across every direction (``tasks.alignment``):
+    the wide objects are held only across their narrow side."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

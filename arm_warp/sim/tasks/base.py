@@ -20,8 +20,8 @@ with the TCP more than ``reflex_radius`` from the object, so that a missed grasp
 
 Reward terms, in the order of ``REWARD_TERMS`` and logged by these names: ``task`` (the sparse payments),
 ``perception`` (ω1 R_perception of eq. 3, from the confidences the caller supplies), ``energy`` (−ω2 ‖τ/τ_max‖²),
-and, in the ``shaped`` reward arm, ``reach`` (a coarse and a fine term), ``grasped``, ``lift``, ``goal`` and ``align``
-(the fingers turned to the target's narrow side near it; see ``RewardConfig``).
+and, in the ``shaped`` reward arm, ``reach`` (a coarse and a fine term), ``grasped``, ``lift`` and ``goal``, in the
+``aligned`` arm those and ``align`` (the fingers turned to the target's narrow side near it; see ``RewardConfig``).
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ import warp as wp
 from ...sensors.frames import site_transform
 from ...sensors.streams import RandomStreams, stream_seed, stream_world
 from ..actuation import FINGER_LIMIT, GAINS, TORQUES
+from ..config import REWARD_ARMS as REWARD_ARMS_ORDER
 from ..config import EnvConfig
 from ..scene import Scene
 
@@ -85,7 +86,8 @@ class RewardWeights:
     perception: wp.vec3
     w_energy: float
     dense: wp.array[wp.int32]
-    """1 in the worlds under the ``shaped`` reward arm (the staged shaping on), 0 under ``paper``."""
+    """Each world's reward arm, its place in ``config.REWARD_ARMS``: 0 ``paper``, 1 ``shaped`` (the staged shaping on),
+    2 ``aligned`` (the staging and the align term)."""
     w_reach: float
     reach_distance: float
     w_reach_fine: float
@@ -252,10 +254,10 @@ def finish_evaluation(
     r_lift = float(0.0)
     r_goal = float(0.0)
     r_align = float(0.0)
-    if w.dense[world] == 1:
+    if w.dense[world] >= 1:
         near = 1.0 - wp.tanh(g.d_tcp / w.reach_distance_fine)
         r_reach = w.w_reach * (1.0 - wp.tanh(g.d_tcp / w.reach_distance)) + w.w_reach_fine * near
-        if w.w_align > 0.0:
+        if w.dense[world] == 2:
             v = data.variant[world]
             narrow = wp.quat_rotate(g.target_rot, w.align_direction[v])
             r_align = w.w_align * near * alignment(g.closing, narrow, w.align_fold[v])
@@ -424,7 +426,7 @@ class Task:
         self.reward_arms = arms
         """The reward arm of each block of ``world_count / len(reward_arms)`` consecutive worlds."""
         per_block = n // len(arms)
-        dense = [int(arm == "shaped") for arm in arms for _ in range(per_block)]
+        dense = [REWARD_ARMS_ORDER.index(arm) for arm in arms for _ in range(per_block)]
         self.weights.dense = wp.array(dense, dtype=wp.int32, device=dev)
         for name in (
             "w_reach",
@@ -437,7 +439,8 @@ class Task:
             "w_align",
         ):
             setattr(self.weights, name, getattr(r, name))
-        angle, fold = self._narrow_sides() if r.w_align > 0.0 else (np.zeros(1), np.zeros(1, dtype=np.int32))
+        aligned = "aligned" in arms
+        angle, fold = self._narrow_sides() if aligned else (np.zeros(1), np.zeros(1, dtype=np.int32))
         direction = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=1)
         self.weights.align_direction = wp.array(direction, dtype=wp.vec3, device=dev)
         self.weights.align_fold = wp.array(fold.astype(np.int32), dtype=wp.int32, device=dev)
