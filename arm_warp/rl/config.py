@@ -120,7 +120,7 @@ class AlgorithmConfig:
     """The lowest and highest Q of a categorical critic [reward units]. Under the ``paper`` reward arm a step pays at
     most ω1 + λ + η λ0 = 0.25 (R_perception, eq. 5's term, the curiosity bonus) and at least −0.06 (the energy term,
     ω2 · 6), a success 1 once, so at γ = 0.99 Q lies in [−6, 26]; the ``shaped`` arm's staging pays up to ~1.3 a step
-    and needs a wider range."""
+    (the ``aligned`` arm's 0.2 more) and needs a wider range."""
     target_noise: float = 0.0
     """Std of the Gaussian noise on the target action in the TD target (target policy smoothing, Fujimoto et al.
     2018), in action units, clipped at ``target_noise_clip``; 0: none, as DDPG."""
