@@ -5,11 +5,12 @@ Each run trains with ``train.py`` for ``--budget`` iterations and evaluates its 
 ``arm_warp.rl.study``), checkpoints and TensorBoard logs to ``--runs-dir``. A run whose file exists is skipped, so a
 grid can be filled over several sittings and machines; then every file in ``--out`` is merged into ``summary.md``,
 CSV tables and ``convergence_<task>_<reward arm>.png``, per task and reward arm (``--reward``: ``paper``, eq. 3 as
-written, by default; ``shaped`` with the staged shaping). ``--jobs K`` runs K cells at once (on one GPU, they share it).
-``--population`` trains the runs of each task together instead, in one process over one env
-(``scripts/train_population.py``: each run as it would train alone), then evaluates each; ``--population-size K``
-trains them K at a time (in the order seed, then variant), as many as the GPU holds (a run's replay of C transitions
-takes C × 26.7 kB: two runs of 10⁶ fit an H100, four an H200), one group after another.
+written, by default; ``shaped`` with the staged shaping; ``aligned`` with that and the wrist's alignment).
+``--jobs K`` runs K cells at once (on one GPU, they share it). ``--population`` trains the runs of each task
+together instead, in one process over one env (``scripts/train_population.py``: each run as it would train alone),
+then evaluates each; ``--population-size K`` trains them K at a time (in the order seed, then variant), as many as
+the GPU holds (a run's replay of C transitions takes C × 26.7 kB: two runs of 10⁶ fit an H100, four an H200), one
+group after another.
 ``--demo-episodes``, ``--demo-bc-weight``, ``--control-dt`` and ``--exploration-std[-min]`` give every run of the grid
 the same learner recipe (``results/sweeps/grasp_paper_25hz*``: one scripted episode a world, cloning at weight 1,
 25 Hz, per-world stds in [0, 0.05]); each result file records its budget.
@@ -19,7 +20,7 @@ too, against a kill); called again, the script resumes every unfinished run with
     python scripts/ablation.py [--tasks T ...] [--variants V ...] [--seeds S ...] [--budget ITERATIONS]
                                [--num-envs N] [--episodes E] [--sweep-episodes E] [--buffer-capacity C]
                                [--episode-length-s T] [--batch-size B] [--updates-per-iteration U]
-                               [--reward paper|shaped] [--demo-episodes E [--demo-bc-weight W]]
+                               [--reward paper|shaped|aligned] [--demo-episodes E [--demo-bc-weight W]]
                                [--control-dt DT] [--exploration-std S] [--exploration-std-min S] [--device D]
                                [--jobs K | --population [--population-size K]]
                                [--time-limit-s T]
@@ -84,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
         "--reward",
         choices=REWARD_ARMS,
         default="paper",
-        help="reward arm: paper (eq. 3 as written, the default) or shaped (with the staged shaping)",
+        help="reward arm: paper (eq. 3 as written, the default), shaped (with the staged shaping) or aligned (with "
+        "that and the wrist's alignment)",
     )
     parser.add_argument("--device", type=warp_device, default=None, help="default: cuda:0 if present, else cpu")
     parser.add_argument("--jobs", type=positive_int, default=1, help="runs at once (default 1)")
