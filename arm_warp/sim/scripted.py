@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation
 
 from .actuation import GAINS, TORQUES
 from .observations import PROPRIO
-from .target_geometry import CLOSING_ANGLES, closing_widths, variant_points
+from .target_geometry import CLOSING_ANGLES, WIDTH_TOLERANCE, closing_widths, variant_points
 from .tasks import HOME_Q
 
 UR5E_DH = {
@@ -59,8 +59,6 @@ MIN_GRASP_HEIGHT = 0.022
 PALM_CLEARANCE = 0.042
 """Most the object's top may stand above the TCP at the grasp [m]: the gripper base's underside, between the open
 pads, is 40.3 mm above the TCP, and pressing on a tall object's top tips it over."""
-WIDTH_TOLERANCE = 0.001
-"""Closing directions whose widths are within this of the narrowest count as equally narrow [m]."""
 
 
 def segment_steps(control_dt: float) -> tuple[int, ...]:
@@ -158,7 +156,7 @@ def home_yaw() -> float:
     return math.atan2(home[1, 0], home[0, 0])
 
 
-def _turn(angles: np.ndarray, toward: float) -> np.ndarray:
+def turn(angles: np.ndarray, toward: np.ndarray | float) -> np.ndarray:
     """The wrist turn from ``toward`` to close along ``angles`` [rad], in [-π/2, π/2): a line has two directions."""
     return (angles - toward + math.pi / 2) % math.pi - math.pi / 2
 
@@ -176,7 +174,7 @@ def narrowest_closing(width: np.ndarray, *, toward: float) -> np.ndarray:
     """
     local = (width <= np.roll(width, 1, axis=1)) & (width <= np.roll(width, -1, axis=1))  # the widths repeat at π
     narrow = local & (width <= width.min(axis=1, keepdims=True) + WIDTH_TOLERANCE)
-    return np.argmin(np.where(narrow, np.abs(_turn(CLOSING_ANGLES, toward)), np.inf), axis=1)
+    return np.argmin(np.where(narrow, np.abs(turn(CLOSING_ANGLES, toward)), np.inf), axis=1)
 
 
 class ScriptedGrasp:
@@ -204,9 +202,9 @@ class ScriptedGrasp:
         if mode == "aligned":
             k = narrowest_closing(width, toward=toward)
         else:
-            k = np.full(n, np.argmin(np.abs(_turn(CLOSING_ANGLES, toward))))
+            k = np.full(n, np.argmin(np.abs(turn(CLOSING_ANGLES, toward))))
         worlds = np.arange(n)
-        self.yaw = toward + _turn(CLOSING_ANGLES[k], toward)
+        self.yaw = toward + turn(CLOSING_ANGLES[k], toward)
         """The direction the fingers close along in every world [rad]."""
         self.width = width[worlds, k]
         """The object's width across the fingers [m]."""

@@ -26,6 +26,8 @@ CLOSING_ANGLES = np.radians(np.arange(0.0, 180.0, 0.5))
 along the same line."""
 HOLD_WIDTH = ROBOTIQ_STROKE - 2.0 * float(FINGER_MARGIN)
 """Widest object the "held" test can count as held [m]: each finger more than ``FINGER_MARGIN`` past open."""
+WIDTH_TOLERANCE = 0.001
+"""Closing directions whose widths are within this of the narrowest count as equally narrow [m]."""
 MIN_CONTACT_HEIGHT = 0.01
 """Lowest object the pads can press on with their lower edges clear of the bench [m]."""
 RIM_POINTS = 128
@@ -109,24 +111,24 @@ def rest_records(stage_name: str, root: str, names: list[str]) -> list[dict[str,
     return out
 
 
-def narrow_sides(points: np.ndarray, tolerance: float = 0.001) -> tuple[np.ndarray, np.ndarray]:
+def narrow_sides(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each object's narrowest horizontal direction in its body frame at rest, and how the fingers' alignment with it
     repeats (the fold k of the reward's alignment term, ``RewardConfig.w_align``).
 
     Args:
         points: Collider points [m] of each object in its body frame, shape ``(V, P, 3)``.
-        tolerance: Widths within this of the narrowest count as equally narrow [m].
 
     Returns:
         The directions [rad] in [0, π) and the folds, each of shape ``(V,)``: 0 where the object fits within
-        ``HOLD_WIDTH`` across every direction (any yaw holds it), 4 where the direction 90° away is as narrow (a
+        ``HOLD_WIDTH`` across every direction (any yaw holds it), 4 where the direction 90° away is as narrow (within
+        ``WIDTH_TOLERANCE``; a
         box's footprint), 2 otherwise (one narrow direction, as a lying cylinder's axis).
     """
     width, _ = closing_widths(points)
     rows = np.arange(len(width))
     k = np.argmin(width, axis=1)
     quarter = (k + len(CLOSING_ANGLES) // 2) % len(CLOSING_ANGLES)  # the angles span π: half of them is π/2
-    square = width[rows, quarter] <= width[rows, k] + tolerance
+    square = width[rows, quarter] <= width[rows, k] + WIDTH_TOLERANCE
     fold = np.where(width.max(axis=1) <= HOLD_WIDTH, 0, np.where(square, 4, 2))
     return CLOSING_ANGLES[k], fold
 

@@ -97,13 +97,14 @@ def rotate(q, v):
 def grasp_yaw(points, pose, tcp_quat) -> dict:
     """Where the fingers close across an object: its width along the TCP's closing axis (the tool's x axis, as
     ``scripted.solve_ik`` turns it) [m], its narrowest width [m], and the closing axis's turn from the nearest of the
-    directions within ``scripted.WIDTH_TOLERANCE`` of the narrowest [deg], for objects of collider ``points`` (k, P, 3)
-    in their body frames at world ``pose`` (k, 7; position, quaternion x, y, z, w) and TCPs at ``tcp_quat`` (k, 4)."""
+    directions within ``target_geometry.WIDTH_TOLERANCE`` of the narrowest [deg], for objects of collider ``points``
+    (k, P, 3) in their body frames at world ``pose`` (k, 7; position, quaternion x, y, z, w) and TCPs at ``tcp_quat``
+    (k, 4)."""
     import numpy as np
     from scipy.spatial.transform import Rotation
 
-    from arm_warp.sim.scripted import WIDTH_TOLERANCE
-    from arm_warp.sim.target_geometry import CLOSING_ANGLES, closing_widths
+    from arm_warp.sim.scripted import turn
+    from arm_warp.sim.target_geometry import CLOSING_ANGLES, WIDTH_TOLERANCE, closing_widths
 
     pose, tcp_quat = np.asarray(pose, dtype=float), np.asarray(tcp_quat, dtype=float)
     world = np.einsum("kij,kpj->kpi", Rotation.from_quat(pose[:, 3:7]).as_matrix(), points) + pose[:, None, :3]
@@ -113,12 +114,12 @@ def grasp_yaw(points, pose, tcp_quat) -> dict:
     step = CLOSING_ANGLES[1] - CLOSING_ANGLES[0]
     across = width[np.arange(len(width)), np.rint(yaw / step).astype(int) % len(CLOSING_ANGLES)]
     narrowest = width.min(axis=1)
-    turn = (CLOSING_ANGLES[None] - yaw[:, None] + np.pi / 2) % np.pi - np.pi / 2  # a line has two directions
+    turned = np.abs(turn(CLOSING_ANGLES[None], yaw[:, None]))
     narrow = width <= narrowest[:, None] + WIDTH_TOLERANCE
     return {
         "width_m": across,
         "narrowest_m": narrowest,
-        "turn_deg": np.degrees(np.where(narrow, np.abs(turn), np.inf).min(axis=1)),
+        "turn_deg": np.degrees(np.where(narrow, turned, np.inf).min(axis=1)),
     }
 
 

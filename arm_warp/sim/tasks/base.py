@@ -35,8 +35,7 @@ import warp as wp
 from ...sensors.frames import site_transform
 from ...sensors.streams import RandomStreams, stream_seed, stream_world
 from ..actuation import FINGER_LIMIT, GAINS, TORQUES
-from ..config import REWARD_ARMS as REWARD_ARMS_ORDER
-from ..config import EnvConfig
+from ..config import REWARD_ARMS, EnvConfig
 from ..scene import Scene
 
 REWARD_TERMS = ("task", "perception", "energy", "reach", "grasped", "lift", "goal", "align")
@@ -426,7 +425,7 @@ class Task:
         self.reward_arms = arms
         """The reward arm of each block of ``world_count / len(reward_arms)`` consecutive worlds."""
         per_block = n // len(arms)
-        dense = [REWARD_ARMS_ORDER.index(arm) for arm in arms for _ in range(per_block)]
+        dense = [REWARD_ARMS.index(arm) for arm in arms for _ in range(per_block)]
         self.weights.dense = wp.array(dense, dtype=wp.int32, device=dev)
         for name in (
             "w_reach",
