@@ -412,6 +412,8 @@ def _fake_frames(path) -> dict:
         "episode_step": np.tile([2, 4], 8).astype(np.int32),
         "inview": np.arange(n) < n - 1,
         "symmetry": np.zeros(n, np.int32),  # scene.SYMMETRY_NONE: every box top at the identity orientation
+        "turn": np.full(n, math.radians(10.0), np.float32),  # the fingers 10° off the narrow side of every other box
+        "fold": np.where(np.arange(n) % 2 == 1, 4, 0).astype(np.int32),
     }
     np.savez(path, **frames)
     return frames
@@ -446,6 +448,29 @@ def test_probe_fixed_orientation_is_the_rotation_the_frames_share_under_their_sy
     assert float(orientation_error_deg(fixed.expand(8, 3, 3), q, torch.full((8,), SYMMETRY_CUBE)).max()) < 1.0
 
 
+def test_probe_turn_to_the_narrow_side_and_its_error_under_the_fold_by_hand():
+    """The turn about z from the fingers' closing axis (the TCP's x) to an object's narrow direction, its error as an
+    estimate of fold × turn, and the best fixed estimate, worked by hand."""
+    probe = _script("probe")
+
+    def about_z(deg):
+        return [0.0, 0.0, math.sin(math.radians(deg) / 2), math.cos(math.radians(deg) / 2)]
+
+    identity = about_z(0.0)
+    # A box turned 30° with its narrow side along its x; one at 170° with it at 20° (190°: −170°); the TCP turned 90°.
+    objects = np.array([about_z(30.0), about_z(170.0), identity])
+    narrow = np.radians([0.0, 20.0, 0.0])
+    tcp = np.array([identity, identity, about_z(90.0)])
+    assert np.degrees(probe.closing_turn(objects, narrow, tcp)) == pytest.approx([30.0, -170.0, -90.0], abs=1e-4)
+    # fold 4, 10° off, estimated as no turn: 10°; 50° off is 40° off the next side; fold 2, 100° off: 80°.
+    turn, fold = np.radians([10.0, 50.0, 100.0, 25.0]), np.array([4, 4, 2, 2])
+    estimate = np.array([0.0, 0.0, 0.0, 2 * math.radians(25.0)])
+    assert probe.yaw_error_deg(estimate, turn, fold) == pytest.approx([10.0, 40.0, 80.0, 0.0], abs=1e-9)
+    # Turns of 10° and 20° at fold 2 (20° and 40° folded): their circular mean, 30°; fold 4 alone at 10°: 40°.
+    fixed = probe.fixed_yaw(np.radians([10.0, 20.0, 10.0]), np.array([2, 2, 4]))
+    assert {k: math.degrees(v) for k, v in fixed.items()} == pytest.approx({2: 30.0, 4: 40.0})
+
+
 def test_probe_collect_keeps_every_camera_frame(tmp_path):
     out = tmp_path / "frames.npz"
     assert _script("probe").main(["collect", "--worlds", "2", "--steps", "4", "--out", str(out)]) == 0
@@ -457,6 +482,8 @@ def test_probe_collect_keeps_every_camera_frame(tmp_path):
     assert frames["depth"].shape == (4, 60, 80) and frames["depth"].dtype == np.float16
     assert frames["target"].shape == (4, 7) and frames["proj"].shape == (4, 2)
     assert frames["symmetry"].shape == (4,) and frames["symmetry"].dtype == np.int32
+    assert frames["fold"].shape == (4,) and set(frames["fold"].tolist()) <= {0, 2, 4}
+    assert (np.abs(frames["turn"]) <= math.pi).all()
     assert ((frames["depth"] == 0) | (frames["depth"] > 0.05)).all()
     u, v = frames["proj"].T
     inside = (u > -0.5) & (u < 79.5) & (v > -0.5) & (v < 59.5) & (frames["target"][:, 2] < 0)
@@ -470,16 +497,18 @@ def test_probe_collect_keeps_every_camera_frame(tmp_path):
     assert not seen[0] or np.allclose([cols.mean(), rows.mean()], frames["centroid"][0])
     assert "git_commit" in json.loads(str(frames["provenance"]))
 
-    # The scripted grasp's views: its approach starts above the object, so the target is in view from the first frame.
-    scripted = tmp_path / "scripted.npz"
-    assert (
-        _script("probe").main(
-            ["collect", "--worlds", "2", "--steps", "4", "--policy", "scripted", "--out", str(scripted)]
+    # The scripted grasp's views, turning the wrist or not: its approach starts above the object, so the target is in
+    # view from the first frame.
+    for policy in ("scripted", "home"):
+        scripted = tmp_path / f"{policy}.npz"
+        assert (
+            _script("probe").main(
+                ["collect", "--worlds", "2", "--steps", "4", "--policy", policy, "--out", str(scripted)]
+            )
+            == 0
         )
-        == 0
-    )
-    with np.load(scripted) as f:
-        assert f["world"].tolist() == [0, 1, 0, 1] and f["inview"].all() and (f["target_px"] > 0).all()
+        with np.load(scripted) as f:
+            assert f["world"].tolist() == [0, 1, 0, 1] and f["inview"].all() and (f["target_px"] > 0).all()
 
 
 def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
@@ -508,6 +537,17 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     res = json.loads(turned.read_text())["log"][-1]["res"]
     assert res["inview"]["orientation_fixed_deg"] == pytest.approx(0.0, abs=0.5)
     assert 0.0 <= res["inview"]["orientation_deg"] <= 180.0 and "orientation_deg" not in res["all"]
+    capsys.readouterr()
+
+    # A yaw head: scored over the held-out frames in view of targets with a narrow side (the odd frames of worlds
+    # 0–5), every one 10° off: the best fixed turn is 10° (no error), no turn 10° off.
+    yawed = tmp_path / "probe_y.json"
+    assert probe.main([*argv[:6], "--steps", "2", "--bs", "4", "--yaw", "1", "--out", str(yawed)]) == 0
+    res = json.loads(yawed.read_text())["log"][-1]["res"]
+    assert res["inview"]["yaw_n"] == 6 and "yaw_deg" not in res["all"]
+    assert res["inview"]["yaw_fixed_deg"] == pytest.approx(0.0, abs=1e-4)
+    assert res["inview"]["yaw_zero_deg"] == pytest.approx(10.0, abs=1e-4)
+    assert 0.0 <= res["inview"]["yaw_deg"] <= 22.5
     capsys.readouterr()
 
     # Two files joined: the held-out worlds of each score, apart too; --train-sources 1 trains on the second alone.

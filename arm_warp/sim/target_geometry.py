@@ -121,8 +121,7 @@ def narrow_sides(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         The directions [rad] in [0, π) and the folds, each of shape ``(V,)``: 0 where the object fits within
         ``HOLD_WIDTH`` across every direction (any yaw holds it), 4 where the direction 90° away is as narrow (within
-        ``WIDTH_TOLERANCE``; a
-        box's footprint), 2 otherwise (one narrow direction, as a lying cylinder's axis).
+        ``WIDTH_TOLERANCE``; a box's footprint), 2 otherwise (one narrow direction, as a lying cylinder's axis).
     """
     width, _ = closing_widths(points)
     rows = np.arange(len(width))

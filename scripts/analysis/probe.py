@@ -5,8 +5,11 @@ Four steps, one subcommand each:
 * ``collect`` steps grasp worlds (5 s episodes) under smooth random torques — an Ornstein–Uhlenbeck process (σ 0.5,
   τ 20 steps) plus a weak pull towards the home pose — or, with ``--policy scripted``, under the scripted grasp of
   ``arm_warp.sim.scripted`` (approach, close, lift: the views of a policy that has learnt the task; every world starts
-  its next episode when the plan ends), and keeps every camera frame: the depth view (and with ``--rgb`` the colour
-  view), the target's pose in the camera frame and its symmetry, the realised occlusion, the target's pixel count,
+  its next episode when the plan ends), with ``--policy home`` under that grasp with the wrist kept at its home yaw
+  (the fingers' turn from the object's narrow side stays as drawn), and keeps every camera frame: the depth view (and
+  with ``--rgb`` the colour view), the target's pose in the camera frame and its symmetry, the turn about the vertical
+  from the fingers' closing axis to the target's narrow direction and how it repeats (``closing_turn``,
+  ``target_geometry.narrow_sides``' fold), the realised occlusion, the target's pixel count,
   pixel centroid and mask (from the camera's shape index; the mask bit-packed along each row), the world, episode
   and step, the label projected with the camera's pinhole and an in-view flag. Writes a ``.npz``
   (``/tmp/probe/frames.npz``: ~250 MB for 32 worlds and 1,250 steps, ~600 MB with ``--rgb``; not kept in git).
@@ -17,7 +20,9 @@ Four steps, one subcommand each:
   frames' mean, over all frames, those in view, and those in view by occlusion) and writes ``probe_NAME.json``;
   ``--shift PX`` trains on DrQ's random shifts of the views by up to PX pixels, each label moved with its view;
   ``--orientation W`` adds an orientation head and its loss (the learner's: ``1 − cos`` of the error under the
-  object's symmetry, over the frames in view), scored in degrees against the best fixed rotation;
+  object's symmetry, over the frames in view), scored in degrees against the best fixed rotation; ``--yaw W`` a yaw
+  head and its loss (``1 − cos`` of its error in the fingers' turn to the narrow side times its fold, over the
+  frames in view of targets with a narrow side), scored in degrees of turn against the best fixed turn and no turn;
   several ``--data`` files are joined (the held-out worlds of each score, also apart), ``--train-sources`` picks
   those whose frames train.
 * ``table`` prints the Markdown table of such runs (``results/perception/README.md``); ``encoders`` that of the encoder
@@ -25,11 +30,12 @@ Four steps, one subcommand each:
   ``scores`` every subset's scores of runs' last evaluations (by file, by camera-to-target distance).
 
     python scripts/analysis/probe.py collect [--worlds 32] [--steps 1250] [--seed 7] [--device cpu] [--rgb]
-        [--policy random|scripted] [--out FRAMES.npz]
+        [--policy random|scripted|home] [--out FRAMES.npz]
     python scripts/analysis/probe.py train NAME [--data FRAMES.npz ...] [--train-sources I ...] [--encoder base]
         [--norm raw|median|fixed] [--target xyz|xyz_std|uvz] [--coord 0|1] [--lr 1e-3] [--bs 128] [--steps 5000]
         [--minutes M] [--train-subset all|inview] [--aux-centroid W] [--aux-at centroid|label] [--aux-mask W]
-        [--shift PX] [--orientation W] [--rgb] [--holdout-worlds 6] [--eval-every 300] [--threads 1] [--out FILE.json]
+        [--shift PX] [--orientation W] [--yaw W] [--rgb] [--holdout-worlds 6] [--eval-every 300] [--threads 1]
+        [--out FILE.json]
     python scripts/analysis/probe.py table [NAME ...] [--dir results/perception] [--out FILE.md]
     python scripts/analysis/probe.py encoders NAME ... [--dir results/perception] [--out FILE.md]
     python scripts/analysis/probe.py scores NAME ... [--dir results/perception] [--out FILE.md]
@@ -79,6 +85,23 @@ FEATURE_DIM = 64
 # --- collect ----------------------------------------------------------------------------------------------------------
 
 
+POLICIES = ("random", "scripted", "home")
+"""``collect``'s policies: smooth random torques, the scripted grasp, and that grasp with the wrist at its home yaw."""
+
+
+def closing_turn(object_quat: np.ndarray, narrow_angle: np.ndarray, tcp_quat: np.ndarray) -> np.ndarray:
+    """The signed turn [rad] about the world's z from the fingers' closing axis (the TCP's x, ``tcp_quat`` (N, 4))
+    to an object's narrow direction (``narrow_angle`` (N,) in its body frame at rest, ``target_geometry.narrow_sides``)
+    at orientation ``object_quat`` (N, 4; quaternions x, y, z, w), both seen in the horizontal plane; in (−π, π]."""
+    from scipy.spatial.transform import Rotation
+
+    narrow = np.stack([np.cos(narrow_angle), np.sin(narrow_angle), np.zeros_like(narrow_angle)], axis=1)
+    narrow = Rotation.from_quat(object_quat).apply(narrow)
+    axis = Rotation.from_quat(tcp_quat).apply([1.0, 0.0, 0.0])
+    turn = np.arctan2(narrow[:, 1], narrow[:, 0]) - np.arctan2(axis[:, 1], axis[:, 0])
+    return (np.pi - (np.pi - turn) % (2.0 * np.pi)).astype(np.float32)
+
+
 def collect(
     worlds: int,
     steps: int,
@@ -97,12 +120,13 @@ def collect(
     from arm_warp.sim.env import ArmEnv
     from arm_warp.sim.observations import PROPRIO
     from arm_warp.sim.scripted import SEGMENTS, ScriptedGrasp
+    from arm_warp.sim.target_geometry import narrow_sides, variant_points
     from arm_warp.sim.tasks import HOME_Q
 
-    if policy not in ("random", "scripted"):
-        raise ValueError(f"policy must be 'random' or 'scripted', not {policy!r}")
+    if policy not in POLICIES:
+        raise ValueError(f"policy must be one of {', '.join(POLICIES)}, not {policy!r}")
     plan_s = sum(duration for _, duration in SEGMENTS)
-    if policy == "scripted" and episode_length_s < plan_s:
+    if policy != "random" and episode_length_s < plan_s:
         raise ValueError(f"the scripted grasp's plan takes {plan_s:g} s: --episode-length-s must be at least that")
 
     config = EnvConfig(task="grasp", episode_length_s=episode_length_s, seed=seed, sensors=SensorConfig(camera_rgb=rgb))
@@ -116,19 +140,21 @@ def collect(
     action = np.zeros((worlds, env.action_dim), np.float32)
     action[:, TORQUES : TORQUES + GAINS] = 1 / 3
     kept: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("depth", "target", "symmetry", "occlusion", "target_px", "centroid", "mask")
+        k: [] for k in ("depth", "target", "symmetry", "occlusion", "target_px", "centroid", "mask", "turn", "fold")
     }
     if rgb:
         kept["rgb"] = []
     kept.update(world=[], episode=[], episode_step=[])
-    controller = ScriptedGrasp(env) if policy == "scripted" else None
+    mode = {"scripted": "aligned", "home": "home"}.get(policy)
+    controller = ScriptedGrasp(env, mode=mode) if mode else None
+    narrow_angle, narrow_fold = narrow_sides(variant_points(*env.task.target_stage, env.scene.variant_names))
     start = time.time()
     for k in range(steps):
         pattern = sensing.pattern(k * substeps, substeps)  # the env's physics clock: k steps of a fresh env
         if controller is not None:
             if controller.finished:  # every world starts its next episode at once, as scripted_grasp.py's rounds
                 env.reset()
-                controller = ScriptedGrasp(env)
+                controller = ScriptedGrasp(env, mode=mode)
             env.step(controller.act())
         else:
             p = env.proprio.numpy()
@@ -152,6 +178,10 @@ def collect(
             kept["rgb"].append(np.round(groups["rgb"].numpy() * 255).astype(np.uint8))
         kept["target"].append(groups["target_camera"].numpy().copy())
         kept["symmetry"].append(env.object_symmetry.numpy().copy())
+        variant = env.disturbances.variant.numpy()
+        tcp_quat = env.proprio.numpy()[:, PROPRIO["tcp_quat"]]
+        kept["turn"].append(closing_turn(env.privileged.numpy()[:, 3:7], narrow_angle[variant], tcp_quat))
+        kept["fold"].append(narrow_fold[variant])
         kept["occlusion"].append(env.occlusion.numpy().copy())
         kept["target_px"].append(count)
         kept["centroid"].append(centroid)
@@ -375,6 +405,43 @@ def score_orientation(res: dict, degrees: np.ndarray, frames: dict, test: np.nda
         res[name]["orientation_fixed_deg"] = float(torch.rad2deg(torch.acos(cosine)).mean())
 
 
+def fold_angle(turn: np.ndarray, fold: np.ndarray) -> np.ndarray:
+    """The fingers' turn ``turn`` [rad] (``closing_turn``) as the angle the yaw head estimates, ``fold · turn`` (the
+    fold of ``target_geometry.narrow_sides``: a box's footprint repeats every 90°, a lying cylinder's every 180°)."""
+    return np.asarray(fold, dtype=np.float64) * np.asarray(turn, dtype=np.float64)
+
+
+def yaw_error_deg(estimate: np.ndarray, turn: np.ndarray, fold: np.ndarray) -> np.ndarray:
+    """The error [deg] of estimates ``estimate`` of ``fold_angle`` [rad], as a turn of the fingers: the wrapped
+    difference over the fold, at most 90° / fold."""
+    difference = np.asarray(estimate, dtype=np.float64) - fold_angle(turn, fold)
+    return np.degrees(np.abs(np.angle(np.exp(1j * difference))) / fold)
+
+
+def fixed_yaw(turn: np.ndarray, fold: np.ndarray) -> dict[int, float]:
+    """For each fold, the one estimate of ``fold_angle`` that the frames ``turn``, ``fold`` best agree with in
+    cosine (their circular mean): the yaw score's baseline, as the training frames' mean is the position's."""
+    angle = fold_angle(turn, fold)
+    return {int(k): float(np.angle(np.exp(1j * angle[fold == k]).mean())) for k in np.unique(fold)}
+
+
+def score_yaw(res: dict, degrees: np.ndarray, frames: dict, test: np.ndarray, constant: dict[int, float]) -> None:
+    """Add to each in-view subset of ``res`` the mean turn error [deg] of its held-out frames with a narrow side
+    (``degrees``, of those ``test`` frames in order), that of the fixed estimates ``constant`` (``fixed_yaw``) and
+    that of no turn (the fingers as they are), and how many frames those are."""
+    turn, fold = frames["turn"], frames["fold"]
+    scored = test & (fold > 0)
+    for name, rows in subsets(frames, test).items():
+        rows = rows & (fold > 0)
+        if not name.startswith("inview") or not rows.any():
+            continue
+        fixed = np.array([constant.get(int(k), 0.0) for k in fold[rows]])
+        res[name]["yaw_n"] = int(rows.sum())
+        res[name]["yaw_deg"] = float(degrees[rows[scored]].mean())
+        res[name]["yaw_fixed_deg"] = float(yaw_error_deg(fixed, turn[rows], fold[rows]).mean())
+        res[name]["yaw_zero_deg"] = float(yaw_error_deg(np.zeros(int(rows.sum())), turn[rows], fold[rows]).mean())
+
+
 def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
     """Train the probe (module docstring) on ``frames`` (of ``sources``: what ``collect`` recorded of each
     ``--data`` file); write ``args.out`` at every evaluation; return what it wrote."""
@@ -435,19 +502,32 @@ def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
         raise ValueError(
             f"--orientation needs the frames' 'symmetry', which {' '.join(args.data)} lacks: collect again"
         )
+    if args.yaw < 0.0:
+        raise ValueError(f"--yaw is a loss weight, 0 or more, not {args.yaw}")
+    if args.yaw > 0.0 and "turn" not in frames:
+        raise ValueError(f"--yaw needs the frames' 'turn' and 'fold', which {' '.join(args.data)} lacks: collect again")
     labels = Labels(args.target, frames["target"][:, :3], fit)
     fit_idx, test_idx = np.flatnonzero(fit), np.flatnonzero(test)
     encoder = ENCODERS[args.encoder](1 + 3 * args.rgb + 2 * args.coord, height, width, FEATURE_DIM)
     head = _mlp(FEATURE_DIM, FEATURE_DIM, 3)
     orient = _mlp(FEATURE_DIM, FEATURE_DIM, 6)
     """The orientation head (``--orientation``): a rotation from the 6-D representation, as the learner's."""
-    parameters = [*encoder.parameters(), *head.parameters(), *(orient.parameters() if args.orientation else [])]
+    turner = _mlp(FEATURE_DIM, FEATURE_DIM, 2)
+    """The yaw head (``--yaw``): (cos, sin) of ``fold_angle``, the fingers' turn to the narrow side times its fold."""
+    parameters = [*encoder.parameters(), *head.parameters()]
+    parameters += [*(orient.parameters() if args.orientation else []), *(turner.parameters() if args.yaw else [])]
     optimizer = torch.optim.Adam(parameters, lr=args.lr)
     if args.orientation:
         quaternion = torch.from_numpy(frames["target"][:, 3:7].astype(np.float32))
         symmetry = torch.from_numpy(frames["symmetry"].astype(np.int64))
         inview = torch.from_numpy(frames["inview"])
         constant = fixed_orientation(quaternion[fit & frames["inview"]], symmetry[fit & frames["inview"]])
+    if args.yaw:
+        folded = fold_angle(frames["turn"], frames["fold"])
+        yaw_goal = torch.from_numpy(np.stack([np.cos(folded), np.sin(folded)], 1).astype(np.float32))
+        yaw_rows = torch.from_numpy(frames["inview"] & (frames["fold"] > 0))
+        yaw_fit = fit & frames["inview"] & (frames["fold"] > 0)
+        yaw_constant = fixed_yaw(frames["turn"][yaw_fit], frames["fold"][yaw_fit])
     mean, std = torch.from_numpy(labels.mean.astype(np.float32)), torch.from_numpy(labels.std.astype(np.float32))
     xyz = torch.from_numpy(frames["target"][:, :3].astype(np.float32))
     shifts = np.random.default_rng(1)  # apart from the batches' stream: --shift 0 draws the batches it always drew
@@ -463,7 +543,7 @@ def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
 
     def predict(idx):
         """The decoded estimates of frames ``idx``, and the encoder's own prior of them (None without one)."""
-        out, priors, degrees = [], [], []
+        out, priors, degrees, yaws = [], [], [], []
         with torch.no_grad():
             for i in range(0, len(idx), 512):
                 j = idx[i : i + 512]
@@ -472,10 +552,16 @@ def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
                 if args.orientation:
                     cosine = orientation_cosine(rotation_from_6d(orient(feature)), quaternion[j], symmetry[j])
                     degrees.append(torch.rad2deg(torch.acos(cosine)).numpy())
+                if args.yaw:
+                    keep = yaw_rows[j].numpy()
+                    u = turner(feature[keep]).numpy()
+                    estimate = np.arctan2(u[:, 1], u[:, 0])
+                    yaws.append(yaw_error_deg(estimate, frames["turn"][j[keep]], frames["fold"][j[keep]]))
                 if getattr(encoder, "xyz", None) is not None:
                     priors.append(encoder.xyz.numpy())
         self_prior = np.concatenate(priors) if priors else None
-        return labels.decode(np.concatenate(out)), self_prior, np.concatenate(degrees) if degrees else None
+        decoded = labels.decode(np.concatenate(out))
+        return decoded, self_prior, np.concatenate(degrees) if degrees else None, np.concatenate(yaws) if yaws else None
 
     n_encoder = sum(p.numel() for p in encoder.parameters())
     n_head = sum(p.numel() for p in head.parameters())
@@ -508,6 +594,10 @@ def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
             cosine = orientation_cosine(rotation_from_6d(orient(feature)), quaternion[j], symmetry[j])
             weight = inview[j].float()
             loss = loss + args.orientation * ((1.0 - cosine) * weight).sum() / weight.sum().clamp(min=1.0)
+        if args.yaw:  # over the batch's frames in view of targets with a narrow side
+            u = nn.functional.normalize(turner(feature), dim=1)
+            cosine, weight = (u * yaw_goal[j]).sum(1), yaw_rows[j].float()
+            loss = loss + args.yaw * ((1.0 - cosine) * weight).sum() / weight.sum().clamp(min=1.0)
         if args.aux_centroid > 0.0:  # the target map on the target's visible pixels' centroid or its projection
             loss = loss + args.aux_centroid * encoder.heatmap_loss(where, pulled[j])
         if args.aux_mask > 0.0:
@@ -518,10 +608,12 @@ def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
         train_s += time.perf_counter() - tick
         out_of_time = time.time() - start > args.minutes * 60
         if step % args.eval_every == 0 or step == args.steps or out_of_time:
-            prediction, prior, degrees = predict(test_idx)
+            prediction, prior, degrees, yaws = predict(test_idx)
             res = score(prediction, frames, test, train_rows, prior=prior)
             if degrees is not None:
                 score_orientation(res, degrees, frames, test, constant)
+            if yaws is not None:
+                score_yaw(res, yaws, frames, test, yaw_constant)
             entry = {"step": step, "t": time.time() - start, "train_s": train_s, "s_per_step": train_s / step}
             out["log"].append({**entry, "loss": loss.item(), "res": res})
             scores = " | ".join(
@@ -532,6 +624,7 @@ def train(args, frames: dict[str, np.ndarray], sources: list) -> dict:
                     if "orientation_deg" in v
                     else ""
                 )
+                + (f" turn {v['yaw_deg']:.1f}° (fixed {v['yaw_fixed_deg']:.1f}°)" if "yaw_deg" in v else "")
                 for k, v in res.items()
                 if v["n"]
             )
@@ -722,9 +815,10 @@ def build_parser() -> ArgumentParser:
     c.add_argument("--rgb", action="store_true", help="keep the colour view too (~3x the file)")
     c.add_argument(
         "--policy",
-        choices=("random", "scripted"),
+        choices=POLICIES,
         default="random",
-        help="random torques, or the scripted grasp's approach, closing and lift (default: random)",
+        help="random torques, the scripted grasp's approach, closing and lift, or that with the wrist at its home "
+        "yaw (default: random)",
     )
     c.set_defaults(func=run_collect)
 
@@ -784,6 +878,14 @@ def build_parser() -> ArgumentParser:
         default=0.0,
         help="weight of an orientation head's loss (1 − cos of its error under the object's symmetry, over the frames "
         "in view), scored in degrees against the best fixed rotation (default: 0)",
+    )
+    t.add_argument(
+        "--yaw",
+        type=float,
+        default=0.0,
+        help="weight of a yaw head's loss (1 − cos of its error in the fingers' turn to the target's narrow side times "
+        "its fold, over the frames in view of targets with one), scored in degrees against the best fixed turn and "
+        "against none (default: 0)",
     )
     t.add_argument("--holdout-worlds", type=positive_int, default=6, help="worlds 0 … N−1 are held out (default: 6)")
     t.add_argument("--eval-every", type=positive_int, default=300, help="steps between evaluations (default: 300)")
