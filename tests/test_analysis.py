@@ -540,11 +540,13 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     capsys.readouterr()
 
     # A yaw head: scored over the held-out frames in view of targets with a narrow side (the odd frames of worlds
-    # 0–5), every one 10° off: the best fixed turn is 10° (no error), no turn 10° off.
+    # 0–5, frame 1 taken out of view), every one 10° off: the best fixed turn is 10° (no error), no turn 10° off.
+    np.savez(tmp_path / "frames_y.npz", **{**frames, "inview": frames["inview"] & (np.arange(16) != 1)})
     yawed = tmp_path / "probe_y.json"
-    assert probe.main([*argv[:6], "--steps", "2", "--bs", "4", "--yaw", "1", "--out", str(yawed)]) == 0
+    y = ["train", "y", "--data", str(tmp_path / "frames_y.npz"), "--encoder", "hires_d", "--steps", "2", "--bs", "4"]
+    assert probe.main([*y, "--yaw", "1", "--out", str(yawed)]) == 0
     res = json.loads(yawed.read_text())["log"][-1]["res"]
-    assert res["inview"]["yaw_n"] == 6 and "yaw_deg" not in res["all"]
+    assert res["inview"]["yaw_n"] == 5 and "yaw_deg" not in res["all"]
     assert res["inview"]["yaw_fixed_deg"] == pytest.approx(0.0, abs=1e-4)
     assert res["inview"]["yaw_zero_deg"] == pytest.approx(10.0, abs=1e-4)
     assert 0.0 <= res["inview"]["yaw_deg"] <= 22.5

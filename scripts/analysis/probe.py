@@ -430,7 +430,7 @@ def score_yaw(res: dict, degrees: np.ndarray, frames: dict, test: np.ndarray, co
     (``degrees``, of those ``test`` frames in order), that of the fixed estimates ``constant`` (``fixed_yaw``) and
     that of no turn (the fingers as they are), and how many frames those are."""
     turn, fold = frames["turn"], frames["fold"]
-    scored = test & (fold > 0)
+    scored = test & frames["inview"] & (fold > 0)
     for name, rows in subsets(frames, test).items():
         rows = rows & (fold > 0)
         if not name.startswith("inview") or not rows.any():
