@@ -316,8 +316,9 @@ DISTANCE_BINS = (0.2, 0.35)
 
 def subsets(frames: dict[str, np.ndarray], rows) -> dict[str, np.ndarray]:
     """The frames ``rows`` (a mask) split as the scores are: all, in view, in view by occlusion, pixel count and
-    camera-to-target distance; with frames of several files also all, in view and in view at occlusion < 0.2 of
-    each file (``NAME@I``, I its place among ``--data``)."""
+    camera-to-target distance, and in view by the fold of the target's narrow side where the frames keep it; with
+    frames of several files also all, in view and in view at occlusion < 0.2 of each file (``NAME@I``, I its place
+    among ``--data``)."""
     inview, occlusion, pixels = frames["inview"], frames["occlusion"], frames["target_px"]
     distance = np.linalg.norm(frames["target"][:, :3], axis=1)
     near, far = DISTANCE_BINS
@@ -331,6 +332,9 @@ def subsets(frames: dict[str, np.ndarray], rows) -> dict[str, np.ndarray]:
         f"inview_dist{near:g}-{far:g}": rows & inview & (distance >= near) & (distance < far),
         f"inview_dist>={far:g}": rows & inview & (distance >= far),
     }
+    if "fold" in frames:  # the targets with a narrow side, by how it repeats (a box's footprint, a lying cylinder)
+        for k in (2, 4):
+            out[f"inview_fold{k}"] = rows & inview & (frames["fold"] == k)
     source = frames.get("source")
     if source is not None and source.max() > 0:
         for i in range(int(source.max()) + 1):
@@ -413,7 +417,7 @@ def fold_angle(turn: np.ndarray, fold: np.ndarray) -> np.ndarray:
 
 def yaw_error_deg(estimate: np.ndarray, turn: np.ndarray, fold: np.ndarray) -> np.ndarray:
     """The error [deg] of estimates ``estimate`` of ``fold_angle`` [rad], as a turn of the fingers: the wrapped
-    difference over the fold, at most 90° / fold."""
+    difference over the fold, at most 180° / fold."""
     difference = np.asarray(estimate, dtype=np.float64) - fold_angle(turn, fold)
     return np.degrees(np.abs(np.angle(np.exp(1j * difference))) / fold)
 
