@@ -263,6 +263,7 @@ def test_failure_anatomy_tables_phases_draws_and_the_script_by_hand():
 
     anatomy = _script("failure_anatomy")
     drawn = {"object": np.array(["cube", "cube", "cone", "cone"]), "occlusion": np.array([0.05, 0.2, 0.6, 0.65])}
+    drawn["narrow_side"] = np.array(["square footprint"] * 2 + ["any yaw holds"] * 2)  # the rows by it come first
     policy = {
         "draws": drawn,
         "success": np.array([True, False, False, False]),
@@ -286,12 +287,20 @@ def test_failure_anatomy_tables_phases_draws_and_the_script_by_hand():
     assert t["first_success_step"] == {"target": 50.0, "scripted": 80.0}
     # the centring's medians over the episodes that shut near the object (never shut: NaN, left out)
     at_shut = t["at_shut"]
-    assert at_shut["offset_at_shut_mm"]["target"] == {"all": 12.0, "cone": 20.0, "cube": 4.0}
-    assert at_shut["offset_at_shut_mm"]["scripted"] == {"all": 2.5, "cone": 4.0, "cube": 2.0}
-    assert at_shut["turn_at_shut_deg"]["target"] == {"all": 25.0, "cone": 40.0, "cube": 10.0}
+    assert at_shut["offset_at_shut_mm"]["target"] == {"all": 12.0, "cone": 20.0, "cube": 4.0} | {
+        "any yaw holds": 20.0,
+        "square footprint": 4.0,
+    }
+    assert list(at_shut["offset_at_shut_mm"]["target"]) == ["all", "any yaw holds", "square footprint", "cone", "cube"]
+    assert at_shut["offset_at_shut_mm"]["scripted"]["cone"] == 4.0
+    assert at_shut["turn_at_shut_deg"]["target"]["square footprint"] == 10.0
     # wider than the fingers hold: over HOLD_WIDTH (81 mm), of the closes that happened
-    assert at_shut["too wide"]["target"] == {"all": [1, 2], "cone": [1, 1], "cube": [0, 1]}
-    assert at_shut["too wide"]["scripted"] == {"all": [1, 4], "cone": [1, 2], "cube": [0, 2]}
+    assert at_shut["too wide"]["target"]["all"] == [1, 2] and at_shut["too wide"]["target"]["cone"] == [1, 1]
+    assert at_shut["too wide"]["scripted"]["any yaw holds"] == [1, 2] and at_shut["too wide"]["scripted"]["cube"] == [
+        0,
+        2,
+    ]
+    assert t["by_draw"]["narrow_side"]["square footprint"] == {"target": [1, 2, 0.5], "scripted": [2, 2, 1.0]}
     assert t["by_draw"]["object"]["cube"] == {"target": [1, 2, 0.5], "scripted": [2, 2, 1.0]}
     assert t["by_draw"]["occlusion"]["0.5–0.7"]["scripted"] == [1, 2, 0.5]
     assert t["by_draw"]["occlusion"]["0.3–0.5"]["target"] == [0, 0, None]

@@ -5,7 +5,8 @@ episode each of every behaviour of ``--behaviours``: ``target`` (the checkpoint'
 ``online`` (its online policy), ``scripted`` (``arm_warp.sim.scripted``: the demonstrations' controller, planned
 from the true object pose, equal gains, the fingers closing across the object's narrowest width) and ``home`` (the
 same controller with the wrist kept at its home yaw: what a policy gets that never turns it). For each episode: its
-draws (the object, its material, mass, friction and pose; light, occlusion, texture, visual noise, force drift), its
+draws (the object and what yaw holds it, its material, mass, friction and pose; light, occlusion, texture, visual
+noise, force drift), its
 success (the env's flag) and where a failure stopped:
 
 * ``never near``: the TCP never came within 5 cm (the hold radius) of the object's centre of mass;
@@ -20,8 +21,8 @@ script does not; and, when the gripper was first commanded shut near the object,
 horizontal distance from the object's centre of mass) and its yaw: the object's width across the fingers there (its
 extent along the TCP's closing axis, at its pose of that step), how far the closing axis is turned from the nearest
 of the object's narrowest directions, and the share of the closes whose width exceeds what the fingers can hold
-(``target_geometry.HOLD_WIDTH``), each by object. Writes ``--out`` (JSON) and a Markdown table beside
-it.
+(``target_geometry.HOLD_WIDTH``), each by what yaw holds the object and by object. Writes ``--out`` (JSON) and a
+Markdown table beside it.
 
     python scripts/analysis/failure_anatomy.py --checkpoint CKPT [--worlds N] [--behaviours target scripted] [--out F]
 """
@@ -51,6 +52,9 @@ LUX_EDGES = (0.0, 500.0, 2000.0, 5000.0, 10000.0)
 OCCLUSION_EDGES = (0.0, 0.1, 0.3, 0.5, 0.7)
 CONTINUOUS = ("mass_scale", "friction", "visual_noise", "force_drift_n", "light_elevation", "object_x", "object_y")
 """Draws binned by thirds of their values over the worlds."""
+NARROW_SIDES = {0: "any yaw holds", 2: "one narrow direction", 4: "square footprint"}
+"""The ``narrow_side`` draw: the object's fold (``target_geometry.narrow_sides``), what yaw of the fingers holds it:
+any (within ``HOLD_WIDTH`` every way), one direction (and its opposite), or four 90° apart."""
 AT_SHUT = {
     "offset_at_shut_mm": "the TCP's horizontal distance from the object's centre of mass [mm]",
     "turn_at_shut_deg": "the closing axis's turn from the nearest of the object's narrowest directions [deg]",
@@ -65,12 +69,15 @@ def draws(env) -> dict:
 
     from arm_warp.sensors.camera import TEXTURES
     from arm_warp.sim.randomization import MATERIAL_NAMES
+    from arm_warp.sim.target_geometry import narrow_sides, variant_points
 
     d = env.disturbances
     pose = d.object_pose.numpy()
     names = env.scene.variant_names
+    _, fold = narrow_sides(variant_points(*env.task.target_stage, names))
     return {
         "object": np.array([names[i] for i in d.variant.numpy()]),
+        "narrow_side": np.array([NARROW_SIDES[k] for k in fold[d.variant.numpy()]]),
         "material": np.array([MATERIAL_NAMES[i] for i in d.material.numpy()]),
         "texture": np.array([TEXTURES[i] for i in d.texture.numpy()]),
         "lux": d.lux.numpy().copy(),
@@ -275,8 +282,9 @@ def tabulate(episodes: dict[str, dict]) -> dict:
         out["by_draw"][name] = {
             label: {b: rate(e["success"][label_of == label]) for b, e in episodes.items()} for label in labels
         }
-    objects = ["all", *sorted(set(drawn["object"].tolist()))]
-    of = {label: (drawn["object"] == label) | (label == "all") for label in objects}
+    sides = [label for label in NARROW_SIDES.values() if label in set(drawn["narrow_side"].tolist())]
+    objects = ["all", *sides, *sorted(set(drawn["object"].tolist()))]
+    of = {label: (drawn["object"] == label) | (drawn["narrow_side"] == label) | (label == "all") for label in objects}
     out["at_shut"] = {
         figure: {b: {label: _median(e[figure][of[label]]) for label in objects} for b, e in episodes.items()}
         for figure in AT_SHUT
