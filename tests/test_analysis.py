@@ -560,6 +560,9 @@ def test_probe_train_scores_held_out_worlds_and_tables_them(tmp_path, capsys):
     assert res["inview"]["yaw_zero_deg"] == pytest.approx(10.0, abs=1e-4)
     assert 0.0 <= res["inview"]["yaw_deg"] <= 45.0 and res["inview_fold4"]["yaw_n"] == 5
     assert res["inview_fold2"]["n"] == 0 and "yaw_deg" not in res["inview_fold2"]
+    assert probe.main(["scores", "y", "--dir", str(tmp_path)]) == 0
+    table = capsys.readouterr().out
+    assert "| no turn's [deg] |" in table and "| y | 2 | inview_fold4 | 5 |" in table and "| 5 | " in table
     capsys.readouterr()
 
     # Two files joined: the held-out worlds of each score, apart too; --train-sources 1 trains on the second alone.

@@ -773,19 +773,23 @@ def _emit(text: str, out: str | None) -> int:
 def scores_table(directory: str, names: list[str]) -> str:
     """The Markdown table of each run's last evaluation, a row per scored subset: its frames, the RMSE and median
     error of the estimate and the RMSE of the training frames' mean [mm]; where a run trained an orientation head,
-    its mean error and the best fixed rotation's [deg]."""
+    its mean error and the best fixed rotation's [deg]; where one trained a yaw head, the frames it scores (those with
+    a narrow side) and its mean turn error, the best fixed turn's and no turn's [deg]."""
     lasts = {name: _load_run(directory, name)["log"][-1] for name in names}
     oriented = any("orientation_deg" in r for last in lasts.values() for r in last["res"].values())
+    yawed = any("yaw_deg" in r for last in lasts.values() for r in last["res"].values())
     head = "| run | step | frames | n | RMSE | median | mean's RMSE |"
-    lines = [
-        head + (" orientation [deg] | fixed rotation's [deg] |" if oriented else ""),
-        "|---" * (7 + 2 * oriented) + "|",
-    ]
+    head += " orientation [deg] | fixed rotation's [deg] |" if oriented else ""
+    head += " frames with a narrow side | turn [deg] | fixed turn's [deg] | no turn's [deg] |" if yawed else ""
+    lines = [head, "|---" * (7 + 2 * oriented + 4 * yawed) + "|"]
     for name, last in lasts.items():
         for subset, r in last["res"].items():
             cells = [f"{r[k]:.0f}" if math.isfinite(r[k]) else "–" for k in ("rmse_mm", "median_mm", "mean_mm")]
             if oriented:
                 cells += [f"{r[k]:.1f}" if k in r else "–" for k in ("orientation_deg", "orientation_fixed_deg")]
+            if yawed:
+                cells += [str(r.get("yaw_n", "–"))]
+                cells += [f"{r[k]:.1f}" if k in r else "–" for k in ("yaw_deg", "yaw_fixed_deg", "yaw_zero_deg")]
             lines.append(f"| {name} | {last['step']} | {subset} | {r['n']} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
