@@ -36,10 +36,10 @@ TRAINING_RUNS = (
 """The GPU training runs the README shows, with what each is; all ran after the fingers of every world moved
 (``results/gpu/README.md`` has the earlier runs)."""
 SWEEPS = (
-    "results/sweeps/grasp_arms_25hz/sweep.json",
     "results/sweeps/grasp_resume_25hz/sweep.json",
     "results/sweeps/grasp_finetune_25hz/sweep.json",
     "results/sweeps/grasp_priv_25hz/sweep.json",
+    "results/sweeps/grasp_aligned_resumed/sweep.json",
 )
 """The learner sweeps the README shows (each the rows of ``sweep_table.py``): those of the current recipe (25 Hz,
 one scripted episode a world, one small exploration std); ``results/sweeps/`` holds the earlier ones."""
@@ -110,7 +110,8 @@ def _target(row: dict, key: str) -> str:
 def sweeps_table() -> str:
     lines = [
         "Learner sweeps on grasp, each sweep's runs trained together in one process, under the `paper` reward arm "
-        "(eq. 3 as written) or the `shaped` one (with the staged shaping); SR is the deterministic evaluation under "
+        "(eq. 3 as written), the `shaped` one (with the staged shaping) or the `aligned` one (shaped, and paid for "
+        "the fingers' turn to the object's narrow side); SR is the deterministic evaluation under "
         "Table 3 (1024 episodes) of the last checkpoint and, where the sweep saved others, of the saved one that "
         "ended the most successful window of training episodes (best saved), each checkpoint's online policy and, "
         "where the sweep evaluated it, its target policy (the Polyak average the TD targets read); a resumed run's "
