@@ -6,8 +6,7 @@ episode each of every behaviour of ``--behaviours``: ``target`` (the checkpoint'
 from the true object pose, equal gains, the fingers closing across the object's narrowest width) and ``home`` (the
 same controller with the wrist kept at its home yaw: what a policy gets that never turns it). For each episode: its
 draws (the object and what yaw holds it, its material, mass, friction and pose; light, occlusion, texture, visual
-noise, force drift), its
-success (the env's flag) and where a failure stopped:
+noise, force drift), its success (the env's flag) and where a failure stopped:
 
 * ``never near``: the TCP never came within 5 cm (the hold radius) of the object's centre of mass;
 * ``near, never shut``: it did, but the gripper was never commanded shut there;
@@ -69,12 +68,11 @@ def draws(env) -> dict:
 
     from arm_warp.sensors.camera import TEXTURES
     from arm_warp.sim.randomization import MATERIAL_NAMES
-    from arm_warp.sim.target_geometry import narrow_sides, variant_points
 
     d = env.disturbances
     pose = d.object_pose.numpy()
     names = env.scene.variant_names
-    _, fold = narrow_sides(variant_points(*env.task.target_stage, names))
+    _, fold = env.task.narrow_sides()
     return {
         "object": np.array([names[i] for i in d.variant.numpy()]),
         "narrow_side": np.array([NARROW_SIDES[k] for k in fold[d.variant.numpy()]]),

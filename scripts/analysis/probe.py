@@ -120,7 +120,6 @@ def collect(
     from arm_warp.sim.env import ArmEnv
     from arm_warp.sim.observations import PROPRIO
     from arm_warp.sim.scripted import SEGMENTS, ScriptedGrasp
-    from arm_warp.sim.target_geometry import narrow_sides, variant_points
     from arm_warp.sim.tasks import HOME_Q
 
     if policy not in POLICIES:
@@ -147,7 +146,7 @@ def collect(
     kept.update(world=[], episode=[], episode_step=[])
     mode = {"scripted": "aligned", "home": "home"}.get(policy)
     controller = ScriptedGrasp(env, mode=mode) if mode else None
-    narrow_angle, narrow_fold = narrow_sides(variant_points(*env.task.target_stage, env.scene.variant_names))
+    narrow_angle, narrow_fold = env.task.narrow_sides()
     start = time.time()
     for k in range(steps):
         pattern = sensing.pattern(k * substeps, substeps)  # the env's physics clock: k steps of a fresh env

@@ -439,13 +439,13 @@ class Task:
         ):
             setattr(self.weights, name, getattr(r, name))
         aligned = "aligned" in arms
-        angle, fold = self._narrow_sides() if aligned else (np.zeros(1), np.zeros(1, dtype=np.int32))
+        angle, fold = self.narrow_sides() if aligned else (np.zeros(1), np.zeros(1, dtype=np.int32))
         direction = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=1)
         self.weights.align_direction = wp.array(direction, dtype=wp.vec3, device=dev)
         self.weights.align_fold = wp.array(fold.astype(np.int32), dtype=wp.int32, device=dev)
         self._home_q = wp.array(HOME_Q, dtype=float, device=dev)
 
-    def _narrow_sides(self) -> tuple[np.ndarray, np.ndarray]:
+    def narrow_sides(self) -> tuple[np.ndarray, np.ndarray]:
         """Each target variant's narrow direction and fold (``target_geometry.narrow_sides``), in the scene's order."""
         from ..target_geometry import narrow_sides, variant_points  # (target_geometry reads this module's margin)
 
