@@ -49,6 +49,7 @@ CORE_OPTIONS = {
     "target_every_step": True,
     "perception_max_grad_norm": 10.0,
     "symlog_inputs": True,
+    "flat_readout": True,
 }
 """The learner-core options of issue 31 at once (``docs/learner.md``)."""
 

@@ -770,8 +770,8 @@ def _collect(alg, steps: int) -> None:
 
 @pytest.mark.parametrize("every_step", [False, True])
 def test_td3_options_train_and_targets_move_after_every_critic_step_only_when_asked(every_step):
-    """Twin critics (categorical with ``target_every_step``), 3-step returns, target smoothing and a perception clip
-    of its own train; the targets follow the online networks after an iteration without an actor step only with
+    """Twin critics (categorical with ``target_every_step``, and the flat readout of f_v), 3-step returns, target
+    smoothing and a perception clip of its own train; the targets follow the online networks after an iteration without an actor step only with
     ``target_every_step``."""
     alg = _small_learner(
         "dpg_ddpg",
@@ -785,8 +785,10 @@ def test_td3_options_train_and_targets_move_after_every_critic_step_only_when_as
         target_every_step=every_step,
         perception_max_grad_norm=1.0,
         critic_bins=21 if every_step else 0,
+        flat_readout=every_step,
     )
     assert len(alg.critic.heads) == len(alg.target_critic.heads) == 2
+    assert (alg.policy.perception.f_v.flat is not None) == every_step
     targets = []
     for _ in range(2):  # the first iteration's step is an actor step, the second's is not
         _collect(alg, 4)

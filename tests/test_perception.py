@@ -200,6 +200,51 @@ def test_vision_feature_locates_a_spot_anywhere_in_the_image():
     assert rmse < 0.25, rmse
 
 
+def test_the_flat_readout_alone_reads_a_bars_direction():
+    """Without ``flat`` f_v keeps the parameters that checkpoints hold (its convolutions and a projection of the 3d
+    summaries and d̄); with it, trained through the flattened map alone (the projection's columns of the keypoints,
+    means and d̄ held at zero), a linear read-out of the feature finds the direction of a 14×3-pixel bar 0.1 m nearer
+    than a plane, anywhere near the centre of a 24×32 depth image, as (cos 2θ, sin 2θ): a median error under 5°
+    (predicting nothing errs by 45°)."""
+    d = 16
+    plain = perception.VisionEncoder(1, 24, 32, d)
+    assert {k.split(".")[0] for k in plain.state_dict()} == {"conv", "out"} and plain.out.in_features == 3 * d + 1
+    torch.manual_seed(0)
+    encoder, head = perception.VisionEncoder(1, 24, 32, d, flat=True), torch.nn.Linear(d, 2)
+    assert encoder.out.in_features == 4 * d + 1
+    keep = torch.zeros_like(encoder.out.weight)
+    keep[:, 3 * d + 1 :] = 1.0
+    with torch.no_grad():
+        encoder.out.weight.mul_(keep)
+    encoder.out.weight.register_hook(lambda grad: grad * keep)
+    generator = torch.Generator().manual_seed(0)
+    ys, xs = torch.meshgrid(torch.arange(24.0), torch.arange(32.0), indexing="ij")
+
+    def data(batch=64):
+        u = torch.rand(batch, 3, generator=generator)
+        theta = u[:, 0] * math.pi
+        dx, dy = xs - (16 + (u[:, 1, None, None] - 0.5) * 8), ys - (12 + (u[:, 2, None, None] - 0.5) * 6)
+        c, s = torch.cos(theta)[:, None, None], torch.sin(theta)[:, None, None]
+        bar = ((dx * c + dy * s).abs() < 7) & ((dy * c - dx * s).abs() < 1.5)
+        return torch.where(bar, 0.4, 0.5).unsqueeze(1), theta
+
+    optimizer = torch.optim.Adam([*encoder.parameters(), *head.parameters()], lr=3e-3)
+    for _ in range(300):
+        image, theta = data()
+        target = torch.stack([torch.cos(2 * theta), torch.sin(2 * theta)], dim=-1)
+        loss = torch.nn.functional.mse_loss(head(encoder(image)[0]), target)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    image, theta = data(256)
+    with torch.no_grad():
+        p = head(encoder(image)[0])
+    error = torch.rad2deg(torch.atan2(p[:, 1], p[:, 0]) - 2 * theta).remainder(360.0)
+    error = torch.minimum(error, 360.0 - error) / 2
+    assert error.median() < 5.0, error.median()
+    assert encoder.out.weight[:, : 3 * d + 1].abs().max() == 0.0
+
+
 def test_the_orientation_error_counts_the_smallest_angle_under_the_objects_symmetry():
     """Turns worked by hand: 90° about z is no error for a cube, a square prism or a cylinder but 90° for a polyhedron;
     90° about x is no error for a cube only; 30° about z is 30° for all but the cylinder; a 6-D vector gives a

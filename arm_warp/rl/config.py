@@ -100,6 +100,9 @@ class AlgorithmConfig:
     symlog_inputs: bool = False
     """f_f reads the wrench, and g_SNR each modality's mean, through ``symlog`` (``perception.Perception``); off: as
     they come, in newtons and newton-metres."""
+    flat_readout: bool = False
+    """f_v's feature also reads its last feature map flattened (linear, LayerNorm, tanh: DrQ's head), beside the
+    spatial-softmax keypoints and the channel means (``perception.VisionEncoder``); off: those summaries alone."""
     max_grad_norm: float = 10.0
     """Clip of the gradient norm of the critic's step (critic and perception together, unless
     ``perception_max_grad_norm``) and of the actor's."""

@@ -299,6 +299,7 @@ class DpgDdpg:
             attention=self.variant.attention,
             gain_fusion=a.gain_fusion,
             symlog_inputs=a.symlog_inputs,
+            flat_readout=a.flat_readout,
         )
         confidences = "confidence" in groups["actor"]
         self.state_dim = obs["proprio"].shape[1] + obs["gripper"].shape[1] + (3 if confidences else 0) + a.feature_dim

@@ -194,9 +194,16 @@ class VisionEncoder(nn.Module):
     blind to where in the image a response lies (the convolutions are translation-equivariant), so on its own it
     cannot say where the target is; the keypoints can. The convolutions pad by replicating the border: zero padding
     would put a step around every view, and the keypoints would settle on the frame.
+
+    With ``flat`` the feature also reads the whole last map, flattened through a linear layer, LayerNorm and tanh
+    (DrQ's encoder head, Yarats et al. 2021): how the responses lie beside one another — the directions of an
+    object's edges — which the keypoints and the means pool away. On the offline probe's frames of the scripted grasp
+    at the home yaw (``results/perception/probe_yaw.md``) it read the turn from the fingers' closing axis to the
+    object's narrow side to 19° in view where the keypoints and means alone read 35°, and the position to 68 mm where
+    they read 97.
     """
 
-    def __init__(self, channels: int, height: int, width: int, feature_dim: int):
+    def __init__(self, channels: int, height: int, width: int, feature_dim: int, flat: bool = False):
         super().__init__()
         self.conv = nn.Sequential(
             nn.Conv2d(channels + 2, 32, 5, stride=2, padding=2, padding_mode="replicate"),
@@ -213,7 +220,12 @@ class VisionEncoder(nn.Module):
             rows, cols = (rows + 1) // 2, (cols + 1) // 2
         self.register_buffer("grid", _image_grid(rows, cols), persistent=False)
         """Image position of each token, (tokens, 2)."""
-        self.out = nn.Linear(3 * feature_dim + 1, feature_dim)
+        self.flat = None
+        if flat:
+            self.flat = nn.Sequential(
+                nn.Linear(rows * cols * feature_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh()
+            )
+        self.out = nn.Linear((4 if flat else 3) * feature_dim + 1, feature_dim)
 
     def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         depth = image[:, :1]
@@ -221,10 +233,13 @@ class VisionEncoder(nn.Module):
         level = _valid_median(depth.flatten(1), valid.flatten(1))  # d̄, (B,)
         relief = (depth - level.view(-1, 1, 1, 1)) * valid * RELIEF_SCALE
         x = torch.cat([relief, image[:, 1:], self.pixels.expand(image.shape[0], -1, -1, -1)], dim=1)
-        tokens = self.conv(x).flatten(2).transpose(1, 2)  # (B, tokens, d)
+        maps = self.conv(x)
+        tokens = maps.flatten(2).transpose(1, 2)  # (B, tokens, d)
         keypoints = torch.softmax(tokens, dim=1).transpose(1, 2) @ self.grid  # (B, d, 2)
-        summary = torch.cat([keypoints.flatten(1), tokens.mean(dim=1), level.unsqueeze(-1)], dim=-1)
-        return self.out(summary), tokens
+        summary = [keypoints.flatten(1), tokens.mean(dim=1), level.unsqueeze(-1)]
+        if self.flat is not None:
+            summary.append(self.flat(maps.flatten(1)))
+        return self.out(torch.cat(summary, dim=-1)), tokens
 
 
 def _valid_median(values: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
@@ -257,6 +272,7 @@ class Perception(nn.Module):
         symlog_inputs: f_f reads the wrench as ``symlog(x) = sign(x) ln(1 + |x|)`` of its newtons and newton-metres,
             and g_SNR each modality's mean μ so, instead of as they come (the wrench reaches tens of newtons, which
             saturates f_f's first layer and, through μ, the attention at τ = 0.1).
+        flat_readout: f_v's feature also reads its last map flattened (``VisionEncoder``'s ``flat``).
     """
 
     def __init__(
@@ -271,6 +287,7 @@ class Perception(nn.Module):
         gain_fusion: bool = False,
         tau: float = TEMPERATURE,
         symlog_inputs: bool = False,
+        flat_readout: bool = False,
     ):
         super().__init__()
         self.symlog_inputs = symlog_inputs
@@ -278,7 +295,7 @@ class Perception(nn.Module):
         self.gain_fusion = gain_fusion
         self.tau = tau
         self.feature_dim = feature_dim
-        self.f_v = VisionEncoder(*image_shape, feature_dim)
+        self.f_v = VisionEncoder(*image_shape, feature_dim, flat=flat_readout)
         self.f_f = _mlp(math.prod(wrench_shape), 128, feature_dim)
         self.f_l = _mlp(math.prod(lidar_shape), 128, feature_dim)
         self.w_v = nn.Linear(feature_dim, 1)

@@ -28,13 +28,16 @@ unchanged:
   target (its shape index), a label for each pixel where the pose gives three numbers a frame.
 
 * ``flat`` — the base encoder whose feature also reads its last 10x8 map flattened (DrQ's head: linear, LayerNorm,
-  tanh), so that the arrangement of the responses around the object (its edges' directions) reaches the feature.
+  tanh), so that the arrangement of the responses around the object (its edges' directions) reaches the feature:
+  ``VisionEncoder``'s ``flat``, the learner's ``--flat-readout``. (The runs ``ori256_flat`` and ``yaw_home_flat`` trained
+  a subclass of their commits that drew the same layers' initial weights in another order.)
 
 ``--aux-mask`` works on every target map (``geo``'s cells read the share of each cell the target covers).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -276,28 +279,6 @@ class SegEncoder(FineGeoEncoder):
     mask_readout = True
 
 
-class FlatEncoder(VisionEncoder):
-    """VisionEncoder whose feature also reads its whole last map, flattened through a linear layer, LayerNorm and
-    tanh (DrQ's encoder head, Yarats et al. 2021): where on the map each response lies beside its neighbours', which
-    the keypoints and the channel means pool away."""
-
-    def __init__(self, channels: int, height: int, width: int, feature_dim: int):
-        super().__init__(channels, height, width, feature_dim)
-        rows, cols = _halved(height, width, 3)[-1]
-        self.flat = nn.Sequential(
-            nn.Linear(rows * cols * feature_dim, feature_dim), nn.LayerNorm(feature_dim), nn.Tanh()
-        )
-        self.out = nn.Linear(4 * feature_dim + 1, feature_dim)
-
-    def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x, level = _relief_input(self, image)
-        maps = self.conv(x)
-        tokens = maps.flatten(2).transpose(1, 2)  # (B, tokens, d)
-        keypoints = torch.softmax(tokens, dim=1).transpose(1, 2) @ self.grid
-        summary = [keypoints.flatten(1), tokens.mean(dim=1), level.unsqueeze(-1), self.flat(maps.flatten(1))]
-        return self.out(torch.cat(summary, dim=-1)), tokens
-
-
 ENCODERS = {
     "base": VisionEncoder,
     "temp": TempEncoder,
@@ -307,6 +288,6 @@ ENCODERS = {
     "geo": GeoEncoder,
     "geo_fine": FineGeoEncoder,
     "seg": SegEncoder,
-    "flat": FlatEncoder,
+    "flat": functools.partial(VisionEncoder, flat=True),
 }
 """The encoders ``train --encoder`` chooses from, by name."""
