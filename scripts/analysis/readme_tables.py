@@ -36,10 +36,10 @@ TRAINING_RUNS = (
 """The GPU training runs the README shows, with what each is; all ran after the fingers of every world moved
 (``results/gpu/README.md`` has the earlier runs)."""
 SWEEPS = (
-    "results/sweeps/grasp_resume_25hz/sweep.json",
     "results/sweeps/grasp_finetune_25hz/sweep.json",
     "results/sweeps/grasp_priv_25hz/sweep.json",
     "results/sweeps/grasp_aligned_resumed/sweep.json",
+    "results/sweeps/grasp_flat_25hz/sweep.json",
 )
 """The learner sweeps the README shows (each the rows of ``sweep_table.py``): those of the current recipe (25 Hz,
 one scripted episode a world, one small exploration std); ``results/sweeps/`` holds the earlier ones."""
