@@ -526,6 +526,34 @@ def test_asymmetric_critic_reads_the_true_target_pose_and_the_actor_only_as_the_
     assert priv.alg.num_updates == TINY.updates_per_iteration
 
 
+def test_the_privileged_inputs_hold_the_fingers_turn_to_the_narrow_side_only_when_asked(envs, tmp_path):
+    """``privileged_alignment``: the env's ``alignment`` group (cos kΔ, sin kΔ) is the last two privileged features of
+    the critic and of a privileged actor, stored for s_t and s_{t+1}, and turning it moves the action; a checkpoint
+    without it gets one clear error."""
+    vec = envs["grasp"]
+    obs = vec.get_observations().clone()
+    aligned = TrainConfig(algorithm=dataclasses.replace(TINY, privileged_actor=True, privileged_alignment=True))
+    runner = DpgRunner(vec, to_rsl_rl(aligned), log_dir=None, device="cpu")
+    alg = runner.alg
+    assert alg.policy.input_names[-2:] == ["privileged", "alignment"] and "alignment" in alg.groups
+    assert alg.actor.net[0].in_features == alg.state_dim + 12
+    assert alg.critic.heads[0][0].in_features == alg.state_dim + 12 + vec.num_actions
+    with torch.no_grad():
+        state, _ = alg.policy.encode(obs)
+        turn = torch.from_numpy(vec.env.task.alignment.numpy())
+        torch.testing.assert_close(turn.norm(dim=1), torch.ones(len(turn)))  # every target rests on the bench
+        torch.testing.assert_close(alg._critic_input(state, obs)[:, -2:], turn)
+        turned = obs.clone()
+        turned["alignment"] = -turn
+        assert (alg.policy(turned) - alg.policy(obs))[:, :6].abs().min() > 0
+    pose_only = TrainConfig(algorithm=dataclasses.replace(TINY, privileged_actor=True))
+    DpgRunner(vec, to_rsl_rl(pose_only), log_dir=None, device="cpu").save(str(tmp_path / "pose.pt"))
+    with pytest.raises(CheckpointError, match="has a pose-only privileged input, this run a pose-and-alignment one"):
+        runner.load(str(tmp_path / "pose.pt"))
+    runner.learn(1)  # its updates read the stored alignment for s_t and s_{t+1}
+    assert runner.alg.num_updates == TINY.updates_per_iteration
+
+
 def test_foreign_and_truncated_checkpoints_get_one_clear_error(envs, tmp_path):
     config = TrainConfig(algorithm=TINY, steps_per_iteration=2)
     runner = DpgRunner(envs["grasp"], to_rsl_rl(config), log_dir=None, device="cpu")
@@ -771,8 +799,8 @@ def _collect(alg, steps: int) -> None:
 @pytest.mark.parametrize("every_step", [False, True])
 def test_td3_options_train_and_targets_move_after_every_critic_step_only_when_asked(every_step):
     """Twin critics (categorical with ``target_every_step``, and the flat readout of f_v), 3-step returns, target
-    smoothing and a perception clip of its own train; the targets follow the online networks after an iteration without an actor step only with
-    ``target_every_step``."""
+    smoothing and a perception clip of its own train; the targets follow the online networks after an iteration
+    without an actor step only with ``target_every_step``."""
     alg = _small_learner(
         "dpg_ddpg",
         batch_size=16,

@@ -134,7 +134,8 @@ def test_the_align_term_pays_the_fingers_turned_to_the_narrow_side(monkeypatch, 
     """The ``aligned`` arm's term, worked by hand at the start pose (the fine length scale stretched to 10 m so
     that the distance factor is well away from 0): an 80 mm cube at 30° pays ``(1 + cos 4Δ) / 2`` of Δ between its
     faces and the fingers' closing axis, a cylinder lying at 20° ``(1 + cos 2Δ) / 2`` of Δ from its axis (its body's
-    y), a 30 mm cube the whole term (any yaw holds it); 0 under the shaped and the paper arms."""
+    y), a 30 mm cube the whole term (any yaw holds it); 0 under the shaped and the paper arms. The ``alignment`` group
+    holds cos kΔ and sin kΔ of the same Δ (and (1, 0) for the small cube) under every arm."""
     import dataclasses
 
     from arm_warp.sim import tasks
@@ -161,11 +162,16 @@ def test_the_align_term_pays_the_fingers_turned_to_the_narrow_side(monkeypatch, 
     align = env.reward_terms.numpy()[:, tasks.REWARD_TERMS.index("align")]
     np.testing.assert_allclose(align, expected, rtol=1e-3)
     assert 0.05 < align[0] / expected[2] < 0.95  # the cube's faces are well off the fingers at the home yaw
+    k_delta = np.array([4, 2]) * (narrow[:2] - closing[:2])
+    turn = env.observations()["alignment"].numpy()
+    np.testing.assert_allclose(turn[:2], np.stack([np.cos(k_delta), np.sin(k_delta)], axis=1), atol=2e-3)
+    np.testing.assert_array_equal(turn[2], [1.0, 0.0])
     for arm in ("shaped", "paper"):
         config = dataclasses.replace(CONFIG, reward=dataclasses.replace(reward, arm=arm))
         other = _env_drawing(monkeypatch, device, names, yaws, config)
         other.step(wp.zeros((other.world_count, other.action_dim), dtype=float, device=other.device))
         assert (other.reward_terms.numpy()[:, tasks.REWARD_TERMS.index("align")] == 0.0).all()
+        np.testing.assert_allclose(other.observations()["alignment"].numpy(), turn, atol=1e-6)
 
 
 @pytest.mark.slow

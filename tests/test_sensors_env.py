@@ -165,6 +165,7 @@ def test_groups_and_final_observation_and_fresh_readings_after_reset(env):
         "gripper": (WORLDS, 2),
         "gains": (WORLDS, 3),
         "privileged": (WORLDS, 7),
+        "alignment": (WORLDS, 2),
         "depth": (WORLDS, 1, 60, 80),
         "rgb": (WORLDS, 3, 60, 80),
         "wrench": (WORLDS, 16, 6),

@@ -145,6 +145,11 @@ class AlgorithmConfig:
     """Diagnostic, not the method: the actor also reads the true target pose and its offset from the TCP, so that a run
     shows what the task, the reward and the learner can reach with perfect perception — the ceiling of every variant.
     Its policy needs the simulator's ``privileged`` group and cannot be deployed."""
+    privileged_alignment: bool = False
+    """Diagnostic: the privileged inputs (the asymmetric critic's and a privileged actor's) also hold the env's
+    ``alignment`` group, cos kΔ and sin kΔ of the turn Δ from the fingers' closing axis to the target's narrow side
+    (k its fold), which the target's pose alone gives only with the object's shape: what the scripted grasp reads
+    to turn the wrist."""
     gain_fusion: bool = False
     """The previous gains α also modulate the fusion weights, ``w ∝ β α`` (Figure 1's "the gain parameters feedback
     adjust the modal fusion weights at the next moment"). Off, the method's eq. 9: ``f̂ = Σ β_i f_i``, and α acts
@@ -252,6 +257,7 @@ def observation_groups(config: TrainConfig) -> dict[str, list[str]]:
     visibility that masks it, the object for the contrastive positives and its symmetry for the orientation error,
     the confidences)."""
     a, v = config.algorithm, config.variant
+    privileged = ["privileged", *(["alignment"] if a.privileged_alignment else [])]
     actor = [
         "proprio",
         "gripper",
@@ -262,9 +268,9 @@ def observation_groups(config: TrainConfig) -> dict[str, list[str]]:
         "wrench",
         "lidar",
         "quality",
-        *(["privileged"] if a.privileged_actor else []),
+        *(privileged if a.privileged_actor else []),
     ]
-    critic = [g for g in actor if g != "privileged"] + (["privileged"] if a.asymmetric_critic else [])
+    critic = [g for g in actor if g not in privileged] + (privileged if a.asymmetric_critic else [])
     return {
         "actor": actor,
         "critic": critic,

@@ -47,17 +47,26 @@ from .perception import Perception, orientation_error_deg, visible
 
 PRIVILEGED_FEATURES = 10
 """What the asymmetric critic (and a privileged actor) reads beyond the state: the target's world pose (7) and its
-offset from the TCP (3)."""
+offset from the TCP (3); with ``privileged_alignment``, ``ALIGNMENT_FEATURES`` more."""
+ALIGNMENT_FEATURES = 2
+"""The env's ``alignment`` group: the fingers' turn to the target's narrow side (cos kΔ, sin kΔ)."""
 TCP_POSITION = PROPRIO["tcp_pos"]
 """The TCP position in the ``proprio`` group [m]."""
 GRADIENT_BUCKET_MB = 64.0
 """Largest packed buffer of one gradient all-reduce [MB]."""
 
 
-def privileged_features(obs: TensorDict) -> torch.Tensor:
-    """The target's true world pose and its offset from the TCP (``PRIVILEGED_FEATURES``), from the simulator."""
+def privileged_features(obs: TensorDict, alignment: bool = False) -> torch.Tensor:
+    """The target's true world pose and its offset from the TCP (``PRIVILEGED_FEATURES``), and with ``alignment`` the
+    fingers' turn to its narrow side (``ALIGNMENT_FEATURES``), from the simulator."""
     target = obs["privileged"]
-    return torch.cat([target, target[:, :3] - obs["proprio"][:, TCP_POSITION]], dim=-1)
+    parts = [target, target[:, :3] - obs["proprio"][:, TCP_POSITION]]
+    return torch.cat(parts + ([obs["alignment"]] if alignment else []), dim=-1)
+
+
+def privileged_width(groups: list[str]) -> int:
+    """How many ``privileged_features`` a reader of ``groups`` takes beside the state (0 without ``privileged``)."""
+    return ("privileged" in groups) * PRIVILEGED_FEATURES + ("alignment" in groups) * ALIGNMENT_FEATURES
 
 
 def n_step_return(
@@ -102,7 +111,7 @@ def behaviour_cloning_loss(
 
 class Policy(nn.Module):
     """Observations → deterministic action: the perception, the state of eq. 1, the actor (which, when its inputs
-    include the ``privileged`` group, also reads ``privileged_features``)."""
+    include the ``privileged`` group, also reads ``privileged_features``, with ``alignment`` where they include it)."""
 
     def __init__(self, perception: Perception, actor: Actor, input_names: list[str], example: TensorDict):
         super().__init__()
@@ -114,6 +123,7 @@ class Policy(nn.Module):
         self.use_rgb = "rgb" in input_names
         self.confidences = "confidence" in input_names
         self.privileged = "privileged" in input_names
+        self.alignment = "alignment" in input_names
         self._example = {g: example[g][:1].detach().cpu().clone() for g in self.input_names}
 
     def encode(self, obs: TensorDict) -> tuple[torch.Tensor, dict]:
@@ -130,7 +140,9 @@ class Policy(nn.Module):
 
     def actor_input(self, state: torch.Tensor, obs: TensorDict) -> torch.Tensor:
         """What the actor reads: the state, and for a privileged actor the target's true pose too."""
-        return torch.cat([state, privileged_features(obs)], dim=-1) if self.privileged else state
+        if not self.privileged:
+            return state
+        return torch.cat([state, privileged_features(obs, self.alignment)], dim=-1)
 
     def act(self, obs: TensorDict) -> tuple[torch.Tensor, dict]:
         """The deterministic action and the perception's outputs."""
@@ -303,8 +315,7 @@ class DpgDdpg:
         )
         confidences = "confidence" in groups["actor"]
         self.state_dim = obs["proprio"].shape[1] + obs["gripper"].shape[1] + (3 if confidences else 0) + a.feature_dim
-        privileged_actor = "privileged" in groups["actor"]
-        actor_dim = self.state_dim + (PRIVILEGED_FEATURES if privileged_actor else 0)
+        actor_dim = self.state_dim + privileged_width(groups["actor"])
         actor = Actor(
             actor_dim,
             action_dim,
@@ -316,7 +327,9 @@ class DpgDdpg:
         self.perception, self.actor = self.policy.perception, self.policy.actor
         self.asymmetric = "privileged" in groups["critic"]
         """The critic reads ``privileged_features`` too (the true target pose, which only the simulator knows)."""
-        critic_dim = self.state_dim + (PRIVILEGED_FEATURES if self.asymmetric else 0)
+        self.critic_alignment = "alignment" in groups["critic"]
+        """Whether those include the fingers' turn to the target's narrow side (``privileged_alignment``)."""
+        critic_dim = self.state_dim + privileged_width(groups["critic"])
         self.critic = Critic(
             critic_dim,
             action_dim,
@@ -534,6 +547,12 @@ class DpgDdpg:
         checks = (
             ("critic", self.asymmetric, saved.asymmetric_critic, ("a plain", "an asymmetric")),
             ("actor", self.cfg.privileged_actor, saved.privileged_actor, ("a plain", "a privileged")),
+            (
+                "privileged input",
+                self.cfg.privileged_alignment,
+                saved.privileged_alignment,
+                ("a pose-only", "a pose-and-alignment"),
+            ),
         )
         for part, ours, theirs, kinds in checks:
             if ours != theirs:
@@ -580,7 +599,9 @@ class DpgDdpg:
 
     def _critic_input(self, state: torch.Tensor, obs: TensorDict) -> torch.Tensor:
         """The state, and for an asymmetric critic the target's privileged pose and its offset from the TCP."""
-        return torch.cat([state, privileged_features(obs)], dim=-1) if self.asymmetric else state
+        if not self.asymmetric:
+            return state
+        return torch.cat([state, privileged_features(obs, self.critic_alignment)], dim=-1)
 
     def _update_step(self, update_actor: bool) -> dict[str, torch.Tensor]:
         a, v = self.cfg, self.variant

@@ -32,7 +32,9 @@ Observation groups (``observations()``, each ``(world_count, …)``, float32, th
 * ``proprio`` (25): θ, θ̇, TCP pose and twist — eq. 1 without the confidences (``observations.PROPRIO``);
 * ``gripper`` (2): the fingers' closure and the gripper command of the next step — the state of the 2F-85, which
   eq. 1 leaves out; without it no value function can tell a held object from a missed one;
-* ``privileged`` (7): the target's true world pose (for pose losses and an asymmetric critic);
+* ``privileged`` (7): the target's true world pose (for pose losses and an asymmetric critic); ``alignment`` (2):
+  cos kΔ, sin kΔ of the turn Δ from the fingers' closing axis to the target's narrow side, k its fold ((1, 0) where any
+  yaw holds it; ``tasks.narrow_turn``), privileged too;
 * ``gains`` (3): the α of the last action; ``confidence`` (3): c_vision (as supplied), c_force, c_lidar;
 * ``object_id``: the episode's variant (object or peg) of each world, int32 (for the contrastive positives), and
   ``object_symmetry``: its rotational symmetry (``scene.SYMMETRY_*``, int32; for the orientation error);
@@ -176,6 +178,7 @@ class ArmEnv:
             "gripper": self.gripper,
             "gains": self.actuation.gains,
             "privileged": self.privileged,
+            "alignment": self.task.alignment,
             "confidence": self.confidence,
             "object_id": self.disturbances.variant,
             "object_symmetry": self.object_symmetry,
@@ -338,6 +341,7 @@ class ArmEnv:
             outputs=[self.proprio, self.privileged],
             device=self.device,
         )
+        self.task.observe(self.state_0, self.disturbances.variant)
         self.occluders.measure(self.state_0, self.disturbances, self.episode, self.episode_step)
 
     def _reset_done(self) -> None:

@@ -29,8 +29,8 @@ unchanged:
 
 * ``flat`` — the base encoder whose feature also reads its last 10x8 map flattened (DrQ's head: linear, LayerNorm,
   tanh), so that the arrangement of the responses around the object (its edges' directions) reaches the feature:
-  ``VisionEncoder``'s ``flat``, the learner's ``--flat-readout``. (The runs ``ori256_flat`` and ``yaw_home_flat`` trained
-  a subclass of their commits that drew the same layers' initial weights in another order.)
+  ``VisionEncoder``'s ``flat``, the learner's ``--flat-readout``. (The runs ``ori256_flat`` and ``yaw_home_flat``
+  trained a subclass of their commits that drew the same layers' initial weights in another order.)
 
 ``--aux-mask`` works on every target map (``geo``'s cells read the share of each cell the target covers).
 """

@@ -183,21 +183,44 @@ def grip_state(m: TaskModel, data: StepData, s: TaskState, world: int) -> Grip:
 
 
 @wp.func
-def alignment(closing: wp.vec3, narrow: wp.vec3, fold: int) -> float:
-    """``(1 + cos kΔ) / 2`` of the angle Δ in the bench plane between the closing axis and the narrow direction (both
-    in the world frame), k = ``fold`` (2 or 4); 1 for fold 0 (any yaw holds the target); 0 where either has no
-    horizontal extent."""
+def narrow_turn(closing: wp.vec3, narrow: wp.vec3, fold: int) -> wp.vec2:
+    """``(cos kΔ, sin kΔ)`` of the signed angle Δ in the bench plane from the closing axis to the narrow direction (both
+    in the world frame, Δ counter-clockwise seen from above), k = ``fold`` (2 or 4); ``(1, 0)`` for fold 0 (any yaw
+    holds the target); ``(0, 0)`` where either has no horizontal extent."""
     if fold == 0:
-        return 1.0
+        return wp.vec2(1.0, 0.0)
     a = wp.vec2(closing[0], closing[1])
     b = wp.vec2(narrow[0], narrow[1])
-    norm = wp.length(a) * wp.length(b)
-    if norm < 1.0e-6:
-        return 0.0
-    c = wp.dot(a, b) / norm
-    c2 = 2.0 * c * c - 1.0  # cos 2Δ
-    ck = wp.where(fold == 4, 2.0 * c2 * c2 - 1.0, c2)
-    return 0.5 * (1.0 + ck)
+    if wp.length(a) * wp.length(b) < 1.0e-6:
+        return wp.vec2(0.0, 0.0)
+    k_delta = float(fold) * wp.atan2(a[0] * b[1] - a[1] * b[0], wp.dot(a, b))
+    return wp.vec2(wp.cos(k_delta), wp.sin(k_delta))
+
+
+@wp.func
+def alignment(closing: wp.vec3, narrow: wp.vec3, fold: int) -> float:
+    """``(1 + cos kΔ) / 2`` of ``narrow_turn``'s angle: 1 for fold 0, 0 where either has no horizontal extent."""
+    turn = narrow_turn(closing, narrow, fold)
+    return wp.where(wp.length_sq(turn) > 0.0, 0.5 * (1.0 + turn[0]), 0.0)
+
+
+@wp.kernel
+def observe_alignment_kernel(
+    m: TaskModel,
+    w: RewardWeights,
+    body_q: wp.array[wp.transform],
+    variant: wp.array[wp.int32],
+    alignment_out: wp.array2d[float],
+):
+    """The ``alignment`` group: ``narrow_turn`` of the fingers' closing axis and the target's narrow side."""
+    world = wp.tid()
+    tcp = site_transform(body_q, m.shape_body, m.shape_transform, m.tcp_shape[world])
+    closing = wp.quat_rotate(wp.transform_get_rotation(tcp), wp.vec3(1.0, 0.0, 0.0))
+    v = variant[world]
+    target_rot = wp.transform_get_rotation(body_q[m.target_body[world]])
+    turn = narrow_turn(closing, wp.quat_rotate(target_rot, w.align_direction[v]), w.align_fold[v])
+    alignment_out[world, 0] = turn[0]
+    alignment_out[world, 1] = turn[1]
 
 
 @wp.func
@@ -398,6 +421,8 @@ class Task:
         """The step's reward, the sum of the terms."""
         self.reward_terms = wp.zeros((n, len(REWARD_TERMS)), dtype=float, device=dev)
         """The step's reward by term, columns in the order of ``REWARD_TERMS``."""
+        self.alignment = wp.zeros((n, 2), dtype=float, device=dev)
+        """``narrow_turn`` of the fingers and the target's narrow side, ``(cos kΔ, sin kΔ)`` (``observe``)."""
         self.output = TaskOutput()
         self.output.reward, self.output.reward_terms = self.reward, self.reward_terms
         self.output.terminated, self.output.time_out = terminated, time_out
@@ -438,8 +463,7 @@ class Task:
             "w_align",
         ):
             setattr(self.weights, name, getattr(r, name))
-        aligned = "aligned" in arms
-        angle, fold = self.narrow_sides() if aligned else (np.zeros(1), np.zeros(1, dtype=np.int32))
+        angle, fold = self.narrow_sides()
         direction = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=1)
         self.weights.align_direction = wp.array(direction, dtype=wp.vec3, device=dev)
         self.weights.align_fold = wp.array(fold.astype(np.int32), dtype=wp.int32, device=dev)
@@ -489,6 +513,16 @@ class Task:
             void_rewards_kernel,
             dim=self.world_count,
             inputs=[mask, self.reward, self.reward_terms],
+            device=self.device,
+        )
+
+    def observe(self, state, variant: wp.array) -> None:
+        """Write ``alignment`` for the poses of ``state`` and the targets ``variant``."""
+        wp.launch(
+            observe_alignment_kernel,
+            dim=self.world_count,
+            inputs=[self.model, self.weights, state.body_q, variant],
+            outputs=[self.alignment],
             device=self.device,
         )
 
