@@ -50,8 +50,9 @@ CORE_OPTIONS = {
     "perception_max_grad_norm": 10.0,
     "symlog_inputs": True,
     "flat_readout": True,
+    "privileged_alignment": True,
 }
-"""The learner-core options of issue 31 at once (``docs/learner.md``)."""
+"""The learner-core options of issue 31 at once (``docs/learner.md``), the critic reading the fingers' turn too."""
 
 
 @pytest.mark.parametrize(
