@@ -10,6 +10,16 @@ import torch
 from arm_warp.rl import curiosity, perception
 
 
+def _fit(modules, loss_of_batch, steps: int = 300, lr: float = 3e-3) -> None:
+    """Adam on the parameters of ``modules`` over ``steps`` batches of ``loss_of_batch()``."""
+    optimizer = torch.optim.Adam([p for m in modules for p in m.parameters()], lr=lr)
+    for _ in range(steps):
+        loss = loss_of_batch()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+
+
 def test_eq7_weights_at_tau_0_1():
     snr = torch.tensor([[1.0, 0.9, 0.5]])
     e = [math.exp(10.0), math.exp(9.0), math.exp(5.0)]
@@ -186,13 +196,11 @@ def test_vision_feature_locates_a_spot_anywhere_in_the_image():
             image[i, 0, r : r + 3, c : c + 3] = 0.4
         return image, torch.stack([(cols + 1) / 30.5 * 2 - 1, (rows + 1) / 22.5 * 2 - 1], dim=-1)
 
-    optimizer = torch.optim.Adam([*encoder.parameters(), *head.parameters()], lr=3e-3)
-    for _ in range(300):
+    def loss():
         image, where = data()
-        loss = torch.nn.functional.mse_loss(head(encoder(image)[0]), where)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
+        return torch.nn.functional.mse_loss(head(encoder(image)[0]), where)
+
+    _fit((encoder, head), loss)
     image, where = data(256)
     with torch.no_grad():
         rmse = (head(encoder(image)[0]) - where).pow(2).sum(-1).mean().sqrt().item()
@@ -228,14 +236,12 @@ def test_the_flat_readout_alone_reads_a_bars_direction():
         bar = ((dx * c + dy * s).abs() < 7) & ((dy * c - dx * s).abs() < 1.5)
         return torch.where(bar, 0.4, 0.5).unsqueeze(1), theta
 
-    optimizer = torch.optim.Adam([*encoder.parameters(), *head.parameters()], lr=3e-3)
-    for _ in range(300):
+    def loss():
         image, theta = data()
         target = torch.stack([torch.cos(2 * theta), torch.sin(2 * theta)], dim=-1)
-        loss = torch.nn.functional.mse_loss(head(encoder(image)[0]), target)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
+        return torch.nn.functional.mse_loss(head(encoder(image)[0]), target)
+
+    _fit((encoder, head), loss)
     image, theta = data(256)
     with torch.no_grad():
         p = head(encoder(image)[0])
