@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Everything the GPU machine needs from this CPU machine, in one command from a fresh checkout: the wheels as four
-# chunks (../shared/device/pack.sh, CHUNK_MB = 46 MiB each at most, so that each fits a call with the ~13 MiB tree
+# chunks (../shared/device/pack.sh, CHUNK_MB = 44 MiB each at most, so that each fits a call with the ~15 MiB tree
 # and a margin: the tool refused 51 MiB beside it), Warp's CPU compiler, which pack.sh leaves out
 # (.device/clang/warp-clang.so.xz, 18 MiB: Newton colours the assembly scene's collision shapes with a CPU kernel,
 # even on a GPU; it travels with the small last chunk), and the sm_90 Warp kernel cache of HEAD
@@ -24,7 +24,7 @@ if [[ ! -x $venv/bin/python ]] || ! "$venv/bin/python" -c "import warp; assert w
 fi
 
 echo "prepare: packing the wheels (log $log/pack.txt) and building the kernel cache (log $log/kcache.txt) at once"
-CHUNK_MB=${CHUNK_MB:-46} bash ../shared/device/pack.sh pytest pluggy iniconfig packaging gitpython gitdb smmap \
+CHUNK_MB=${CHUNK_MB:-44} bash ../shared/device/pack.sh pytest pluggy iniconfig packaging gitpython gitdb smmap \
   newton-usd-schemas >"$log/pack.txt" 2>&1 &
 pack=$!
 OMP_NUM_THREADS=1 "$venv/bin/python" tools/device/kernel_cache.py --out "$kcache_tmp" >"$log/kcache.txt" 2>&1 &
