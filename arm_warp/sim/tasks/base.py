@@ -22,6 +22,8 @@ Reward terms, in the order of ``REWARD_TERMS`` and logged by these names: ``task
 ``perception`` (ω1 R_perception of eq. 3, from the confidences the caller supplies), ``energy`` (−ω2 ‖τ/τ_max‖²),
 and, in the ``shaped`` reward arm, ``reach`` (a coarse and a fine term), ``grasped``, ``lift`` and ``goal``, in the
 ``aligned`` arm those and ``align`` (the fingers turned to the target's narrow side near it; see ``RewardConfig``).
+The turn itself, ``narrow_turn``, is also an observation that only the simulator has (``Task.observe`` writes it, the
+env's ``alignment`` group), for the learner's privileged inputs.
 """
 
 from __future__ import annotations
