@@ -86,7 +86,7 @@ class RewardWeights:
     w_perception: float
     perception: wp.vec3
     w_energy: float
-    dense: wp.array[wp.int32]
+    arm: wp.array[wp.int32]
     """Each world's reward arm, its place in ``config.REWARD_ARMS``: 0 ``paper``, 1 ``shaped`` (the staged shaping on),
     2 ``aligned`` (the staging and the align term)."""
     w_reach: float
@@ -278,10 +278,10 @@ def finish_evaluation(
     r_lift = float(0.0)
     r_goal = float(0.0)
     r_align = float(0.0)
-    if w.dense[world] >= 1:
+    if w.arm[world] >= 1:
         near = 1.0 - wp.tanh(g.d_tcp / w.reach_distance_fine)
         r_reach = w.w_reach * (1.0 - wp.tanh(g.d_tcp / w.reach_distance)) + w.w_reach_fine * near
-        if w.dense[world] == 2:
+        if w.arm[world] == 2:
             v = data.variant[world]
             narrow = wp.quat_rotate(g.target_rot, w.align_direction[v])
             r_align = w.w_align * near * alignment(g.closing, narrow, w.align_fold[v])
@@ -452,8 +452,8 @@ class Task:
         self.reward_arms = arms
         """The reward arm of each block of ``world_count / len(reward_arms)`` consecutive worlds."""
         per_block = n // len(arms)
-        dense = [REWARD_ARMS.index(arm) for arm in arms for _ in range(per_block)]
-        self.weights.dense = wp.array(dense, dtype=wp.int32, device=dev)
+        arm_index = [REWARD_ARMS.index(arm) for arm in arms for _ in range(per_block)]
+        self.weights.arm = wp.array(arm_index, dtype=wp.int32, device=dev)
         for name in (
             "w_reach",
             "reach_distance",
