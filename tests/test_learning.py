@@ -554,6 +554,24 @@ def test_the_privileged_inputs_hold_the_fingers_turn_to_the_narrow_side_only_whe
     assert runner.alg.num_updates == TINY.updates_per_iteration
 
 
+def test_the_close_turn_of_the_finished_episodes_is_averaged_per_iteration(envs):
+    """``Policy/close_turn_deg``: the mean of the env's ``close_turn`` over the episodes that finished since the last
+    update with a close near a target that has a narrow side (a turn of 0 or more), by hand; NaN where none did."""
+    vec = envs["grasp"]
+    runner = DpgRunner(vec, to_rsl_rl(TrainConfig(algorithm=TINY)), log_dir=None, device="cpu")
+    alg = runner.alg
+    runner.learn(1)  # past the warm-up, with transitions to sample
+    assert math.isnan(alg.finish_update(alg.launch_update())[1]["Policy/close_turn_deg"])
+    obs = vec.get_observations()
+    for turn, done in (([30.0, -1.0], [1, 1]), ([12.0, 50.0], [0, 1])):
+        obs, rewards, _, extras = vec.step(alg.act(obs))
+        extras = dict(extras, close_turn=torch.tensor(turn))
+        alg.process_env_step(obs, rewards, torch.tensor(done), extras)
+    torch.testing.assert_close(alg.close_turns, torch.tensor([80.0, 2.0]))
+    assert alg.finish_update(alg.launch_update())[1]["Policy/close_turn_deg"] == pytest.approx(40.0)
+    assert (alg.close_turns == 0).all()
+
+
 def test_foreign_and_truncated_checkpoints_get_one_clear_error(envs, tmp_path):
     config = TrainConfig(algorithm=TINY, steps_per_iteration=2)
     runner = DpgRunner(envs["grasp"], to_rsl_rl(config), log_dir=None, device="cpu")

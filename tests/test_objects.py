@@ -107,7 +107,9 @@ def test_the_scripted_grasp_closes_across_the_narrowest_width(monkeypatch, devic
 def test_the_scripted_grasp_lifts_the_wide_objects_at_any_yaw(monkeypatch, device):
     """The 74 and 80 mm cubes with a corner towards the fingers (113 mm across at the home yaw), the lying cylinders
     at yaws that leave them 90–128 mm wide across the home yaw, the 80 mm standing cylinder: the controller turns the
-    wrist and lifts them all."""
+    wrist and lifts them all; the env's ``close_turn`` finds its first close near each within a degree of the narrow
+    side (none for the standing cylinder, which any yaw holds). Kept at the home yaw, the fingers close along the 90°
+    line on a 61 mm cube at 20°, whose faces lie along 20° and 110°: 20° off."""
     names = ["cube_80mm", "cube_74mm", "cylinder_r50_h80", "cylinder_r50_h80", "cylinder_r45_h70", "cylinder_r40_h60"]
     yaws = [45.0, -30.0, 0.0, 70.0, -40.0, 10.0]
     env = _env_drawing(monkeypatch, device, names, yaws)
@@ -116,6 +118,13 @@ def test_the_scripted_grasp_lifts_the_wide_objects_at_any_yaw(monkeypatch, devic
     while not controller.finished:
         env.step(controller.act())
     assert env.success.numpy().tolist() == [1] * len(names)
+    turn = env.close_turn.numpy()
+    assert (0.0 <= turn[:5]).all() and (turn[:5] < 1.0).all() and turn[5] == -1.0, turn
+    home = _env_drawing(monkeypatch, device, ["cube_61mm"], [20.0])
+    controller = ScriptedGrasp(home, mode="home")
+    while home.close_turn.numpy()[0] < 0.0 and not controller.finished:
+        home.step(controller.act())
+    assert home.close_turn.numpy()[0] == pytest.approx(20.0, abs=1.0)
 
 
 def test_narrow_sides_of_boxes_by_hand():

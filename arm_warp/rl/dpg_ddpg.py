@@ -290,6 +290,9 @@ class DpgDdpg:
         """Finished episodes of the worlds of all ranks at the last update: the clock of λ_t (eq. 13)."""
         self.successes = torch.zeros((), device=device)
         """Of those, the successful ones (the training curve of the evaluation reads both)."""
+        self.close_turns = torch.zeros(2, device=device)
+        """The sum and the count of the env's ``close_turn`` over the episodes that finished since the last update with
+        a close near a target that has a narrow side: ``Policy/close_turn_deg``, their mean (NaN where none)."""
         self.use_cuda_graph = a.cuda_graph and torch.device(device).type == "cuda" and self.world_size == 1
         """Replay each iteration's gradient steps as one CUDA graph (``_run_updates``); not under ``torchrun``,
         whose all-reduces between the steps stay eager."""
@@ -391,6 +394,10 @@ class DpgDdpg:
         self.num_env_steps += 1
         self.episodes += done.sum()
         self.successes += (done & extras["success"].reshape(-1).bool()).sum()
+        if "close_turn" in extras:
+            turn = extras["close_turn"].reshape(-1)
+            counted = done & (turn >= 0.0)
+            self.close_turns += torch.stack([torch.where(counted, turn, 0.0).sum(), counted.sum().to(turn.dtype)])
         return {"reward": rewards.float()}
 
     def begin_demonstrations(self, steps: int) -> None:
@@ -457,7 +464,10 @@ class DpgDdpg:
         self.num_updates += n
         # The actor's loss comes every policy_delay steps only; λ_t once an iteration.
         actor_steps = sum((phase + i) % self.cfg.policy_delay == 0 for i in range(n))
-        counts = {k: actor_steps for k in ACTOR_STEP_TERMS} | {"Curiosity/lambda_t": 1}
+        counts = {k: actor_steps for k in ACTOR_STEP_TERMS} | {"Curiosity/lambda_t": 1, "Policy/close_turn_deg": 1}
+        total, count = self.close_turns.unbind()
+        sums = {**sums, "Policy/close_turn_deg": torch.where(count > 0, total / count.clamp(min=1), torch.nan)}
+        self.close_turns.zero_()
         return sums, {k: counts.get(k, n) for k in sums}
 
     @staticmethod

@@ -14,6 +14,8 @@ rsl_rl's contract (``rsl_rl/env/vec_env.py``): ``step(actions)`` returns ``(obs,
   next state of a TD target, since the returned ``obs`` of a finished world already belongs to its new episode;
 * ``success`` — 1 where the world's episode has succeeded at some step so far (latched until the episode ends, so
   where ``dones`` is 1 it says whether the finished episode succeeded);
+* ``close_turn`` — the fingers' turn from the target's narrow side at the episode's first close near it [deg], -1
+  where none (as ``success``, the finished episode's where ``dones`` is 1; the learner averages it per iteration);
 * ``unstable`` — 1 where the watchdog cut the episode short: a transition to drop (its reward is 0 and its final
   observation the new episode's first);
 * ``log`` — device tensors the runner's logger averages: the mean of each reward term, the success rate and the
@@ -74,6 +76,7 @@ class ArmVecEnv(VecEnv):
         self.done_torch = wp.to_torch(env.done)
         self.time_out_torch = wp.to_torch(env.time_out)
         self.success_torch = wp.to_torch(env.success)
+        self.close_turn_torch = wp.to_torch(env.close_turn)
         self.unstable_torch = wp.to_torch(env.unstable)
         """1 where the watchdog cut the world's episode short (neither a termination nor a time-out)."""
         self.reward_terms_torch = wp.to_torch(env.reward_terms)
@@ -134,6 +137,7 @@ class ArmVecEnv(VecEnv):
             "time_outs": self.time_out_torch,
             "final_obs": self.final_obs_torch,
             "success": self.success_torch,
+            "close_turn": self.close_turn_torch,
             "unstable": self.unstable_torch,
             "log": log,
         }
@@ -176,6 +180,7 @@ class BlockVecEnv(ArmVecEnv):
             "done",
             "time_out",
             "success",
+            "close_turn",
             "unstable",
             "reward_terms",
             "episode_occlusion",

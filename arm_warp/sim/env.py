@@ -203,6 +203,9 @@ class ArmEnv:
         """The step's reward ``(world_count,)`` and its terms ``(world_count, len(tasks.REWARD_TERMS))``."""
         self.success = t.state.success
         """1 from the step the episode's task succeeded to its end, int32."""
+        self.close_turn = t.state.close_turn
+        """The fingers' turn from the target's narrow side at the episode's first close near it [deg], -1 where none
+        (``tasks.TaskState.close_turn``); like ``success``, the finished episode's until the next step."""
         self.gripper_closed = t.state.gripper_closed
         """The gripper command of the next step (1 closed), int32."""
         self.spawn_height = t.state.spawn_height

@@ -113,6 +113,10 @@ class TaskState:
     success: wp.array[wp.int32]
     restarted: wp.array[wp.int32]
     spawn_height: wp.array[float]
+    close_turn: wp.array[float]
+    """The fingers' turn from the target's narrow side [deg], |Δ| of ``narrow_turn`` (0 to 90 for fold 2, to 45 for
+    fold 4), at the episode's first step that commands the gripper shut with the TCP within ``HOLD_RADIUS`` of the
+    target; -1 before it and for a target that any yaw holds. Cleared as ``success`` is."""
 
 
 @wp.struct
@@ -250,6 +254,7 @@ def finish_evaluation(
     # the episode goes on to its time limit. The flag is cleared here, not at the reset, because the step that ends
     # an episode reports its success after the reset that follows it.
     succeeded = wp.where(s.restarted[world] == 1, 0, s.success[world])
+    close_turn = wp.where(s.restarted[world] == 1, -1.0, s.close_turn[world])
     s.restarted[world] = 0
     paid = r_task
     if reached == 1 and succeeded == 0:
@@ -263,6 +268,13 @@ def finish_evaluation(
             s.gripper_closed[world] = 0
     else:
         s.gripper_closed[world] = wp.where(data.actions[world, wp.static(GRIPPER_ACTION)] > 0.0, 1, 0)
+    v = data.variant[world]
+    fold = w.align_fold[v]
+    narrow = wp.quat_rotate(g.target_rot, w.align_direction[v])
+    if close_turn < 0.0 and fold > 0 and s.gripper_closed[world] == 1 and g.d_tcp < HOLD_RADIUS:
+        turn = narrow_turn(g.closing, narrow, fold)
+        close_turn = wp.abs(wp.atan2(turn[1], turn[0])) * (180.0 / wp.pi) / float(fold)
+    s.close_turn[world] = close_turn
 
     c = data.confidence
     r_perception = w.w_perception * (
@@ -282,9 +294,7 @@ def finish_evaluation(
         near = 1.0 - wp.tanh(g.d_tcp / w.reach_distance_fine)
         r_reach = w.w_reach * (1.0 - wp.tanh(g.d_tcp / w.reach_distance)) + w.w_reach_fine * near
         if w.arm[world] == 2:
-            v = data.variant[world]
-            narrow = wp.quat_rotate(g.target_rot, w.align_direction[v])
-            r_align = w.w_align * near * alignment(g.closing, narrow, w.align_fold[v])
+            r_align = w.w_align * near * alignment(g.closing, narrow, fold)
         if g.held == 1:
             r_grasped = w.w_grasped
             r_lift = w.w_lift * wp.clamp(g.lift / m.lift_height, 0.0, 1.0)
@@ -419,6 +429,7 @@ class Task:
         self.state.success = wp.zeros(n, dtype=wp.int32, device=dev)
         self.state.restarted = wp.ones(n, dtype=wp.int32, device=dev)
         self.state.spawn_height = wp.zeros(n, dtype=float, device=dev)
+        self.state.close_turn = wp.full(n, -1.0, dtype=float, device=dev)
         self.reward = wp.zeros(n, dtype=float, device=dev)
         """The step's reward, the sum of the terms."""
         self.reward_terms = wp.zeros((n, len(REWARD_TERMS)), dtype=float, device=dev)
