@@ -25,20 +25,21 @@ def _script(name: str):
 def test_block_means_averages_each_label_over_blocks(tmp_path, capsys):
     block_means = _script("block_means")
     log = tmp_path / "run_log.txt.gz"
-    iterations = [(0.1, 300.0, -0.01), (0.2, 200.0, -0.02), (0.6, 100.0, -0.03)]
+    iterations = [(0.1, 300.0, -0.01, "nan"), (0.2, 200.0, -0.02, 30.0), (0.6, 100.0, -0.03, "nan")]
     with gzip.open(log, "wt") as f:
-        for i, (reach, rmse, actor) in enumerate(iterations):
+        for i, (reach, rmse, actor, turn) in enumerate(iterations):
             f.write(f"#### Learning iteration {i}/3 ####\n")
             f.write(f"   reward/reach: {reach:.4f}\n   Pose rmse mm: {rmse}\n   Pose rmse in view mm: {i + 1}.5\n")
-            f.write(f"   Mean actor loss: {actor:.1e}\n")
+            f.write(f"   Mean actor loss: {actor:.1e}\n   Close turn deg: {turn}\n")
     out = tmp_path / "run_blocks.txt"
-    labels = ["reward/reach", "Pose rmse", "Mean actor loss", "reward/lift"]
+    labels = ["reward/reach", "Pose rmse", "Mean actor loss", "Close turn deg", "reward/lift"]
     assert block_means.main([str(log), "--block", "2", "--out", str(out), *labels]) == 0
     assert out.read_text().splitlines() == [
         "means over blocks of 2 iterations (the last block may be shorter)",
         "reward/reach (3): 0.150 0.600",
         "Pose rmse (3): 250.000 100.000",  # "Pose rmse in view mm" is another label
         "Mean actor loss (3): -0.015 -0.030",
+        "Close turn deg (3): 30.000 nan",  # an iteration's NaN (nothing to average) counts in no block's mean
         "reward/lift (0): ",
     ]
     assert capsys.readouterr().out == out.read_text()

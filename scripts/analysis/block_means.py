@@ -15,6 +15,7 @@ label gets a line per run.
 from __future__ import annotations
 
 import gzip
+import math
 import re
 import sys
 
@@ -31,7 +32,8 @@ LABELS = (
     "Mean actor loss",
 )
 """The labels read when none are given."""
-NUMBER = r"-?\d+\.?\d*(?:e-?\d+)?"
+NUMBER = r"-?\d+\.?\d*(?:e-?\d+)?|nan"
+"""A figure of the log: a number, or ``nan`` (a figure with nothing to average in its iteration)."""
 
 
 def read_figures(lines, labels, runs: int = 1) -> list[dict[str, list[float]]]:
@@ -57,9 +59,10 @@ def read_figures(lines, labels, runs: int = 1) -> list[dict[str, list[float]]]:
 
 
 def block_means(values: list[float], block: int) -> list[float]:
-    """Means of consecutive blocks of ``block`` values (the last may be shorter)."""
-    blocks = [values[i : i + block] for i in range(0, len(values), block)]
-    return [sum(b) / len(b) for b in blocks]
+    """Means of consecutive blocks of ``block`` values (the last may be shorter), of the values that are not NaN (NaN
+    for a block of NaN only)."""
+    blocks = [[x for x in values[i : i + block] if not math.isnan(x)] for i in range(0, len(values), block)]
+    return [sum(b) / len(b) if b else math.nan for b in blocks]
 
 
 def report(values: list[dict[str, list[float]]], block: int, runs: list[str] | None = None) -> str:
