@@ -839,7 +839,8 @@ def test_td3_options_train_and_targets_move_after_every_critic_step_only_when_as
     for _ in range(2):  # the first iteration's step is an actor step, the second's is not
         _collect(alg, 4)
         losses, stats = alg.update()
-        assert all(math.isfinite(v) for v in (*losses.values(), *stats.values()))
+        turn = stats.pop("Policy/close_turn_deg")  # NaN until an episode closes near its target
+        assert all(math.isfinite(v) for v in (*losses.values(), *stats.values())) and math.isnan(turn)
         assert stats["Policy/critic_grad_norm"] > 0 and stats["Perception/encoder_grad_norm"] > 0
         targets.append([p.clone() for p in alg.target_critic.parameters()])
     moved = any(not torch.equal(a, b) for a, b in zip(*targets, strict=True))
