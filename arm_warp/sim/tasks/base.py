@@ -169,6 +169,12 @@ def yaw_quat(yaw: float) -> wp.quat:
 
 
 @wp.func
+def closing_axis(tcp: wp.transform) -> wp.vec3:
+    """The fingers' closing axis in the world frame: the TCP's x axis (the one ``scripted.solve_ik`` turns)."""
+    return wp.quat_rotate(wp.transform_get_rotation(tcp), wp.vec3(1.0, 0.0, 0.0))
+
+
+@wp.func
 def grip_state(m: TaskModel, data: StepData, s: TaskState, world: int) -> Grip:
     g = Grip()
     tcp = site_transform(data.body_q, m.shape_body, m.shape_transform, m.tcp_shape[world])
@@ -183,7 +189,7 @@ def grip_state(m: TaskModel, data: StepData, s: TaskState, world: int) -> Grip:
     g.held = wp.where(s.gripper_closed[world] == 1 and g.d_tcp < HOLD_RADIUS and stalled, 1, 0)
     g.lift = wp.transform_get_translation(target)[2] - s.spawn_height[world]
     g.speed = wp.length(wp.spatial_top(data.body_qd[m.target_body[world]]))
-    g.closing = wp.quat_rotate(wp.transform_get_rotation(tcp), wp.vec3(1.0, 0.0, 0.0))
+    g.closing = closing_axis(tcp)
     g.target_rot = wp.transform_get_rotation(target)
     return g
 
@@ -220,8 +226,7 @@ def observe_alignment_kernel(
 ):
     """The ``alignment`` group: ``narrow_turn`` of the fingers' closing axis and the target's narrow side."""
     world = wp.tid()
-    tcp = site_transform(body_q, m.shape_body, m.shape_transform, m.tcp_shape[world])
-    closing = wp.quat_rotate(wp.transform_get_rotation(tcp), wp.vec3(1.0, 0.0, 0.0))
+    closing = closing_axis(site_transform(body_q, m.shape_body, m.shape_transform, m.tcp_shape[world]))
     v = variant[world]
     target_rot = wp.transform_get_rotation(body_q[m.target_body[world]])
     turn = narrow_turn(closing, wp.quat_rotate(target_rot, w.align_direction[v]), w.align_fold[v])
