@@ -137,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         name = f"{path}: " if together else ""
         print(
             f"{name}Table 3 disturbances: SR {t3['sr']:.3f} over {t3['episodes']} episodes, "
-            f"SR-hard {_fmt(t3['sr_hard'])} over {t3['episodes_hard']}, pose RMSE {_fmt(t3['pose_rmse_mm'])} mm"
+            f"SR-hard {_fmt(t3['sr_hard'])} over {t3['episodes_hard']}, pose RMSE {_fmt(t3['pose_rmse_mm'])} mm, "
+            f"close turn {_fmt(t3['close_turn_deg'])} deg over {t3['closes_counted']} closes"
         )
         for level in sweep:
             print(f"{name}level {level['level']:.2f}: SR {level['sr']:.3f} over {level['episodes']} episodes")

@@ -139,6 +139,8 @@ def test_sweep_table_reads_the_sweeps_files_and_times_sr_0_5_by_hand(tmp_path, c
             summary["demonstrations"] |= {"return": 2.5, "return_terms": {"task": 0.75, "perception": 1.75, "lift": 0}}
         (folder / name / "summary.json").write_text(json.dumps({**summary, "device_name": "NVIDIA H100"}))
         evaluation = {"table3": {"sr": 0.25, "sr_hard": 0.125, "pose_rmse_mm": 41.0, "out_of_view_share": 0.5}}
+        if name == "base":
+            evaluation["table3"] |= {"close_turn_deg": 12.4, "close_share": 0.375}
         (folder / name / "evaluation.json").write_text(json.dumps(evaluation))
     assert seconds_to_success_rate(json.loads((folder / "base" / "summary.json").read_text())["curve"], 0.5) == 30.0
     out = tmp_path / "out"
@@ -158,6 +160,7 @@ def test_sweep_table_reads_the_sweeps_files_and_times_sr_0_5_by_hand(tmp_path, c
     )
     assert "- base:" not in table
     assert "Resumed (`--resume`): twin from iteration 2 (50 s of training in all)." in table
+    assert "in brackets): base 12° (0.38)." in table  # (twin's evaluation predates the close turn: not listed)
     with pytest.raises(SystemExit) as stop:
         sweep_table.main([str(tmp_path / "nothing"), "--out", str(out)])
     assert stop.value.code != 0

@@ -31,6 +31,14 @@ def test_sr_hard_counts_the_episodes_drawn_above_half_occlusion_and_reports_the_
     assert evaluation.success_rates(np.array([True]), np.array([0.5]), np.array([0.9]))["sr_hard"] is None
 
 
+def test_close_turn_counts_only_the_episodes_that_closed_near_a_narrow_sided_target():
+    # Five episodes: two made no such close (-1); the others closed 10°, 30° and 50° off the narrow side.
+    m = evaluation.close_turns(np.array([-1.0, 10.0, 50.0, -1.0, 30.0]))
+    assert m == {"close_turn_deg": 30.0, "close_turn_median_deg": 30.0, "closes_counted": 3, "close_share": 0.6}
+    none = evaluation.close_turns(np.array([-1.0, -1.0]))
+    assert none["close_turn_deg"] is None and none["closes_counted"] == 0 and none["close_share"] == 0.0
+
+
 def test_error_bins_by_occlusion():
     errors = np.array([0.001, 0.002, 0.010, 0.020, 0.030])
     occlusion = np.array([0.0, 0.19, 0.2, 0.65, 1.0])

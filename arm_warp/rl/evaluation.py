@@ -15,6 +15,9 @@ Metrics (each reported with the number of episodes or estimates it rests on):
   step's estimate is counted only when its observation belongs to the episode being run: not the first
   observation after a reset;
 * **steps to success** — the mean number of control steps to the first success, over the successful episodes;
+* **close turn** — over the episodes that command the gripper shut within ``tasks.HOLD_RADIUS`` of a target with a
+  narrow side, the fingers' turn from that side at the first such close [deg] (``tasks.TaskState.close_turn``): its
+  mean and median, and the share of all episodes that make such a close;
 * **robustness decay coefficient** — with the disturbances held at intensity levels x_1 … x_m ∈ [0, 1] (see
   ``arm_warp.sim.randomization``: occlusion 0.7 x, occluder speed 0.3 x m/s, visual noise 0.01 + 0.04 x, force
   drift 0.5 x N), SR measured at each: ``k = -b``, with ``b`` the least-squares slope of SR on x, so that k is the
@@ -132,6 +135,20 @@ def summarize(episodes: dict) -> dict:
         ),
         "steps_to_success": float(steps.mean()) if steps.size else None,
         "successful_episodes": int(steps.size),
+        **close_turns(episodes["close_turn"]),
+    }
+
+
+def close_turns(turns: np.ndarray) -> dict:
+    """The close-turn metrics of episodes whose ``close_turn`` is ``turns`` [deg; negative: no close near a target
+    with a narrow side]."""
+    turns = np.asarray(turns, dtype=np.float64)
+    counted = turns[turns >= 0.0]
+    return {
+        "close_turn_deg": float(counted.mean()) if counted.size else None,
+        "close_turn_median_deg": float(np.median(counted)) if counted.size else None,
+        "closes_counted": int(counted.size),
+        "close_share": float(counted.size / turns.size) if turns.size else None,
     }
 
 
@@ -150,7 +167,8 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
 
     Returns:
         ``success`` (bool), ``drawn_occlusion`` (the ratio drawn for it), ``occlusion`` (realised, its mean) and
-        ``steps`` (to the first success; the length where there was none) of each episode, ``errors_m`` (position
+        ``steps`` (to the first success; the length where there was none) and ``close_turn`` (deg; -1 where no
+        close came near a target with a narrow side) of each episode, ``errors_m`` (position
         error of the fused estimate [m]) and ``errors_deg`` (its orientation error [deg]) with
         ``error_occlusion`` of each counted step with the target in view, and
         ``frames``, the counted steps in all.
@@ -167,6 +185,7 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
     first = torch.zeros(n, dtype=torch.long, device=device)  # the step of the episode's first success, 0: none yet
     same_episode = torch.zeros(n, dtype=torch.bool, device=device)
     success, drawn, occlusion, steps, errors, errors_deg, error_occlusion = [], [], [], [], [], [], []
+    close_turn = []
     episode_world, error_world = [], []
     worlds = torch.arange(n, device=device)
     frames = torch.zeros(n, dtype=torch.long, device=device)
@@ -193,6 +212,7 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
         drawn.append(ratio[ended])
         occlusion.append(vec_env.episode_occlusion_torch[ended].clone())
         steps.append(torch.where(first > 0, first, length)[ended])
+        close_turn.append(extras["close_turn"][ended].clone())
         finished += ended.long()
         length = torch.where(dones.bool(), 0, length)
         first = torch.where(dones.bool(), 0, first)
@@ -209,6 +229,7 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
             "drawn_occlusion": drawn,
             "occlusion": occlusion,
             "steps": steps,
+            "close_turn": close_turn,
             "errors_m": errors,
             "errors_deg": errors_deg,
             "error_occlusion": error_occlusion,
@@ -219,7 +240,7 @@ def run_episodes(vec_env, policy, episodes: int, *, level: float | None = None) 
     return {**out, "frames": int(frames.sum()), "frames_per_world": frames.cpu().numpy()}
 
 
-EPISODE_KEYS = ("success", "drawn_occlusion", "occlusion", "steps", "episode_world")
+EPISODE_KEYS = ("success", "drawn_occlusion", "occlusion", "steps", "close_turn", "episode_world")
 STEP_KEYS = ("errors_m", "errors_deg", "error_occlusion", "error_world")
 
 

@@ -77,10 +77,14 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
                 "pose_rmse_in_view_mm": metrics.get("pose_rmse_mm"),
                 "out_of_view_share": metrics.get("out_of_view_share"),
                 "episodes": metrics.get("episodes"),
+                "close_turn_deg": metrics.get("close_turn_deg"),
+                "close_share": metrics.get("close_share"),
             }
         target = _read(os.path.join(folder, name, "evaluation_target.json"))
         if target is not None:
             row["sr_target"] = target["table3"].get("sr")
+            row["close_turn_deg_target"] = target["table3"].get("close_turn_deg")
+            row["close_share_target"] = target["table3"].get("close_share")
         if summary is not None:  # (the online policies' late SR, then the target policies', where evaluated)
             for suffix, last in (("", evaluation), ("_target", target)):
                 row |= _late(os.path.join(folder, name), suffix, summary["last_iteration"], last)
@@ -158,6 +162,12 @@ def _best_cell(r: dict) -> str:
     )
 
 
+def _turn(r: dict, suffix: str = "") -> str:
+    if r.get(f"close_share{suffix}") is None:
+        return "—"
+    return f"{_f(r[f'close_turn_deg{suffix}'], '.0f')}° ({_f(r[f'close_share{suffix}'])})"
+
+
 def markdown(sweep: dict, table: list[dict]) -> str:
     cards = sorted({r["device_name"] for r in table if r.get("device_name")})
     best = any("sr_best" in r for r in table)
@@ -217,6 +227,17 @@ def markdown(sweep: dict, table: list[dict]) -> str:
             + (_target_cell(r) if target else "")
             + (_best_cell(r) if best else "")
         )
+    turns = [r for r in table if r.get("close_share") is not None]  # (evaluations before the close turn lack it)
+    if turns:
+        lines += [
+            "",
+            "Evaluated close turn: the fingers' mean turn from the target's narrow side at the first close within 5 cm "
+            "of it, over the evaluated episodes that made one (their share of all episodes in brackets)"
+            + (", the target policy's after it" if target else "")
+            + ": "
+            + "; ".join(f"{r['run']} {_turn(r)}" + (f", {_turn(r, '_target')}" if target else "") for r in turns)
+            + ".",
+        ]
     resumed = [r for r in table if r.get("resumed_from_iteration")]
     if resumed:
         which = ", ".join(
