@@ -128,7 +128,11 @@ BAD_ARGUMENTS = [
         "run 2 has control_dt 0.04 against run 1's 0.02",
     ),
     ("scripts/train_population.py", ["--log-dir a --demo-episodes 1", "--log-dir b"], "one demo_episodes"),
-    ("scripts/train.py", ["--task", "place", "--demo-episodes", "1"], "demonstrations are of the grasp task"),
+    (
+        "scripts/train.py",
+        ["--task", "place", "--demo-episodes", "1", "--episode-length-s", "5"],
+        "the scripted place takes 6.4 s and would be cut before it lets go in episodes of 5 s",
+    ),
     ("scripts/simulate.py", ["--device", "cuda:7"], "not available here"),
     ("scripts/simulate.py", ["--task", "juggle"], "invalid choice: 'juggle'"),
     ("scripts/camera_frames.py", ["--out", "frames.jpg"], "must name a .png file"),

@@ -161,10 +161,11 @@ class AlgorithmConfig:
     the fused feature the actor reads, ``w ∝ β α``; ``results/gpu/h100_side_by_side`` shows a saturated run)."""
 
     demo_episodes: int = 0
-    """Episodes of the scripted grasp (``arm_warp.sim.scripted``, which reads the true object pose) recorded in every
-    world before training into a buffer of their own (``demonstrations.py``), from which every gradient step draws a
-    share ``demo_share`` of its batch (DDPG from demonstrations, Večerík et al. 2017): sparse rewards then reach the
-    critic from the first update. Grasp only; 0: none, DDPG as in §2.5."""
+    """Episodes of the task's scripted controller (``arm_warp.sim.scripted``, which reads the true object pose: the
+    grasp, or the place or assembly after it) recorded in every world before training into a buffer of their own
+    (``demonstrations.py``), from which every gradient step draws a share ``demo_share`` of its batch (DDPG from
+    demonstrations, Večerík et al. 2017): sparse rewards then reach the critic from the first update. 0: none, DDPG as
+    in §2.5."""
     demo_share: float = 0.25
     """Share of every batch drawn from the demonstrations (when ``demo_episodes`` recorded some) [-]."""
     demo_bc_weight: float = 0.0

@@ -1,21 +1,22 @@
-"""Demonstrations in the replay: the scripted grasp's episodes, recorded in a run's own worlds before it trains.
+"""Demonstrations in the replay: the scripted controller's episodes, recorded in a run's own worlds before it trains.
 
 Under the ``paper`` reward arm the grasp pays only its success (eq. 3's R_task, +1 once) beside the small dense
 perception and energy terms, and exploration from scratch finds no success to learn from
 (``results/sweeps/grasp_paper_occluder``: none in 19,000 training episodes of each of three learners). DDPG from
 demonstrations (Večerík et al. 2017; Nair et al. 2018) puts successful episodes in a buffer of their own and draws a
 share of every batch from it, so that the critic sees the sparse reward from its first update. Here the demonstrator
-is ``arm_warp.sim.scripted``'s controller, which reads the true object pose and lifts ~90 % of the objects a top-down
-grasp can hold (``results/sim/scripted_grasp.md``); the learner stores what its sensors give along the way — the
-disturbed camera, wrench and lidar of every Table 3 draw — and the controller's actions (its torques, equal gains,
-the gripper command), as it stores its own steps. The demonstrations are the same in every variant and seed's worlds
-of a run; each variant learns from them with its own modules.
+is ``arm_warp.sim.scripted``'s controller of the task, which reads the true object pose and lifts ~90 % of the objects
+a top-down grasp can hold (``results/sim/scripted_grasp.md``), and on place and assembly carries them on to the
+container or the slot (``ScriptedTransfer``; its episodes must not end before it lets go); the learner stores what
+its sensors give along the way — the disturbed camera, wrench and lidar of every Table 3 draw — and the controller's
+actions (its torques, equal gains, the gripper command), as it stores its own steps. The demonstrations are the same
+in every variant and seed's worlds of a run; each variant learns from them with its own modules.
 
 ``record`` runs ``demo_episodes`` episodes of every world of an env (a population's: each run stores its block's);
-every episode starts with a reset of all worlds (new draws), lasts the env's episode length (the plan's 195 control
-steps and the hold after it), and a world's steps after its episode ended early (a termination) weigh nothing. The
-buffer is not saved in checkpoints (as the replay is not): a resumed run records the same episodes again, its env
-starting afresh from its seeds.
+every episode starts with a reset of all worlds (new draws), lasts the env's episode length (the plan's steps — the
+grasp's 3.9 s, the transfer's 6.4 s — and the hold after it), and a world's steps after its episode ended early (a
+termination) weigh nothing. The buffer is not saved in checkpoints (as the replay is not): a resumed run records the
+same episodes again, its env starting afresh from its seeds.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from collections.abc import Sequence
 import torch
 
 from ..sim.config import EnvConfig
+from ..sim.scripted import plan_seconds
 from ..sim.tasks import REWARD_TERMS
 from .config import TrainConfig
 from .vec_env import ArmVecEnv, BlockVecEnv
@@ -38,9 +40,11 @@ def check(configs: Sequence[TrainConfig], env_config: EnvConfig) -> int:
     if len(episodes) > 1:
         raise ValueError(f"the runs of a population share one env: they need one demo_episodes, not {sorted(episodes)}")
     count = episodes.pop()
-    if count and env_config.task != "grasp":
+    needed = plan_seconds(env_config.task)
+    if count and env_config.task != "grasp" and env_config.episode_length_s < needed:
         raise ValueError(
-            f"demonstrations are of the grasp task (the scripted controller grasps), not of {env_config.task}"
+            f"the scripted {env_config.task} takes {needed:g} s and would be cut before it lets go in episodes of "
+            f"{env_config.episode_length_s:g} s: give --episode-length-s {needed:g} or more"
         )
     return count
 
@@ -67,7 +71,7 @@ def record(env: ArmVecEnv, blocks: Sequence[BlockVecEnv], learners: Sequence, ep
     returns = [torch.zeros(len(REWARD_TERMS), device=env.device) for _ in blocks]
     for _ in range(episodes):
         env.reset()
-        act = env.scripted_grasp()
+        act = env.scripted()
         running = [torch.ones(block.num_envs, dtype=torch.bool, device=env.device) for block in blocks]
         for _ in range(steps):
             actions = act()

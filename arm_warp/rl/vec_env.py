@@ -39,7 +39,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from ..sim.env import ArmEnv
-from ..sim.scripted import ScriptedGrasp
+from ..sim.scripted import scripted
 from ..sim.tasks import REWARD_TERMS
 
 
@@ -117,11 +117,11 @@ class ArmVecEnv(VecEnv):
         """Every world of the env to the start of a new episode, with new draws (a block's: every block's)."""
         self.env.reset()
 
-    def scripted_grasp(self, mode: str = "aligned") -> Callable[[], torch.Tensor]:
-        """The scripted grasp (``arm_warp.sim.scripted``, its ``mode`` of turning the wrist) planned from every world's
-        current episode: each call gives the actions of the next control step, ``(num_envs, num_actions)``, a view of
-        the controller's Warp array."""
-        controller = ScriptedGrasp(self.env, mode=mode)
+    def scripted(self, mode: str = "aligned") -> Callable[[], torch.Tensor]:
+        """The task's scripted controller (``arm_warp.sim.scripted``: the grasp, or the place or assembly after it; its
+        ``mode`` of turning the wrist) planned from every world's current episode: each call gives the actions of the
+        next control step, ``(num_envs, num_actions)``, a view of the controller's Warp array."""
+        controller = scripted(self.env, mode=mode)
         return lambda: wp.to_torch(controller.act())
 
     # --- helpers -------------------------------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""A scripted, perception-free grasp controller: how much of the grasp task this gripper and object set allow.
+"""Scripted, perception-free controllers of the grasp, place and assembly tasks: how much of each task this gripper
+and object set allow, and the demonstrations the learners start from.
 
 UR's DH model of the UR5e and a least-squares IK give joint goals along straight TCP waypoints — 15 cm above the
 grasp point, down to it, still while the gripper closes (the controller commands it shut once the TCP is within
@@ -17,6 +18,9 @@ keeps the wrist at its home yaw, what a policy gets that never learns to turn it
     controller = ScriptedGrasp(env)          # plans from the env's current episode, every world at once
     while not controller.finished:
         env.step(controller.act())
+
+``ScriptedTransfer`` carries on from the grasp to the place's container or the assembly's slot (``scripted`` picks the
+controller of the env's task).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from scipy.spatial.transform import Rotation
 
 from .actuation import GAINS, TORQUES
 from .observations import PROPRIO
+from .prop_spec import BASE_SIZE, CONTAINER_WALL, SLOT_OFFSETS
 from .target_geometry import CLOSING_ANGLES, WIDTH_TOLERANCE, closing_widths, variant_points
 from .tasks import HOME_Q
 
@@ -61,9 +66,24 @@ PALM_CLEARANCE = 0.042
 pads, is 40.3 mm above the TCP, and pressing on a tall object's top tips it over."""
 
 
-def segment_steps(control_dt: float) -> tuple[int, ...]:
-    """Control steps of each of ``SEGMENTS`` at a policy step of ``control_dt`` [s] (at least one each)."""
-    return tuple(max(1, round(duration / control_dt)) for _, duration in SEGMENTS)
+TRANSFER_SEGMENTS = ((0.15, 1.0), (0.0, 0.8), (0.0, 0.5), (0.15, 0.8), (0.12, 1.2), (0.0, 1.0), (0.0, 0.5), (0.1, 0.6))
+"""The place and assembly plan (``ScriptedTransfer``), as ``SEGMENTS``: the grasp's approach, descent and close, a lift
+of 0.15 m, then — the heights now above the drop point — the carry to 0.12 m over it, the descent to it, the release
+(the gripper commanded open, still) and a retreat 0.1 m up. 6.4 s in all."""
+CARRY_SEGMENT = 4
+"""The segment of ``TRANSFER_SEGMENTS`` that starts the carry, where the drop point is planned from the held object."""
+RELEASE_SEGMENT = 6
+"""The segment of ``TRANSFER_SEGMENTS`` from which the gripper is commanded open."""
+PLACE_CLEARANCE = 0.015
+"""Place: the held object's lowest point above the container's floor at the drop point [m]."""
+INSERT_DEPTH = 0.025
+"""Assembly: the peg's bottom below the slot's rim at the drop point [m] (the slot is 40 mm deep; the env's reflex
+releases the peg 10 mm in, and it drops to the floor)."""
+
+
+def segment_steps(control_dt: float, segments=SEGMENTS) -> tuple[int, ...]:
+    """Control steps of each of ``segments`` at a policy step of ``control_dt`` [s] (at least one each)."""
+    return tuple(max(1, round(duration / control_dt)) for _, duration in segments)
 
 
 def tool_poses(q: np.ndarray) -> np.ndarray:
@@ -185,6 +205,11 @@ class ScriptedGrasp:
         mode: ``aligned`` (the fingers across the object's narrowest width) or ``home`` (the wrist at its home yaw).
     """
 
+    segments = SEGMENTS
+    """The plan: (height above its goal [m], time [s]) of each segment."""
+    release_segment = len(SEGMENTS)
+    """The segment from which the gripper is commanded open (none in the grasp)."""
+
     def __init__(self, env, *, mode: str = "aligned"):
         if mode not in ("aligned", "home"):
             raise ValueError(f"mode must be 'aligned' or 'home', got {mode!r}")
@@ -217,11 +242,12 @@ class ScriptedGrasp:
         self.q_goal = env.proprio.numpy()[:, PROPRIO["joint_pos"]].astype(float)
         self.qd_goal = np.zeros_like(self.q_goal)
         self.step_count = 0
-        self._counts = segment_steps(env.config.control_dt)
+        self._counts = segment_steps(env.config.control_dt, self.segments)
         self.steps = sum(self._counts)
         """Control steps of the whole plan; after them the controller holds its last goal."""
         self._plan = [(segment, k) for segment, count in enumerate(self._counts) for k in range(count)]
-        self._begin = None
+        self._begin = self._goal = None
+        self._yaw_begin = self._yaw_goal = self.yaw
         self._segment = 0
         self._close = np.zeros(n, dtype=bool)
         """Where the gripper is commanded shut (once shut, it stays so)."""
@@ -240,6 +266,11 @@ class ScriptedGrasp:
         """Where the gripper is commanded shut, per world (a copy)."""
         return self._close.copy()
 
+    def goal(self, segment: int) -> tuple[np.ndarray, np.ndarray]:
+        """The point [m] that ``segment``'s height is above, ``(N, 3)``, and the fingers' closing direction at its end
+        [rad], ``(N,)``; planned as the segment starts. The grasp's: the grasp point, its closing direction."""
+        return self.grasp, self.yaw
+
     def act(self, *, advance: bool = True) -> wp.array:
         """The actions of the next control step: towards the plan's next goal, or with ``advance`` off (and once the
         plan is done) towards the last one."""
@@ -247,19 +278,23 @@ class ScriptedGrasp:
         if advance and not self.finished:
             segment, k = self._plan[self.step_count]
             self._segment = segment
-            height, count = SEGMENTS[segment][0], self._counts[segment]
             if k == 0:
-                self._begin = tcp_positions(self.q_goal)
-            target = self.grasp + np.array([0.0, 0.0, height])
-            waypoint = self._begin + (target - self._begin) * min(1.0, (k + 1) / (0.8 * count))
+                self._begin, self._yaw_begin = tcp_positions(self.q_goal), self._yaw_goal
+                goal, self._yaw_goal = self.goal(segment)
+                self._goal = goal + np.array([0.0, 0.0, self.segments[segment][0]])
+            share = min(1.0, (k + 1) / (0.8 * self._counts[segment]))
+            waypoint = self._begin + (self._goal - self._begin) * share
+            yaw = self._yaw_begin + (self._yaw_goal - self._yaw_begin) * share
             previous = self.q_goal
-            self.q_goal = solve_ik(waypoint, self.yaw, self.q_goal)
+            self.q_goal = solve_ik(waypoint, yaw, self.q_goal)
             self.qd_goal = (self.q_goal - previous) / env.config.control_dt
             self.step_count += 1
         else:
             self.qd_goal = np.zeros_like(self.q_goal)
         obs = env.proprio.numpy()
-        if self._segment >= CLOSE_SEGMENT:
+        if self._segment >= self.release_segment:
+            self._close[:] = False
+        elif self._segment >= CLOSE_SEGMENT:
             self._close[:] = True
         elif self._segment >= 1:
             self._close |= np.linalg.norm(obs[:, PROPRIO["tcp_pos"]] - self.grasp, axis=1) < CLOSE_RADIUS
@@ -272,3 +307,82 @@ class ScriptedGrasp:
         if env.action_dim > TORQUES + GAINS:  # the gripper command
             action[:, TORQUES + GAINS] = np.where(self._close, 1.0, -1.0)
         return wp.array(action, dtype=float, device=env.device)
+
+
+class ScriptedTransfer(ScriptedGrasp):
+    """The scripted place or assembly (``TRANSFER_SEGMENTS``): the grasp's approach, descent and close, a lift, then a
+    carry to a drop point, a descent to it, the release and a retreat. The drop point is planned from the true state
+    when the carry starts — the held object's offset from the TCP and its lowest point below it (place), the peg's
+    bottom centre and yaw (assembly) — so that a slip in the fingers is carried along, not into the container's wall:
+
+    * place: the object's centre of mass over the container's centre, its lowest point ``PLACE_CLEARANCE`` above the
+      floor; the wrist keeps its grasp yaw (the container's 160 mm inside takes every object);
+    * assembly: the peg's bottom centre on its slot's axis, ``INSERT_DEPTH`` below the rim; the wrist turns by the
+      least turn that lines a square peg's faces up with its slot's (the peg's yaw against the base's, modulo 90°),
+      and the peg's offset from the TCP turns with it.
+
+    Args:
+        env: A place- or assembly-task ``ArmEnv`` at the start of its episodes. mode: As ``ScriptedGrasp``'s.
+    """
+
+    segments = TRANSFER_SEGMENTS
+    release_segment = RELEASE_SEGMENT
+
+    def __init__(self, env, *, mode: str = "aligned"):
+        if env.config.task not in ("place", "assembly"):
+            raise ValueError(f"the scripted transfer places or assembles, not {env.config.task!r}")
+        super().__init__(env, mode=mode)
+        self._points = variant_points(*env.task.target_stage, env.scene.variant_names)[env.disturbances.variant.numpy()]
+        self._drop = None
+
+    def goal(self, segment: int) -> tuple[np.ndarray, np.ndarray]:
+        if segment < CARRY_SEGMENT:
+            return super().goal(segment)
+        if self._drop is None:
+            self._drop = self._plan_drop()
+        return self._drop
+
+    def _plan_drop(self) -> tuple[np.ndarray, np.ndarray]:
+        """The TCP's drop point and the wrist's yaw there, from the object and the prop where they are now."""
+        env = self.env
+        pose = env.privileged.numpy().astype(float)
+        rotation = Rotation.from_quat(pose[:, 3:7])
+        tcp = env.proprio.numpy()[:, PROPRIO["tcp_pos"]].astype(float)
+        prop = env.state_0.body_q.numpy()[env.scene.prop_body.numpy()].astype(float)
+        prop_rotation = Rotation.from_quat(prop[:, 3:7])
+        prop_yaw = prop_rotation.as_euler("xyz")[:, 2]
+        if env.config.task == "place":
+            com_local = env.model.body_com.numpy()[env.scene.target_body.numpy()]
+            held = pose[:, :3] + rotation.apply(com_local)
+            lowest = np.einsum("nij,npj->npi", rotation.as_matrix(), self._points)[:, :, 2].min(axis=1) + pose[:, 2]
+            goal = prop[:, :3] + prop_rotation.apply(np.array([0.0, 0.0, CONTAINER_WALL]))
+            below = tcp[:, 2] - lowest
+            depth = PLACE_CLEARANCE
+            delta = np.zeros(len(tcp))
+        else:
+            held = pose[:, :3]  # the peg's bottom centre (its body frame)
+            slot_x = np.where(env.disturbances.variant.numpy() == 0, SLOT_OFFSETS["square"], SLOT_OFFSETS["round"])
+            goal = prop[:, :3] + prop_rotation.apply(
+                np.column_stack([slot_x, np.zeros_like(slot_x), np.full_like(slot_x, BASE_SIZE[2])])
+            )
+            below = tcp[:, 2] - held[:, 2]
+            depth = -INSERT_DEPTH
+            square = env.disturbances.variant.numpy() == 0
+            peg_yaw = rotation.as_euler("xyz")[:, 2]
+            delta = np.where(square, (prop_yaw - peg_yaw + math.pi / 4) % (math.pi / 2) - math.pi / 4, 0.0)
+        offset = held[:, :2] - tcp[:, :2]
+        c, s = np.cos(delta), np.sin(delta)
+        offset = np.column_stack([c * offset[:, 0] - s * offset[:, 1], s * offset[:, 0] + c * offset[:, 1]])
+        drop = np.column_stack([goal[:, :2] - offset, goal[:, 2] + depth + below])
+        return drop, self.yaw + delta
+
+
+def scripted(env, *, mode: str = "aligned") -> ScriptedGrasp:
+    """The scripted controller of ``env``'s task, planned from its current episodes: ``ScriptedGrasp`` on grasp,
+    ``ScriptedTransfer`` on place and assembly."""
+    return (ScriptedGrasp if env.config.task == "grasp" else ScriptedTransfer)(env, mode=mode)
+
+
+def plan_seconds(task: str) -> float:
+    """The length of the scripted plan of ``task`` [s]: an episode shorter than it cuts the plan."""
+    return sum(duration for _, duration in (SEGMENTS if task == "grasp" else TRANSFER_SEGMENTS))

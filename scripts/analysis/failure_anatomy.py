@@ -218,7 +218,7 @@ def actor(vec_env, policy, scripted: str | None):
         vec_env.vision_confidence_torch.copy_(out["c_vision"])
         if not scripted:
             return actions
-        plan = plan or vec_env.scripted_grasp(scripted)
+        plan = plan or vec_env.scripted(scripted)
         return plan().clone()
 
     return act

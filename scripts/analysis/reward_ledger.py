@@ -52,7 +52,7 @@ def run_episode(vec_env, policy, behaviour: str, gamma: float, w_modality: float
     env, n = vec_env.env, vec_env.num_envs
     env.reset()
     obs = vec_env.get_observations()
-    act = vec_env.scripted_grasp() if behaviour.startswith("scripted") else None
+    act = vec_env.scripted() if behaviour.startswith("scripted") else None
     perception_column = REWARD_TERMS.index("perception")
     terms = torch.zeros(n, vec_env.reward_terms_torch.shape[1])
     discounted = torch.zeros_like(terms)
