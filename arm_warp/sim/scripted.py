@@ -74,6 +74,11 @@ CARRY_SEGMENT = 4
 """The segment of ``TRANSFER_SEGMENTS`` that starts the carry, where the drop point is planned from the held object."""
 RELEASE_SEGMENT = 6
 """The segment of ``TRANSFER_SEGMENTS`` from which the gripper is commanded open."""
+STEER_GAIN = 0.3
+"""Share of the held point's lateral error that moves the descent's path at each control step [-]."""
+STEER_ABOVE = 0.03
+"""The descent steers while the held point is more than this above its goal [m]: above the slot's rim (the goal is
+``INSERT_DEPTH`` below it), above the container's floor."""
 PLACE_CLEARANCE = 0.015
 """Place: the held object's lowest point above the container's floor at the drop point [m]."""
 INSERT_DEPTH = 0.025
@@ -271,6 +276,9 @@ class ScriptedGrasp:
         [rad], ``(N,)``; planned as the segment starts. The grasp's: the grasp point, its closing direction."""
         return self.grasp, self.yaw
 
+    def steer(self, segment: int) -> None:
+        """Move the running segment's path before its next waypoint (the grasp's: never)."""
+
     def act(self, *, advance: bool = True) -> wp.array:
         """The actions of the next control step: towards the plan's next goal, or with ``advance`` off (and once the
         plan is done) towards the last one."""
@@ -282,6 +290,7 @@ class ScriptedGrasp:
                 self._begin, self._yaw_begin = tcp_positions(self.q_goal), self._yaw_goal
                 goal, self._yaw_goal = self.goal(segment)
                 self._goal = goal + np.array([0.0, 0.0, self.segments[segment][0]])
+            self.steer(segment)
             share = min(1.0, (k + 1) / (0.8 * self._counts[segment]))
             waypoint = self._begin + (self._goal - self._begin) * share
             yaw = self._yaw_begin + (self._yaw_goal - self._yaw_begin) * share
@@ -312,8 +321,9 @@ class ScriptedGrasp:
 class ScriptedTransfer(ScriptedGrasp):
     """The scripted place or assembly (``TRANSFER_SEGMENTS``): the grasp's approach, descent and close, a lift, then a
     carry to a drop point, a descent to it, the release and a retreat. The drop point is planned from the true state
-    when the carry starts — the held object's offset from the TCP and its lowest point below it (place), the peg's
-    bottom centre and yaw (assembly) — so that a slip in the fingers is carried along, not into the container's wall:
+    when the carry starts — the held object's offset from the TCP and its reference point's height below it — so that
+    a slip in the fingers is carried along, and corrected once as the descent starts by what still keeps the held
+    point off its goal (the joint PD's sag under the load, ~5–10 mm, more than the slot's 2 mm clearance):
 
     * place: the object's centre of mass over the container's centre, its lowest point ``PLACE_CLEARANCE`` above the
       floor; the wrist keeps its grasp yaw (the container's 160 mm inside takes every object);
@@ -338,42 +348,52 @@ class ScriptedTransfer(ScriptedGrasp):
     def goal(self, segment: int) -> tuple[np.ndarray, np.ndarray]:
         if segment < CARRY_SEGMENT:
             return super().goal(segment)
-        if self._drop is None:
+        if segment == CARRY_SEGMENT:
             self._drop = self._plan_drop()
         return self._drop
 
-    def _plan_drop(self) -> tuple[np.ndarray, np.ndarray]:
-        """The TCP's drop point and the wrist's yaw there, from the object and the prop where they are now."""
+    def steer(self, segment: int) -> None:
+        """On the descent to the drop point, while the held point is above its goal's rim: the path moved sideways by
+        ``STEER_GAIN`` of what keeps the held point off its goal."""
+        if segment != CARRY_SEGMENT + 1:
+            return
+        held, goal, _ = self._held()
+        above = held[:, 2] > goal[:, 2] + STEER_ABOVE
+        shift = np.where(above[:, None], STEER_GAIN * (goal[:, :2] - held[:, :2]), 0.0)
+        self._goal[:, :2] += shift
+        self._begin[:, :2] += shift
+
+    def _held(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Where the held object's reference point is now and where it goes (each ``(N, 3)``; place: the object's
+        centre of mass over the container's floor, at the object's lowest point's height; assembly: the peg's bottom
+        centre to its slot's axis, ``INSERT_DEPTH`` below the rim), and the wrist turn that lines the object up
+        [rad], ``(N,)``."""
         env = self.env
         pose = env.privileged.numpy().astype(float)
         rotation = Rotation.from_quat(pose[:, 3:7])
-        tcp = env.proprio.numpy()[:, PROPRIO["tcp_pos"]].astype(float)
         prop = env.state_0.body_q.numpy()[env.scene.prop_body.numpy()].astype(float)
         prop_rotation = Rotation.from_quat(prop[:, 3:7])
-        prop_yaw = prop_rotation.as_euler("xyz")[:, 2]
+        variant = env.disturbances.variant.numpy()
         if env.config.task == "place":
             com_local = env.model.body_com.numpy()[env.scene.target_body.numpy()]
             held = pose[:, :3] + rotation.apply(com_local)
-            lowest = np.einsum("nij,npj->npi", rotation.as_matrix(), self._points)[:, :, 2].min(axis=1) + pose[:, 2]
-            goal = prop[:, :3] + prop_rotation.apply(np.array([0.0, 0.0, CONTAINER_WALL]))
-            below = tcp[:, 2] - lowest
-            depth = PLACE_CLEARANCE
-            delta = np.zeros(len(tcp))
-        else:
-            held = pose[:, :3]  # the peg's bottom centre (its body frame)
-            slot_x = np.where(env.disturbances.variant.numpy() == 0, SLOT_OFFSETS["square"], SLOT_OFFSETS["round"])
-            goal = prop[:, :3] + prop_rotation.apply(
-                np.column_stack([slot_x, np.zeros_like(slot_x), np.full_like(slot_x, BASE_SIZE[2])])
-            )
-            below = tcp[:, 2] - held[:, 2]
-            depth = -INSERT_DEPTH
-            square = env.disturbances.variant.numpy() == 0
-            peg_yaw = rotation.as_euler("xyz")[:, 2]
-            delta = np.where(square, (prop_yaw - peg_yaw + math.pi / 4) % (math.pi / 2) - math.pi / 4, 0.0)
+            held[:, 2] = np.einsum("nij,npj->npi", rotation.as_matrix(), self._points)[:, :, 2].min(axis=1) + pose[:, 2]
+            goal = prop[:, :3] + prop_rotation.apply(np.array([0.0, 0.0, CONTAINER_WALL + PLACE_CLEARANCE]))
+            return held, goal, np.zeros(len(pose))
+        slot_x = np.where(variant == 0, SLOT_OFFSETS["square"], SLOT_OFFSETS["round"])
+        slot = np.column_stack([slot_x, np.zeros_like(slot_x), np.full_like(slot_x, BASE_SIZE[2] - INSERT_DEPTH)])
+        yaw = prop_rotation.as_euler("xyz")[:, 2] - rotation.as_euler("xyz")[:, 2]
+        delta = np.where(variant == 0, (yaw + math.pi / 4) % (math.pi / 2) - math.pi / 4, 0.0)  # (square: 90° turns)
+        return pose[:, :3], prop[:, :3] + prop_rotation.apply(slot), delta  # (the peg's body frame: its bottom centre)
+
+    def _plan_drop(self) -> tuple[np.ndarray, np.ndarray]:
+        """The TCP's drop point and the wrist's yaw there, from the object and the prop where they are now."""
+        held, goal, delta = self._held()
+        tcp = self.env.proprio.numpy()[:, PROPRIO["tcp_pos"]].astype(float)
         offset = held[:, :2] - tcp[:, :2]
         c, s = np.cos(delta), np.sin(delta)
         offset = np.column_stack([c * offset[:, 0] - s * offset[:, 1], s * offset[:, 0] + c * offset[:, 1]])
-        drop = np.column_stack([goal[:, :2] - offset, goal[:, 2] + depth + below])
+        drop = np.column_stack([goal[:, :2] - offset, goal[:, 2] + tcp[:, 2] - held[:, 2]])
         return drop, self.yaw + delta
 
 
