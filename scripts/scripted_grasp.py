@@ -1,17 +1,20 @@
-"""How many of the grasp task's objects a scripted, perception-free controller lifts: the ceiling of the task's SR.
+"""How many of a task's objects a scripted, perception-free controller lifts, places or inserts: the ceiling of its SR.
 
-Runs ``arm_warp.sim.scripted.ScriptedGrasp`` in ``--worlds`` worlds for ``--rounds`` episodes each (4 s episodes,
-sensors off: the controller reads none), once per wrist ``--modes`` (``aligned``: the fingers across the object's
-narrowest width; ``home``: the wrist at its home yaw). An episode succeeds when the env's own success flag (held,
-lifted 0.2 m) is set at the end of the plan. Writes, per object variant, episodes and successes to ``--out``'s JSON and
-a Markdown table beside it, with the command, the commit and the device; the share of the draws whose object some
-top-down grasp can hold (``arm_warp.sim.target_geometry.holdable``: it fits the stroke at some closing direction) and
-the share of those lifted; and the share of the approach's steps (from the start to the gripper's closing) in which
-the wrist camera's rays reach the target (the env's ``visibility``). With ``--noise-std``, each mode runs again with
-the learners' exploration noise of each std on its torques and gripper command: what their training episodes can lift.
+Runs the task's scripted controller (``arm_warp.sim.scripted``: ``ScriptedGrasp`` on grasp, ``ScriptedTransfer`` on
+place and assembly) in ``--worlds`` worlds for ``--rounds`` episodes each (the plan's length and 0.1 s, sensors off:
+the controller reads none), once per wrist ``--modes`` (``aligned``: the fingers across the object's narrowest width;
+``home``: the wrist at its home yaw). An episode succeeds when the env's own success flag (grasp: held, lifted 0.2 m;
+place: resting in the container, let go; assembly: 20 mm into its slot) is set at the end of the plan. Writes, per
+object variant, episodes and successes to ``--out``'s JSON (default ``results/sim/scripted_TASK.json``) and a Markdown
+table beside it, with the command, the commit and the device; the share of the draws whose object some top-down grasp
+can hold (``arm_warp.sim.target_geometry.holdable``: it fits the stroke at some closing direction) and the share of
+those that succeed; and the share of the approach's steps (from the start to the gripper's closing) in which the wrist
+camera's rays reach the target (the env's ``visibility``). With ``--noise-std``, each mode runs again with the
+learners' exploration noise of each std on its torques and gripper command: what their training episodes can do.
 
-    python scripts/scripted_grasp.py [--worlds N] [--rounds R] [--seed S] [--modes aligned home] [--device D]
-                                     [--control-dt S] [--noise-std STD ...] [--out FILE.json]
+    python scripts/scripted_grasp.py [--task grasp|place|assembly] [--worlds N] [--rounds R] [--seed S]
+                                     [--modes aligned home] [--device D] [--control-dt S] [--noise-std STD ...]
+                                     [--out FILE.json]
 """
 
 import os
@@ -28,11 +31,31 @@ from arm_warp.cli import (
     write_result,
 )
 
-EPISODE_S = 4.0
-"""Episode length [s]: the plan's 3.9 s and a few steps to spare."""
+SUCCESS = {
+    "grasp": "held, lifted 0.2 m",
+    "place": "resting in the container's walls below its rim, the gripper open",
+    "assembly": "the peg's bottom within 4 mm of its slot's axis and 20 mm into it",
+}
+"""What the env's success flag of each task means (``arm_warp.sim.tasks``)."""
 
 
-def run(worlds: int, rounds: int, mode: str, seed: int, device: str, noise_std: float, control_dt: float) -> dict:
+def episode_seconds(task: str) -> float:
+    """Episode length of ``task`` [s]: the plan's and a few steps to spare."""
+    from arm_warp.sim.scripted import plan_seconds
+
+    return round(plan_seconds(task) + 0.1, 3)
+
+
+def run(
+    worlds: int,
+    rounds: int,
+    mode: str,
+    seed: int,
+    device: str,
+    noise_std: float,
+    control_dt: float,
+    task: str = "grasp",
+) -> dict:
     """Successes, highest lift and closest TCP approach per object variant over ``rounds`` episodes of each world;
     with ``noise_std``, the learners' exploration noise of that stationary std added to the torques and the gripper
     command (``arm_warp.rl.models.ExplorationNoise``, an Ornstein–Uhlenbeck process, then clipped to [-1, 1])."""
@@ -42,11 +65,15 @@ def run(worlds: int, rounds: int, mode: str, seed: int, device: str, noise_std: 
     from arm_warp.sim.config import EnvConfig, SensorConfig
     from arm_warp.sim.env import ArmEnv
     from arm_warp.sim.observations import PROPRIO
-    from arm_warp.sim.scripted import CLOSE_SEGMENT, ScriptedGrasp, segment_steps
+    from arm_warp.sim.scripted import CLOSE_SEGMENT, scripted, segment_steps
     from arm_warp.sim.target_geometry import holdable, variant_points
 
     config = EnvConfig(
-        task="grasp", seed=seed, control_dt=control_dt, episode_length_s=EPISODE_S, sensors=SensorConfig(enabled=False)
+        task=task,
+        seed=seed,
+        control_dt=control_dt,
+        episode_length_s=episode_seconds(task),
+        sensors=SensorConfig(enabled=False),
     )
     env = ArmEnv(config, worlds, device=device)
     feasible = holdable(variant_points(*env.task.target_stage, env.scene.variant_names))
@@ -57,7 +84,7 @@ def run(worlds: int, rounds: int, mode: str, seed: int, device: str, noise_std: 
     for _ in range(rounds):
         variant = env.disturbances.variant.numpy().copy()
         spawn = env.spawn_height.numpy().copy()
-        controller = ScriptedGrasp(env, mode=mode)
+        controller = scripted(env, mode=mode)
         lift, closest = np.zeros(worlds), np.full(worlds, np.inf)
         while not controller.finished:
             action = controller.act()
@@ -138,12 +165,14 @@ def noised(action, noise):
 def markdown(out: dict) -> str:
     """The per-variant table of successes / episodes, one column per mode."""
     modes = out["modes"]
+    task = out.get("task", "grasp")
     lines = [
-        "# Scripted grasp: what a perception-free controller lifts",
+        f"# Scripted {task}: what a perception-free controller "
+        + {"grasp": "lifts", "place": "places", "assembly": "inserts"}[task],
         "",
-        f"`{out['command']}` at `{out['git_commit']}`, {out['device_name']}. Success: the env's own flag (held, "
-        f"lifted 0.2 m) at the end of the controller's plan in a {EPISODE_S:g} s episode, the policy step at "
-        f"{1.0 / out['control_dt']:g} Hz.",
+        f"`{out['command']}` at `{out['git_commit']}`, {out['device_name']}. Success: the env's own flag "
+        f"({SUCCESS[task]}) at the end of the controller's plan in a {episode_seconds(task):g} s episode, the policy "
+        f"step at {1.0 / out['control_dt']:g} Hz.",
         "",
         "| variant | kind | a top-down grasp holds it | "
         + " | ".join(f"{m}: successes / episodes" for m in modes)
@@ -195,6 +224,7 @@ def markdown(out: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(prog="scripted_grasp.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--task", choices=sorted(SUCCESS), default="grasp")
     parser.add_argument("--worlds", type=positive_int, default=50)
     parser.add_argument("--rounds", type=positive_int, default=2)
     parser.add_argument("--seed", type=int, default=0)
@@ -208,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
         default=[],
         help="also run each mode with the learners' exploration noise of each of these stationary stds [action units]",
     )
-    parser.add_argument("--out", default=os.path.join("results", "sim", "scripted_grasp.json"))
+    parser.add_argument("--out", default=None, help="default results/sim/scripted_TASK.json")
     quiet_warp()
     args = parser.parse_args(argv)
     from arm_warp.sim.config import EnvConfig
@@ -218,10 +248,12 @@ def main(argv: list[str] | None = None) -> int:
         config.validate()
     except ValueError as error:
         parser.error(str(error))
-    out = {**provenance(args.device), "control_dt": config.control_dt, "modes": {}}
+    out = {**provenance(args.device), "task": args.task, "control_dt": config.control_dt, "modes": {}}
     for mode in args.modes:
         start = time.perf_counter()
-        out["modes"][mode] = run(args.worlds, args.rounds, mode, args.seed, args.device, 0.0, config.control_dt)
+        out["modes"][mode] = run(
+            args.worlds, args.rounds, mode, args.seed, args.device, 0.0, config.control_dt, args.task
+        )
         out["modes"][mode]["wall_s"] = round(time.perf_counter() - start, 1)
         m = out["modes"][mode]
         print(
@@ -232,14 +264,14 @@ def main(argv: list[str] | None = None) -> int:
         )
         for std in args.noise_std:
             start = time.perf_counter()
-            r = run(args.worlds, args.rounds, mode, args.seed, args.device, std, config.control_dt)
+            r = run(args.worlds, args.rounds, mode, args.seed, args.device, std, config.control_dt, args.task)
             m.setdefault("noised", {})[f"{std:g}"] = {
                 "episodes": r["episodes"],
                 "successes": r["successes"],
                 "wall_s": round(time.perf_counter() - start, 1),
             }
             print(f"{mode} with noise of std {std:g}: {r['successes']}/{r['episodes']}", flush=True)
-    write_result(args.out, out, markdown(out))
+    write_result(args.out or os.path.join("results", "sim", f"scripted_{args.task}.json"), out, markdown(out))
     return 0
 
 
