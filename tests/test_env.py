@@ -13,7 +13,16 @@ from arm_warp.sim import randomization, tasks
 from arm_warp.sim.config import EnvConfig, RewardConfig, SensorConfig
 from arm_warp.sim.env import ArmEnv
 from arm_warp.sim.observations import PROPRIO, PROPRIO_DIM
-from arm_warp.sim.scripted import CLOSE_RADIUS, CLOSE_SEGMENT, ScriptedGrasp, segment_steps
+from arm_warp.sim.prop_spec import BASE_SIZE, CONTAINER_INNER, CONTAINER_WALL, PEGS, SLOT_CLEARANCE, SLOT_OFFSETS
+from arm_warp.sim.scripted import (
+    CLOSE_RADIUS,
+    CLOSE_SEGMENT,
+    RELEASE_SEGMENT,
+    TRANSFER_SEGMENTS,
+    ScriptedGrasp,
+    ScriptedTransfer,
+    segment_steps,
+)
 
 
 def _random_actions(rng, env) -> wp.array:
@@ -85,6 +94,52 @@ def test_scripted_grasp_lifts_the_object_and_success_fires_then(device, control_
     r = env.config.reward
     expected = r.w_reach * (1 - math.tanh(d / r.reach_distance)) + r.w_reach_fine * (1 - math.tanh(d / 0.05))
     assert d < 0.05 and env.reward_terms.numpy()[0, tasks.REWARD_TERMS.index("reach")] == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("task, seed", [("place", 2), ("assembly", 1)])
+def test_the_scripted_transfer_places_the_object_and_inserts_the_peg(device, task, seed):
+    """At 25 Hz, two worlds: seed 2's place (a lying 100 mm cylinder and a standing 70 mm one) and seed 1's assembly
+    (two square pegs at 157° and 135° on bases at -6° and -15°: the wrist must turn 17° and 29° for their faces to meet
+    the slots'). Success fires in both worlds; the place's only once the gripper is commanded open, after the grasp
+    stage paid on the lift; at the end the object rests inside the container's walls below its rim, the peg down in
+    its slot, its faces lined up with the slot's."""
+    config = EnvConfig(task=task, seed=seed, control_dt=0.04, episode_length_s=6.5, sensors=SensorConfig(enabled=False))
+    env = ArmEnv(config, 2, device=device)
+    controller = ScriptedTransfer(env)
+    ends = np.cumsum(segment_steps(config.control_dt, TRANSFER_SEGMENTS))
+    task_term = tasks.REWARD_TERMS.index("task")
+    first, staged = np.full(2, -1), np.full(2, -1)
+    while not controller.finished:
+        action = controller.act()
+        env.step(action)
+        step = controller.step_count
+        if step > ends[CLOSE_SEGMENT - 1]:  # shut from the still segment at the grasp point, open from the release on
+            assert (action.numpy()[:, -1] < 0.0).all() == (step > ends[RELEASE_SEGMENT - 1])
+        success = env.success.numpy().astype(bool)
+        first[success & (first < 0)] = step
+        staged[(env.reward_terms.numpy()[:, task_term] == config.reward.grasp_success) & (staged < 0)] = step
+    assert (first > 0).all(), first
+    pose = env.privileged.numpy().astype(float)
+    prop = env.state_0.body_q.numpy()[env.scene.prop_body.numpy()].astype(float)
+    local = Rotation.from_quat(prop[:, 3:7]).inv().apply(pose[:, :3] - prop[:, :3])
+    if task == "place":
+        assert (first > ends[RELEASE_SEGMENT - 1]).all() and ((staged > ends[2]) & (staged <= ends[3])).all()
+        com = local + (Rotation.from_quat(prop[:, 3:7]).inv() * Rotation.from_quat(pose[:, 3:7])).apply(
+            env.model.body_com.numpy()[env.scene.target_body.numpy()]
+        )
+        assert (np.abs(com[:, :2]) < CONTAINER_INNER[0] / 2).all() and (
+            com[:, 2] < CONTAINER_WALL + CONTAINER_INNER[2]
+        ).all()
+    else:
+        assert (env.disturbances.variant.numpy() == 0).all(), "seed 1 draws two square pegs"
+        # Still down in the slot after the release and the retreat (success was within 4 mm of its axis; the peg
+        # leans in the 2 mm clearance since), not on the rim 60 mm up.
+        assert (np.abs(local[:, :2] - [SLOT_OFFSETS["square"], 0.0]) < PEGS["square"] / 2 + SLOT_CLEARANCE).all()
+        assert (local[:, 2] < BASE_SIZE[2] - 0.02).all()
+        relative = (Rotation.from_quat(prop[:, 3:7]).inv() * Rotation.from_quat(pose[:, 3:7])).as_euler("xyz")[:, 2]
+        assert (np.abs((relative + math.pi / 4) % (math.pi / 2) - math.pi / 4) < math.radians(3.0)).all()
+        turned = np.degrees(controller.turned)
+        np.testing.assert_allclose(turned, [17.0, 29.4], atol=1.5)
 
 
 def test_the_target_stays_in_the_cameras_view_along_a_scripted_approach(device):

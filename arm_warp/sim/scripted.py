@@ -345,6 +345,11 @@ class ScriptedTransfer(ScriptedGrasp):
         self._points = variant_points(*env.task.target_stage, env.scene.variant_names)[env.disturbances.variant.numpy()]
         self._drop = None
 
+    @property
+    def turned(self) -> np.ndarray | None:
+        """The wrist's turn from its grasp yaw to its yaw at the drop point [rad], ``(N,)``; None before the carry."""
+        return None if self._drop is None else self._drop[1] - self.yaw
+
     def goal(self, segment: int) -> tuple[np.ndarray, np.ndarray]:
         if segment < CARRY_SEGMENT:
             return super().goal(segment)
