@@ -151,6 +151,7 @@ def test_sweep_table_reads_the_sweeps_files_and_times_sr_0_5_by_hand(tmp_path, c
     assert rows["base"]["train_sr_last_fifth"] == 1.0 and rows["twin"]["train_sr_last_fifth"] == 0.1
     assert rows["late"]["trained"] is False and rows["base"]["sr"] == 0.25
     assert (rows["base"]["reward_arm"], rows["twin"]["reward_arm"]) == ("paper", "shaped")
+    assert rows["base"]["task"] == "grasp" and "Learner sweep on grasp, " in (out / "sweep.md").read_text()
     table = (out / "sweep.md").read_text()
     assert "| base | `(the grid's learner)` | 5 | 0.00 M | 80 | 1.00 | 30 | 0.25 | 0.12 | 41 | 0.50 |" in table
     assert "H100" in table and (out / "README.md").is_file()

@@ -103,7 +103,7 @@ def test_the_scripted_transfer_places_the_object_and_inserts_the_peg(device, tas
     the slots'). Success fires in both worlds; the place's only once the gripper is commanded open, after the grasp
     stage paid on the lift; at the end the object rests inside the container's walls below its rim, the peg down in
     its slot, its faces lined up with the slot's."""
-    config = EnvConfig(task=task, seed=seed, control_dt=0.04, episode_length_s=6.5, sensors=SensorConfig(enabled=False))
+    config = EnvConfig(task=task, seed=seed, control_dt=0.04, episode_length_s=7.1, sensors=SensorConfig(enabled=False))
     env = ArmEnv(config, 2, device=device)
     controller = ScriptedTransfer(env)
     ends = np.cumsum(segment_steps(config.control_dt, TRANSFER_SEGMENTS))

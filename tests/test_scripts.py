@@ -131,7 +131,7 @@ BAD_ARGUMENTS = [
     (
         "scripts/train.py",
         ["--task", "place", "--demo-episodes", "1", "--episode-length-s", "5"],
-        "the scripted place takes 6.4 s and would be cut before it lets go in episodes of 5 s",
+        "the scripted place takes 7 s and would be cut before it lets go in episodes of 5 s",
     ),
     ("scripts/simulate.py", ["--device", "cuda:7"], "not available here"),
     ("scripts/simulate.py", ["--task", "juggle"], "invalid choice: 'juggle'"),

@@ -14,7 +14,7 @@ in every variant and seed's worlds of a run; each variant learns from them with 
 
 ``record`` runs ``demo_episodes`` episodes of every world of an env (a population's: each run stores its block's);
 every episode starts with a reset of all worlds (new draws), lasts the env's episode length (the plan's steps — the
-grasp's 3.9 s, the transfer's 6.4 s — and the hold after it), and a world's steps after its episode ended early (a
+grasp's 3.9 s, the transfer's 7 s — and the hold after it), and a world's steps after its episode ended early (a
 termination) weigh nothing. The buffer is not saved in checkpoints (as the replay is not): a resumed run records the
 same episodes again, its env starting afresh from its seeds.
 """

@@ -66,10 +66,11 @@ PALM_CLEARANCE = 0.042
 pads, is 40.3 mm above the TCP, and pressing on a tall object's top tips it over."""
 
 
-TRANSFER_SEGMENTS = ((0.15, 1.0), (0.0, 0.8), (0.0, 0.5), (0.15, 0.8), (0.12, 1.2), (0.0, 1.0), (0.0, 0.5), (0.1, 0.6))
+TRANSFER_SEGMENTS = ((0.15, 1.0), (0.0, 0.8), (0.0, 0.5), (0.15, 0.8), (0.12, 1.8), (0.0, 1.0), (0.0, 0.5), (0.1, 0.6))
 """The place and assembly plan (``ScriptedTransfer``), as ``SEGMENTS``: the grasp's approach, descent and close, a lift
-of 0.15 m, then — the heights now above the drop point — the carry to 0.12 m over it, the descent to it, the release
-(the gripper commanded open, still) and a retreat 0.1 m up. 6.4 s in all."""
+of 0.15 m, then — the heights now above the drop point — the carry to 0.12 m over it (slow: a held peg slips in the
+fingers under a faster one), the descent to it, the release (the gripper commanded open, still) and a retreat 0.1 m
+up. 7 s in all."""
 CARRY_SEGMENT = 4
 """The segment of ``TRANSFER_SEGMENTS`` that starts the carry, where the drop point is planned from the held object."""
 RELEASE_SEGMENT = 6

@@ -53,6 +53,7 @@ def rows(folder: str) -> tuple[dict, list[dict]]:
             "run": name,
             "options": options or "(the grid's learner)",
             "reward_arm": reward_arm(options),
+            "task": task(options),
             "trained": summary is not None,
         }
         if summary is not None:
@@ -125,11 +126,21 @@ def _late(run_dir: str, suffix: str, last_iteration: int, last: dict | None) -> 
     return {key: late, f"{key}_sr_mean": sum(srs) / len(srs), f"{key}_sr_min": min(srs), f"{key}_sr_max": max(srs)}
 
 
-def reward_arm(options: str) -> str:
-    """The reward arm of a sweep's run: the last ``--reward.arm`` of its options, else ``run.sh sweep``'s ``paper``."""
+def _option(options: str, flag: str, default: str) -> str:
+    """The value of a sweep run's last ``flag`` among its options, else ``run.sh sweep``'s ``default``."""
     words = options.split()
-    arms = [words[i + 1] for i, word in enumerate(words[:-1]) if word == "--reward.arm"]
-    return arms[-1] if arms else "paper"
+    values = [words[i + 1] for i, word in enumerate(words[:-1]) if word == flag]
+    return values[-1] if values else default
+
+
+def reward_arm(options: str) -> str:
+    """The reward arm of a sweep's run: its last ``--reward.arm``, else ``run.sh sweep``'s ``paper``."""
+    return _option(options, "--reward.arm", "paper")
+
+
+def task(options: str) -> str:
+    """The task of a sweep's run: its last ``--task``, else ``run.sh sweep``'s ``grasp``."""
+    return _option(options, "--task", "grasp")
 
 
 def _f(value, spec: str = ".2f") -> str:
@@ -173,9 +184,10 @@ def markdown(sweep: dict, table: list[dict]) -> str:
     best = any("sr_best" in r for r in table)
     late = any("late" in r for r in table)
     target = any("sr_target" in r for r in table)
+    tasks = "/".join(sorted({r["task"] for r in table})) or "grasp"
     lines = [
-        f"Learner sweep on grasp, {sweep['num_envs']} worlds a run, {sweep['seconds']:.0f} s of training, all runs in "
-        f"one process on one {', '.join(cards) or 'unknown card'} (commit `{sweep['git_commit'][:7]}`).",
+        f"Learner sweep on {tasks}, {sweep['num_envs']} worlds a run, {sweep['seconds']:.0f} s of training, all runs "
+        f"in one process on one {', '.join(cards) or 'unknown card'} (commit `{sweep['git_commit'][:7]}`).",
         "",
         f"Command: `{sweep['command']}`",
         "",
