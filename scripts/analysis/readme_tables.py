@@ -9,7 +9,8 @@ made only from the files named below, so that no number in them is typed by hand
   success rate over the last fifth of each run's episodes;
 * ``sweeps`` — the learner sweeps of ``SWEEPS`` (``tools/device/run.sh sweep``, tabled by
   ``scripts/analysis/sweep_table.py``): each run's env steps, training SR and evaluated SR;
-* ``ceiling`` — ``results/sim/scripted_grasp.json`` (``scripts/scripted_grasp.py``);
+* ``ceiling`` — ``results/sim/scripted_grasp.json`` and the place's and assembly's ``scripted_TASK_25hz.json``
+  (``scripts/scripted_grasp.py``);
 * ``occlusion`` — ``results/sim/occlusion.json`` (``scripts/occlusion.py``): the realised occlusion by decile of the
   drawn ratio.
 
@@ -44,6 +45,7 @@ SWEEPS = (
 """The learner sweeps the README shows (each the rows of ``sweep_table.py``): those of the current recipe (25 Hz,
 one scripted episode a world, one small exploration std); ``results/sweeps/`` holds the earlier ones."""
 CEILING = "results/sim/scripted_grasp.json"
+TRANSFER_CEILINGS = ("results/sim/scripted_place_25hz.json", "results/sim/scripted_assembly_25hz.json")
 OCCLUSION = "results/sim/occlusion.json"
 DOCUMENTS = {"README.md": ("speed", "training", "sweeps", "ceiling"), "docs/fidelity.md": ("occlusion", "ceiling")}
 """The tables of each document, by the path from the repository's root."""
@@ -159,7 +161,35 @@ def ceiling_table() -> str:
         seen = f"{m['approach_in_view_share']:.1%}" if "approach_in_view_share" in m else "—"
         feasible = f"{m['feasible_successes']} / {m['feasible_episodes']}" if "feasible_episodes" in m else "—"
         lines.append(f"| {names.get(mode, mode)} | {m['successes']} / {m['episodes']} | {feasible} | {seen} |")
+    reports = [(path, _load(path)) for path in TRANSFER_CEILINGS]
+    links = ", ".join(f"[{os.path.basename(path)}]({path}) (commit `{_commit(r)}`)" for path, r in reports)
+    lines += [
+        "",
+        f"The same controller carried on to the container or the slot (`ScriptedTransfer`, the wrist turned across "
+        f"the narrowest width; {links}, {reports[0][1]['device_name']}, "
+        f"{1.0 / reports[0][1]['control_dt']:g} Hz): the ceiling of place and assembly.",
+        "",
+        "| task | succeeded / episodes | by object |",
+        "|---|---|---|",
+    ]
+    for _, r in reports:
+        m = r["modes"]["aligned"]
+        kinds: dict[str, list[int]] = {}
+        for v in m["variants"].values():
+            counts = kinds.setdefault(_object_kind(r["task"], v["name"]), [0, 0])
+            counts[0] += v["successes"]
+            counts[1] += v["episodes"]
+        by = ", ".join(f"{k} {n} / {e}" for k, (n, e) in kinds.items())
+        lines.append(f"| {r['task']} | {m['successes']} / {m['episodes']} | {by} |")
     return "\n".join(lines)
+
+
+def _object_kind(task: str, name: str) -> str:
+    """A variant's name as the ceiling table groups it: the peg's shape, else the object's kind (cube, cylinder…)."""
+    if task == "assembly":
+        return name.replace("peg_", "") + " pegs"
+    kind = name.split("_")[0]
+    return {"polyhedron": "polyhedra"}.get(kind, kind + "s")
 
 
 def occlusion_table() -> str:
