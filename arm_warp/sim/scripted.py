@@ -323,8 +323,8 @@ class ScriptedTransfer(ScriptedGrasp):
     """The scripted place or assembly (``TRANSFER_SEGMENTS``): the grasp's approach, descent and close, a lift, then a
     carry to a drop point, a descent to it, the release and a retreat. The drop point is planned from the true state
     when the carry starts — the held object's offset from the TCP and its reference point's height below it — so that
-    a slip in the fingers is carried along, and corrected once as the descent starts by what still keeps the held
-    point off its goal (the joint PD's sag under the load, ~5–10 mm, more than the slot's 2 mm clearance):
+    a slip in the fingers is carried along, and moved on the descent by what still keeps the held point off its goal
+    (``steer``: the joint PD's sag under the load, ~5–10 mm, is more than the slot's 2 mm clearance):
 
     * place: the object's centre of mass over the container's centre, its lowest point ``PLACE_CLEARANCE`` above the
       floor; the wrist keeps its grasp yaw (the container's 160 mm inside takes every object);
@@ -359,15 +359,16 @@ class ScriptedTransfer(ScriptedGrasp):
         return self._drop
 
     def steer(self, segment: int) -> None:
-        """On the descent to the drop point, while the held point is above its goal's rim: the path moved sideways by
-        ``STEER_GAIN`` of what keeps the held point off its goal."""
+        """On the descent to the drop point, while the held point is above its goal's rim: the path, and the drop
+        point the release and the retreat hold to, moved sideways by ``STEER_GAIN`` of what keeps the held point off
+        its goal."""
         if segment != CARRY_SEGMENT + 1:
             return
         held, goal, _ = self._held()
         above = held[:, 2] > goal[:, 2] + STEER_ABOVE
         shift = np.where(above[:, None], STEER_GAIN * (goal[:, :2] - held[:, :2]), 0.0)
-        self._goal[:, :2] += shift
-        self._begin[:, :2] += shift
+        for point in (self._goal, self._begin, self._drop[0]):
+            point[:, :2] += shift
 
     def _held(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Where the held object's reference point is now and where it goes (each ``(N, 3)``; place: the object's
