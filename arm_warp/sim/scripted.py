@@ -223,8 +223,8 @@ class ScriptedGrasp:
         n = env.world_count
         pose = env.privileged.numpy().astype(float)
         rotation = Rotation.from_quat(pose[:, 3:7])
-        com_local = env.model.body_com.numpy()[env.scene.target_body.numpy()]
-        self.com = pose[:, :3] + rotation.apply(com_local)
+        self._com_local = env.model.body_com.numpy()[env.scene.target_body.numpy()].astype(float)
+        self.com = pose[:, :3] + rotation.apply(self._com_local)
         """The objects' centres of mass at the start [m]."""
         shape = variant_points(*env.task.target_stage, env.scene.variant_names)[env.disturbances.variant.numpy()]
         shape = np.einsum("nij,npj->npi", rotation.as_matrix(), shape) + pose[:, None, :3]
@@ -343,7 +343,9 @@ class ScriptedTransfer(ScriptedGrasp):
         if env.config.task not in ("place", "assembly"):
             raise ValueError(f"the scripted transfer places or assembles, not {env.config.task!r}")
         super().__init__(env, mode=mode)
-        self._points = variant_points(*env.task.target_stage, env.scene.variant_names)[env.disturbances.variant.numpy()]
+        self._variant = env.disturbances.variant.numpy()
+        self._points = variant_points(*env.task.target_stage, env.scene.variant_names)[self._variant]
+        self._prop_body = env.scene.prop_body.numpy()
         self._drop = None
 
     @property
@@ -378,12 +380,11 @@ class ScriptedTransfer(ScriptedGrasp):
         env = self.env
         pose = env.privileged.numpy().astype(float)
         rotation = Rotation.from_quat(pose[:, 3:7])
-        prop = env.state_0.body_q.numpy()[env.scene.prop_body.numpy()].astype(float)
+        prop = env.state_0.body_q.numpy()[self._prop_body].astype(float)
         prop_rotation = Rotation.from_quat(prop[:, 3:7])
-        variant = env.disturbances.variant.numpy()
+        variant = self._variant
         if env.config.task == "place":
-            com_local = env.model.body_com.numpy()[env.scene.target_body.numpy()]
-            held = pose[:, :3] + rotation.apply(com_local)
+            held = pose[:, :3] + rotation.apply(self._com_local)
             held[:, 2] = np.einsum("nij,npj->npi", rotation.as_matrix(), self._points)[:, :, 2].min(axis=1) + pose[:, 2]
             goal = prop[:, :3] + prop_rotation.apply(np.array([0.0, 0.0, CONTAINER_WALL + PLACE_CLEARANCE]))
             return held, goal, np.zeros(len(pose))
@@ -404,12 +405,15 @@ class ScriptedTransfer(ScriptedGrasp):
         return drop, self.yaw + delta
 
 
+CONTROLLERS = {"grasp": ScriptedGrasp, "place": ScriptedTransfer, "assembly": ScriptedTransfer}
+"""The scripted controller of each task."""
+
+
 def scripted(env, *, mode: str = "aligned") -> ScriptedGrasp:
-    """The scripted controller of ``env``'s task, planned from its current episodes: ``ScriptedGrasp`` on grasp,
-    ``ScriptedTransfer`` on place and assembly."""
-    return (ScriptedGrasp if env.config.task == "grasp" else ScriptedTransfer)(env, mode=mode)
+    """The scripted controller of ``env``'s task (``CONTROLLERS``), planned from its current episodes."""
+    return CONTROLLERS[env.config.task](env, mode=mode)
 
 
 def plan_seconds(task: str) -> float:
     """The length of the scripted plan of ``task`` [s]: an episode shorter than it cuts the plan."""
-    return sum(duration for _, duration in (SEGMENTS if task == "grasp" else TRANSFER_SEGMENTS))
+    return sum(duration for _, duration in CONTROLLERS[task].segments)
